@@ -1,0 +1,307 @@
+//! Hyperparameters of one training job: a validated struct with SPEC defaults.
+//!
+//! Sweep files, `--set key=value` and the database all speak this one flat namespace. The
+//! struct is the single source of truth: its serialized default lists the known keys, their
+//! types (a key whose default is a list takes list values) and their defaults.
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+use thiserror::Error;
+
+#[derive(Debug, Error, PartialEq)]
+pub enum ConfigError {
+    #[error("unknown hyperparameter `{key}`; known: {known}")]
+    UnknownKey { key: String, known: String },
+    #[error("hyperparameter `{key}`: {message}")]
+    BadValue { key: String, message: String },
+}
+
+/// Exploration noise process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseKind {
+    /// Independent N(0, expl_noise) per step.
+    Gaussian,
+    /// Ornstein-Uhlenbeck (ou_theta, ou_sigma), as the paper's Algorithm 1.
+    Ou,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Environment transitions to train for (summed over the vectorized copies).
+    pub total_steps: u64,
+    /// Evaluate every this many transitions (and at step 0, untrained).
+    pub eval_every: u64,
+    /// Noise-free evaluation episodes, on a separately seeded env (seed + 100).
+    pub eval_episodes: usize,
+    /// Copies of the env stepped together.
+    pub num_envs: usize,
+    /// Uniformly random actions before learning starts.
+    pub warmup_steps: u64,
+    /// Gradient updates per transition after warm-up.
+    pub updates_per_step: usize,
+    pub batch_size: usize,
+    pub buffer_size: usize,
+    pub gamma: f64,
+    /// Polyak averaging rate of the target networks.
+    pub tau: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    /// Actor and target updates happen every `policy_delay` critic updates.
+    pub policy_delay: usize,
+    /// Target policy smoothing noise, as a fraction of the action range.
+    pub policy_noise: f64,
+    pub noise_clip: f64,
+    pub noise: NoiseKind,
+    /// Gaussian exploration standard deviation (fraction of the action range).
+    pub expl_noise: f64,
+    pub ou_theta: f64,
+    pub ou_sigma: f64,
+    /// Exploration noise is scaled by epsilon, decaying linearly from `eps_start` to `eps_end`
+    /// over `eps_decay_steps` transitions after warm-up (0: constant `eps_start`).
+    pub eps_start: f64,
+    pub eps_end: f64,
+    pub eps_decay_steps: u64,
+    /// Global gradient-norm clip (0 disables).
+    pub grad_clip: f64,
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+    /// K, the number of successive actor-critic modules (1 for TD3).
+    pub list_len: usize,
+    /// `landscape`: seed of the reward function (independent of the run seed).
+    pub landscape_seed: u64,
+    /// `landscape`: action dimension.
+    pub landscape_dim: usize,
+    /// `landscape`: number of bumps (6..=10).
+    pub landscape_bumps: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            total_steps: 100_000,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            num_envs: 1,
+            warmup_steps: 10_000,
+            updates_per_step: 1,
+            batch_size: 256,
+            buffer_size: 1_000_000,
+            gamma: 0.99,
+            tau: 0.005,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            policy_delay: 2,
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+            noise: NoiseKind::Gaussian,
+            expl_noise: 0.1,
+            ou_theta: 0.15,
+            ou_sigma: 0.2,
+            eps_start: 1.0,
+            eps_end: 1.0,
+            eps_decay_steps: 0,
+            grad_clip: 1.0,
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            list_len: 1,
+            landscape_seed: 0,
+            landscape_dim: 2,
+            landscape_bumps: 8,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The defaults as a JSON object, in declaration order.
+    pub fn default_map() -> Map<String, Value> {
+        match serde_json::to_value(Self::default()) {
+            Ok(Value::Object(map)) => map,
+            _ => unreachable!("TrainConfig serializes to an object"),
+        }
+    }
+
+    pub fn known_keys() -> Vec<String> {
+        Self::default_map().keys().cloned().collect()
+    }
+
+    /// Whether `key` is known and takes a list as one value (so a list of lists is a grid).
+    pub fn list_valued(key: &str) -> Result<bool, ConfigError> {
+        Self::default_map()
+            .get(key)
+            .map(Value::is_array)
+            .ok_or_else(|| unknown(key))
+    }
+
+    /// Checks one key's value alone, so that an error names the key it comes from.
+    pub fn check_value(key: &str, value: &Value) -> Result<(), ConfigError> {
+        let mut map = Self::default_map();
+        if !map.contains_key(key) {
+            return Err(unknown(key));
+        }
+        map.insert(key.to_string(), value.clone());
+        let config: Self =
+            serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
+                key: key.to_string(),
+                message: e.to_string(),
+            })?;
+        config.validate_key(key)
+    }
+
+    /// Builds a config from defaults overridden by `overrides`, checking every key.
+    pub fn from_overrides(overrides: &Map<String, Value>) -> Result<Self, ConfigError> {
+        let mut map = Self::default_map();
+        for (key, value) in overrides {
+            Self::check_value(key, value)?;
+            map.insert(key.clone(), value.clone());
+        }
+        let config: Self =
+            serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
+                key: "?".into(),
+                message: e.to_string(),
+            })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_map(&self) -> Map<String, Value> {
+        match serde_json::to_value(self) {
+            Ok(Value::Object(map)) => map,
+            _ => unreachable!("TrainConfig serializes to an object"),
+        }
+    }
+
+    /// Range checks of every key, then the checks that involve several keys.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for key in Self::known_keys() {
+            self.validate_key(&key)?;
+        }
+        if self.eps_decay_steps == 0 && self.eps_end != self.eps_start {
+            return Err(bad(
+                "eps_end",
+                "differs from eps_start but eps_decay_steps is 0 (no decay)",
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_key(&self, key: &str) -> Result<(), ConfigError> {
+        let positive = |v: f64| v > 0.0 && v.is_finite();
+        let unit = |v: f64| (0.0..=1.0).contains(&v);
+        let ok = match key {
+            "total_steps" | "eval_every" => self.total_steps > 0 && self.eval_every > 0,
+            "eval_episodes" => self.eval_episodes > 0,
+            "num_envs" => self.num_envs > 0,
+            "updates_per_step" => self.updates_per_step > 0,
+            "batch_size" => self.batch_size > 0,
+            "buffer_size" => self.buffer_size >= self.batch_size.max(1),
+            "gamma" => unit(self.gamma),
+            "tau" => self.tau > 0.0 && self.tau <= 1.0,
+            "actor_lr" => positive(self.actor_lr),
+            "critic_lr" => positive(self.critic_lr),
+            "policy_delay" => self.policy_delay > 0,
+            "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => [
+                self.policy_noise,
+                self.noise_clip,
+                self.expl_noise,
+                self.ou_theta,
+                self.ou_sigma,
+            ]
+            .iter()
+            .all(|v| *v >= 0.0 && v.is_finite()),
+            "eps_start" | "eps_end" => unit(self.eps_start) && unit(self.eps_end),
+            "grad_clip" => self.grad_clip >= 0.0 && self.grad_clip.is_finite(),
+            "actor_hidden" | "critic_hidden" => {
+                !self.actor_hidden.is_empty()
+                    && !self.critic_hidden.is_empty()
+                    && self
+                        .actor_hidden
+                        .iter()
+                        .chain(&self.critic_hidden)
+                        .all(|h| *h > 0)
+            }
+            "list_len" => self.list_len > 0,
+            "landscape_dim" => self.landscape_dim > 0,
+            "landscape_bumps" => (6..=10).contains(&self.landscape_bumps),
+            _ => true,
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(bad(key, &range_of(key)))
+        }
+    }
+}
+
+fn range_of(key: &str) -> String {
+    match key {
+        "gamma" | "eps_start" | "eps_end" => "must be in [0, 1]".into(),
+        "tau" => "must be in (0, 1]".into(),
+        "buffer_size" => "must be at least batch_size".into(),
+        "landscape_bumps" => "must be in 6..=10".into(),
+        "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
+        "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
+            "must be a finite number >= 0".into()
+        }
+        _ => "must be positive".into(),
+    }
+}
+
+fn unknown(key: &str) -> ConfigError {
+    ConfigError::UnknownKey {
+        key: key.to_string(),
+        known: TrainConfig::known_keys().join(", "),
+    }
+}
+
+fn bad(key: &str, message: &str) -> ConfigError {
+    ConfigError::BadValue {
+        key: key.to_string(),
+        message: message.to_string(),
+    }
+}
+
+/// Parses a command-line value: JSON when it parses (numbers, lists, booleans), else a string.
+pub fn parse_cli_value(text: &str) -> Value {
+    serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn defaults_round_trip_and_validate() {
+        let config = TrainConfig::from_overrides(&Map::new()).unwrap();
+        assert_eq!(config, TrainConfig::default());
+        assert!(TrainConfig::known_keys().contains(&"list_len".to_string()));
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let err = TrainConfig::check_value("gamma", &json!("high")).unwrap_err();
+        assert!(matches!(&err, ConfigError::BadValue { key, .. } if key == "gamma"));
+        let err = TrainConfig::check_value("gamma", &json!(1.5)).unwrap_err();
+        assert_eq!(err.to_string(), "hyperparameter `gamma`: must be in [0, 1]");
+        let err = TrainConfig::check_value("lr", &json!(1)).unwrap_err();
+        assert!(err.to_string().contains("known: total_steps"), "{err}");
+        let err = TrainConfig::check_value("noise", &json!("pink")).unwrap_err();
+        assert!(err.to_string().contains("`gaussian`"), "{err}");
+    }
+
+    #[test]
+    fn list_valued_keys_come_from_defaults() {
+        assert!(TrainConfig::list_valued("actor_hidden").unwrap());
+        assert!(!TrainConfig::list_valued("list_len").unwrap());
+        assert!(TrainConfig::list_valued("nope").is_err());
+    }
+
+    #[test]
+    fn cli_values_parse_as_json_or_string() {
+        assert_eq!(parse_cli_value("3"), json!(3));
+        assert_eq!(parse_cli_value("[64, 32]"), json!([64, 32]));
+        assert_eq!(parse_cli_value("ou"), json!("ou"));
+    }
+}

@@ -1,0 +1,163 @@
+//! Environments: a vectorized, seeded interface and the registry of task families.
+//!
+//! Every task is stepped as `num_envs` copies at once (the paper's parallel processes). Copies
+//! reset themselves when an episode ends; the observation that ended the episode is handed back
+//! separately so that a replay buffer can store the true final state of a truncated episode.
+
+mod landscape;
+mod pendulum;
+
+pub use landscape::{Landscape, LandscapeParams};
+pub use pendulum::Pendulum;
+
+use crate::config::TrainConfig;
+use serde_json::Value;
+use thiserror::Error;
+
+/// Errors from building an environment.
+#[derive(Debug, Error)]
+pub enum EnvError {
+    #[error("unknown env `{name}`; known envs: {known}")]
+    Unknown { name: String, known: String },
+    #[error("env `{env}`: {message}")]
+    Invalid { env: String, message: String },
+}
+
+/// An axis-aligned box of `f32` values, the observation and action spaces of continuous tasks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxSpace {
+    pub low: Vec<f32>,
+    pub high: Vec<f32>,
+}
+
+impl BoxSpace {
+    pub fn new(low: Vec<f32>, high: Vec<f32>) -> Self {
+        assert_eq!(low.len(), high.len(), "box bounds of different lengths");
+        assert!(
+            low.iter().zip(&high).all(|(l, h)| l <= h),
+            "box low above high"
+        );
+        Self { low, high }
+    }
+
+    pub fn uniform(dim: usize, low: f32, high: f32) -> Self {
+        Self::new(vec![low; dim], vec![high; dim])
+    }
+
+    pub fn dim(&self) -> usize {
+        self.low.len()
+    }
+
+    /// Maps a point of [-1, 1]^dim (where agents act) affinely onto this box, clipping first.
+    pub fn from_unit(&self, unit: &[f32], out: &mut [f32]) {
+        let d = self.dim();
+        for (i, (u, o)) in unit.iter().zip(out.iter_mut()).enumerate() {
+            let (l, h) = (self.low[i % d], self.high[i % d]);
+            *o = l + (u.clamp(-1.0, 1.0) + 1.0) * 0.5 * (h - l);
+        }
+    }
+}
+
+/// What one step of all copies returns. Flat vectors are row-major, one row per copy.
+#[derive(Debug, Clone, Default)]
+pub struct Step {
+    /// Next observation of every copy; for a copy whose episode ended, the first observation
+    /// of its new episode.
+    pub obs: Vec<f32>,
+    /// The observation reached by this step, before any reset: what a replay buffer stores.
+    pub final_obs: Vec<f32>,
+    /// Rewards in f64, as Gymnasium returns them (parity is checked to 1e-9).
+    pub reward: Vec<f64>,
+    /// The episode ended in a terminal state: no bootstrapping through it.
+    pub terminated: Vec<bool>,
+    /// The episode was cut by the time limit: bootstrap through it.
+    pub truncated: Vec<bool>,
+    /// Per-step task metrics, `metric_names().len()` per copy (e.g. normalized regret).
+    pub metrics: Vec<f64>,
+}
+
+impl Step {
+    pub fn done(&self, i: usize) -> bool {
+        self.terminated[i] || self.truncated[i]
+    }
+}
+
+/// N copies of one task, stepped together, each seeded from the seed given to `reset`.
+pub trait VecEnv: Send {
+    fn num_envs(&self) -> usize;
+    fn observation_space(&self) -> &BoxSpace;
+    /// Continuous action space; agents act in [-1, 1]^dim and the trainer maps onto it.
+    fn action_space(&self) -> &BoxSpace;
+    /// Names of the per-step metrics the task reports (averaged per episode by the trainer).
+    fn metric_names(&self) -> &[&'static str] {
+        &[]
+    }
+    /// Resets every copy; copy i draws from a generator seeded by (seed, i).
+    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    /// Steps every copy with `actions` (row-major, in the action space's own bounds).
+    fn step(&mut self, actions: &[f32]) -> Step;
+}
+
+/// How a task family is named, built and tuned by default.
+pub struct EnvEntry {
+    pub name: &'static str,
+    pub summary: &'static str,
+    /// Hyperparameter defaults of this task, over the global ones (e.g. a shorter warm-up).
+    pub defaults: fn() -> Vec<(&'static str, Value)>,
+    pub make: fn(&TrainConfig, usize) -> Result<Box<dyn VecEnv>, EnvError>,
+}
+
+/// Every task of the crate: a new task family is one file plus one line here.
+pub const REGISTRY: &[EnvEntry] = &[pendulum::ENTRY, landscape::ENTRY];
+
+pub fn lookup(name: &str) -> Result<&'static EnvEntry, EnvError> {
+    REGISTRY
+        .iter()
+        .find(|e| e.name == name)
+        .ok_or_else(|| EnvError::Unknown {
+            name: name.to_string(),
+            known: names().join(", "),
+        })
+}
+
+pub fn names() -> Vec<&'static str> {
+    REGISTRY.iter().map(|e| e.name).collect()
+}
+
+/// Builds `num_envs` copies of the task `name` configured by `config`.
+pub fn make(
+    name: &str,
+    config: &TrainConfig,
+    num_envs: usize,
+) -> Result<Box<dyn VecEnv>, EnvError> {
+    (lookup(name)?.make)(config, num_envs)
+}
+
+/// Seed of copy `index` of a vector seeded with `seed`: distinct streams, reproducible.
+pub(crate) fn copy_seed(seed: u64, index: usize) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index as u64)
+        .rotate_left(17)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn from_unit_maps_corners_and_clips() {
+        let space = BoxSpace::new(vec![-2.0, 0.0], vec![2.0, 10.0]);
+        let mut out = [0.0; 4];
+        space.from_unit(&[-1.0, 1.0, 0.0, 3.0], &mut out);
+        assert_eq!(out, [-2.0, 10.0, 0.0, 10.0]);
+    }
+
+    #[test]
+    fn unknown_env_lists_known_ones() {
+        let err = lookup("cartpole").err().unwrap().to_string();
+        assert!(
+            err.contains("pendulum") && err.contains("landscape"),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,13 @@
+//! savo: a reproduction of SAVO (Successive Actors for Value Optimization) built as an
+//! experiment-sweep orchestrator with a SQLite result database.
+//!
+//! Layers, bottom up: [`env`] (vectorized tasks) and [`nn`] (burn building blocks) feed the
+//! [`agent`] methods; [`train`] runs one job; [`sweep`] expands TOML grids and runs jobs in a
+//! rayon pool into the [`store`]; [`report`] turns the store into SVG figures.
+
+pub mod agent;
+pub mod config;
+pub mod env;
+pub mod nn;
+pub mod replay;
+pub mod train;

@@ -1,0 +1,67 @@
+//! The two networks of every TD3-family method: a deterministic actor and twin critics.
+
+use super::Mlp;
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use rand::Rng;
+
+/// a = tanh(MLP(s)), in [-1, 1]^act_dim.
+#[derive(Module, Debug)]
+pub struct Actor {
+    net: Mlp,
+}
+
+impl Actor {
+    pub fn new(
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        Self {
+            net: Mlp::new(obs_dim, hidden, act_dim, rng, device),
+        }
+    }
+
+    pub fn forward(&self, obs: Tensor<2>) -> Tensor<2> {
+        self.net.forward(obs).tanh()
+    }
+}
+
+/// Q1, Q2 over concat(s, a), each [batch, 1].
+#[derive(Module, Debug)]
+pub struct TwinCritic {
+    q1: Mlp,
+    q2: Mlp,
+}
+
+impl TwinCritic {
+    pub fn new(
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        Self {
+            q1: Mlp::new(obs_dim + act_dim, hidden, 1, rng, device),
+            q2: Mlp::new(obs_dim + act_dim, hidden, 1, rng, device),
+        }
+    }
+
+    pub fn forward(&self, obs: Tensor<2>, act: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let x = Tensor::cat(vec![obs, act], 1);
+        (self.q1.forward(x.clone()), self.q2.forward(x))
+    }
+
+    pub fn q1(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
+        self.q1.forward(Tensor::cat(vec![obs, act], 1))
+    }
+
+    /// min(Q1, Q2): the clipped double-Q estimate.
+    pub fn min_q(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
+        let (q1, q2) = self.forward(obs, act);
+        q1.min_pair(q2)
+    }
+}

@@ -1,0 +1,82 @@
+//! Neural-network building blocks on burn 0.22 shared by every agent.
+//!
+//! Weights are drawn from the job's own seeded generator (PyTorch's default `nn.Linear` init),
+//! never from burn's global one, so parallel jobs in one process stay reproducible.
+
+mod actor_critic;
+mod device;
+mod optim;
+mod target;
+
+pub use actor_critic::{Actor, TwinCritic};
+pub use device::{Compute, DeviceKind};
+pub use optim::Optim;
+pub use target::soft_update;
+
+use burn::module::{Module, Param};
+use burn::nn::Linear;
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+
+/// A fully connected net: Linear layers with ReLU between them, none after the last.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+}
+
+impl Mlp {
+    /// `input -> hidden[0] -> ... -> output`, initialized as PyTorch's `nn.Linear`.
+    pub fn new(
+        input: usize,
+        hidden: &[usize],
+        output: usize,
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        let sizes: Vec<usize> = std::iter::once(input)
+            .chain(hidden.iter().copied())
+            .chain(std::iter::once(output))
+            .collect();
+        let layers = sizes
+            .windows(2)
+            .map(|w| linear(w[0], w[1], rng, device))
+            .collect();
+        Self { layers }
+    }
+
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let last = self.layers.len() - 1;
+        self.layers.iter().enumerate().fold(x, |h, (i, layer)| {
+            let h = layer.forward(h);
+            if i < last { relu(h) } else { h }
+        })
+    }
+}
+
+/// U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weight and bias, as PyTorch's default.
+fn linear(fan_in: usize, fan_out: usize, rng: &mut impl Rng, device: &Device) -> Linear {
+    let bound = 1.0 / (fan_in as f32).sqrt();
+    let mut draw =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-bound..bound)).collect() };
+    let weight = draw(fan_in * fan_out);
+    let bias = draw(fan_out);
+    Linear {
+        weight: Param::from_data(TensorData::new(weight, [fan_in, fan_out]), device),
+        bias: Some(Param::from_data(TensorData::new(bias, [fan_out]), device)),
+    }
+}
+
+/// A row-major batch of `rows` vectors as a [rows, cols] tensor.
+pub fn matrix(values: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    debug_assert_eq!(values.len(), rows * cols);
+    Tensor::from_data(TensorData::new(values, [rows, cols]), device)
+}
+
+/// The values of a tensor, row-major.
+pub fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
+    tensor
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("float tensors hold f32")
+}

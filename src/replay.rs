@@ -1,0 +1,142 @@
+//! Uniform experience replay: a ring buffer of flat f32 rows.
+
+use rand::Rng;
+
+/// A sampled minibatch, row-major. `terminated` is 1.0 where the episode truly ended; time-limit
+/// truncations are stored as 0.0, so targets bootstrap through them.
+#[derive(Debug, Clone, Default)]
+pub struct Batch {
+    pub size: usize,
+    pub obs: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    pub terminated: Vec<f32>,
+}
+
+pub struct ReplayBuffer {
+    capacity: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    len: usize,
+    next: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    next_obs: Vec<f32>,
+    terminated: Vec<f32>,
+}
+
+impl ReplayBuffer {
+    /// Storage grows with use up to `capacity` rows, so a 1M buffer costs nothing up front.
+    pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        assert!(capacity > 0, "replay capacity must be positive");
+        Self {
+            capacity,
+            obs_dim,
+            act_dim,
+            len: 0,
+            next: 0,
+            obs: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            next_obs: Vec::new(),
+            terminated: Vec::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) {
+        debug_assert_eq!(obs.len(), self.obs_dim);
+        debug_assert_eq!(action.len(), self.act_dim);
+        let term = if terminated { 1.0 } else { 0.0 };
+        if self.len < self.capacity {
+            self.obs.extend_from_slice(obs);
+            self.actions.extend_from_slice(action);
+            self.rewards.push(reward);
+            self.next_obs.extend_from_slice(next_obs);
+            self.terminated.push(term);
+            self.len += 1;
+        } else {
+            let (o, a) = (self.next * self.obs_dim, self.next * self.act_dim);
+            self.obs[o..o + self.obs_dim].copy_from_slice(obs);
+            self.actions[a..a + self.act_dim].copy_from_slice(action);
+            self.rewards[self.next] = reward;
+            self.next_obs[o..o + self.obs_dim].copy_from_slice(next_obs);
+            self.terminated[self.next] = term;
+        }
+        self.next = (self.next + 1) % self.capacity;
+    }
+
+    /// `size` rows drawn uniformly with replacement.
+    pub fn sample(&self, size: usize, rng: &mut impl Rng) -> Batch {
+        assert!(!self.is_empty(), "sampling an empty replay buffer");
+        let mut batch = Batch {
+            size,
+            obs: Vec::with_capacity(size * self.obs_dim),
+            actions: Vec::with_capacity(size * self.act_dim),
+            rewards: Vec::with_capacity(size),
+            next_obs: Vec::with_capacity(size * self.obs_dim),
+            terminated: Vec::with_capacity(size),
+        };
+        for _ in 0..size {
+            let i = rng.random_range(0..self.len);
+            let (o, a) = (i * self.obs_dim, i * self.act_dim);
+            batch.obs.extend_from_slice(&self.obs[o..o + self.obs_dim]);
+            batch
+                .actions
+                .extend_from_slice(&self.actions[a..a + self.act_dim]);
+            batch.rewards.push(self.rewards[i]);
+            batch
+                .next_obs
+                .extend_from_slice(&self.next_obs[o..o + self.obs_dim]);
+            batch.terminated.push(self.terminated[i]);
+        }
+        batch
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn ring_overwrites_oldest_and_samples_only_stored_rows() {
+        let mut buffer = ReplayBuffer::new(3, 1, 1);
+        for i in 0..5 {
+            let x = i as f32;
+            buffer.push(&[x], &[x], x, &[x + 0.5], i % 2 == 0);
+        }
+        assert_eq!(buffer.len(), 3);
+        let batch = buffer.sample(200, &mut ChaCha8Rng::seed_from_u64(0));
+        assert!(batch.rewards.iter().all(|r| [2.0, 3.0, 4.0].contains(r)));
+        for i in 0..batch.size {
+            assert_eq!(batch.next_obs[i], batch.obs[i] + 0.5);
+            assert_eq!(
+                batch.terminated[i],
+                if batch.rewards[i] as i32 % 2 == 0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            );
+        }
+        assert!([2.0, 3.0, 4.0].iter().all(|v| batch.rewards.contains(v)));
+    }
+}

@@ -1,0 +1,336 @@
+//! One training job: env + agent + replay, periodic noise-free evaluation, records out.
+//!
+//! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
+//! share one code path.
+
+use crate::agent::{self, AgentContext};
+use crate::config::TrainConfig;
+use crate::env::{self, VecEnv};
+use crate::nn::{Compute, DeviceKind};
+use crate::replay::ReplayBuffer;
+use anyhow::{Result, bail};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use serde_json::{Map, Value, json};
+use std::time::Instant;
+
+/// A fully resolved job: what runs and what its key is hashed from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JobSpec {
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config: TrainConfig,
+}
+
+impl JobSpec {
+    /// Canonical JSON of the job: method, env, seed and every hyperparameter in a fixed order.
+    pub fn canonical_json(&self) -> String {
+        serde_json::to_string(&json!({
+            "method": self.method,
+            "env": self.env,
+            "seed": self.seed,
+            "config": self.config.to_map(),
+        }))
+        .expect("job serializes")
+    }
+
+    /// The job key: 16 hex digits of the BLAKE3 hash of the canonical JSON.
+    pub fn key(&self) -> String {
+        blake3::hash(self.canonical_json().as_bytes()).to_hex()[..16].to_string()
+    }
+
+    /// Builds a job from a method, env, seed and overrides over the env's and SPEC's defaults,
+    /// validating the result for the method.
+    pub fn resolve(
+        method: &str,
+        env_name: &str,
+        seed: u64,
+        overrides: &Map<String, Value>,
+    ) -> Result<Self> {
+        let entry = agent::lookup(method)?;
+        let mut all: Map<String, Value> = (env::lookup(env_name)?.defaults)()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        all.extend(overrides.clone());
+        let config = TrainConfig::from_overrides(&all)?;
+        agent::validate(entry, &config)?;
+        Ok(Self {
+            method: method.to_string(),
+            env: env_name.to_string(),
+            seed,
+            config,
+        })
+    }
+}
+
+/// One evaluation point of a learning curve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalRecord {
+    pub step: u64,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub wall_seconds: f64,
+    /// Task metrics (e.g. regret), training-episode returns and agent diagnostics.
+    pub metrics: Vec<(String, f64)>,
+}
+
+/// Totals of a finished job.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSummary {
+    pub env_steps: u64,
+    pub wall_seconds: f64,
+    pub steps_per_second: f64,
+    pub param_count: usize,
+    pub final_return: f64,
+}
+
+/// Where a job's evaluations go (the sweep's database writer, a test's vector).
+pub trait Recorder {
+    fn eval(&mut self, record: EvalRecord);
+}
+
+impl Recorder for Vec<EvalRecord> {
+    fn eval(&mut self, record: EvalRecord) {
+        self.push(record);
+    }
+}
+
+/// Trains `job` on `device`, sending each evaluation to `recorder`. Errors (including
+/// divergence to a non-finite value) end the job; the caller records them.
+pub fn train(
+    job: &JobSpec,
+    device: DeviceKind,
+    recorder: &mut dyn Recorder,
+) -> Result<TrainSummary> {
+    let config = &job.config;
+    let started = Instant::now();
+    let compute = Compute::new(device).map_err(anyhow::Error::msg)?;
+    let mut env = env::make(&job.env, config, config.num_envs)?;
+    let mut evaluator = Evaluator::new(
+        env::make(&job.env, config, config.eval_episodes)?,
+        job.seed + 100,
+    );
+    let obs_dim = env.observation_space().dim();
+    let act_dim = env.action_space().dim();
+    let mut agent = agent::make(
+        &job.method,
+        AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute,
+            seed: job.seed,
+        },
+    )?;
+    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim);
+    let mut rng = ChaCha8Rng::seed_from_u64(job.seed);
+    rng.set_stream(3);
+
+    let n = config.num_envs;
+    let mut obs = env.reset(job.seed);
+    let mut env_actions = vec![0.0f32; n * act_dim];
+    let mut episode_return = vec![0.0f64; n];
+    let mut finished_returns: Vec<f64> = Vec::new();
+    let mut step = 0u64;
+    let mut next_eval = 0u64;
+    let mut last_return = f64::NAN;
+    loop {
+        if step >= next_eval {
+            let mut record = evaluator.run(agent.as_mut(), step);
+            record.wall_seconds = started.elapsed().as_secs_f64();
+            if !finished_returns.is_empty() {
+                let mean = finished_returns.iter().sum::<f64>() / finished_returns.len() as f64;
+                record.metrics.push(("train_return".into(), mean));
+                finished_returns.clear();
+            }
+            record.metrics.extend(agent.diagnostics());
+            check_finite(&record)?;
+            last_return = record.return_mean;
+            recorder.eval(record);
+            next_eval += config.eval_every;
+        }
+        if step >= config.total_steps {
+            break;
+        }
+        let actions = if step < config.warmup_steps {
+            (0..n * act_dim)
+                .map(|_| rng.random_range(-1.0f32..=1.0))
+                .collect()
+        } else {
+            agent.act(&obs, epsilon(config, step))
+        };
+        env.action_space().from_unit(&actions, &mut env_actions);
+        let out = env.step(&env_actions);
+        let mut done = vec![false; n];
+        for i in 0..n {
+            let row = i * obs_dim..(i + 1) * obs_dim;
+            replay.push(
+                &obs[row.clone()],
+                &actions[i * act_dim..(i + 1) * act_dim],
+                out.reward[i] as f32,
+                &out.final_obs[row],
+                out.terminated[i],
+            );
+            episode_return[i] += out.reward[i];
+            if out.done(i) {
+                done[i] = true;
+                finished_returns.push(episode_return[i]);
+                episode_return[i] = 0.0;
+            }
+        }
+        agent.observe(&done);
+        obs = out.obs;
+        step += n as u64;
+        if step >= config.warmup_steps {
+            for _ in 0..n * config.updates_per_step {
+                let batch = replay.sample(config.batch_size, &mut rng);
+                agent.update(&batch);
+            }
+        }
+    }
+    let wall_seconds = started.elapsed().as_secs_f64();
+    Ok(TrainSummary {
+        env_steps: step,
+        wall_seconds,
+        steps_per_second: step as f64 / wall_seconds.max(1e-9),
+        param_count: agent.param_count(),
+        final_return: last_return,
+    })
+}
+
+/// Exploration scale: linear from eps_start to eps_end over eps_decay_steps after warm-up.
+fn epsilon(config: &TrainConfig, step: u64) -> f64 {
+    if config.eps_decay_steps == 0 {
+        return config.eps_start;
+    }
+    let progress =
+        (step.saturating_sub(config.warmup_steps) as f64 / config.eps_decay_steps as f64).min(1.0);
+    config.eps_start + (config.eps_end - config.eps_start) * progress
+}
+
+fn check_finite(record: &EvalRecord) -> Result<()> {
+    if !record.return_mean.is_finite() {
+        bail!(
+            "diverged at step {}: eval return is {}",
+            record.step,
+            record.return_mean
+        );
+    }
+    if let Some((name, value)) = record.metrics.iter().find(|(_, v)| !v.is_finite()) {
+        bail!("diverged at step {}: {name} is {value}", record.step);
+    }
+    Ok(())
+}
+
+/// Noise-free evaluation: one episode per copy of a separately seeded env, all copies at once.
+struct Evaluator {
+    env: Box<dyn VecEnv>,
+    seed: u64,
+}
+
+impl Evaluator {
+    fn new(env: Box<dyn VecEnv>, seed: u64) -> Self {
+        Self { env, seed }
+    }
+
+    fn run(&mut self, agent: &mut dyn agent::Agent, step: u64) -> EvalRecord {
+        let n = self.env.num_envs();
+        let metric_names: Vec<String> = self
+            .env
+            .metric_names()
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let m = metric_names.len();
+        let mut obs = self.env.reset(self.seed);
+        let mut env_actions = vec![0.0f32; n * self.env.action_space().dim()];
+        let mut returns = vec![0.0f64; n];
+        let mut lengths = vec![0u64; n];
+        let mut metric_sums = vec![0.0f64; n * m];
+        let mut running = vec![true; n];
+        while running.iter().any(|r| *r) {
+            let actions = agent.act(&obs, 0.0);
+            self.env
+                .action_space()
+                .from_unit(&actions, &mut env_actions);
+            let out = self.env.step(&env_actions);
+            for i in 0..n {
+                if !running[i] {
+                    continue;
+                }
+                returns[i] += out.reward[i];
+                lengths[i] += 1;
+                for j in 0..m {
+                    metric_sums[i * m + j] += out.metrics[i * m + j];
+                }
+                running[i] = !out.done(i);
+            }
+            obs = out.obs;
+        }
+        let (mean, std) = mean_std(&returns);
+        let metrics = metric_names
+            .into_iter()
+            .enumerate()
+            .map(|(j, name)| {
+                let per_episode: Vec<f64> = (0..n)
+                    .map(|i| metric_sums[i * m + j] / lengths[i] as f64)
+                    .collect();
+                (name, mean_std(&per_episode).0)
+            })
+            .collect();
+        EvalRecord {
+            step,
+            return_mean: mean,
+            return_std: std,
+            wall_seconds: 0.0,
+            metrics,
+        }
+    }
+}
+
+/// Mean and population standard deviation.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn epsilon_decays_linearly_after_warmup() {
+        let config = TrainConfig {
+            warmup_steps: 100,
+            eps_start: 1.0,
+            eps_end: 0.0,
+            eps_decay_steps: 100,
+            ..TrainConfig::default()
+        };
+        assert_eq!(epsilon(&config, 50), 1.0);
+        assert_eq!(epsilon(&config, 150), 0.5);
+        assert_eq!(epsilon(&config, 1000), 0.0);
+    }
+
+    #[test]
+    fn job_key_depends_on_every_field() {
+        let job = JobSpec::resolve("td3", "pendulum", 0, &Map::new()).unwrap();
+        let mut other = job.clone();
+        other.seed = 1;
+        assert_ne!(job.key(), other.key());
+        let mut other = job.clone();
+        other.config.gamma = 0.98;
+        assert_ne!(job.key(), other.key());
+        assert_eq!(job.key(), job.clone().key());
+        assert_eq!(job.key().len(), 16);
+        assert_eq!(
+            job.config.warmup_steps, 1000,
+            "pendulum's own default applies"
+        );
+    }
+}
