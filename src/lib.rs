@@ -6,8 +6,12 @@
 //! rayon pool into the [`store`]; [`report`] turns the store into SVG figures.
 
 pub mod agent;
+pub mod bench;
 pub mod config;
 pub mod env;
 pub mod nn;
 pub mod replay;
+pub mod report;
+pub mod store;
+pub mod sweep;
 pub mod train;

@@ -1,1 +1,332 @@
-fn main() {}
+//! `savo-sweep`: the command line over the savo library.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use savo::bench::{self, BenchOptions};
+use savo::config::parse_cli_value;
+use savo::nn::DeviceKind;
+use savo::store::{DEFAULT_DB, Status, Store};
+use savo::sweep::{self, RunOptions, RunReport};
+use savo::train::JobSpec;
+use serde_json::Map;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "savo-sweep",
+    version,
+    about = "Run SAVO experiment sweeps into SQLite and plot them"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args, Clone)]
+struct Db {
+    /// Result database (SQLite).
+    #[arg(long, default_value = DEFAULT_DB)]
+    db: PathBuf,
+}
+
+#[derive(clap::Args, Clone)]
+struct Exec {
+    /// Jobs run at once, each on one thread [default: one per core].
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Compute backend for the networks.
+    #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
+    device: DeviceKind,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run every job of a sweep file that is not done yet.
+    Run {
+        spec: PathBuf,
+        #[command(flatten)]
+        db: Db,
+        #[command(flatten)]
+        exec: Exec,
+        /// Render the sweep's figures into this folder afterwards.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+    /// Print the jobs a sweep file expands to, with key and status.
+    List {
+        spec: PathBuf,
+        #[command(flatten)]
+        db: Db,
+    },
+    /// Count jobs by status and show the failures.
+    Status {
+        #[command(flatten)]
+        db: Db,
+        /// Only this sweep's jobs.
+        #[arg(long)]
+        sweep: Option<String>,
+    },
+    /// Render figures (SVG) from the database.
+    Report {
+        #[command(flatten)]
+        db: Db,
+        #[arg(long, default_value = "figures")]
+        out: PathBuf,
+        /// Only this sweep's jobs.
+        #[arg(long)]
+        sweep: Option<String>,
+    },
+    /// Train one job without a sweep file (stored under the sweep name `train`).
+    Train {
+        #[arg(long)]
+        method: String,
+        #[arg(long)]
+        env: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Environment steps (sets total_steps).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Any hyperparameter, repeatable: --set critic_lr=1e-3 --set actor_hidden=[64,64].
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        #[command(flatten)]
+        db: Db,
+        #[command(flatten)]
+        exec: Exec,
+    },
+    /// Measure training throughput (single thread) against the targets.
+    Bench {
+        /// Seconds per measurement.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+        /// Repeats per measurement (the median is printed).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
+        device: DeviceKind,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Run {
+            spec,
+            db,
+            exec,
+            report,
+        } => {
+            let sweep = sweep::load(&spec)?;
+            for w in &sweep.warnings {
+                tracing::warn!("{w}");
+            }
+            let outcome = sweep::run_sweep(&sweep, &run_options(&db, &exec))?;
+            print_report(&sweep.name, &outcome);
+            if let Some(out) = report {
+                render(&db.db, Some(&sweep.name), &out)?;
+            }
+            Ok(exit_code(&outcome))
+        }
+        Command::List { spec, db } => {
+            let sweep = sweep::load(&spec)?;
+            list(&sweep, &db.db)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Status { db, sweep } => {
+            status(&db.db, sweep.as_deref())?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { db, out, sweep } => {
+            render(&db.db, sweep.as_deref(), &out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
+            method,
+            env,
+            seed,
+            steps,
+            set,
+            db,
+            exec,
+        } => {
+            let mut overrides = Map::new();
+            if let Some(steps) = steps {
+                overrides.insert("total_steps".into(), steps.into());
+            }
+            for item in &set {
+                let Some((key, value)) = item.split_once('=') else {
+                    bail!("--set {item}: expected KEY=VALUE");
+                };
+                overrides.insert(key.trim().to_string(), parse_cli_value(value.trim()));
+            }
+            let job = JobSpec::resolve(&method, &env, seed, &overrides)?;
+            let outcome = sweep::run_jobs(
+                "train",
+                std::slice::from_ref(&job),
+                &run_options(&db, &exec),
+                |job, rec| savo::train::train(job, exec.device, rec),
+            )?;
+            print_report("train", &outcome);
+            if outcome.skipped == 1 {
+                println!(
+                    "job {} was already done in {}; its curve:",
+                    job.key(),
+                    db.db.display()
+                );
+            }
+            print_curve(&db.db, &job.key())?;
+            Ok(exit_code(&outcome))
+        }
+        Command::Bench {
+            seconds,
+            repeats,
+            device,
+        } => {
+            println!(
+                "savo bench: single thread, median of {repeats} x {seconds}s, device {device}"
+            );
+            bench::run(&BenchOptions {
+                seconds,
+                repeats,
+                device,
+            })?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn run_options(db: &Db, exec: &Exec) -> RunOptions {
+    RunOptions {
+        db: db.db.clone(),
+        jobs: exec
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        device: exec.device,
+        progress: !exec.quiet,
+    }
+}
+
+fn exit_code(report: &RunReport) -> ExitCode {
+    if report.failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn print_report(sweep: &str, report: &RunReport) {
+    println!(
+        "{sweep}: {} job(s): {} already done, {} done now, {} failed",
+        report.total,
+        report.skipped,
+        report.done,
+        report.failed.len()
+    );
+    for (key, error) in &report.failed {
+        println!("  failed {key}: {error}");
+    }
+}
+
+fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<()> {
+    for path in savo::report::render(db, sweep, out)? {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn list(sweep: &savo::sweep::Sweep, db: &Path) -> Result<()> {
+    let keys: Vec<String> = sweep.jobs.iter().map(JobSpec::key).collect();
+    let statuses = if db.exists() {
+        Store::open(db)?.statuses(&keys)?
+    } else {
+        Default::default()
+    };
+    let defaults: Vec<Map<String, serde_json::Value>> =
+        sweep.jobs.iter().map(|j| j.config.to_map()).collect();
+    let varying: Vec<&String> = defaults[0]
+        .keys()
+        .filter(|k| {
+            defaults
+                .iter()
+                .any(|m| m[k.as_str()] != defaults[0][k.as_str()])
+        })
+        .collect();
+    println!("{}: {} job(s)", sweep.name, sweep.jobs.len());
+    println!(
+        "{:<16}  {:<8}  {:<12}  {:<12}  {:>4}  settings",
+        "job_key", "status", "method", "env", "seed"
+    );
+    for (job, key) in sweep.jobs.iter().zip(&keys) {
+        let status = statuses.get(key).map_or("new", |s: &Status| s.as_str());
+        let config = job.config.to_map();
+        let settings: Vec<String> = varying
+            .iter()
+            .map(|k| format!("{k}={}", config[k.as_str()]))
+            .collect();
+        println!(
+            "{key:<16}  {status:<8}  {:<12}  {:<12}  {:>4}  {}",
+            job.method,
+            job.env,
+            job.seed,
+            settings.join(" ")
+        );
+    }
+    Ok(())
+}
+
+fn status(db: &Path, sweep: Option<&str>) -> Result<()> {
+    if !db.exists() {
+        bail!("no database at {}", db.display());
+    }
+    let store = Store::open(db).with_context(|| format!("opening {}", db.display()))?;
+    let counts = store.summary(sweep)?;
+    let total: i64 = counts.iter().map(|(_, n)| n).sum();
+    println!("{}: {total} job(s)", db.display());
+    for (status, n) in &counts {
+        println!("  {status:<8} {n}");
+    }
+    for (key, method, env, error) in store.failures(sweep)? {
+        println!("  failed {key} ({method} on {env}): {error}");
+    }
+    Ok(())
+}
+
+fn print_curve(db: &Path, key: &str) -> Result<()> {
+    let store = Store::open(db)?;
+    let mut stmt = store.connection().prepare(
+        "SELECT step, return_mean, return_std FROM evals WHERE job_key = ?1 ORDER BY step",
+    )?;
+    let rows = stmt.query_map([key], |r| {
+        Ok((
+            r.get::<_, i64>(0)?,
+            r.get::<_, f64>(1)?,
+            r.get::<_, f64>(2)?,
+        ))
+    })?;
+    println!("{:>10}  {:>12}  {:>10}", "step", "return", "std");
+    for row in rows {
+        let (step, mean, std) = row?;
+        println!("{step:>10}  {mean:>12.2}  {std:>10.2}");
+    }
+    Ok(())
+}

@@ -1,0 +1,186 @@
+//! `savo-sweep bench`: throughput of the hot paths, single-threaded, with the targets beside them.
+//!
+//! Each measurement is repeated and the median printed (noise between runs here is ~15%).
+
+use crate::agent::{self, AgentContext};
+use crate::config::TrainConfig;
+use crate::env;
+use crate::nn::{Compute, DeviceKind};
+use crate::replay::ReplayBuffer;
+use crate::train::{EvalRecord, JobSpec, train};
+use anyhow::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{Map, json};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Seconds per measurement.
+    pub seconds: f64,
+    pub repeats: usize,
+    pub device: DeviceKind,
+}
+
+/// One printed row.
+#[derive(Debug, Clone)]
+pub struct BenchRow {
+    pub name: String,
+    pub rate: f64,
+    pub unit: &'static str,
+    pub target: Option<f64>,
+}
+
+impl std::fmt::Display for BenchRow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:<52} {:>10.1} {}", self.name, self.rate, self.unit)?;
+        if let Some(t) = self.target {
+            let verdict = if self.rate >= t { "ok" } else { "BELOW TARGET" };
+            write!(f, "   (target >= {t}: {verdict})")?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs every benchmark, printing each row as it completes.
+pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let single = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    single.install(|| {
+        let mut rows = Vec::new();
+        let mut emit = |row: BenchRow| {
+            println!("{row}");
+            rows.push(row);
+        };
+        // HalfCheetah's dimensions (17 observations, 6 actions).
+        emit(updates(
+            "td3 update, 400-300 nets, batch 256",
+            &[400, 300],
+            256,
+            Some(70.0),
+            options,
+        )?);
+        emit(updates(
+            "td3 update, 64-32 nets, batch 256",
+            &[64, 32],
+            256,
+            Some(800.0),
+            options,
+        )?);
+        emit(env_steps(options));
+        emit(end_to_end(options)?);
+        Ok(rows)
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Gradient updates per second of TD3 (one critic step each, actor every second).
+fn updates(
+    name: &str,
+    hidden: &[usize],
+    batch: usize,
+    target: Option<f64>,
+    options: &BenchOptions,
+) -> Result<BenchRow> {
+    let (obs_dim, act_dim) = (17, 6);
+    let config = TrainConfig {
+        actor_hidden: hidden.to_vec(),
+        critic_hidden: hidden.to_vec(),
+        batch_size: batch,
+        ..TrainConfig::default()
+    };
+    let mut agent = agent::make(
+        "td3",
+        AgentContext {
+            config: &config,
+            obs_dim,
+            act_dim,
+            compute: Compute::new(options.device).map_err(anyhow::Error::msg)?,
+            seed: 0,
+        },
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut replay = ReplayBuffer::new(20_000, obs_dim, act_dim);
+    for _ in 0..20_000 {
+        let o: Vec<f32> = (0..obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let a: Vec<f32> = (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        replay.push(&o, &a, rng.random_range(-1.0..1.0), &o, false);
+    }
+    let batches: Vec<_> = (0..64).map(|_| replay.sample(batch, &mut rng)).collect();
+    for b in batches.iter().take(10) {
+        agent.update(b);
+    }
+    let rates = (0..options.repeats)
+        .map(|_| {
+            let (start, mut n) = (Instant::now(), 0usize);
+            while start.elapsed() < Duration::from_secs_f64(options.seconds) {
+                agent.update(&batches[n % batches.len()]);
+                n += 1;
+            }
+            agent.diagnostics(); // waits for queued work on asynchronous devices
+            n as f64 / start.elapsed().as_secs_f64()
+        })
+        .collect();
+    Ok(BenchRow {
+        name: name.into(),
+        rate: median(rates),
+        unit: "updates/s",
+        target,
+    })
+}
+
+/// Raw Pendulum-v1 steps per second (one copy, random actions).
+fn env_steps(options: &BenchOptions) -> BenchRow {
+    let mut env = env::make("pendulum", &TrainConfig::default(), 1).expect("pendulum builds");
+    env.reset(0);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let actions: Vec<f32> = (0..1024).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let rates = (0..options.repeats)
+        .map(|_| {
+            let (start, mut n) = (Instant::now(), 0usize);
+            while start.elapsed() < Duration::from_secs_f64(options.seconds) {
+                for a in actions.chunks(1) {
+                    std::hint::black_box(env.step(a));
+                }
+                n += actions.len();
+            }
+            n as f64 / start.elapsed().as_secs_f64()
+        })
+        .collect();
+    BenchRow {
+        name: "pendulum env.step, raw".into(),
+        rate: median(rates),
+        unit: "steps/s",
+        target: None,
+    }
+}
+
+/// Whole training loop on Pendulum (TD3, 64-32 nets, one update per step, evaluation included).
+fn end_to_end(options: &BenchOptions) -> Result<BenchRow> {
+    let overrides: Map<String, serde_json::Value> = [
+        ("total_steps", json!(4_000)),
+        ("eval_every", json!(2_000)),
+        ("warmup_steps", json!(1_000)),
+        ("actor_hidden", json!([64, 32])),
+        ("critic_hidden", json!([64, 32])),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let job = JobSpec::resolve("td3", "pendulum", 0, &overrides)?;
+    let rates = (0..options.repeats)
+        .map(|_| {
+            let mut curve: Vec<EvalRecord> = Vec::new();
+            train(&job, options.device, &mut curve).map(|s| s.steps_per_second)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(BenchRow {
+        name: "pendulum td3 training, end to end (64-32)".into(),
+        rate: median(rates),
+        unit: "env steps/s",
+        target: None,
+    })
+}

@@ -1,0 +1,190 @@
+//! Learning curves: one SVG per env, one line per method (and setting), mean over seeds with a
+//! band of one standard deviation (the paper's "seed variance shown with shading").
+
+use crate::store::CurvePoint;
+use crate::train::mean_std;
+use anyhow::Result;
+use plotters::prelude::*;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One line of a figure: a method with one setting, aggregated over seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    pub label: String,
+    /// (step, mean, std, seeds) in step order.
+    pub points: Vec<(u64, f64, f64, usize)>,
+}
+
+/// Groups one env's points by method and configuration; labels name what differs.
+pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
+    // (method, config) -> job -> step -> return
+    let mut groups: BTreeMap<(String, String), BTreeMap<&str, BTreeMap<u64, f64>>> =
+        BTreeMap::new();
+    for p in points {
+        let config = serde_json::to_string(&p.config).unwrap_or_default();
+        groups
+            .entry((p.method.clone(), config))
+            .or_default()
+            .entry(p.job_key.as_str())
+            .or_default()
+            .insert(p.step, p.return_mean);
+    }
+    let configs: Vec<&Value> = points.iter().map(|p| &p.config).collect();
+    let varying = varying_keys(&configs);
+    groups
+        .into_iter()
+        .map(|((method, config), jobs)| {
+            let config: Value = serde_json::from_str(&config).unwrap_or(Value::Null);
+            let setting: Vec<String> = varying
+                .iter()
+                .map(|k| format!("{k}={}", config[k.as_str()]))
+                .collect();
+            let label = if setting.is_empty() {
+                method
+            } else {
+                format!("{method} {}", setting.join(" "))
+            };
+            let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+            for curve in jobs.values() {
+                for (step, r) in curve {
+                    by_step.entry(*step).or_default().push(*r);
+                }
+            }
+            let points = by_step
+                .into_iter()
+                .map(|(step, rs)| {
+                    let (mean, std) = mean_std(&rs);
+                    (step, mean, std, rs.len())
+                })
+                .collect();
+            Curve { label, points }
+        })
+        .collect()
+}
+
+/// Hyperparameters whose value differs between the given configs.
+fn varying_keys(configs: &[&Value]) -> Vec<String> {
+    let Some(Value::Object(first)) = configs.first() else {
+        return Vec::new();
+    };
+    first
+        .keys()
+        .filter(|k| configs.iter().any(|c| c[k.as_str()] != first[k.as_str()]))
+        .cloned()
+        .collect()
+}
+
+/// Writes `learning_curves_{env}.svg` into `out` for every env among `points`.
+pub fn render(points: &[CurvePoint], out: &Path) -> Result<Vec<PathBuf>> {
+    let mut by_env: BTreeMap<&str, Vec<&CurvePoint>> = BTreeMap::new();
+    for p in points {
+        by_env.entry(p.env.as_str()).or_default().push(p);
+    }
+    let mut written = Vec::new();
+    for (env, points) in by_env {
+        let path = out.join(format!("learning_curves_{env}.svg"));
+        plot(env, &curves_of(&points), &path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn plot(env: &str, curves: &[Curve], path: &Path) -> Result<()> {
+    let all = curves.iter().flat_map(|c| c.points.iter());
+    let (mut x_max, mut y_min, mut y_max) = (1u64, f64::INFINITY, f64::NEG_INFINITY);
+    for (step, mean, std, _) in all {
+        x_max = x_max.max(*step);
+        y_min = y_min.min(mean - std);
+        y_max = y_max.max(mean + std);
+    }
+    if !y_min.is_finite() {
+        (y_min, y_max) = (0.0, 1.0);
+    }
+    let pad = ((y_max - y_min) * 0.05).max(1e-6);
+    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("{env}: evaluation return"), ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(42)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0u64..x_max, (y_min - pad)..(y_max + pad))?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc("return (mean ± std over seeds)")
+        .draw()?;
+    for (i, curve) in curves.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let upper = curve.points.iter().map(|(s, m, sd, _)| (*s, m + sd));
+        let lower = curve.points.iter().rev().map(|(s, m, sd, _)| (*s, m - sd));
+        chart.draw_series(std::iter::once(Polygon::new(
+            upper.chain(lower).collect::<Vec<_>>(),
+            color.mix(0.2).filled(),
+        )))?;
+        let seeds = curve.points.iter().map(|p| p.3).max().unwrap_or(0);
+        chart
+            .draw_series(LineSeries::new(
+                curve.points.iter().map(|(s, m, _, _)| (*s, *m)),
+                color.stroke_width(2),
+            ))?
+            .label(format!("{} (n={seeds})", curve.label))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn point(key: &str, method: &str, k: u64, step: u64, r: f64) -> CurvePoint {
+        CurvePoint {
+            job_key: key.into(),
+            method: method.into(),
+            env: "landscape".into(),
+            seed: 0,
+            config: json!({"list_len": k, "gamma": 0.99}),
+            step,
+            return_mean: r,
+        }
+    }
+
+    #[test]
+    fn groups_seeds_and_labels_what_differs() {
+        let points = [
+            point("a", "td3", 1, 0, 1.0),
+            point("b", "td3", 1, 0, 3.0),
+            point("a", "td3", 1, 10, 5.0),
+            point("c", "td3", 3, 0, 0.0),
+        ];
+        let refs: Vec<&CurvePoint> = points.iter().collect();
+        let curves = curves_of(&refs);
+        assert_eq!(curves.len(), 2);
+        assert_eq!(curves[0].label, "td3 list_len=1");
+        assert_eq!(curves[0].points, vec![(0, 2.0, 1.0, 2), (10, 5.0, 0.0, 1)]);
+        assert_eq!(curves[1].label, "td3 list_len=3");
+    }
+
+    #[test]
+    fn renders_an_svg_per_env() {
+        let dir = tempfile::tempdir().unwrap();
+        let points = [point("a", "td3", 1, 0, 1.0), point("a", "td3", 1, 10, 2.0)];
+        let written = render(&points, dir.path()).unwrap();
+        assert_eq!(written.len(), 1);
+        let svg = std::fs::read_to_string(&written[0]).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("landscape") && svg.contains("td3"));
+    }
+}

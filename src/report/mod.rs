@@ -1,0 +1,30 @@
+//! Figures from the result database, as SVG.
+
+pub mod curves;
+
+use crate::store::Store;
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+
+/// Renders every figure for `sweep` (or all jobs) from the database at `db` into `out`.
+pub fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
+    if !db.exists() {
+        bail!(
+            "no database at {}: run a sweep first (savo-sweep run SPEC)",
+            db.display()
+        );
+    }
+    let store = Store::open(db)?;
+    let points = store.curves(sweep)?;
+    if points.is_empty() {
+        bail!(
+            "no finished jobs{} in {}: nothing to plot",
+            sweep
+                .map(|s| format!(" of sweep `{s}`"))
+                .unwrap_or_default(),
+            db.display()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    curves::render(&points, out)
+}

@@ -1,0 +1,540 @@
+//! The result database: SQLite, WAL mode, a schema users query directly (see README.md).
+//!
+//! Opening never drops or rewrites stored rows; the schema is created if missing and its
+//! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.
+
+use crate::train::{EvalRecord, JobSpec, TrainSummary};
+use rusqlite::{Connection, OptionalExtension, params};
+use serde_json::Value;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use thiserror::Error;
+
+pub const SCHEMA_VERSION: i64 = 1;
+pub const DEFAULT_DB: &str = "results/results.sqlite";
+
+#[derive(Debug, Error)]
+pub enum StoreError {
+    #[error("database {path}: {source}")]
+    Sqlite {
+        path: PathBuf,
+        #[source]
+        source: rusqlite::Error,
+    },
+    #[error("cannot create the folder of database {path}: {source}")]
+    Folder {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(
+        "database {path} has schema version {found}, newer than this savo's {SCHEMA_VERSION}: upgrade savo"
+    )]
+    NewerSchema { path: PathBuf, found: i64 },
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS meta (
+    key   TEXT PRIMARY KEY,
+    value TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS jobs (
+    job_key          TEXT PRIMARY KEY,
+    sweep            TEXT NOT NULL,
+    method           TEXT NOT NULL,
+    env              TEXT NOT NULL,
+    seed             INTEGER NOT NULL,
+    config           TEXT NOT NULL,
+    status           TEXT NOT NULL DEFAULT 'pending'
+                     CHECK (status IN ('pending', 'running', 'done', 'failed')),
+    error            TEXT,
+    created_at       TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    started_at       TEXT,
+    finished_at      TEXT,
+    wall_seconds     REAL,
+    env_steps        INTEGER,
+    steps_per_second REAL,
+    param_count      INTEGER,
+    peak_rss_mb      REAL,
+    device           TEXT,
+    git_commit       TEXT
+);
+CREATE INDEX IF NOT EXISTS jobs_by_method_env ON jobs (method, env);
+CREATE TABLE IF NOT EXISTS sweep_jobs (
+    sweep   TEXT NOT NULL,
+    job_key TEXT NOT NULL REFERENCES jobs (job_key),
+    PRIMARY KEY (sweep, job_key)
+);
+CREATE TABLE IF NOT EXISTS evals (
+    job_key      TEXT NOT NULL REFERENCES jobs (job_key),
+    step         INTEGER NOT NULL,
+    return_mean  REAL NOT NULL,
+    return_std   REAL NOT NULL,
+    wall_seconds REAL NOT NULL,
+    PRIMARY KEY (job_key, step)
+);
+CREATE TABLE IF NOT EXISTS eval_metrics (
+    job_key TEXT NOT NULL REFERENCES jobs (job_key),
+    step    INTEGER NOT NULL,
+    name    TEXT NOT NULL,
+    value   REAL NOT NULL,
+    PRIMARY KEY (job_key, step, name)
+);
+CREATE VIEW IF NOT EXISTS final_evals AS
+    SELECT j.job_key, j.sweep, j.method, j.env, j.seed, j.config, e.step, e.return_mean, e.return_std
+    FROM jobs j JOIN evals e ON e.job_key = j.job_key
+    WHERE j.status = 'done'
+      AND e.step = (SELECT MAX(step) FROM evals WHERE job_key = j.job_key);
+";
+
+/// Status of a job row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Status {
+    Pending,
+    Running,
+    Done,
+    Failed,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Pending => "pending",
+            Self::Running => "running",
+            Self::Done => "done",
+            Self::Failed => "failed",
+        }
+    }
+
+    fn parse(text: &str) -> Self {
+        match text {
+            "running" => Self::Running,
+            "done" => Self::Done,
+            "failed" => Self::Failed,
+            _ => Self::Pending,
+        }
+    }
+}
+
+/// How a job ended.
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    Done(TrainSummary),
+    Failed(String),
+}
+
+/// One point of a stored learning curve, with its job's identity (for reports).
+#[derive(Debug, Clone)]
+pub struct CurvePoint {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config: Value,
+    pub step: u64,
+    pub return_mean: f64,
+}
+
+pub struct Store {
+    conn: Connection,
+    path: PathBuf,
+}
+
+impl Store {
+    /// Opens (creating if needed) the database at `path`, in WAL mode.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| StoreError::Folder {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        }
+        let sql = |source| StoreError::Sqlite {
+            path: path.to_path_buf(),
+            source,
+        };
+        let conn = Connection::open(path).map_err(sql)?;
+        conn.busy_timeout(Duration::from_secs(60)).map_err(sql)?;
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(sql)?;
+        conn.pragma_update(None, "synchronous", "NORMAL")
+            .map_err(sql)?;
+        conn.pragma_update(None, "foreign_keys", "ON")
+            .map_err(sql)?;
+        conn.execute_batch(SCHEMA).map_err(sql)?;
+        let found: Option<String> = conn
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'schema_version'",
+                [],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(sql)?;
+        match found.and_then(|v| v.parse::<i64>().ok()) {
+            Some(v) if v > SCHEMA_VERSION => {
+                return Err(StoreError::NewerSchema {
+                    path: path.to_path_buf(),
+                    found: v,
+                });
+            }
+            Some(_) => {}
+            None => {
+                conn.execute(
+                    "INSERT INTO meta (key, value) VALUES ('schema_version', ?1)",
+                    [SCHEMA_VERSION.to_string()],
+                )
+                .map_err(sql)?;
+            }
+        }
+        Ok(Self {
+            conn,
+            path: path.to_path_buf(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn err(&self, source: rusqlite::Error) -> StoreError {
+        StoreError::Sqlite {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Runs `f` in one transaction (the writer batches many records per commit).
+    pub fn transaction<T>(
+        &mut self,
+        f: impl FnOnce(&Self) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
+        self.conn
+            .execute_batch("BEGIN IMMEDIATE")
+            .map_err(|e| self.err(e))?;
+        match f(self) {
+            Ok(v) => {
+                self.conn.execute_batch("COMMIT").map_err(|e| self.err(e))?;
+                Ok(v)
+            }
+            Err(e) => {
+                let _ = self.conn.execute_batch("ROLLBACK");
+                Err(e)
+            }
+        }
+    }
+
+    /// Adds every job not yet stored as pending, and links all of them to `sweep`.
+    pub fn register(&mut self, sweep: &str, jobs: &[JobSpec]) -> Result<(), StoreError> {
+        self.transaction(|store| {
+            for job in jobs {
+                let key = job.key();
+                let config =
+                    serde_json::to_string(&job.config.to_map()).expect("config serializes");
+                store
+                    .conn
+                    .execute(
+                        "INSERT OR IGNORE INTO jobs (job_key, sweep, method, env, seed, config)
+                         VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                        params![key, sweep, job.method, job.env, job.seed as i64, config],
+                    )
+                    .map_err(|e| store.err(e))?;
+                store
+                    .conn
+                    .execute(
+                        "INSERT OR IGNORE INTO sweep_jobs (sweep, job_key) VALUES (?1, ?2)",
+                        params![sweep, key],
+                    )
+                    .map_err(|e| store.err(e))?;
+            }
+            Ok(())
+        })
+    }
+
+    /// Status of each stored job among `keys` (absent keys are not stored).
+    pub fn statuses(&self, keys: &[String]) -> Result<HashMap<String, Status>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare_cached("SELECT status FROM jobs WHERE job_key = ?1")
+            .map_err(|e| self.err(e))?;
+        let mut out = HashMap::new();
+        for key in keys {
+            let status: Option<String> = stmt
+                .query_row([key], |r| r.get(0))
+                .optional()
+                .map_err(|e| self.err(e))?;
+            if let Some(s) = status {
+                out.insert(key.clone(), Status::parse(&s));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Marks a job running and clears what an interrupted or failed earlier attempt left.
+    pub fn start(&self, key: &str, device: &str, git_commit: &str) -> Result<(), StoreError> {
+        let e = |e| self.err(e);
+        self.conn
+            .execute("DELETE FROM eval_metrics WHERE job_key = ?1", [key])
+            .map_err(e)?;
+        self.conn
+            .execute("DELETE FROM evals WHERE job_key = ?1", [key])
+            .map_err(e)?;
+        self.conn
+            .execute(
+                "UPDATE jobs SET status = 'running', error = NULL, finished_at = NULL,
+                 started_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), device = ?2, git_commit = ?3
+                 WHERE job_key = ?1",
+                params![key, device, git_commit],
+            )
+            .map_err(e)?;
+        Ok(())
+    }
+
+    pub fn add_eval(&self, key: &str, record: &EvalRecord) -> Result<(), StoreError> {
+        let e = |e| self.err(e);
+        self.conn
+            .prepare_cached(
+                "INSERT OR REPLACE INTO evals (job_key, step, return_mean, return_std, wall_seconds)
+                 VALUES (?1, ?2, ?3, ?4, ?5)",
+            )
+            .map_err(e)?
+            .execute(params![
+                key,
+                record.step as i64,
+                record.return_mean,
+                record.return_std,
+                record.wall_seconds
+            ])
+            .map_err(e)?;
+        let mut stmt = self
+            .conn
+            .prepare_cached(
+                "INSERT OR REPLACE INTO eval_metrics (job_key, step, name, value) VALUES (?1, ?2, ?3, ?4)",
+            )
+            .map_err(e)?;
+        for (name, value) in &record.metrics {
+            stmt.execute(params![key, record.step as i64, name, value])
+                .map_err(e)?;
+        }
+        Ok(())
+    }
+
+    pub fn finish(
+        &self,
+        key: &str,
+        outcome: &Outcome,
+        peak_rss_mb: Option<f64>,
+    ) -> Result<(), StoreError> {
+        let e = |e| self.err(e);
+        match outcome {
+            Outcome::Done(s) => self.conn.execute(
+                "UPDATE jobs SET status = 'done', error = NULL,
+                 finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), wall_seconds = ?2,
+                 env_steps = ?3, steps_per_second = ?4, param_count = ?5, peak_rss_mb = ?6
+                 WHERE job_key = ?1",
+                params![
+                    key,
+                    s.wall_seconds,
+                    s.env_steps as i64,
+                    s.steps_per_second,
+                    s.param_count as i64,
+                    peak_rss_mb
+                ],
+            ),
+            Outcome::Failed(message) => self.conn.execute(
+                "UPDATE jobs SET status = 'failed', error = ?2,
+                 finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
+                 wall_seconds = (julianday('now') - julianday(started_at)) * 86400.0
+                 WHERE job_key = ?1",
+                params![key, message],
+            ),
+        }
+        .map_err(e)?;
+        Ok(())
+    }
+
+    /// Job counts per status, for one sweep or all jobs.
+    pub fn summary(&self, sweep: Option<&str>) -> Result<Vec<(String, i64)>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.status, COUNT(*) FROM jobs j
+                 WHERE ?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1)
+                 GROUP BY j.status ORDER BY j.status",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// Failed jobs with their errors, for one sweep or all.
+    pub fn failures(
+        &self,
+        sweep: Option<&str>,
+    ) -> Result<Vec<(String, String, String, String)>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, COALESCE(j.error, '') FROM jobs j
+                 WHERE j.status = 'failed'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.method, j.env, j.seed",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// Every evaluation of finished jobs, ordered by env, job and step.
+    pub fn curves(&self, sweep: Option<&str>) -> Result<Vec<CurvePoint>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, j.seed, j.config, e.step, e.return_mean
+                 FROM jobs j JOIN evals e ON e.job_key = j.job_key
+                 WHERE j.status = 'done'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.env, j.method, j.job_key, e.step",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                let config: String = r.get(4)?;
+                Ok(CurvePoint {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    seed: r.get::<_, i64>(3)? as u64,
+                    config: serde_json::from_str(&config).unwrap_or(Value::Null),
+                    step: r.get::<_, i64>(5)? as u64,
+                    return_mean: r.get(6)?,
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// Raw access for queries the API does not cover (tests, ad-hoc reports).
+    pub fn connection(&self) -> &Connection {
+        &self.conn
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::Map;
+
+    fn job(seed: u64) -> JobSpec {
+        JobSpec::resolve("td3", "pendulum", seed, &Map::new()).unwrap()
+    }
+
+    #[test]
+    fn round_trips_jobs_evals_and_outcomes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub/results.sqlite");
+        let mut store = Store::open(&path).unwrap();
+        let jobs = [job(0), job(1)];
+        store.register("s", &jobs).unwrap();
+        store.register("s", &jobs).unwrap();
+        let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
+        assert!(
+            store
+                .statuses(&keys)
+                .unwrap()
+                .values()
+                .all(|s| *s == Status::Pending)
+        );
+
+        store.start(&keys[0], "flex", "abc").unwrap();
+        let record = EvalRecord {
+            step: 10,
+            return_mean: -5.5,
+            return_std: 1.25,
+            wall_seconds: 0.5,
+            metrics: vec![("regret".into(), 0.25)],
+        };
+        store.add_eval(&keys[0], &record).unwrap();
+        let summary = TrainSummary {
+            env_steps: 10,
+            wall_seconds: 1.0,
+            steps_per_second: 10.0,
+            param_count: 7,
+            final_return: -5.5,
+        };
+        store
+            .finish(&keys[0], &Outcome::Done(summary), Some(12.0))
+            .unwrap();
+        store.start(&keys[1], "flex", "abc").unwrap();
+        store
+            .finish(&keys[1], &Outcome::Failed("boom".into()), None)
+            .unwrap();
+        drop(store);
+
+        let store = Store::open(&path).unwrap();
+        let statuses = store.statuses(&keys).unwrap();
+        assert_eq!(statuses[&keys[0]], Status::Done);
+        assert_eq!(statuses[&keys[1]], Status::Failed);
+        let curves = store.curves(Some("s")).unwrap();
+        assert_eq!(curves.len(), 1);
+        assert_eq!((curves[0].step, curves[0].return_mean), (10, -5.5));
+        assert_eq!(curves[0].config["gamma"], serde_json::json!(0.99));
+        let (name, value): (String, f64) = store
+            .connection()
+            .query_row("SELECT name, value FROM eval_metrics", [], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })
+            .unwrap();
+        assert_eq!((name.as_str(), value), ("regret", 0.25));
+        assert_eq!(store.failures(None).unwrap()[0].3, "boom");
+        let mut summary = store.summary(Some("s")).unwrap();
+        summary.sort();
+        assert_eq!(summary, vec![("done".into(), 1), ("failed".into(), 1)]);
+    }
+
+    #[test]
+    fn restart_clears_partial_results() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+        let j = job(0);
+        store.register("s", std::slice::from_ref(&j)).unwrap();
+        store.start(&j.key(), "flex", "x").unwrap();
+        let record = EvalRecord {
+            step: 0,
+            return_mean: 1.0,
+            return_std: 0.0,
+            wall_seconds: 0.0,
+            metrics: vec![],
+        };
+        store.add_eval(&j.key(), &record).unwrap();
+        store.start(&j.key(), "flex", "x").unwrap();
+        let n: i64 = store
+            .connection()
+            .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!(n, 0);
+    }
+
+    #[test]
+    fn refuses_a_newer_schema_without_touching_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.sqlite");
+        let store = Store::open(&path).unwrap();
+        store
+            .connection()
+            .execute(
+                "UPDATE meta SET value = '99' WHERE key = 'schema_version'",
+                [],
+            )
+            .unwrap();
+        drop(store);
+        let err = Store::open(&path).err().unwrap();
+        assert!(err.to_string().contains("schema version 99"), "{err}");
+    }
+}

@@ -1,0 +1,266 @@
+//! Runs jobs N at a time in a rayon pool, each on one thread, writing through one writer.
+//!
+//! Jobs never touch the database: they send records over a channel to a single writer thread
+//! that commits them in batched transactions, so parallel jobs cannot meet "database is
+//! locked". A job that panics or diverges is stored as failed with its message; the rest go on.
+
+use crate::nn::DeviceKind;
+use crate::store::{Outcome, Status, Store, StoreError};
+use crate::train::{EvalRecord, JobSpec, Recorder, TrainSummary, train};
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, channel};
+
+use super::Sweep;
+
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub db: PathBuf,
+    /// Jobs run at once (each single-threaded).
+    pub jobs: usize,
+    pub device: DeviceKind,
+    pub progress: bool,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunReport {
+    pub total: usize,
+    /// Jobs already done before this run.
+    pub skipped: usize,
+    pub done: usize,
+    /// (job key, error) of the jobs that failed in this run.
+    pub failed: Vec<(String, String)>,
+}
+
+enum Msg {
+    Start {
+        key: String,
+        device: String,
+        git: String,
+    },
+    Eval {
+        key: String,
+        record: EvalRecord,
+    },
+    Finish {
+        key: String,
+        outcome: Outcome,
+        peak_rss_mb: Option<f64>,
+    },
+}
+
+struct ChannelRecorder<'a> {
+    key: &'a str,
+    tx: &'a Sender<Msg>,
+}
+
+impl Recorder for ChannelRecorder<'_> {
+    fn eval(&mut self, record: EvalRecord) {
+        let _ = self.tx.send(Msg::Eval {
+            key: self.key.to_string(),
+            record,
+        });
+    }
+}
+
+/// Runs every job of `sweep` not already done.
+pub fn run_sweep(sweep: &Sweep, options: &RunOptions) -> Result<RunReport> {
+    let device = options.device;
+    run_jobs(&sweep.name, &sweep.jobs, options, move |job, recorder| {
+        train(job, device, recorder)
+    })
+}
+
+/// Runs every job of `jobs` not already done in the database, with `execute` doing the work
+/// (the trainer, or a stand-in in tests).
+pub fn run_jobs<F>(
+    sweep: &str,
+    jobs: &[JobSpec],
+    options: &RunOptions,
+    execute: F,
+) -> Result<RunReport>
+where
+    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
+{
+    let mut store = Store::open(&options.db)?;
+    store.register(sweep, jobs)?;
+    let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
+    let statuses = store.statuses(&keys)?;
+    let todo: Vec<(&JobSpec, &String)> = jobs
+        .iter()
+        .zip(&keys)
+        .filter(|(_, k)| statuses.get(*k) != Some(&Status::Done))
+        .collect();
+    let interrupted = todo
+        .iter()
+        .filter(|(_, k)| statuses.get(*k) == Some(&Status::Running))
+        .count();
+    if interrupted > 0 {
+        tracing::warn!(
+            "{interrupted} job(s) were left running by an earlier run; running them again"
+        );
+    }
+    let mut report = RunReport {
+        total: jobs.len(),
+        skipped: jobs.len() - todo.len(),
+        ..RunReport::default()
+    };
+    if todo.is_empty() {
+        return Ok(report);
+    }
+    tracing::info!(
+        "{}: {} job(s) to run, {} already done, {} at a time on {}",
+        sweep,
+        todo.len(),
+        report.skipped,
+        options.jobs,
+        options.device
+    );
+
+    let (tx, rx) = channel::<Msg>();
+    let writer = std::thread::spawn(move || write_all(store, rx));
+    let progress = if options.progress {
+        ProgressBar::new(todo.len() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    progress.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} jobs  {elapsed_precise} (eta {eta})  {msg}",
+        )
+        .expect("valid template"),
+    );
+    let git = git_commit();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(options.jobs.max(1))
+        .thread_name(|i| format!("savo-job-{i}"))
+        .build()?;
+    let outcomes: Vec<(String, Outcome)> = pool.install(|| {
+        todo.par_iter()
+            .with_max_len(1)
+            .map(|(job, key)| {
+                let tx = tx.clone();
+                let _ = tx.send(Msg::Start {
+                    key: key.to_string(),
+                    device: options.device.to_string(),
+                    git: git.clone(),
+                });
+                let outcome = run_one(job, key, &tx, &execute);
+                let _ = tx.send(Msg::Finish {
+                    key: key.to_string(),
+                    outcome: outcome.clone(),
+                    peak_rss_mb: peak_rss_mb(),
+                });
+                let label = format!("{} {} seed {}", job.method, job.env, job.seed);
+                match &outcome {
+                    Outcome::Done(s) => {
+                        progress.set_message(format!("{label}: {:.1}", s.final_return))
+                    }
+                    Outcome::Failed(e) => {
+                        progress.println(format!("job {key} ({label}) failed: {e}"))
+                    }
+                }
+                progress.inc(1);
+                (key.to_string(), outcome)
+            })
+            .collect()
+    });
+    drop(tx);
+    progress.finish_and_clear();
+    writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the database writer panicked"))?
+        .context("writing results")?;
+    for (key, outcome) in outcomes {
+        match outcome {
+            Outcome::Done(_) => report.done += 1,
+            Outcome::Failed(e) => report.failed.push((key, e)),
+        }
+    }
+    Ok(report)
+}
+
+/// Runs one job, turning an error or a panic into a failed outcome with its message.
+fn run_one<F>(job: &JobSpec, key: &str, tx: &Sender<Msg>, execute: &F) -> Outcome
+where
+    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
+{
+    match catch_unwind(AssertUnwindSafe(|| {
+        execute(job, &mut ChannelRecorder { key, tx })
+    })) {
+        Ok(Ok(summary)) => Outcome::Done(summary),
+        Ok(Err(e)) => Outcome::Failed(format!("{e:#}")),
+        Err(panic) => Outcome::Failed(format!("panicked: {}", panic_message(panic.as_ref()))),
+    }
+}
+
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}
+
+/// The writer: commits whatever has arrived as one transaction, then waits for more.
+fn write_all(mut store: Store, rx: Receiver<Msg>) -> Result<(), StoreError> {
+    while let Ok(first) = rx.recv() {
+        let mut batch = vec![first];
+        while batch.len() < 1024 {
+            match rx.try_recv() {
+                Ok(msg) => batch.push(msg),
+                Err(_) => break,
+            }
+        }
+        store.transaction(|s| {
+            for msg in &batch {
+                match msg {
+                    Msg::Start { key, device, git } => s.start(key, device, git)?,
+                    Msg::Eval { key, record } => s.add_eval(key, record)?,
+                    Msg::Finish {
+                        key,
+                        outcome,
+                        peak_rss_mb,
+                    } => s.finish(key, outcome, *peak_rss_mb)?,
+                }
+            }
+            Ok(())
+        })?;
+    }
+    Ok(())
+}
+
+/// Peak resident memory of this process (all jobs in it), from /proc on Linux.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// The commit of the working tree the run starts from (`SAVO_GIT_COMMIT` overrides), with
+/// `-dirty` when it has uncommitted changes.
+fn git_commit() -> String {
+    if let Ok(commit) = std::env::var("SAVO_GIT_COMMIT") {
+        return commit;
+    }
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match git(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(head) => match git(&["status", "--porcelain", "--untracked-files=no"]) {
+            Some(changes) if !changes.is_empty() => format!("{head}-dirty"),
+            _ => head,
+        },
+        None => "unknown".into(),
+    }
+}

@@ -1,0 +1,564 @@
+//! Sweep files: a TOML grid over method x env x seed x any hyperparameter, expanded to jobs.
+//!
+//! ```toml
+//! [sweep]
+//! name = "demo"
+//! methods = ["td3", "savo"]
+//! envs = ["pendulum"]
+//! seeds = 3                   # or a list: [0, 1, 2]
+//!
+//! [defaults]                  # every job; a list is a grid axis
+//! total_steps = 20000
+//! critic_lr = [3e-4, 1e-3]
+//!
+//! [env.pendulum]              # jobs on one env (over defaults)
+//! [method.savo]               # jobs of one method (over env and defaults)
+//! list_len = [3, 5]
+//!
+//! [[include]]                 # extra jobs: method and env required, seeds default to the sweep's
+//! [[exclude]]                 # drop jobs matching every key given (a list matches any of it)
+//! ```
+//!
+//! Keys whose value is itself a list (`actor_hidden = [64, 64]`) form an axis from a list of
+//! lists. Every error names the file, line, column and key.
+
+use crate::agent;
+use crate::config::TrainConfig;
+use crate::env;
+use crate::train::JobSpec;
+use serde::Deserialize;
+use serde_json::{Map, Value};
+use std::collections::{BTreeMap, HashSet};
+use std::fmt;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// An error in a sweep file, located where it is known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpecError {
+    pub file: PathBuf,
+    /// 1-based line and column.
+    pub location: Option<(usize, usize)>,
+    pub message: String,
+}
+
+impl fmt::Display for SpecError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.location {
+            Some((line, col)) => {
+                write!(f, "{}:{line}:{col}: {}", self.file.display(), self.message)
+            }
+            None => write!(f, "{}: {}", self.file.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for SpecError {}
+
+/// A parsed and expanded sweep.
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    pub name: String,
+    pub description: Option<String>,
+    pub file: PathBuf,
+    pub jobs: Vec<JobSpec>,
+    /// Things that are allowed but probably unintended (an exclude rule that matches nothing).
+    pub warnings: Vec<String>,
+}
+
+type Params = BTreeMap<Spanned<String>, Spanned<toml::Value>>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    sweep: RawHeader,
+    #[serde(default)]
+    defaults: Params,
+    #[serde(default)]
+    method: BTreeMap<Spanned<String>, Params>,
+    #[serde(default)]
+    env: BTreeMap<Spanned<String>, Params>,
+    #[serde(default)]
+    include: Vec<Params>,
+    #[serde(default)]
+    exclude: Vec<Params>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHeader {
+    name: Spanned<String>,
+    #[serde(default)]
+    description: Option<String>,
+    methods: Spanned<Vec<Spanned<String>>>,
+    envs: Spanned<Vec<Spanned<String>>>,
+    seeds: Spanned<toml::Value>,
+}
+
+/// One grid axis: the candidate values of a key and where they were written.
+#[derive(Debug, Clone)]
+struct Axis {
+    values: Vec<Value>,
+    span: Range<usize>,
+}
+
+type Axes = BTreeMap<String, Axis>;
+
+const JOB_FIELDS: [&str; 3] = ["method", "env", "seed"];
+
+struct Parser<'a> {
+    file: &'a Path,
+    text: &'a str,
+}
+
+impl Parser<'_> {
+    fn error(&self, span: Option<Range<usize>>, message: impl Into<String>) -> SpecError {
+        SpecError {
+            file: self.file.to_path_buf(),
+            location: span.map(|s| line_col(self.text, s.start)),
+            message: message.into(),
+        }
+    }
+
+    /// A layer of hyperparameters (defaults, env.X, method.X, include) as axes.
+    fn axes(
+        &self,
+        params: &Params,
+        table: &str,
+        allow_job_fields: bool,
+    ) -> Result<Axes, SpecError> {
+        let mut axes = Axes::new();
+        for (key, value) in params {
+            let name = key.get_ref().as_str();
+            if JOB_FIELDS.contains(&name) {
+                if allow_job_fields {
+                    continue;
+                }
+                return Err(self.error(
+                    Some(key.span()),
+                    format!("`{name}` cannot be set in [{table}]; use [sweep] or [[include]]"),
+                ));
+            }
+            let list_valued = TrainConfig::list_valued(name)
+                .map_err(|e| self.error(Some(key.span()), format!("in [{table}]: {e}")))?;
+            axes.insert(
+                name.to_string(),
+                self.axis(name, value, list_valued, table)?,
+            );
+        }
+        Ok(axes)
+    }
+
+    fn axis(
+        &self,
+        key: &str,
+        value: &Spanned<toml::Value>,
+        list_valued: bool,
+        table: &str,
+    ) -> Result<Axis, SpecError> {
+        let json = self.json(value)?;
+        let values = match json {
+            Value::Array(items)
+                if !list_valued || items.iter().all(Value::is_array) && !items.is_empty() =>
+            {
+                items
+            }
+            other => vec![other],
+        };
+        if values.is_empty() {
+            return Err(self.error(
+                Some(value.span()),
+                format!(
+                    "`{key}` in [{table}] is an empty list: a grid axis needs at least one value"
+                ),
+            ));
+        }
+        for v in &values {
+            TrainConfig::check_value(key, v)
+                .map_err(|e| self.error(Some(value.span()), format!("in [{table}]: {e}")))?;
+        }
+        Ok(Axis {
+            values,
+            span: value.span(),
+        })
+    }
+
+    fn json(&self, value: &Spanned<toml::Value>) -> Result<Value, SpecError> {
+        if contains_datetime(value.get_ref()) {
+            return Err(self.error(Some(value.span()), "dates are not hyperparameter values"));
+        }
+        serde_json::to_value(value.get_ref())
+            .map_err(|e| self.error(Some(value.span()), e.to_string()))
+    }
+
+    fn names(
+        &self,
+        list: &Spanned<Vec<Spanned<String>>>,
+        key: &str,
+        known: &[&str],
+    ) -> Result<Vec<Spanned<String>>, SpecError> {
+        if list.get_ref().is_empty() {
+            return Err(self.error(
+                Some(list.span()),
+                format!("[sweep] {key} is empty: nothing to run"),
+            ));
+        }
+        let mut seen = HashSet::new();
+        for name in list.get_ref() {
+            if !known.contains(&name.get_ref().as_str()) {
+                return Err(self.error(
+                    Some(name.span()),
+                    format!(
+                        "[sweep] {key}: unknown name `{}`; allowed: {}",
+                        name.get_ref(),
+                        known.join(", ")
+                    ),
+                ));
+            }
+            if !seen.insert(name.get_ref().clone()) {
+                return Err(self.error(
+                    Some(name.span()),
+                    format!("[sweep] {key}: `{}` listed twice", name.get_ref()),
+                ));
+            }
+        }
+        Ok(list.get_ref().clone())
+    }
+
+    fn seeds(&self, value: &Spanned<toml::Value>, key: &str) -> Result<Vec<u64>, SpecError> {
+        let bad = || {
+            self.error(
+                Some(value.span()),
+                format!("`{key}` must be a count (seeds = 5 means 0..5) or a list of distinct non-negative integers"),
+            )
+        };
+        let seeds: Vec<u64> = match value.get_ref() {
+            toml::Value::Integer(n) if *n > 0 => (0..*n as u64).collect(),
+            toml::Value::Integer(_) => {
+                return Err(self.error(
+                    Some(value.span()),
+                    format!("`{key}` is {}: no seeds, nothing to run", value.get_ref()),
+                ));
+            }
+            toml::Value::Array(items) => items
+                .iter()
+                .map(|v| {
+                    v.as_integer()
+                        .and_then(|i| u64::try_from(i).ok())
+                        .ok_or_else(bad)
+                })
+                .collect::<Result<_, _>>()?,
+            _ => return Err(bad()),
+        };
+        if seeds.is_empty() {
+            return Err(self.error(
+                Some(value.span()),
+                format!("`{key}` is empty: no seeds, nothing to run"),
+            ));
+        }
+        if seeds.iter().collect::<HashSet<_>>().len() != seeds.len() {
+            return Err(bad());
+        }
+        Ok(seeds)
+    }
+
+    /// Strings given for `method` or `env` in an include or exclude entry.
+    fn strings(
+        &self,
+        value: &Spanned<toml::Value>,
+        key: &str,
+        known: &[&str],
+    ) -> Result<Vec<String>, SpecError> {
+        let items: Vec<&toml::Value> = match value.get_ref() {
+            toml::Value::Array(items) => items.iter().collect(),
+            v => vec![v],
+        };
+        items
+            .into_iter()
+            .map(|v| match v.as_str() {
+                Some(s) if known.contains(&s) => Ok(s.to_string()),
+                _ => Err(self.error(
+                    Some(value.span()),
+                    format!(
+                        "`{key}` must be one of (or a list of): {}",
+                        known.join(", ")
+                    ),
+                )),
+            })
+            .collect()
+    }
+}
+
+/// Reads and expands the sweep file at `path`.
+pub fn load(path: &Path) -> Result<Sweep, SpecError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SpecError {
+        file: path.to_path_buf(),
+        location: None,
+        message: format!("cannot read sweep file: {e}"),
+    })?;
+    parse(&text, path)
+}
+
+/// Parses and expands sweep `text`; `file` names it in errors.
+pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
+    let p = Parser { file, text };
+    let raw: RawFile =
+        toml::from_str(text).map_err(|e| p.error(e.span(), e.message().trim().to_string()))?;
+    let header = &raw.sweep;
+    let name = header.name.get_ref().trim().to_string();
+    if name.is_empty() {
+        return Err(p.error(Some(header.name.span()), "[sweep] name is empty"));
+    }
+    let methods = p.names(&header.methods, "methods", &agent::names())?;
+    let envs = p.names(&header.envs, "envs", &env::names())?;
+    let seeds = p.seeds(&header.seeds, "seeds")?;
+
+    let defaults = p.axes(&raw.defaults, "defaults", false)?;
+    let method_axes = overrides(&p, &raw.method, "method", &methods)?;
+    let env_axes = overrides(&p, &raw.env, "env", &envs)?;
+
+    // (method, env, seeds, axes, span of what asked for these jobs)
+    let mut blocks: Vec<(String, String, Vec<u64>, Axes, Range<usize>)> = Vec::new();
+    for m in &methods {
+        for e in &envs {
+            let mut axes = defaults.clone();
+            axes.extend(env_axes.get(e.get_ref()).cloned().unwrap_or_default());
+            axes.extend(method_axes.get(m.get_ref()).cloned().unwrap_or_default());
+            blocks.push((
+                m.get_ref().clone(),
+                e.get_ref().clone(),
+                seeds.clone(),
+                axes,
+                m.span(),
+            ));
+        }
+    }
+    for entry in &raw.include {
+        let field = |k: &str| {
+            entry
+                .iter()
+                .find(|(key, _)| key.get_ref() == k)
+                .map(|(_, v)| v)
+        };
+        let entry_span = entry.values().next().map(|v| v.span());
+        let (Some(m), Some(e)) = (field("method"), field("env")) else {
+            return Err(p.error(entry_span, "[[include]] needs both `method` and `env`"));
+        };
+        let include_axes = p.axes(entry, "include", true)?;
+        let inc_seeds = match field("seed") {
+            Some(s) => p.seeds(s, "seed")?,
+            None => seeds.clone(),
+        };
+        for m in p.strings(m, "method", &agent::names())? {
+            for e in p.strings(e, "env", &env::names())? {
+                let mut axes = defaults.clone();
+                axes.extend(env_axes.get(&e).cloned().unwrap_or_default());
+                axes.extend(method_axes.get(&m).cloned().unwrap_or_default());
+                axes.extend(include_axes.clone());
+                blocks.push((
+                    m.clone(),
+                    e,
+                    inc_seeds.clone(),
+                    axes,
+                    entry_span.clone().unwrap_or(0..0),
+                ));
+            }
+        }
+    }
+
+    let rules = raw
+        .exclude
+        .iter()
+        .map(|entry| exclude_rule(&p, entry))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut rule_hits = vec![0usize; rules.len()];
+
+    let mut jobs = Vec::new();
+    let mut keys = HashSet::new();
+    for (method, env_name, block_seeds, axes, span) in blocks {
+        for combo in cartesian(&axes) {
+            for &seed in &block_seeds {
+                let overrides: Map<String, Value> =
+                    combo.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+                let job =
+                    JobSpec::resolve(&method, &env_name, seed, &overrides).map_err(|err| {
+                        let text = err.to_string();
+                        let at = axes
+                            .iter()
+                            .find(|(k, _)| {
+                                text.contains(&format!("`{k}`")) || text.contains(&format!(" {k} "))
+                            })
+                            .map(|(_, a)| a.span.clone())
+                            .unwrap_or(span.clone());
+                        let setting: Vec<String> =
+                            combo.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                        p.error(
+                            Some(at),
+                            format!(
+                                "{text} (job: method={method} env={env_name} seed={seed} {})",
+                                setting.join(" ")
+                            ),
+                        )
+                    })?;
+                let matched: Vec<usize> = (0..rules.len())
+                    .filter(|i| rules[*i].matches(&job))
+                    .collect();
+                for i in &matched {
+                    rule_hits[*i] += 1;
+                }
+                if matched.is_empty() && keys.insert(job.key()) {
+                    jobs.push(job);
+                }
+            }
+        }
+    }
+    if jobs.is_empty() {
+        return Err(p.error(None, "the grid is empty: every job is excluded"));
+    }
+    let warnings = rule_hits
+        .iter()
+        .enumerate()
+        .filter(|(_, hits)| **hits == 0)
+        .map(|(i, _)| {
+            let (line, col) = line_col(text, rules[i].span.start);
+            format!(
+                "{}:{line}:{col}: this [[exclude]] rule matches no job",
+                file.display()
+            )
+        })
+        .collect();
+    Ok(Sweep {
+        name,
+        description: header.description.clone(),
+        file: file.to_path_buf(),
+        jobs,
+        warnings,
+    })
+}
+
+/// `[method.X]` or `[env.X]` tables, each X checked against the sweep's own list.
+fn overrides(
+    p: &Parser,
+    tables: &BTreeMap<Spanned<String>, Params>,
+    kind: &str,
+    listed: &[Spanned<String>],
+) -> Result<BTreeMap<String, Axes>, SpecError> {
+    let mut out = BTreeMap::new();
+    for (name, params) in tables {
+        if !listed.iter().any(|l| l.get_ref() == name.get_ref()) {
+            let names: Vec<&str> = listed.iter().map(|l| l.get_ref().as_str()).collect();
+            return Err(p.error(
+                Some(name.span()),
+                format!(
+                    "[{kind}.{}] is not in [sweep] {kind}s ({})",
+                    name.get_ref(),
+                    names.join(", ")
+                ),
+            ));
+        }
+        let table = format!("{kind}.{}", name.get_ref());
+        out.insert(name.get_ref().clone(), p.axes(params, &table, false)?);
+    }
+    Ok(out)
+}
+
+struct ExcludeRule {
+    methods: Option<Vec<String>>,
+    envs: Option<Vec<String>>,
+    seeds: Option<Vec<u64>>,
+    /// Canonical values: what the resolved config holds for these keys.
+    params: Vec<(String, Vec<Value>)>,
+    span: Range<usize>,
+}
+
+impl ExcludeRule {
+    fn matches(&self, job: &JobSpec) -> bool {
+        let config = job.config.to_map();
+        self.methods
+            .as_ref()
+            .is_none_or(|m| m.contains(&job.method))
+            && self.envs.as_ref().is_none_or(|e| e.contains(&job.env))
+            && self.seeds.as_ref().is_none_or(|s| s.contains(&job.seed))
+            && self.params.iter().all(|(k, vs)| vs.contains(&config[k]))
+    }
+}
+
+fn exclude_rule(p: &Parser, entry: &Params) -> Result<ExcludeRule, SpecError> {
+    let span = entry.values().next().map(|v| v.span());
+    let Some(span) = span else {
+        return Err(p.error(
+            None,
+            "an [[exclude]] rule is empty: it would drop every job",
+        ));
+    };
+    let mut rule = ExcludeRule {
+        methods: None,
+        envs: None,
+        seeds: None,
+        params: Vec::new(),
+        span,
+    };
+    for (key, value) in entry {
+        match key.get_ref().as_str() {
+            "method" => rule.methods = Some(p.strings(value, "method", &agent::names())?),
+            "env" => rule.envs = Some(p.strings(value, "env", &env::names())?),
+            "seed" => {
+                rule.seeds = Some(match value.get_ref() {
+                    toml::Value::Integer(i) if *i >= 0 => vec![*i as u64],
+                    _ => p.seeds(value, "seed")?,
+                })
+            }
+            name => {
+                let list_valued = TrainConfig::list_valued(name)
+                    .map_err(|e| p.error(Some(key.span()), format!("in [[exclude]]: {e}")))?;
+                let axis = p.axis(name, value, list_valued, "exclude")?;
+                let canonical = axis.values.iter().map(|v| canonical(name, v)).collect();
+                rule.params.push((name.to_string(), canonical));
+            }
+        }
+    }
+    Ok(rule)
+}
+
+/// The value a resolved config stores for `key` = `value` (e.g. 3 becomes 3.0 for a float key).
+fn canonical(key: &str, value: &Value) -> Value {
+    let mut map = Map::new();
+    map.insert(key.to_string(), value.clone());
+    TrainConfig::from_overrides(&map)
+        .map(|c| c.to_map()[key].clone())
+        .unwrap_or_else(|_| value.clone())
+}
+
+/// Every combination of one value per axis, in key order.
+fn cartesian(axes: &Axes) -> Vec<Vec<(String, Value)>> {
+    axes.iter().fold(vec![Vec::new()], |combos, (key, axis)| {
+        combos
+            .into_iter()
+            .flat_map(|combo| {
+                axis.values.iter().map(move |v| {
+                    let mut next = combo.clone();
+                    next.push((key.clone(), v.clone()));
+                    next
+                })
+            })
+            .collect()
+    })
+}
+
+fn contains_datetime(value: &toml::Value) -> bool {
+    match value {
+        toml::Value::Datetime(_) => true,
+        toml::Value::Array(items) => items.iter().any(contains_datetime),
+        toml::Value::Table(t) => t.values().any(contains_datetime),
+        _ => false,
+    }
+}
+
+/// 1-based line and column of byte `offset` in `text`.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
