@@ -31,7 +31,7 @@ pub enum NoiseKind {
 pub struct TrainConfig {
     /// Environment transitions to train for (summed over the vectorized copies).
     pub total_steps: u64,
-    /// Evaluate every this many transitions (and at step 0, untrained).
+    /// Evaluate every this many transitions, at step 0 (untrained) and at the end.
     pub eval_every: u64,
     /// Noise-free evaluation episodes, on a separately seeded env (seed + 100).
     pub eval_episodes: usize,

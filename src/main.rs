@@ -140,7 +140,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             for w in &sweep.warnings {
                 tracing::warn!("{w}");
             }
-            let outcome = sweep::run_sweep(&sweep, &run_options(&db, &exec))?;
+            let outcome = sweep::run_sweep(&sweep, &run_options(&db, &exec)?)?;
             print_report(&sweep.name, &outcome);
             if let Some(out) = report {
                 render(&db.db, Some(&sweep.name), &out)?;
@@ -183,7 +183,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let outcome = sweep::run_jobs(
                 "train",
                 std::slice::from_ref(&job),
-                &run_options(&db, &exec),
+                &run_options(&db, &exec)?,
                 |job, rec| savo::train::train(job, exec.device, rec),
             )?;
             print_report("train", &outcome);
@@ -215,15 +215,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
-fn run_options(db: &Db, exec: &Exec) -> RunOptions {
-    RunOptions {
+/// Run options, after checking that the device can be used at all.
+fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
+    savo::nn::Compute::new(exec.device).map_err(anyhow::Error::msg)?;
+    Ok(RunOptions {
         db: db.db.clone(),
         jobs: exec
             .jobs
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         device: exec.device,
         progress: !exec.quiet,
-    }
+    })
 }
 
 fn exit_code(report: &RunReport) -> ExitCode {

@@ -138,7 +138,8 @@ pub fn train(
     let mut next_eval = 0u64;
     let mut last_return = f64::NAN;
     loop {
-        if step >= next_eval {
+        // Evaluate on schedule, and always at the end (the final return is the last point).
+        if step >= next_eval || step >= config.total_steps {
             let mut record = evaluator.run(agent.as_mut(), step);
             record.wall_seconds = started.elapsed().as_secs_f64();
             if !finished_returns.is_empty() {
@@ -150,7 +151,7 @@ pub fn train(
             check_finite(&record)?;
             last_return = record.return_mean;
             recorder.eval(record);
-            next_eval += config.eval_every;
+            next_eval = (step / config.eval_every + 1) * config.eval_every;
         }
         if step >= config.total_steps {
             break;

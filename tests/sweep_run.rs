@@ -1,0 +1,359 @@
+//! Running sweeps: resume, failures, parallel writes, determinism, and the CLI end to end.
+
+use anyhow::bail;
+use rusqlite::Connection;
+use savo::nn::DeviceKind;
+use savo::store::{Status, Store};
+use savo::sweep::{self, RunOptions, run_jobs, run_sweep};
+use savo::train::{EvalRecord, JobSpec, TrainSummary, train};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Tiny budgets: each job takes well under a second.
+const TINY: &str = r#"
+[sweep]
+name = "tiny"
+methods = ["td3"]
+envs = ["pendulum", "landscape"]
+seeds = 2
+
+[defaults]
+total_steps = 400
+eval_every = 200
+warmup_steps = 100
+batch_size = 32
+eval_episodes = 2
+actor_hidden = [16]
+critic_hidden = [16]
+"#;
+
+fn options(db: &Path, jobs: usize) -> RunOptions {
+    RunOptions {
+        db: db.to_path_buf(),
+        jobs,
+        device: DeviceKind::Flex,
+        progress: false,
+    }
+}
+
+fn count(db: &Path, table: &str) -> i64 {
+    Connection::open(db)
+        .unwrap()
+        .query_row(&format!("SELECT COUNT(*) FROM {table}"), [], |r| r.get(0))
+        .unwrap()
+}
+
+#[test]
+fn second_run_does_no_work_and_adds_no_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let first = run_sweep(&sweep, &options(&db, 2)).unwrap();
+    assert_eq!(
+        (first.total, first.skipped, first.done),
+        (4, 0, 4),
+        "{first:?}"
+    );
+    assert!(first.failed.is_empty());
+    let rows = (
+        count(&db, "jobs"),
+        count(&db, "evals"),
+        count(&db, "eval_metrics"),
+    );
+    assert_eq!(rows.0, 4);
+    assert_eq!(rows.1, 4 * 3, "evaluations at 0, 200 and 400");
+
+    let second = run_sweep(&sweep, &options(&db, 2)).unwrap();
+    assert_eq!((second.skipped, second.done), (4, 0));
+    assert_eq!(
+        rows,
+        (
+            count(&db, "jobs"),
+            count(&db, "evals"),
+            count(&db, "eval_metrics")
+        )
+    );
+
+    // A grown grid runs only the new jobs.
+    let grown = sweep::parse(
+        &TINY.replace("seeds = 2", "seeds = 3"),
+        Path::new("tiny.toml"),
+    )
+    .unwrap();
+    let third = run_sweep(&grown, &options(&db, 2)).unwrap();
+    assert_eq!((third.total, third.skipped, third.done), (6, 4, 2));
+}
+
+#[test]
+fn failing_jobs_are_recorded_and_the_sweep_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let jobs = sweep.jobs.clone();
+    let (panics, errs) = (jobs[0].key(), jobs[1].key());
+    let report = run_jobs(&sweep.name, &jobs, &options(&db, 2), |job, rec| {
+        if job.key() == panics {
+            rec.eval(EvalRecord {
+                step: 0,
+                return_mean: 1.0,
+                return_std: 0.0,
+                wall_seconds: 0.0,
+                metrics: vec![],
+            });
+            panic!("index out of bounds in a test job");
+        }
+        if job.key() == errs {
+            bail!("diverged at step 7: critic_loss is NaN");
+        }
+        train(job, DeviceKind::Flex, rec)
+    })
+    .unwrap();
+    assert_eq!(report.done, 2);
+    assert_eq!(report.failed.len(), 2);
+    let store = Store::open(&db).unwrap();
+    let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
+    let statuses = store.statuses(&keys).unwrap();
+    assert_eq!(statuses[&panics], Status::Failed);
+    assert_eq!(statuses[&errs], Status::Failed);
+    assert_eq!(statuses[&keys[2]], Status::Done);
+    assert_eq!(statuses[&keys[3]], Status::Done);
+    let errors: Vec<String> = store
+        .failures(None)
+        .unwrap()
+        .into_iter()
+        .map(|f| f.3)
+        .collect();
+    assert!(
+        errors
+            .iter()
+            .any(|e| e == "panicked: index out of bounds in a test job"),
+        "{errors:?}"
+    );
+    assert!(
+        errors.iter().any(|e| e.contains("critic_loss is NaN")),
+        "{errors:?}"
+    );
+
+    // Rerunning retries the failed jobs only, clearing what the failed attempt left.
+    let rerun = run_sweep(&sweep, &options(&db, 2)).unwrap();
+    assert_eq!((rerun.skipped, rerun.done), (2, 2));
+    assert_eq!(count(&db, "evals"), 4 * 3);
+}
+
+#[test]
+fn a_diverging_learning_rate_is_caught_as_failed() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    let text = TINY.replace(
+        "critic_hidden = [16]",
+        "critic_hidden = [16]\ncritic_lr = 1e30\nactor_lr = 1e30\ngrad_clip = 0.0",
+    );
+    let sweep = sweep::parse(&text, Path::new("tiny.toml")).unwrap();
+    let report = run_sweep(&sweep, &options(&db, 2)).unwrap();
+    assert_eq!(report.failed.len(), 4, "{report:?}");
+    assert!(
+        report
+            .failed
+            .iter()
+            .all(|(_, e)| e.starts_with("diverged at step")),
+        "{report:?}"
+    );
+}
+
+#[test]
+fn same_config_and_seed_give_the_same_curve_alone_or_in_parallel() {
+    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let job = &sweep.jobs[0];
+    let run = || {
+        let mut curve: Vec<EvalRecord> = Vec::new();
+        let summary: TrainSummary = train(job, DeviceKind::Flex, &mut curve).unwrap();
+        assert_eq!(summary.env_steps, 400);
+        curve
+            .into_iter()
+            .map(|r| (r.step, r.return_mean, r.return_std))
+            .collect::<Vec<_>>()
+    };
+    let alone = run();
+    assert_eq!(alone, run());
+    let parallel: Vec<_> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..3).map(|_| s.spawn(run)).collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(parallel.iter().all(|c| *c == alone));
+    // And through the sweep runner's database.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    run_sweep(&sweep, &options(&db, 2)).unwrap();
+    let stored: Vec<(i64, f64, f64)> = Connection::open(&db)
+        .unwrap()
+        .prepare("SELECT step, return_mean, return_std FROM evals WHERE job_key = ?1 ORDER BY step")
+        .unwrap()
+        .query_map([job.key()], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let alone: Vec<(i64, f64, f64)> = alone
+        .into_iter()
+        .map(|(s, m, d)| (s as i64, m, d))
+        .collect();
+    assert_eq!(stored, alone);
+}
+
+#[test]
+fn the_readme_query_answers_mean_final_return_per_method_and_env() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    run_sweep(&sweep, &options(&db, 2)).unwrap();
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let start = readme
+        .find("-- mean final return per method and env")
+        .expect("query in README");
+    let query = &readme[start..readme[start..].find(";").unwrap() + start];
+    let conn = Connection::open(&db).unwrap();
+    let rows: Vec<(String, String, f64, i64)> = conn
+        .prepare(query)
+        .unwrap()
+        .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(
+        rows.iter()
+            .all(|r| r.0 == "td3" && r.3 == 2 && r.2.is_finite())
+    );
+}
+
+fn savo(args: &[&str], cwd: &Path) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_savo-sweep"))
+        .args(args)
+        .current_dir(cwd)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+#[test]
+fn cli_list_run_status_report_train() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("tiny.toml"), TINY).unwrap();
+
+    let (ok, out) = savo(&["list", "tiny.toml"], cwd);
+    assert!(ok, "{out}");
+    assert_eq!(out.matches(" new ").count(), 4, "{out}");
+
+    let (ok, out) = savo(
+        &[
+            "run",
+            "tiny.toml",
+            "--jobs",
+            "2",
+            "--quiet",
+            "--report",
+            "figs",
+        ],
+        cwd,
+    );
+    assert!(ok, "{out}");
+    assert!(out.contains("4 done now"), "{out}");
+    assert!(
+        cwd.join("results/results.sqlite").exists(),
+        "default database path"
+    );
+    for env in ["pendulum", "landscape"] {
+        let svg: PathBuf = cwd.join(format!("figs/learning_curves_{env}.svg"));
+        assert!(std::fs::read_to_string(&svg).unwrap().contains("td3"));
+    }
+
+    let (ok, out) = savo(&["list", "tiny.toml"], cwd);
+    assert!(ok && out.matches(" done ").count() == 4, "{out}");
+    let (ok, out) = savo(&["status"], cwd);
+    assert!(ok && out.contains("done     4"), "{out}");
+    let (ok, out) = savo(&["run", "tiny.toml", "--quiet"], cwd);
+    assert!(ok && out.contains("4 already done, 0 done now"), "{out}");
+
+    let (ok, out) = savo(
+        &[
+            "train",
+            "--method",
+            "td3",
+            "--env",
+            "landscape",
+            "--steps",
+            "300",
+            "--set",
+            "warmup_steps=100",
+            "--set",
+            "actor_hidden=[8]",
+            "--set",
+            "critic_hidden=[8]",
+            "--set",
+            "batch_size=16",
+            "--quiet",
+        ],
+        cwd,
+    );
+    assert!(ok, "{out}");
+    assert!(out.contains("1 done now") && out.contains("300"), "{out}");
+    let (ok, out) = savo(&["status", "--sweep", "train"], cwd);
+    assert!(ok && out.contains("1 job(s)"), "{out}");
+    let (ok, out) = savo(&["report", "--out", "all"], cwd);
+    assert!(ok && out.contains("learning_curves_landscape.svg"), "{out}");
+}
+
+#[test]
+fn cli_errors_are_clear_and_lose_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("bad.toml"), "[sweep]\nname = \"b\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\"]\nseeds = 1\n[defaults]\ngama = 0.9\n").unwrap();
+    let (ok, out) = savo(&["run", "bad.toml"], cwd);
+    assert!(!ok);
+    assert!(
+        out.contains("bad.toml:7:1: in [defaults]: unknown hyperparameter `gama`"),
+        "{out}"
+    );
+    assert!(
+        !cwd.join("results").exists(),
+        "a bad file touches no database"
+    );
+
+    let (ok, out) = savo(
+        &[
+            "train", "--method", "td3", "--env", "pendulum", "--set", "gamma=2",
+        ],
+        cwd,
+    );
+    assert!(
+        !ok && out.contains("hyperparameter `gamma`: must be in [0, 1]"),
+        "{out}"
+    );
+    let (ok, out) = savo(
+        &[
+            "train", "--method", "td3", "--env", "pendulum", "--set", "gamma",
+        ],
+        cwd,
+    );
+    assert!(!ok && out.contains("expected KEY=VALUE"), "{out}");
+    let (ok, out) = savo(&["report", "--db", "none.sqlite"], cwd);
+    assert!(!ok && out.contains("no database at none.sqlite"), "{out}");
+    let (ok, out) = savo(
+        &[
+            "train", "--method", "td3", "--env", "pendulum", "--device", "wgpu", "--steps", "10",
+            "--quiet",
+        ],
+        cwd,
+    );
+    if !cfg!(feature = "wgpu") {
+        assert!(!ok && out.contains("--features wgpu"), "{out}");
+        assert!(
+            !cwd.join("results").exists(),
+            "a missing device touches no database"
+        );
+    }
+}

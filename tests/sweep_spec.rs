@@ -1,0 +1,316 @@
+//! Sweep files: expansion and every error case, each naming file, line and key.
+
+use savo::sweep::{SpecError, Sweep, parse};
+use std::path::Path;
+
+fn ok(text: &str) -> Sweep {
+    parse(text, Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn err(text: &str) -> SpecError {
+    parse(text, Path::new("t.toml")).expect_err("should not parse")
+}
+
+/// Asserts that the error is located at `line` and its message contains every fragment.
+fn assert_err(text: &str, line: Option<usize>, fragments: &[&str]) {
+    let e = err(text);
+    let shown = e.to_string();
+    assert!(shown.starts_with("t.toml:"), "{shown}");
+    assert_eq!(e.location.map(|l| l.0), line, "{shown}");
+    for f in fragments {
+        assert!(shown.contains(f), "`{f}` not in: {shown}");
+    }
+}
+
+const HEADER: &str =
+    "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\", \"landscape\"]\nseeds = 2\n";
+
+#[test]
+fn expands_methods_envs_seeds_and_axes() {
+    let sweep = ok(&format!(
+        "{HEADER}[defaults]\ncritic_lr = [1e-3, 3e-4]\ntotal_steps = 500\nactor_hidden = [[64, 64], [32]]\n"
+    ));
+    assert_eq!(sweep.name, "t");
+    assert_eq!(sweep.jobs.len(), 2 * 2 * 2 * 2);
+    let keys: std::collections::HashSet<String> = sweep.jobs.iter().map(|j| j.key()).collect();
+    assert_eq!(keys.len(), sweep.jobs.len(), "keys are distinct");
+    assert!(sweep.jobs.iter().all(|j| j.config.total_steps == 500));
+    assert!(sweep.jobs.iter().any(|j| j.config.actor_hidden == vec![32]));
+    // Same file, same keys.
+    let again = ok(&format!(
+        "{HEADER}[defaults]\ncritic_lr = [1e-3, 3e-4]\ntotal_steps = 500\nactor_hidden = [[64, 64], [32]]\n"
+    ));
+    assert_eq!(
+        sweep.jobs.iter().map(|j| j.key()).collect::<Vec<_>>(),
+        again.jobs.iter().map(|j| j.key()).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn a_list_valued_key_with_a_flat_list_is_one_value() {
+    let sweep = ok(&format!("{HEADER}[defaults]\nactor_hidden = [64, 32]\n"));
+    assert_eq!(sweep.jobs.len(), 4);
+    assert!(
+        sweep
+            .jobs
+            .iter()
+            .all(|j| j.config.actor_hidden == vec![64, 32])
+    );
+}
+
+#[test]
+fn overrides_layer_defaults_env_method_and_env_code_defaults() {
+    let sweep = ok(&format!(
+        "{HEADER}[defaults]\nbatch_size = 64\n[env.landscape]\nbatch_size = 32\neval_episodes = 7\n[method.td3]\ngamma = 0.9\n"
+    ));
+    for job in &sweep.jobs {
+        assert_eq!(job.config.gamma, 0.9);
+        match job.env.as_str() {
+            "landscape" => assert_eq!((job.config.batch_size, job.config.eval_episodes), (32, 7)),
+            _ => {
+                assert_eq!(job.config.batch_size, 64);
+                assert_eq!(job.config.warmup_steps, 1000, "pendulum's own default");
+            }
+        }
+    }
+}
+
+#[test]
+fn seeds_as_list_include_and_exclude() {
+    let sweep = ok(&format!(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\", \"landscape\"]\nseeds = [3, 7]\n\
+         [defaults]\nbatch_size = [32, 64]\n\
+         [[exclude]]\nenv = \"landscape\"\nbatch_size = 64\n\
+         [[exclude]]\nseed = 7\nenv = \"pendulum\"\n\
+         [[include]]\nmethod = \"td3\"\nenv = \"landscape\"\nseed = [11]\ngamma = 0.5\n"
+    ));
+    let summary: Vec<(String, u64, usize, f64)> = sweep
+        .jobs
+        .iter()
+        .map(|j| (j.env.clone(), j.seed, j.config.batch_size, j.config.gamma))
+        .collect();
+    assert_eq!(
+        summary,
+        vec![
+            ("pendulum".into(), 3, 32, 0.99),
+            ("pendulum".into(), 3, 64, 0.99),
+            ("landscape".into(), 3, 32, 0.99),
+            ("landscape".into(), 7, 32, 0.99),
+            ("landscape".into(), 11, 32, 0.5),
+        ]
+    );
+    assert!(sweep.warnings.is_empty(), "{:?}", sweep.warnings);
+}
+
+#[test]
+fn exclude_compares_canonical_values_and_warns_when_unused() {
+    // gamma = 1 (an integer) matches the float 1.0 stored in the config.
+    let sweep = ok(&format!(
+        "{HEADER}[defaults]\ngamma = [1.0, 0.5]\n[[exclude]]\ngamma = 1\n[[exclude]]\ngamma = 0.25\n"
+    ));
+    assert!(sweep.jobs.iter().all(|j| j.config.gamma == 0.5));
+    assert_eq!(sweep.warnings.len(), 1);
+    assert!(
+        sweep.warnings[0].starts_with("t.toml:11:"),
+        "{}",
+        sweep.warnings[0]
+    );
+}
+
+#[test]
+fn duplicate_jobs_from_include_are_merged() {
+    let sweep = ok(&format!(
+        "{HEADER}[[include]]\nmethod = \"td3\"\nenv = \"pendulum\"\n"
+    ));
+    assert_eq!(sweep.jobs.len(), 4);
+}
+
+#[test]
+fn syntax_errors_are_located() {
+    assert_err(
+        &format!("{HEADER}[defaults]\ngamma = \n"),
+        Some(7),
+        &["expected"],
+    );
+}
+
+#[test]
+fn unknown_keys_are_errors_naming_allowed_ones() {
+    assert_err(
+        &format!("{HEADER}[defaults]\ncritic_lrr = 1e-3\n"),
+        Some(7),
+        &["critic_lrr", "known:", "critic_lr"],
+    );
+    assert_err(
+        &format!("{HEADER}[method.td3]\nlistlen = 3\n"),
+        Some(7),
+        &["[method.td3]", "listlen", "list_len"],
+    );
+    assert_err(
+        &format!("{HEADER}[grid]\nx = 1\n"),
+        Some(6),
+        &["grid", "defaults"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethod = [\"td3\"]\nenvs = [\"pendulum\"]\nseeds = 1\n",
+        Some(3),
+        &["method", "methods"],
+    );
+    assert_err(
+        &format!("{HEADER}[[exclude]]\nlr = 1\n"),
+        Some(7),
+        &["lr", "known:"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\nseed = 1\n"),
+        Some(7),
+        &["seed", "[defaults]"],
+    );
+}
+
+#[test]
+fn unknown_names_are_errors_listing_allowed_ones() {
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td4\"]\nenvs = [\"pendulum\"]\nseeds = 1\n",
+        Some(3),
+        &["td4", "allowed: td3"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\", \"cartpole\"]\nseeds = 1\n",
+        Some(4),
+        &["cartpole", "pendulum", "landscape"],
+    );
+    assert_err(
+        &format!("{HEADER}[env.hopper]\ngamma = 0.9\n"),
+        Some(6),
+        &["[env.hopper]", "not in [sweep] envs"],
+    );
+    assert_err(
+        &format!("{HEADER}[[include]]\nmethod = \"x\"\nenv = \"pendulum\"\n"),
+        Some(7),
+        &["method", "td3"],
+    );
+    assert_err(
+        &format!("{HEADER}[[include]]\nenv = \"pendulum\"\n"),
+        Some(7),
+        &["needs both"],
+    );
+}
+
+#[test]
+fn bad_values_are_errors_naming_the_key() {
+    assert_err(
+        &format!("{HEADER}[defaults]\ngamma = 1.5\n"),
+        Some(7),
+        &["gamma", "[0, 1]"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\ngamma = \"high\"\n"),
+        Some(7),
+        &["gamma", "invalid type"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\nnoise = \"pink\"\n"),
+        Some(7),
+        &["noise", "gaussian", "ou"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\nbatch_size = [64, -1]\n"),
+        Some(7),
+        &["batch_size"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\nactor_hidden = []\n"),
+        Some(7),
+        &["actor_hidden", "non-empty"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\nwhen = 1979-05-27\n"),
+        Some(7),
+        &["when"],
+    );
+    // Valid alone, invalid for the method: located at the key that causes it.
+    assert_err(
+        &format!("{HEADER}[defaults]\nlist_len = [1, 3]\n"),
+        Some(7),
+        &["list_len must be 1", "[method.savo]"],
+    );
+    // Invalid together: located at one of the keys.
+    assert_err(
+        &format!("{HEADER}[defaults]\nbuffer_size = 10\nbatch_size = 64\n"),
+        Some(7),
+        &["buffer_size"],
+    );
+}
+
+#[test]
+fn empty_grids_are_errors() {
+    assert_err(
+        &format!("{HEADER}[defaults]\ngamma = []\n"),
+        Some(7),
+        &["gamma", "empty list"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = []\nenvs = [\"pendulum\"]\nseeds = 1\n",
+        Some(3),
+        &["methods is empty"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\"]\nseeds = 0\n",
+        Some(5),
+        &["seeds", "nothing to run"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\"]\nseeds = []\n",
+        Some(5),
+        &["seeds", "empty"],
+    );
+    assert_err(
+        &format!("{HEADER}[[exclude]]\nmethod = \"td3\"\n"),
+        None,
+        &["grid is empty"],
+    );
+    assert_err(&format!("{HEADER}[[exclude]]\n"), None, &["empty"]);
+}
+
+#[test]
+fn missing_header_fields_are_errors() {
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nseeds = 1\n",
+        Some(1),
+        &["envs"],
+    );
+    assert_err(
+        "[defaults]\ngamma = 0.9\n",
+        Some(1),
+        &["missing field `sweep`"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\", \"td3\"]\nenvs = [\"pendulum\"]\nseeds = 1\n",
+        Some(3),
+        &["twice"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\"]\nseeds = [1, 1]\n",
+        Some(5),
+        &["distinct"],
+    );
+}
+
+#[test]
+fn shipped_sweep_files_parse() {
+    for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps")).unwrap() {
+        let path = entry.unwrap().path();
+        let sweep = savo::sweep::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!sweep.jobs.is_empty(), "{}", path.display());
+    }
+}
+
+#[test]
+fn unreadable_file_is_an_error_naming_it() {
+    let e = savo::sweep::load(Path::new("no/such.toml")).unwrap_err();
+    assert!(
+        e.to_string().starts_with("no/such.toml: cannot read"),
+        "{e}"
+    );
+}
