@@ -1,8 +1,9 @@
 //! Gymnasium `Pendulum-v1`, exactly: the same dynamics, reward, bounds and 200-step limit.
 //!
 //! Gymnasium keeps the state in f64 and the action in f32; NumPy 2's promotion rules keep
-//! `0.001 * u**2` and `3.0 * u` in f32. Both are reproduced so that rewards match bit for bit
-//! (checked against a recording in `tests/pendulum_parity.rs`). Only the reset draw differs:
+//! `0.001 * u**2` and `3.0 * u` in f32. Both are reproduced: observations match Gymnasium's bit
+//! for bit over 200 steps and rewards to 3e-11 (NumPy's SVML `sin` and glibc's differ in the last
+//! bit now and then, and the state carries it), checked against a recording in `tests/pendulum_parity.rs`. Only the reset draw differs:
 //! Gymnasium uses NumPy's PCG64, this uses the crate's own seeded generator.
 
 use super::{BoxSpace, EnvEntry, Step, VecEnv, copy_seed};
