@@ -75,6 +75,8 @@ pub struct TrainConfig {
     pub landscape_dim: usize,
     /// `landscape`: number of bumps (6..=10).
     pub landscape_bumps: usize,
+    /// `*-hard`: the reward of a step whose action fell outside the valid regions.
+    pub invalid_reward: f64,
 }
 
 impl Default for TrainConfig {
@@ -109,6 +111,7 @@ impl Default for TrainConfig {
             landscape_seed: 0,
             landscape_dim: 2,
             landscape_bumps: 8,
+            invalid_reward: -10.0,
         }
     }
 }
@@ -224,6 +227,7 @@ impl TrainConfig {
             "list_len" => self.list_len > 0,
             "landscape_dim" => self.landscape_dim > 0,
             "landscape_bumps" => (6..=10).contains(&self.landscape_bumps),
+            "invalid_reward" => self.invalid_reward.is_finite(),
             _ => true,
         };
         if ok {
@@ -240,6 +244,7 @@ fn range_of(key: &str) -> String {
         "tau" => "must be in (0, 1]".into(),
         "buffer_size" => "must be at least batch_size".into(),
         "landscape_bumps" => "must be in 6..=10".into(),
+        "invalid_reward" => "must be finite".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
         "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
             "must be a finite number >= 0".into()

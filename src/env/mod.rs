@@ -4,10 +4,14 @@
 //! reset themselves when an episode ends; the observation that ended the episode is handed back
 //! separately so that a replay buffer can store the true final state of a truncated episode.
 
+mod hard;
 mod landscape;
+mod mujoco;
 mod pendulum;
 
+pub use hard::{Hard, Regions, volume_multiplier};
 pub use landscape::{Landscape, LandscapeParams};
+pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
 
 use crate::config::TrainConfig;
@@ -107,12 +111,20 @@ pub struct EnvEntry {
     pub make: fn(&TrainConfig, usize) -> Result<Box<dyn VecEnv>, EnvError>,
 }
 
-/// Every task of the crate: a new task family is one file plus one line here.
-pub const REGISTRY: &[EnvEntry] = &[pendulum::ENTRY, landscape::ENTRY];
+/// Every task of the crate, by family: a new family is one file plus one line here.
+const FAMILIES: &[&[EnvEntry]] = &[
+    &[pendulum::ENTRY],
+    &[landscape::ENTRY],
+    mujoco::ENTRIES,
+    hard::ENTRIES,
+];
+
+pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
+    FAMILIES.iter().flat_map(|family| family.iter())
+}
 
 pub fn lookup(name: &str) -> Result<&'static EnvEntry, EnvError> {
-    REGISTRY
-        .iter()
+    registry()
         .find(|e| e.name == name)
         .ok_or_else(|| EnvError::Unknown {
             name: name.to_string(),
@@ -121,7 +133,7 @@ pub fn lookup(name: &str) -> Result<&'static EnvEntry, EnvError> {
 }
 
 pub fn names() -> Vec<&'static str> {
-    REGISTRY.iter().map(|e| e.name).collect()
+    registry().map(|e| e.name).collect()
 }
 
 /// Builds `num_envs` copies of the task `name` configured by `config`.

@@ -1,0 +1,202 @@
+//! "Hard" MuJoCo variants (SPEC section 2): regions of validity in action space.
+//!
+//! Actions are scaled to [0, 1]^n by the actuators' ctrlrange. 33 n ball centres are the first
+//! draws of NumPy's legacy `RandomState(123).random_sample((33 n, n))` (MT19937, so the regions
+//! are the authors'); each ball has volume 0.6 / 33 times a per-task multiplier. An action
+//! outside every ball is not executed: the simulator steps with zero control and the reward is
+//! `invalid_reward`. The pendulums' first step of an episode is always valid.
+
+use super::mujoco::{Mujoco, Task, step_all};
+use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv};
+use rand_mt::Mt;
+use std::f64::consts::PI;
+
+pub const CENTRE_SEED: u32 = 123;
+
+/// NumPy's `random_sample`: a 53-bit double from two 32-bit MT19937 outputs.
+fn random_sample(mt: &mut Mt) -> f64 {
+    let a = mt.next_u32() >> 5;
+    let b = mt.next_u32() >> 6;
+    (f64::from(a) * 67_108_864.0 + f64::from(b)) / 9_007_199_254_740_992.0
+}
+
+/// The per-task multiplier of the ball volume.
+pub fn volume_multiplier(task: Task) -> f64 {
+    match task {
+        Task::Hopper => 1.65,
+        Task::Walker2d | Task::HalfCheetah => 1.0,
+        Task::Ant => 0.5,
+        Task::Humanoid => 20.0,
+        Task::InvertedPendulum | Task::InvertedDoublePendulum => 3.0,
+    }
+}
+
+/// The valid regions of an n-dimensional action space.
+#[derive(Debug, Clone)]
+pub struct Regions {
+    dim: usize,
+    /// 33 n centres in [0, 1]^n, row-major.
+    pub centres: Vec<f64>,
+    pub radius: f64,
+}
+
+impl Regions {
+    pub fn new(dim: usize, multiplier: f64) -> Self {
+        let mut mt = Mt::new(CENTRE_SEED);
+        let centres = (0..33 * dim * dim)
+            .map(|_| random_sample(&mut mt))
+            .collect();
+        let volume = 0.6 / 33.0 * multiplier;
+        // V = pi^(n/2) / Gamma(n/2 + 1) r^n
+        let n = dim as f64;
+        let unit_ball = PI.powf(n / 2.0) / statrs::function::gamma::gamma(n / 2.0 + 1.0);
+        Self {
+            dim,
+            centres,
+            radius: (volume / unit_ball).powf(1.0 / n),
+        }
+    }
+
+    /// Whether a point of [0, 1]^n lies within the radius of some centre.
+    pub fn contains(&self, point: &[f64]) -> bool {
+        let r2 = self.radius * self.radius;
+        self.centres.chunks_exact(self.dim).any(|c| {
+            c.iter()
+                .zip(point)
+                .map(|(c, p)| (c - p) * (c - p))
+                .sum::<f64>()
+                <= r2
+        })
+    }
+}
+
+pub struct Hard {
+    inner: Mujoco,
+    regions: Regions,
+    invalid_reward: f64,
+    /// Whether each copy's last action was valid (the `valid_action` metric).
+    valid: Vec<bool>,
+    zeros: Vec<f32>,
+}
+
+impl Hard {
+    pub fn new(task: Task, num_envs: usize, invalid_reward: f64) -> Result<Self, EnvError> {
+        let inner = Mujoco::new(task, num_envs)?;
+        let dim = inner.action_space().dim();
+        Ok(Self {
+            regions: Regions::new(dim, volume_multiplier(task)),
+            inner,
+            invalid_reward,
+            valid: vec![true; num_envs],
+            zeros: vec![0.0; dim],
+        })
+    }
+
+    pub fn regions(&self) -> &Regions {
+        &self.regions
+    }
+
+    /// Whether `action` (in the env's bounds) is valid for copy `index` right now.
+    fn is_valid(&self, index: usize, action: &[f32]) -> bool {
+        if self.inner.task().is_pendulum() && self.inner.episode_steps(index) == 0 {
+            return true;
+        }
+        let space = self.inner.action_space();
+        let unit: Vec<f64> = action
+            .iter()
+            .enumerate()
+            .map(|(j, a)| f64::from(a - space.low[j]) / f64::from(space.high[j] - space.low[j]))
+            .collect();
+        self.regions.contains(&unit)
+    }
+}
+
+impl VecEnv for Hard {
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        self.inner.observation_space()
+    }
+    fn action_space(&self) -> &BoxSpace {
+        self.inner.action_space()
+    }
+    fn metric_names(&self) -> &[&'static str] {
+        &["valid_action"]
+    }
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.inner.reset(seed)
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Step {
+        let ad = self.zeros.len();
+        for i in 0..self.valid.len() {
+            self.valid[i] = self.is_valid(i, &actions[i * ad..(i + 1) * ad]);
+        }
+        let (valid, zeros, invalid_reward) = (&self.valid, &self.zeros, self.invalid_reward);
+        let mut metric = |i: usize| if valid[i] { 1.0 } else { 0.0 };
+        step_all(
+            &mut self.inner,
+            actions,
+            |env, i, a| {
+                if valid[i] {
+                    env.step_copy(i, a, a)
+                } else {
+                    let (obs, _, terminated, truncated) = env.step_copy(i, zeros, zeros);
+                    (obs, invalid_reward, terminated, truncated)
+                }
+            },
+            Some(&mut metric),
+        )
+    }
+}
+
+fn make(name: &str, num_envs: usize, invalid_reward: f64) -> Result<Box<dyn VecEnv>, EnvError> {
+    let task = Task::from_name(name.trim_end_matches("-hard")).expect("registered names are tasks");
+    Ok(Box::new(Hard::new(task, num_envs, invalid_reward)?))
+}
+
+macro_rules! entries {
+    ($($name:literal),* $(,)?) => {
+        pub(super) const ENTRIES: &[EnvEntry] = &[$(
+            EnvEntry {
+                name: $name,
+                summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
+                defaults: || Vec::new(),
+                make: |config, n| make($name, n, config.invalid_reward),
+            },
+        )*];
+    };
+}
+
+entries!(
+    "hopper-hard",
+    "walker2d-hard",
+    "halfcheetah-hard",
+    "ant-hard",
+    "humanoid-hard",
+    "invertedpendulum-hard",
+    "inverteddoublependulum-hard",
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_centre_is_numpys() {
+        let regions = Regions::new(3, 1.65);
+        assert_eq!(regions.centres[0], 0.6964691855978616);
+        assert_eq!(regions.centres.len(), 33 * 3 * 3);
+    }
+
+    #[test]
+    fn ball_volume_is_as_specified() {
+        // 2-D: pi r^2 = 0.6 / 33 * m.
+        let regions = Regions::new(2, 2.0);
+        assert!((PI * regions.radius.powi(2) - 0.6 / 33.0 * 2.0).abs() < 1e-12);
+        // 1-D: the "ball" is an interval of length 2r.
+        let regions = Regions::new(1, 3.0);
+        assert!((2.0 * regions.radius - 0.6 / 33.0 * 3.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,530 @@
+//! The seven Gymnasium 1.4.0 v5 MuJoCo tasks, through mujoco-rs against MuJoCo 3.17.0.
+//!
+//! Each task follows Gymnasium's `*_v5.py` line by line: model file, frame skip (with
+//! `mj_rnePostConstraint` after the steps), observation layout, reward terms in the same
+//! float32/float64 arithmetic NumPy 2 uses, health checks, reset noise and the 1000-step limit.
+//! Parity with Gymnasium is checked by `tests/mujoco_parity.rs` on recorded trajectories.
+//! Reset noise is drawn from the crate's generator, not NumPy's PCG64.
+
+use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv, copy_seed};
+use mujoco_rs::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::path::PathBuf;
+
+pub const MAX_EPISODE_STEPS: u32 = 1000;
+
+/// A Gymnasium v5 MuJoCo task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Task {
+    Hopper,
+    Walker2d,
+    HalfCheetah,
+    Ant,
+    Humanoid,
+    InvertedPendulum,
+    InvertedDoublePendulum,
+}
+
+/// How the initial state is perturbed: uniform for qpos always, uniform or normal for qvel.
+enum ResetNoise {
+    Uniform(f64),
+    UniformNormal(f64),
+}
+
+impl Task {
+    pub const ALL: [Task; 7] = [
+        Task::Hopper,
+        Task::Walker2d,
+        Task::HalfCheetah,
+        Task::Ant,
+        Task::Humanoid,
+        Task::InvertedPendulum,
+        Task::InvertedDoublePendulum,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::Hopper => "hopper",
+            Task::Walker2d => "walker2d",
+            Task::HalfCheetah => "halfcheetah",
+            Task::Ant => "ant",
+            Task::Humanoid => "humanoid",
+            Task::InvertedPendulum => "invertedpendulum",
+            Task::InvertedDoublePendulum => "inverteddoublependulum",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Task> {
+        Task::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    fn xml(self) -> &'static str {
+        match self {
+            Task::Hopper => "hopper.xml",
+            Task::Walker2d => "walker2d_v5.xml",
+            Task::HalfCheetah => "half_cheetah.xml",
+            Task::Ant => "ant.xml",
+            Task::Humanoid => "humanoid.xml",
+            Task::InvertedPendulum => "inverted_pendulum.xml",
+            Task::InvertedDoublePendulum => "inverted_double_pendulum.xml",
+        }
+    }
+
+    fn frame_skip(self) -> usize {
+        match self {
+            Task::Hopper | Task::Walker2d => 4,
+            Task::InvertedPendulum => 2,
+            _ => 5,
+        }
+    }
+
+    fn reset_noise(self) -> ResetNoise {
+        match self {
+            Task::Hopper | Task::Walker2d => ResetNoise::Uniform(0.005),
+            Task::HalfCheetah | Task::Ant | Task::InvertedDoublePendulum => {
+                ResetNoise::UniformNormal(0.1)
+            }
+            Task::Humanoid | Task::InvertedPendulum => ResetNoise::Uniform(0.01),
+        }
+    }
+
+    /// Whether the task is one of the two pendulums (their Hard variant lets the first step pass).
+    pub fn is_pendulum(self) -> bool {
+        matches!(self, Task::InvertedPendulum | Task::InvertedDoublePendulum)
+    }
+}
+
+/// Where Gymnasium's model files are: `SAVO_MUJOCO_ASSETS`, else what `scripts/provision` made.
+pub fn assets_dir() -> PathBuf {
+    std::env::var_os("SAVO_MUJOCO_ASSETS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/vendor/mujoco/assets"))
+        })
+}
+
+fn load_model(task: Task) -> Result<MjModel, EnvError> {
+    let path = assets_dir().join(task.xml());
+    if !path.exists() {
+        return Err(EnvError::Invalid {
+            env: task.name().into(),
+            message: format!(
+                "model file {} is missing: run `scripts/provision` (or set SAVO_MUJOCO_ASSETS to Gymnasium's mujoco/assets folder)",
+                path.display()
+            ),
+        });
+    }
+    MjModel::from_xml(&path).map_err(|e| EnvError::Invalid {
+        env: task.name().into(),
+        message: format!("cannot load {}: {e}", path.display()),
+    })
+}
+
+/// NumPy's pairwise summation (`np.add.reduce` on a contiguous array), for bit-level parity.
+fn np_sum<T: Copy + Default + std::ops::Add<Output = T>>(a: &[T]) -> T {
+    let n = a.len();
+    if n < 8 {
+        a.iter().fold(T::default(), |s, x| s + *x)
+    } else if n <= 128 {
+        let mut r: [T; 8] = std::array::from_fn(|j| a[j]);
+        let full = n - n % 8;
+        for chunk in a[8..full].chunks_exact(8) {
+            for j in 0..8 {
+                r[j] = r[j] + chunk[j];
+            }
+        }
+        let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for x in &a[full..] {
+            res = res + *x;
+        }
+        res
+    } else {
+        let mut half = n / 2;
+        half -= half % 8;
+        np_sum(&a[..half]) + np_sum(&a[half..])
+    }
+}
+
+/// `weight * np.sum(np.square(action))` on a float32 action: float32 throughout (NumPy 2).
+fn ctrl_cost_f32(weight: f64, action: &[f32]) -> f64 {
+    let squares: Vec<f32> = action.iter().map(|a| a * a).collect();
+    f64::from(weight as f32 * np_sum(&squares))
+}
+
+fn sum_squares(values: impl Iterator<Item = f64>) -> f64 {
+    let squares: Vec<f64> = values.map(|v| v * v).collect();
+    np_sum(&squares)
+}
+
+/// One simulator copy.
+struct Sim {
+    data: MjData<Box<MjModel>>,
+    init_qpos: Vec<f64>,
+    steps: u32,
+    rng: ChaCha8Rng,
+}
+
+pub struct Mujoco {
+    task: Task,
+    sims: Vec<Sim>,
+    dt: f64,
+    obs_dim: usize,
+    observation_space: BoxSpace,
+    action_space: BoxSpace,
+}
+
+impl Mujoco {
+    pub fn new(task: Task, num_envs: usize) -> Result<Self, EnvError> {
+        let mut sims = Vec::with_capacity(num_envs);
+        for _ in 0..num_envs {
+            let model = Box::new(load_model(task)?);
+            let data = MjData::new(model);
+            let init_qpos = data.qpos().to_vec();
+            sims.push(Sim {
+                data,
+                init_qpos,
+                steps: 0,
+                rng: ChaCha8Rng::seed_from_u64(0),
+            });
+        }
+        let model = sims[0].data.model();
+        let dt = model.ffi().opt.timestep * task.frame_skip() as f64;
+        let (low, high): (Vec<f32>, Vec<f32>) = model
+            .actuator_ctrlrange()
+            .iter()
+            .map(|r| (r[0] as f32, r[1] as f32))
+            .unzip();
+        let mut env = Self {
+            task,
+            sims,
+            dt,
+            obs_dim: 0,
+            observation_space: BoxSpace::uniform(0, 0.0, 0.0),
+            action_space: BoxSpace::new(low, high),
+        };
+        env.obs_dim = env.observation_f64(0).len();
+        env.observation_space = BoxSpace::uniform(env.obs_dim, f32::NEG_INFINITY, f32::INFINITY);
+        Ok(env)
+    }
+
+    pub fn task(&self) -> Task {
+        self.task
+    }
+
+    /// Copy `index` put in state (qpos, qvel) as Gymnasium's `set_state` does.
+    pub fn set_state(&mut self, index: usize, qpos: &[f64], qvel: &[f64]) {
+        let sim = &mut self.sims[index];
+        sim.data.qpos_mut().copy_from_slice(qpos);
+        sim.data.qvel_mut().copy_from_slice(qvel);
+        sim.data.forward();
+        sim.steps = 0;
+    }
+
+    fn reset_copy(task: Task, sim: &mut Sim) {
+        sim.data.reset();
+        let (pos_scale, vel) = match task.reset_noise() {
+            ResetNoise::Uniform(s) => (s, ResetNoise::Uniform(s)),
+            ResetNoise::UniformNormal(s) => (s, ResetNoise::UniformNormal(s)),
+        };
+        let rng = &mut sim.rng;
+        let qpos: Vec<f64> = sim
+            .init_qpos
+            .iter()
+            .map(|q| q + rng.random_range(-pos_scale..pos_scale))
+            .collect();
+        let nv = sim.data.qvel().len();
+        let qvel: Vec<f64> = (0..nv)
+            .map(|_| match vel {
+                ResetNoise::Uniform(s) => rng.random_range(-s..s),
+                ResetNoise::UniformNormal(s) => s * rng.sample::<f64, _>(StandardNormal),
+            })
+            .collect();
+        sim.data.qpos_mut().copy_from_slice(&qpos);
+        sim.data.qvel_mut().copy_from_slice(&qvel);
+        sim.data.forward();
+        sim.steps = 0;
+    }
+
+    /// The float64 observation of copy `index`, as Gymnasium's `_get_obs` builds it.
+    pub fn observation_f64(&self, index: usize) -> Vec<f64> {
+        let d = &self.sims[index].data;
+        let (qpos, qvel) = (d.qpos(), d.qvel());
+        let clip10 = |v: &f64| v.clamp(-10.0, 10.0);
+        let mut obs = Vec::with_capacity(self.obs_dim);
+        match self.task {
+            Task::Hopper | Task::Walker2d => {
+                obs.extend_from_slice(&qpos[1..]);
+                obs.extend(qvel.iter().map(clip10));
+            }
+            Task::HalfCheetah => {
+                obs.extend_from_slice(&qpos[1..]);
+                obs.extend_from_slice(qvel);
+            }
+            Task::Ant => {
+                obs.extend_from_slice(&qpos[2..]);
+                obs.extend_from_slice(qvel);
+                obs.extend(
+                    d.cfrc_ext()[1..]
+                        .iter()
+                        .flatten()
+                        .map(|f| f.clamp(-1.0, 1.0)),
+                );
+            }
+            Task::Humanoid => {
+                obs.extend_from_slice(&qpos[2..]);
+                obs.extend_from_slice(qvel);
+                obs.extend(d.cinert()[1..].iter().flatten());
+                obs.extend(d.cvel()[1..].iter().flatten());
+                obs.extend_from_slice(&d.qfrc_actuator()[6..]);
+                obs.extend(d.cfrc_ext()[1..].iter().flatten());
+            }
+            Task::InvertedPendulum => {
+                obs.extend_from_slice(qpos);
+                obs.extend_from_slice(qvel);
+            }
+            Task::InvertedDoublePendulum => {
+                obs.push(qpos[0]);
+                obs.extend(qpos[1..].iter().map(|q| q.sin()));
+                obs.extend(qpos[1..].iter().map(|q| q.cos()));
+                obs.extend(qvel.iter().map(clip10));
+                obs.push(d.qfrc_constraint()[0].clamp(-10.0, 10.0));
+            }
+        }
+        obs
+    }
+
+    /// Where the task measures forward progress (x of the root, the torso's xy, the centre of mass).
+    fn position(&self, index: usize) -> [f64; 2] {
+        let d = &self.sims[index].data;
+        match self.task {
+            Task::Ant => {
+                let p = d.xpos()[1];
+                [p[0], p[1]]
+            }
+            Task::Humanoid => {
+                let mass = d.model().body_mass();
+                let xipos = d.xipos();
+                let mut num = [0.0; 2];
+                for (m, x) in mass.iter().zip(xipos) {
+                    num[0] += m * x[0];
+                    num[1] += m * x[1];
+                }
+                let total = np_sum(mass);
+                [num[0] / total, num[1] / total]
+            }
+            _ => [d.qpos()[0], 0.0],
+        }
+    }
+
+    /// Reward and termination of the step just taken, from Gymnasium's `step` / `_get_rew`.
+    fn reward(&self, index: usize, action: &[f32], before: [f64; 2], obs: &[f64]) -> (f64, bool) {
+        let d = &self.sims[index].data;
+        let (qpos, qvel) = (d.qpos(), d.qvel());
+        let after = self.position(index);
+        let x_velocity = (after[0] - before[0]) / self.dt;
+        match self.task {
+            Task::Hopper => {
+                let state_ok = qpos
+                    .iter()
+                    .chain(qvel)
+                    .skip(2)
+                    .all(|v| -100.0 < *v && *v < 100.0);
+                let healthy = state_ok && 0.7 < qpos[1] && -0.2 < qpos[2] && qpos[2] < 0.2;
+                let reward =
+                    (x_velocity + if healthy { 1.0 } else { 0.0 }) - ctrl_cost_f32(1e-3, action);
+                (reward, !healthy)
+            }
+            Task::Walker2d => {
+                let healthy = 0.8 < qpos[1] && qpos[1] < 2.0 && -1.0 < qpos[2] && qpos[2] < 1.0;
+                let reward =
+                    (x_velocity + if healthy { 1.0 } else { 0.0 }) - ctrl_cost_f32(1e-3, action);
+                (reward, !healthy)
+            }
+            Task::HalfCheetah => (x_velocity - ctrl_cost_f32(0.1, action), false),
+            Task::Ant => {
+                let finite = qpos.iter().chain(qvel).all(|v| v.is_finite());
+                let healthy = finite && (0.2..=1.0).contains(&qpos[2]);
+                let contact =
+                    5e-4 * sum_squares(d.cfrc_ext().iter().flatten().map(|f| f.clamp(-1.0, 1.0)));
+                let costs = ctrl_cost_f32(0.5, action) + contact;
+                (
+                    (x_velocity + if healthy { 1.0 } else { 0.0 }) - costs,
+                    !healthy,
+                )
+            }
+            Task::Humanoid => {
+                let healthy = 1.0 < qpos[2] && qpos[2] < 2.0;
+                let ctrl = 0.1 * sum_squares(d.ctrl().iter().copied());
+                let contact =
+                    (5e-7 * sum_squares(d.cfrc_ext().iter().flatten().copied())).min(10.0);
+                let reward =
+                    (1.25 * x_velocity + if healthy { 5.0 } else { 0.0 }) - (ctrl + contact);
+                (reward, !healthy)
+            }
+            Task::InvertedPendulum => {
+                let terminated = !obs.iter().all(|v| v.is_finite()) || obs[1].abs() > 0.2;
+                (if terminated { 0.0 } else { 1.0 }, terminated)
+            }
+            Task::InvertedDoublePendulum => {
+                let site = d.site_xpos()[0];
+                let (x, y) = (site[0], site[2]);
+                let terminated = y <= 1.0;
+                let dist_penalty = 0.01 * x * x + (y - 2.0) * (y - 2.0);
+                let vel_penalty = 0.001 * qvel[1] * qvel[1] + 0.005 * qvel[2] * qvel[2];
+                let alive = if terminated { 0.0 } else { 10.0 };
+                (alive - dist_penalty - vel_penalty, terminated)
+            }
+        }
+    }
+
+    /// Steps copy `index` with `ctrl` (the simulator's control) and returns (obs, reward,
+    /// terminated, truncated); `action` is what the reward's control cost sees.
+    pub fn step_copy(
+        &mut self,
+        index: usize,
+        ctrl: &[f32],
+        action: &[f32],
+    ) -> (Vec<f64>, f64, bool, bool) {
+        let before = self.position(index);
+        let frame_skip = self.task.frame_skip();
+        let sim = &mut self.sims[index];
+        for (c, a) in sim.data.ctrl_mut().iter_mut().zip(ctrl) {
+            *c = f64::from(*a);
+        }
+        for _ in 0..frame_skip {
+            sim.data.step();
+        }
+        sim.data.rne_post_constraint();
+        sim.steps += 1;
+        let truncated = sim.steps >= MAX_EPISODE_STEPS;
+        let obs = self.observation_f64(index);
+        let (reward, terminated) = self.reward(index, action, before, &obs);
+        (obs, reward, terminated, truncated)
+    }
+
+    /// Starts a new episode in copy `index` (after its episode ended).
+    pub fn reset_one(&mut self, index: usize) {
+        Self::reset_copy(self.task, &mut self.sims[index]);
+    }
+
+    fn write_obs(&self, index: usize, out: &mut [f32]) {
+        for (o, v) in out.iter_mut().zip(self.observation_f64(index)) {
+            *o = v as f32;
+        }
+    }
+
+    /// Steps taken so far in copy `index`'s current episode.
+    pub fn episode_steps(&self, index: usize) -> u32 {
+        self.sims[index].steps
+    }
+}
+
+impl VecEnv for Mujoco {
+    fn num_envs(&self) -> usize {
+        self.sims.len()
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        let mut obs = vec![0.0; self.obs_dim * self.sims.len()];
+        for i in 0..self.sims.len() {
+            self.sims[i].rng = ChaCha8Rng::seed_from_u64(copy_seed(seed, i));
+            self.reset_one(i);
+            self.write_obs(i, &mut obs[i * self.obs_dim..(i + 1) * self.obs_dim]);
+        }
+        obs
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Step {
+        step_all(self, actions, |env, i, a| env.step_copy(i, a, a), None)
+    }
+}
+
+/// Steps every copy with `step_one` (the plain task, or its Hard variant) and assembles the
+/// vectorized result, resetting finished copies.
+pub(super) fn step_all(
+    env: &mut Mujoco,
+    actions: &[f32],
+    mut step_one: impl FnMut(&mut Mujoco, usize, &[f32]) -> (Vec<f64>, f64, bool, bool),
+    mut metric: Option<&mut dyn FnMut(usize) -> f64>,
+) -> Step {
+    let (n, od) = (env.sims.len(), env.obs_dim);
+    let ad = env.action_space.dim();
+    let mut step = Step {
+        obs: vec![0.0; n * od],
+        final_obs: vec![0.0; n * od],
+        reward: Vec::with_capacity(n),
+        terminated: Vec::with_capacity(n),
+        truncated: Vec::with_capacity(n),
+        metrics: Vec::new(),
+    };
+    for i in 0..n {
+        let (obs, reward, terminated, truncated) = step_one(env, i, &actions[i * ad..(i + 1) * ad]);
+        if let Some(m) = metric.as_mut() {
+            step.metrics.push(m(i));
+        }
+        for (o, v) in step.final_obs[i * od..(i + 1) * od].iter_mut().zip(&obs) {
+            *o = *v as f32;
+        }
+        step.reward.push(reward);
+        step.terminated.push(terminated);
+        step.truncated.push(truncated && !terminated);
+        if terminated || truncated {
+            env.reset_one(i);
+            env.write_obs(i, &mut step.obs[i * od..(i + 1) * od]);
+        } else {
+            step.obs[i * od..(i + 1) * od].copy_from_slice(&step.final_obs[i * od..(i + 1) * od]);
+        }
+    }
+    step
+}
+
+fn make(name: &str, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
+    let task = Task::from_name(name).expect("registered names are tasks");
+    Ok(Box::new(Mujoco::new(task, num_envs)?))
+}
+
+macro_rules! entries {
+    ($($task:literal: $summary:literal),* $(,)?) => {
+        pub(super) const ENTRIES: &[EnvEntry] = &[$(
+            EnvEntry {
+                name: $task,
+                summary: $summary,
+                defaults: || Vec::new(),
+                make: |_, n| make($task, n),
+            },
+        )*];
+    };
+}
+
+entries! {
+    "hopper": "Gymnasium Hopper-v5 (11 obs, 3 actions)",
+    "walker2d": "Gymnasium Walker2d-v5 (17 obs, 6 actions)",
+    "halfcheetah": "Gymnasium HalfCheetah-v5 (17 obs, 6 actions)",
+    "ant": "Gymnasium Ant-v5 with contact forces (105 obs, 8 actions)",
+    "humanoid": "Gymnasium Humanoid-v5 (348 obs, 17 actions)",
+    "invertedpendulum": "Gymnasium InvertedPendulum-v5 (4 obs, 1 action)",
+    "inverteddoublependulum": "Gymnasium InvertedDoublePendulum-v5 (9 obs, 1 action)",
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn np_sum_matches_numpy_blocking() {
+        // For n >= 8 NumPy adds in 8 lanes, then ((r0+r1)+(r2+r3))+((r4+r5)+(r6+r7)), then the rest.
+        let a: Vec<f32> = (0..11).map(|i| 1.0 + i as f32 * 1e-7).collect();
+        let r = &a[..8];
+        let lanes = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        assert_eq!(np_sum(&a), lanes + a[8] + a[9] + a[10]);
+        assert_eq!(np_sum(&[1.0f64, 2.0, 3.0]), 6.0);
+    }
+}
