@@ -7,7 +7,8 @@ PCG64, so the Rust side starts from the recorded state), random float32 actions,
 step returned. Floats are written with repr, so they round-trip exactly.
 
     python3 scripts/record_parity.py pendulum tests/fixtures/pendulum_v1.json
-    python3 scripts/record_parity.py mujoco tests/fixtures/mujoco_v5.json   # + mujoco==3.17.0
+    python3 scripts/record_parity.py mujoco tests/fixtures/mujoco_v5.json
+    python3 scripts/record_parity.py hard tests/fixtures/hard_regions.json
 """
 import json
 import sys
@@ -79,7 +80,30 @@ def record_mujoco(episodes=2, max_steps=300, seed=0):
             "tasks": tasks}
 
 
-RECORDERS = {"pendulum": record_pendulum, "mujoco": record_mujoco}
+HARD_MULTIPLIERS = {"hopper": 1.65, "walker2d": 1.0, "halfcheetah": 1.0, "ant": 0.5,
+                    "humanoid": 20.0, "invertedpendulum": 3.0, "inverteddoublependulum": 3.0}
+
+
+def record_hard(samples=200_000):
+    """The Hard variants' regions as NumPy draws them: the centres of RandomState(123), the
+    n-ball radius, and the valid fraction of [0,1]^n by Monte Carlo (RandomState(0) points)."""
+    import math
+    tasks = {}
+    for name, gym_id in MUJOCO_TASKS.items():
+        n = gym.make(gym_id).action_space.shape[0]
+        centres = np.random.RandomState(123).random_sample((33 * n, n))
+        volume = 0.6 / 33 * HARD_MULTIPLIERS[name]
+        radius = (volume * math.gamma(n / 2 + 1) / math.pi ** (n / 2)) ** (1 / n)
+        points = np.random.RandomState(0).random_sample((samples, n))
+        valid = np.zeros(samples, dtype=bool)
+        for c in centres:
+            valid |= ((points - c) ** 2).sum(axis=1) <= radius ** 2
+        tasks[name] = {"dim": n, "first_rows": centres[:3].tolist(), "centre_sum": float(centres.sum()),
+                       "radius": radius, "valid_fraction": float(valid.mean()), "samples": samples}
+    return {"numpy": np.__version__, "tasks": tasks}
+
+
+RECORDERS = {"pendulum": record_pendulum, "mujoco": record_mujoco, "hard": record_hard}
 
 if __name__ == "__main__":
     if len(sys.argv) != 3 or sys.argv[1] not in RECORDERS:

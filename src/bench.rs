@@ -4,7 +4,7 @@
 
 use crate::agent::{self, AgentContext};
 use crate::config::TrainConfig;
-use crate::env;
+use crate::env::{self, Mujoco, Task, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
 use crate::train::{EvalRecord, JobSpec, train};
@@ -68,6 +68,11 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         )?);
         emit(env_steps(options));
         emit(end_to_end(options)?);
+        for task in [Task::Hopper, Task::Humanoid] {
+            for row in mujoco_rows(task, options)? {
+                emit(row);
+            }
+        }
         Ok(rows)
     })
 }
@@ -183,4 +188,106 @@ fn end_to_end(options: &BenchOptions) -> Result<BenchRow> {
         unit: "env steps/s",
         target: None,
     })
+}
+
+/// Rate of `f` in calls per second: the median of `repeats` runs of `seconds`.
+fn rate_of(options: &BenchOptions, per_call: usize, mut f: impl FnMut()) -> f64 {
+    median(
+        (0..options.repeats)
+            .map(|_| {
+                let (start, mut n) = (Instant::now(), 0usize);
+                while start.elapsed() < Duration::from_secs_f64(options.seconds) {
+                    f();
+                    n += per_call;
+                }
+                n as f64 / start.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
+/// A MuJoCo task's env steps per second next to the raw simulator (mj_step calls per second /
+/// frame skip) and to Python Gymnasium's `env.step` (when `gymnasium[mujoco]` is installed).
+fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let mut env = Mujoco::new(task, 1)?;
+    env.reset(0);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let space = env.action_space().clone();
+    let actions: Vec<f32> = (0..1024 * space.dim())
+        .map(|i| {
+            let j = i % space.dim();
+            rng.random_range(space.low[j]..space.high[j])
+        })
+        .collect();
+    let steps = rate_of(options, 1024, || {
+        for a in actions.chunks(space.dim()) {
+            std::hint::black_box(env.step(a));
+        }
+    });
+    env.reset(0);
+    let raw = rate_of(options, 1024, || {
+        for _ in 0..1024 {
+            env.step_simulator(0);
+        }
+    }) / env.frame_skip() as f64;
+    let gym = gymnasium_rate(task, options);
+    let name = task.name();
+    let mut rows = vec![
+        BenchRow {
+            name: format!("{name} env.step (savo, one copy)"),
+            rate: steps,
+            unit: "steps/s",
+            target: Some((0.9 * raw).round()),
+        },
+        BenchRow {
+            name: format!("{name} raw simulator (mj_step/s / frame skip)"),
+            rate: raw,
+            unit: "steps/s",
+            target: None,
+        },
+        BenchRow {
+            name: format!("{name}: savo / raw simulator"),
+            rate: steps / raw,
+            unit: "x",
+            target: Some(0.9),
+        },
+    ];
+    match gym {
+        Some(gym) => {
+            rows.push(BenchRow {
+                name: format!("{name} env.step (Python Gymnasium 1.4.0)"),
+                rate: gym,
+                unit: "steps/s",
+                target: None,
+            });
+            rows.push(BenchRow {
+                name: format!("{name}: savo / Gymnasium"),
+                rate: steps / gym,
+                unit: "x",
+                target: Some(2.0),
+            });
+        }
+        None => println!(
+            "{name}: Gymnasium not measured (needs python3 with `pip install \"gymnasium[mujoco]==1.4.0\"`; SAVO_PYTHON picks the interpreter)"
+        ),
+    }
+    Ok(rows)
+}
+
+fn gymnasium_rate(task: Task, options: &BenchOptions) -> Option<f64> {
+    let id = match task {
+        Task::Hopper => "Hopper-v5",
+        Task::Humanoid => "Humanoid-v5",
+        _ => return None,
+    };
+    let python = std::env::var("SAVO_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/bench_gymnasium.py");
+    let out = std::process::Command::new(python)
+        .args([script, id, &options.seconds.to_string(), &options.repeats.to_string()])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    String::from_utf8_lossy(&out.stdout).trim().parse().ok()
 }

@@ -415,6 +415,15 @@ impl Mujoco {
         }
     }
 
+    /// One bare `mj_step` of copy `index` with its current control (the raw simulator rate).
+    pub fn step_simulator(&mut self, index: usize) {
+        self.sims[index].data.step();
+    }
+
+    pub fn frame_skip(&self) -> usize {
+        self.task.frame_skip()
+    }
+
     /// Steps taken so far in copy `index`'s current episode.
     pub fn episode_steps(&self, index: usize) -> u32 {
         self.sims[index].steps
