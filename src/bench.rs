@@ -283,7 +283,12 @@ fn gymnasium_rate(task: Task, options: &BenchOptions) -> Option<f64> {
     let python = std::env::var("SAVO_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/bench_gymnasium.py");
     let out = std::process::Command::new(python)
-        .args([script, id, &options.seconds.to_string(), &options.repeats.to_string()])
+        .args([
+            script,
+            id,
+            &options.seconds.to_string(),
+            &options.repeats.to_string(),
+        ])
         .output()
         .ok()?;
     if !out.status.success() {

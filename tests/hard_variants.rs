@@ -8,21 +8,40 @@ use serde_json::Value;
 
 #[test]
 fn regions_match_numpy_and_valid_fraction_matches_monte_carlo() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/hard_regions.json");
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/hard_regions.json"
+    );
     let fixture: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     for task in Task::ALL {
         let rec = &fixture["tasks"][task.name()];
         let dim = rec["dim"].as_u64().unwrap() as usize;
         let regions = Regions::new(dim, volume_multiplier(task));
-        assert_eq!(regions.centres[0], 0.6964691855978616, "first centre of RandomState(123)");
+        assert_eq!(
+            regions.centres[0], 0.6964691855978616,
+            "first centre of RandomState(123)"
+        );
         for (r, row) in rec["first_rows"].as_array().unwrap().iter().enumerate() {
             for (j, v) in row.as_array().unwrap().iter().enumerate() {
-                assert_eq!(regions.centres[r * dim + j], v.as_f64().unwrap(), "{} centre {r},{j}", task.name());
+                assert_eq!(
+                    regions.centres[r * dim + j],
+                    v.as_f64().unwrap(),
+                    "{} centre {r},{j}",
+                    task.name()
+                );
             }
         }
         let sum: f64 = regions.centres.iter().sum();
-        assert!((sum - rec["centre_sum"].as_f64().unwrap()).abs() < 1e-9, "{}", task.name());
-        assert!((regions.radius - rec["radius"].as_f64().unwrap()).abs() < 1e-12, "{}", task.name());
+        assert!(
+            (sum - rec["centre_sum"].as_f64().unwrap()).abs() < 1e-9,
+            "{}",
+            task.name()
+        );
+        assert!(
+            (regions.radius - rec["radius"].as_f64().unwrap()).abs() < 1e-12,
+            "{}",
+            task.name()
+        );
 
         let samples = 200_000;
         let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -36,20 +55,39 @@ fn regions_match_numpy_and_valid_fraction_matches_monte_carlo() {
         let ours = valid as f64 / samples as f64;
         let numpy = rec["valid_fraction"].as_f64().unwrap();
         // Two independent estimates: their difference has std sqrt(2 p (1 - p) / n) < 0.0016.
-        eprintln!("{:<24} dim {dim:>2}  radius {:.4}  valid fraction {ours:.4} (NumPy {numpy:.4})", task.name(), regions.radius);
-        assert!((ours - numpy).abs() < 0.007, "{}: {ours} vs {numpy}", task.name());
-        assert!(ours > 0.3 && ours < 0.95, "{}: a hard task is neither trivial nor impossible", task.name());
+        eprintln!(
+            "{:<24} dim {dim:>2}  radius {:.4}  valid fraction {ours:.4} (NumPy {numpy:.4})",
+            task.name(),
+            regions.radius
+        );
+        assert!(
+            (ours - numpy).abs() < 0.007,
+            "{}: {ours} vs {numpy}",
+            task.name()
+        );
+        assert!(
+            ours > 0.3 && ours < 0.95,
+            "{}: a hard task is neither trivial nor impossible",
+            task.name()
+        );
     }
 }
 
 #[test]
 fn an_invalid_action_steps_zero_control_and_pays_invalid_reward() {
-    let config = TrainConfig { invalid_reward: -7.5, ..TrainConfig::default() };
+    let config = TrainConfig {
+        invalid_reward: -7.5,
+        ..TrainConfig::default()
+    };
     let mut hard = env::make("hopper-hard", &config, 1).unwrap();
     let mut plain = Mujoco::new(Task::Hopper, 1).unwrap();
     let regions = Regions::new(3, volume_multiplier(Task::Hopper));
     // Scan actions for one inside and one outside every ball ([-1, 1] maps to [0, 1]).
-    let to_unit = |a: &[f32]| a.iter().map(|x| (f64::from(*x) + 1.0) / 2.0).collect::<Vec<f64>>();
+    let to_unit = |a: &[f32]| {
+        a.iter()
+            .map(|x| (f64::from(*x) + 1.0) / 2.0)
+            .collect::<Vec<f64>>()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut pick = |want: bool| loop {
         let a: Vec<f32> = (0..3).map(|_| rng.random_range(-1.0f32..1.0)).collect();
@@ -80,9 +118,16 @@ fn pendulums_first_step_is_always_valid() {
     let config = TrainConfig::default();
     let regions = Regions::new(1, volume_multiplier(Task::InvertedPendulum));
     // Find an invalid torque (the action range is [-3, 3]).
-    let invalid = (0..600).map(|i| -3.0 + i as f32 * 0.01).find(|a| !regions.contains(&[(f64::from(*a) + 3.0) / 6.0])).unwrap();
+    let invalid = (0..600)
+        .map(|i| -3.0 + i as f32 * 0.01)
+        .find(|a| !regions.contains(&[(f64::from(*a) + 3.0) / 6.0]))
+        .unwrap();
     let mut env = env::make("invertedpendulum-hard", &config, 1).unwrap();
     env.reset(0);
-    assert_eq!(env.step(&[invalid]).metrics, vec![1.0], "first step of the episode");
+    assert_eq!(
+        env.step(&[invalid]).metrics,
+        vec![1.0],
+        "first step of the episode"
+    );
     assert_eq!(env.step(&[invalid]).metrics, vec![0.0], "second step");
 }

@@ -6,7 +6,7 @@
 //! outside every ball is not executed: the simulator steps with zero control and the reward is
 //! `invalid_reward`. The pendulums' first step of an episode is always valid.
 
-use super::mujoco::{Mujoco, Task, step_all};
+use super::mujoco::{Mujoco, Task, defaults_of, step_all};
 use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv};
 use rand_mt::Mt;
 use std::f64::consts::PI;
@@ -162,7 +162,7 @@ macro_rules! entries {
             EnvEntry {
                 name: $name,
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
-                defaults: || Vec::new(),
+                defaults: || defaults_of($name),
                 make: |config, n| make($name, n, config.invalid_reward),
             },
         )*];

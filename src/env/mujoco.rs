@@ -500,13 +500,22 @@ fn make(name: &str, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
     Ok(Box::new(Mujoco::new(task, num_envs)?))
 }
 
+/// SPEC defaults of a MuJoCo task (plain or Hard): a 1K warm-up for the pendulums, 10K otherwise.
+pub(super) fn defaults_of(name: &str) -> Vec<(&'static str, serde_json::Value)> {
+    if name.starts_with("inverted") {
+        vec![("warmup_steps", serde_json::json!(1000))]
+    } else {
+        Vec::new()
+    }
+}
+
 macro_rules! entries {
     ($($task:literal: $summary:literal),* $(,)?) => {
         pub(super) const ENTRIES: &[EnvEntry] = &[$(
             EnvEntry {
                 name: $task,
                 summary: $summary,
-                defaults: || Vec::new(),
+                defaults: || defaults_of($task),
                 make: |_, n| make($task, n),
             },
         )*];
