@@ -105,7 +105,17 @@ pub fn assets_dir() -> PathBuf {
         })
 }
 
+/// Routes MuJoCo's messages (e.g. the humanoid model's deprecation warning) to the `log` crate,
+/// and so to the program's log, instead of stdout and a MUJOCO_LOG.TXT in the working folder.
+fn route_mujoco_messages() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // SAFETY: `Once` runs this before any model is loaded through this module, and every
+    // MuJoCo call of the crate goes through a model loaded here.
+    ONCE.call_once(|| unsafe { install_logging_hook() });
+}
+
 fn load_model(task: Task) -> Result<MjModel, EnvError> {
+    route_mujoco_messages();
     let path = assets_dir().join(task.xml());
     if !path.exists() {
         return Err(EnvError::Invalid {
