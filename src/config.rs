@@ -26,6 +26,24 @@ pub enum NoiseKind {
     Ou,
 }
 
+/// How a deep set pools its elements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pool {
+    Mean,
+    Max,
+}
+
+/// How successive modules are conditioned on the summary of previous actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Conditioning {
+    /// h <- h * gamma(z) + beta(z) after each hidden ReLU.
+    Film,
+    /// z concatenated to the input.
+    Concat,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
@@ -69,6 +87,14 @@ pub struct TrainConfig {
     pub critic_hidden: Vec<usize>,
     /// K, the number of successive actor-critic modules (1 for TD3).
     pub list_len: usize,
+    /// SAVO: width of the deep set's hidden layers.
+    pub summary_hidden: usize,
+    /// SAVO: size of the summary z of the previous actions.
+    pub summary_dim: usize,
+    /// SAVO: deep-set pooling, `"mean"` or `"max"`.
+    pub summary_pool: Pool,
+    /// SAVO: `"film"` or `"concat"`.
+    pub conditioning: Conditioning,
     /// `landscape`: seed of the reward function (independent of the run seed).
     pub landscape_seed: u64,
     /// `landscape`: action dimension.
@@ -108,6 +134,10 @@ impl Default for TrainConfig {
             actor_hidden: vec![256, 256],
             critic_hidden: vec![256, 256],
             list_len: 1,
+            summary_hidden: 64,
+            summary_dim: 32,
+            summary_pool: Pool::Mean,
+            conditioning: Conditioning::Film,
             landscape_seed: 0,
             landscape_dim: 2,
             landscape_bumps: 8,
@@ -225,6 +255,7 @@ impl TrainConfig {
                         .all(|h| *h > 0)
             }
             "list_len" => self.list_len > 0,
+            "summary_hidden" | "summary_dim" => self.summary_hidden > 0 && self.summary_dim > 0,
             "landscape_dim" => self.landscape_dim > 0,
             "landscape_bumps" => (6..=10).contains(&self.landscape_bumps),
             "invalid_reward" => self.invalid_reward.is_finite(),

@@ -3,10 +3,12 @@
 //! Agents act in [-1, 1]^act_dim; the trainer maps actions onto the env's own bounds.
 
 mod noise;
+mod savo;
+mod savo_no_link;
 mod td3;
 
 pub use noise::Exploration;
-pub use td3::Td3;
+pub use savo::Savo;
 
 use crate::config::TrainConfig;
 use crate::nn::Compute;
@@ -53,7 +55,7 @@ pub struct AgentEntry {
 }
 
 /// Every method of the crate: a new method is one file plus one line here.
-pub const REGISTRY: &[AgentEntry] = &[td3::ENTRY];
+pub const REGISTRY: &[AgentEntry] = &[td3::ENTRY, savo::ENTRY, savo_no_link::ENTRY];
 
 pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
     REGISTRY

@@ -6,11 +6,13 @@
 mod actor_critic;
 mod device;
 mod optim;
+mod successive;
 mod target;
 
 pub use actor_critic::{Actor, TwinCritic};
 pub use device::{Compute, DeviceKind};
 pub use optim::Optim;
+pub use successive::{ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic};
 pub use target::soft_update;
 
 use burn::module::{Module, Param};

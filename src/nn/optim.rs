@@ -5,7 +5,7 @@
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::Tensor;
+use burn::tensor::{Gradients, Tensor};
 
 pub struct Optim {
     inner: ModuleOptimizer,
@@ -25,7 +25,12 @@ impl Optim {
 
     /// One step of `module` down the gradient of `loss`, which must depend on it.
     pub fn step<M: Module>(&mut self, module: M, loss: Tensor<1>) -> M {
-        let mut grads = GradientsParams::from_grads(loss.backward(), &module);
+        self.apply(module, &mut loss.backward())
+    }
+
+    /// One step of `module` with its share of `grads` (one backward pass, several modules).
+    pub fn apply<M: Module>(&mut self, module: M, grads: &mut Gradients) -> M {
+        let mut grads = GradientsParams::from_module(grads, &module);
         if self.max_grad_norm > 0.0 {
             clip_global_norm(&mut grads, &module, self.max_grad_norm);
         }

@@ -301,6 +301,22 @@ pub fn load(path: &Path) -> Result<Sweep, SpecError> {
 }
 
 /// Parses and expands sweep `text`; `file` names it in errors.
+///
+/// ```
+/// let text = r#"
+/// [sweep]
+/// name = "demo"
+/// methods = ["td3"]
+/// envs = ["pendulum"]
+/// seeds = 2
+/// [defaults]
+/// gamma = [0.9, 0.99]
+/// "#;
+/// let sweep = savo::sweep::parse(text, std::path::Path::new("demo.toml")).unwrap();
+/// assert_eq!(sweep.jobs.len(), 4);
+/// let err = savo::sweep::parse(&text.replace("gamma", "gama"), "demo.toml".as_ref()).unwrap_err();
+/// assert!(err.to_string().starts_with("demo.toml:8:1: in [defaults]: unknown hyperparameter `gama`"));
+/// ```
 pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
     let p = Parser { file, text };
     let raw: RawFile =

@@ -1,0 +1,416 @@
+//! SAVO (the paper's Algorithm 1, SPEC section 1), every detail in this file.
+//!
+//! K actor-critic modules on a TD3 base. Actor 0 sees s; actor i >= 1 also sees a summary of
+//! the previous proposals a_0..a_{i-1} (detached). Q_0 is the primary twin critic, trained by TD3
+//! with the target actors' best proposal (by target Q1) as the next action. Successive critics
+//! Q_i regress, without bootstrapping, to the pruned target max_{j<=i} Qbar(s, a_j) (Qbar = min of
+//! the target twin critics), and on the executed action to max(Qbar(a_taken), max_{j<i} Qbar(a_j)).
+//! Actor i ascends its own Q_i. Acting proposes all K actions (noise on each, before the next
+//! actor sees it) and executes the one with the highest primary Q1. With K = 1 this is TD3,
+//! operation for operation and draw for draw.
+
+use super::{Agent, AgentContext, AgentEntry, Exploration};
+use crate::config::{Pool, TrainConfig};
+use crate::nn::{
+    Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix,
+    soft_update, values,
+};
+use crate::replay::Batch;
+use burn::module::Module;
+use burn::tensor::{Int, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "savo",
+    summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
+    validate: |_| Ok(()),
+    make: |context| Box::new(Savo::new(context, true)),
+};
+
+/// The plain (no-autodiff) copies used to act: actors and the primary critic that selects.
+struct Acting {
+    actor0: Actor,
+    actors: Vec<SuccessiveActor>,
+    critic: TwinCritic,
+}
+
+pub struct Savo {
+    actor0: Actor,
+    actor0_target: Actor,
+    /// Actors 1..K-1 and their targets.
+    actors: Vec<SuccessiveActor>,
+    actors_target: Vec<SuccessiveActor>,
+    critic: TwinCritic,
+    critic_target: TwinCritic,
+    /// Successive critics Q_1..Q_{K-1}.
+    critics: Vec<SuccessiveCritic>,
+    acting: Option<Acting>,
+    actor0_opt: Optim,
+    actor_opts: Vec<Optim>,
+    critic_opt: Optim,
+    critic_opts: Vec<Optim>,
+    /// One noise process per proposal index.
+    exploration: Vec<Exploration>,
+    rng: ChaCha8Rng,
+    compute: Compute,
+    obs_dim: usize,
+    act_dim: usize,
+    gamma: f32,
+    tau: f64,
+    policy_delay: usize,
+    policy_noise: f64,
+    noise_clip: f64,
+    updates: usize,
+    last_critic_loss: Option<Tensor<1>>,
+    last_actor_loss: Option<Tensor<1>>,
+    last_successive_loss: Option<Tensor<1>>,
+    /// Since the last diagnostics: sum of Q1(chosen) - Q1(a_0), rows acted, and chosen indices.
+    q_improvement: f64,
+    acted_rows: u64,
+    chosen: Vec<u64>,
+}
+
+impl Savo {
+    /// `linked`: successive modules see the summary of previous actions (`false`: savo-no-link).
+    pub fn new(context: AgentContext, linked: bool) -> Self {
+        let AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute,
+            seed,
+        } = context;
+        let k = config.list_len;
+        let mut init = ChaCha8Rng::seed_from_u64(seed);
+        init.set_stream(1);
+        let dev = &compute.train;
+        let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
+        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let conditioning = conditioning_of(config, linked);
+        let actors: Vec<SuccessiveActor> = (1..k)
+            .map(|_| {
+                SuccessiveActor::new(
+                    obs_dim,
+                    act_dim,
+                    &config.actor_hidden,
+                    conditioning,
+                    &mut init,
+                    dev,
+                )
+            })
+            .collect();
+        let critics: Vec<SuccessiveCritic> = (1..k)
+            .map(|_| {
+                SuccessiveCritic::new(
+                    obs_dim,
+                    act_dim,
+                    &config.critic_hidden,
+                    conditioning,
+                    &mut init,
+                    dev,
+                )
+            })
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(2);
+        let adam = |lr: f64| Optim::adam(lr, config.grad_clip);
+        Self {
+            actor0_target: actor0.valid(),
+            actors_target: actors.iter().map(Module::valid).collect(),
+            critic_target: critic.valid(),
+            actor0_opt: adam(config.actor_lr),
+            actor_opts: (1..k).map(|_| adam(config.actor_lr)).collect(),
+            critic_opt: adam(config.critic_lr),
+            critic_opts: (1..k).map(|_| adam(config.critic_lr)).collect(),
+            acting: None,
+            actor0,
+            actors,
+            critic,
+            critics,
+            exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
+            rng,
+            compute,
+            obs_dim,
+            act_dim,
+            gamma: config.gamma as f32,
+            tau: config.tau,
+            policy_delay: config.policy_delay,
+            policy_noise: config.policy_noise,
+            noise_clip: config.noise_clip,
+            updates: 0,
+            last_critic_loss: None,
+            last_actor_loss: None,
+            last_successive_loss: None,
+            q_improvement: 0.0,
+            acted_rows: 0,
+            chosen: vec![0; k],
+        }
+    }
+
+    fn k(&self) -> usize {
+        self.actors.len() + 1
+    }
+
+    /// clip(N(0, policy_noise), -noise_clip, noise_clip) for a [rows, act_dim] batch.
+    fn smoothing_noise(&mut self, rows: usize) -> Tensor<2> {
+        let (sigma, clip) = (self.policy_noise, self.noise_clip);
+        let noise = (0..rows * self.act_dim)
+            .map(|_| {
+                let z: f64 = self.rng.sample(StandardNormal);
+                (sigma * z).clamp(-clip, clip) as f32
+            })
+            .collect();
+        matrix(noise, rows, self.act_dim, &self.compute.plain)
+    }
+
+    /// y = r + gamma (1 - terminated) min(Q1', Q2')(s', clip(a' + smoothing noise)), where a' is
+    /// the target actors' proposal with the highest target Q1 (the only one when K = 1).
+    fn critic_target(&mut self, batch: &Batch) -> Tensor<2> {
+        let n = batch.size;
+        let noise = self.smoothing_noise(n);
+        let plain = &self.compute.plain;
+        let next_obs = matrix(batch.next_obs.clone(), n, self.obs_dim, plain);
+        let proposals = propose(&self.actor0_target, &self.actors_target, &next_obs);
+        let best = best_by_q1(&self.critic_target, &next_obs, proposals);
+        let next_act = (best + noise).clamp(-1.0, 1.0);
+        let next_q = self.critic_target.min_q(next_obs, next_act);
+        let reward = matrix(batch.rewards.clone(), n, 1, plain);
+        let not_done = matrix(batch.terminated.clone(), n, 1, plain)
+            .neg()
+            .add_scalar(1.0);
+        reward + not_done.mul(next_q).mul_scalar(self.gamma)
+    }
+
+    /// Trains Q_1..Q_{K-1} on the pruned targets; returns the (detached) current proposals.
+    fn update_successive_critics(&mut self, batch: &Batch) -> Vec<Tensor<2>> {
+        let n = batch.size;
+        let plain = &self.compute.plain.clone();
+        let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
+        let acting = self.acting_copies();
+        let proposals = propose(&acting.actor0, &acting.actors, &obs_plain);
+        let qbar: Vec<Tensor<2>> = proposals
+            .iter()
+            .map(|a| self.critic_target.min_q(obs_plain.clone(), a.clone()))
+            .collect();
+        let taken_plain = matrix(batch.actions.clone(), n, self.act_dim, plain);
+        let qbar_taken = self.critic_target.min_q(obs_plain, taken_plain);
+
+        let train = &self.compute.train;
+        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
+        let taken = matrix(batch.actions.clone(), n, self.act_dim, train);
+        let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
+        let mut best_before = qbar[0].clone();
+        let mut total = None;
+        for i in 1..self.k() {
+            let best = best_before.clone().max_pair(qbar[i].clone());
+            let taken_target = qbar_taken.clone().max_pair(best_before.clone());
+            let critic = &self.critics[i - 1];
+            let prev = &previous[..i];
+            let on_proposal = critic.forward(obs.clone(), prev, previous[i].clone());
+            let on_taken = critic.forward(obs.clone(), prev, taken.clone());
+            let loss = (on_proposal - best.clone().autodiff()).square().mean()
+                + (on_taken - taken_target.autodiff()).square().mean();
+            total = Some(match total {
+                Some(t) => t + loss.clone().inner(),
+                None => loss.clone().inner(),
+            });
+            let module = self.critics[i - 1].clone();
+            self.critics[i - 1] = self.critic_opts[i - 1].step(module, loss);
+            best_before = best;
+        }
+        self.last_successive_loss = total;
+        proposals
+    }
+
+    fn acting_copies(&mut self) -> &Acting {
+        let (actor0, actors, critic) = (&self.actor0, &self.actors, &self.critic);
+        self.acting.get_or_insert_with(|| Acting {
+            actor0: actor0.valid(),
+            actors: actors.iter().map(Module::valid).collect(),
+            critic: critic.valid(),
+        })
+    }
+}
+
+fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
+    Conditioning {
+        summary: linked.then_some((config.summary_hidden, config.summary_dim)),
+        max_pool: config.summary_pool == Pool::Max,
+        film: config.conditioning == crate::config::Conditioning::Film,
+    }
+}
+
+/// The K successive proposals (noise-free) of `actor0` and `actors` at `obs`.
+fn propose(actor0: &Actor, actors: &[SuccessiveActor], obs: &Tensor<2>) -> Vec<Tensor<2>> {
+    let mut list = vec![actor0.forward(obs.clone())];
+    for actor in actors {
+        let next = actor.forward(obs.clone(), &list);
+        list.push(next);
+    }
+    list
+}
+
+/// Per row, the proposal with the highest Q1 of `critic`.
+fn best_by_q1(critic: &TwinCritic, obs: &Tensor<2>, mut proposals: Vec<Tensor<2>>) -> Tensor<2> {
+    if proposals.len() == 1 {
+        return proposals.pop().expect("one proposal");
+    }
+    let q: Vec<Tensor<2>> = proposals
+        .iter()
+        .map(|a| critic.q1(obs.clone(), a.clone()))
+        .collect();
+    let index: Tensor<2, Int> = Tensor::cat(q, 1).argmax(1); // [n, 1]
+    let stacked: Tensor<3> = Tensor::stack(proposals, 1); // [n, K, d]
+    let [n, _, d] = stacked.dims();
+    let index: Tensor<3, Int> = index.reshape([n, 1, 1]).expand([n, 1, d]);
+    stacked.gather(1, index).reshape([n, d])
+}
+
+impl Agent for Savo {
+    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+        let rows = obs.len() / self.obs_dim;
+        let (obs_dim, act_dim, k) = (self.obs_dim, self.act_dim, self.k());
+        let plain = self.compute.plain.clone();
+        self.acting_copies();
+        let Self {
+            acting,
+            exploration,
+            rng,
+            ..
+        } = self;
+        let acting = acting.as_ref().expect("made above");
+        let obs = matrix(obs.to_vec(), rows, obs_dim, &plain);
+        // Successive proposals, each perturbed before the next actor sees it.
+        let mut proposals: Vec<Vec<f32>> = Vec::with_capacity(k);
+        let mut previous: Vec<Tensor<2>> = Vec::with_capacity(k);
+        for i in 0..k {
+            let a = if i == 0 {
+                acting.actor0.forward(obs.clone())
+            } else {
+                acting.actors[i - 1].forward(obs.clone(), &previous)
+            };
+            let mut a = values(a);
+            exploration[i].perturb(&mut a, noise_scale, rng);
+            if i + 1 < k {
+                previous.push(matrix(a.clone(), rows, act_dim, &plain));
+            }
+            proposals.push(a);
+        }
+        if k == 1 {
+            return proposals.pop().expect("one proposal");
+        }
+        let q: Vec<Vec<f32>> = proposals
+            .iter()
+            .map(|a| {
+                values(
+                    acting
+                        .critic
+                        .q1(obs.clone(), matrix(a.clone(), rows, act_dim, &plain)),
+                )
+            })
+            .collect();
+        let mut actions = Vec::with_capacity(rows * act_dim);
+        for r in 0..rows {
+            let best = (0..k)
+                .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
+                .expect("K >= 1");
+            actions.extend_from_slice(&proposals[best][r * act_dim..(r + 1) * act_dim]);
+            self.q_improvement += f64::from(q[best][r] - q[0][r]);
+            self.chosen[best] += 1;
+        }
+        self.acted_rows += rows as u64;
+        actions
+    }
+
+    fn observe(&mut self, done: &[bool]) {
+        for e in &mut self.exploration {
+            e.reset(done);
+        }
+    }
+
+    fn update(&mut self, batch: &Batch) {
+        let n = batch.size;
+        let target = self.critic_target(batch).autodiff();
+        let train = &self.compute.train;
+        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
+        let act = matrix(batch.actions.clone(), n, self.act_dim, train);
+
+        let (q1, q2) = self.critic.forward(obs.clone(), act);
+        let critic_loss = (q1 - target.clone()).square().mean() + (q2 - target).square().mean();
+        self.last_critic_loss = Some(critic_loss.clone().inner());
+        self.critic = self.critic_opt.step(self.critic.clone(), critic_loss);
+        let proposals = if self.k() > 1 {
+            self.update_successive_critics(batch)
+        } else {
+            Vec::new()
+        };
+        self.acting = None;
+        self.updates += 1;
+
+        if self.updates % self.policy_delay == 0 {
+            // No-grad critics pass gradients to the actions only, not to their own weights.
+            let frozen = self.critic.clone().no_grad();
+            let mut actor_loss = frozen
+                .q1(obs.clone(), self.actor0.forward(obs.clone()))
+                .mean()
+                .neg();
+            let previous: Vec<Tensor<2>> = proposals.into_iter().map(|a| a.autodiff()).collect();
+            for i in 1..self.k() {
+                let prev = &previous[..i];
+                let a = self.actors[i - 1].forward(obs.clone(), prev);
+                let q = self.critics[i - 1]
+                    .clone()
+                    .no_grad()
+                    .forward(obs.clone(), prev, a);
+                actor_loss = actor_loss - q.mean();
+            }
+            self.last_actor_loss = Some(actor_loss.clone().inner());
+            let mut grads = actor_loss.backward();
+            self.actor0 = self.actor0_opt.apply(self.actor0.clone(), &mut grads);
+            for i in 0..self.actors.len() {
+                self.actors[i] = self.actor_opts[i].apply(self.actors[i].clone(), &mut grads);
+            }
+            self.actor0_target = soft_update(self.actor0_target.clone(), &self.actor0, self.tau);
+            for i in 0..self.actors.len() {
+                self.actors_target[i] =
+                    soft_update(self.actors_target[i].clone(), &self.actors[i], self.tau);
+            }
+            self.critic_target = soft_update(self.critic_target.clone(), &self.critic, self.tau);
+        }
+    }
+
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        let scalar = |t: &Option<Tensor<1>>| {
+            t.as_ref()
+                .map(|t| f64::from(t.clone().into_scalar::<f32>()))
+        };
+        let mut out: Vec<(String, f64)> = [
+            ("critic_loss", scalar(&self.last_critic_loss)),
+            ("actor_loss", scalar(&self.last_actor_loss)),
+            ("successive_critic_loss", scalar(&self.last_successive_loss)),
+        ]
+        .into_iter()
+        .filter_map(|(name, v)| v.map(|v| (name.to_string(), v)))
+        .collect();
+        if self.acted_rows > 0 {
+            let rows = self.acted_rows as f64;
+            out.push(("q_improvement".into(), self.q_improvement / rows));
+            for (i, c) in self.chosen.iter().enumerate() {
+                out.push((format!("chosen_share_{i}"), *c as f64 / rows));
+            }
+            self.q_improvement = 0.0;
+            self.acted_rows = 0;
+            self.chosen.iter_mut().for_each(|c| *c = 0);
+        }
+        out
+    }
+
+    fn param_count(&self) -> usize {
+        self.actor0.num_params()
+            + self.critic.num_params()
+            + self.actors.iter().map(Module::num_params).sum::<usize>()
+            + self.critics.iter().map(Module::num_params).sum::<usize>()
+    }
+}

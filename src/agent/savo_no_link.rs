@@ -1,0 +1,12 @@
+//! `savo-no-link` (SPEC section 1): SAVO without summaries. Each successive module sees only the
+//! state, and is still trained on the pruned targets.
+
+use super::AgentEntry;
+use super::savo::Savo;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "savo-no-link",
+    summary: "SAVO ablation: successive modules see only the state (no summary of previous actions)",
+    validate: |_| Ok(()),
+    make: |context| Box::new(Savo::new(context, false)),
+};
