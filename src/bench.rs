@@ -33,7 +33,12 @@ pub struct BenchRow {
 
 impl std::fmt::Display for BenchRow {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:<52} {:>10.1} {}", self.name, self.rate, self.unit)?;
+        let decimals = if self.unit == "x" { 2 } else { 1 };
+        write!(
+            f,
+            "{:<60} {:>10.*} {}",
+            self.name, decimals, self.rate, self.unit
+        )?;
         if let Some(t) = self.target {
             let verdict = if self.rate >= t { "ok" } else { "BELOW TARGET" };
             write!(f, "   (target >= {t}: {verdict})")?;
@@ -54,18 +59,24 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         // HalfCheetah's dimensions (17 observations, 6 actions).
         emit(updates(
             "td3 update, 400-300 nets, batch 256",
+            "td3",
+            1,
             &[400, 300],
-            256,
             Some(70.0),
             options,
         )?);
         emit(updates(
             "td3 update, 64-32 nets, batch 256",
+            "td3",
+            1,
             &[64, 32],
-            256,
             Some(800.0),
             options,
         )?);
+        for k in [1, 3, 5] {
+            let name = format!("savo update, K = {k}, 256-256 nets, batch 256");
+            emit(updates(&name, "savo", k, &[256, 256], None, options)?);
+        }
         emit(env_steps(options));
         emit(end_to_end(options)?);
         for task in [Task::Hopper, Task::Humanoid] {
@@ -82,23 +93,25 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Gradient updates per second of TD3 (one critic step each, actor every second).
+/// Gradient updates per second (one critic step each, actors every second), batch 256.
 fn updates(
     name: &str,
+    method: &str,
+    list_len: usize,
     hidden: &[usize],
-    batch: usize,
     target: Option<f64>,
     options: &BenchOptions,
 ) -> Result<BenchRow> {
-    let (obs_dim, act_dim) = (17, 6);
+    let (obs_dim, act_dim, batch) = (17, 6, 256);
     let config = TrainConfig {
         actor_hidden: hidden.to_vec(),
         critic_hidden: hidden.to_vec(),
         batch_size: batch,
+        list_len,
         ..TrainConfig::default()
     };
     let mut agent = agent::make(
-        "td3",
+        method,
         AgentContext {
             config: &config,
             obs_dim,
@@ -219,17 +232,26 @@ fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
             rng.random_range(space.low[j]..space.high[j])
         })
         .collect();
+    // Same actions, same seed: the env loop, then the simulator alone on the very same
+    // trajectory (resetting where the env did), timing only the mj_step part.
+    let mut done = Vec::with_capacity(actions.len() / space.dim());
     let steps = rate_of(options, 1024, || {
         for a in actions.chunks(space.dim()) {
-            std::hint::black_box(env.step(a));
+            let out = env.step(a);
+            done.push(out.terminated[0] || out.truncated[0]);
         }
     });
     env.reset(0);
-    let raw = rate_of(options, 1024, || {
-        for _ in 0..1024 {
-            env.step_simulator(0);
+    let mut simulated = Duration::ZERO;
+    for (a, done) in actions.chunks(space.dim()).cycle().zip(&done) {
+        let start = Instant::now();
+        env.simulate(0, a);
+        simulated += start.elapsed();
+        if *done {
+            env.reset_one(0);
         }
-    }) / env.frame_skip() as f64;
+    }
+    let raw = done.len() as f64 / simulated.as_secs_f64();
     let gym = gymnasium_rate(task, options);
     let name = task.name();
     let mut rows = vec![
@@ -240,7 +262,7 @@ fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
             target: Some((0.9 * raw).round()),
         },
         BenchRow {
-            name: format!("{name} raw simulator (mj_step/s / frame skip)"),
+            name: format!("{name} raw simulator (mj_step/s / frame skip, same states)"),
             rate: raw,
             unit: "steps/s",
             target: None,

@@ -398,20 +398,27 @@ impl Mujoco {
         action: &[f32],
     ) -> (Vec<f64>, f64, bool, bool) {
         let before = self.position(index);
-        let frame_skip = self.task.frame_skip();
+        self.simulate(index, ctrl);
         let sim = &mut self.sims[index];
-        for (c, a) in sim.data.ctrl_mut().iter_mut().zip(ctrl) {
-            *c = f64::from(*a);
-        }
-        for _ in 0..frame_skip {
-            sim.data.step();
-        }
-        sim.data.rne_post_constraint();
         sim.steps += 1;
         let truncated = sim.steps >= MAX_EPISODE_STEPS;
         let obs = self.observation_f64(index);
         let (reward, terminated) = self.reward(index, action, before, &obs);
         (obs, reward, terminated, truncated)
+    }
+
+    /// The simulator's part of a step: control in, `frame_skip` mj_steps, then
+    /// `mj_rnePostConstraint` (Gymnasium's `do_simulation`).
+    pub fn simulate(&mut self, index: usize, ctrl: &[f32]) {
+        let frame_skip = self.task.frame_skip();
+        let data = &mut self.sims[index].data;
+        for (c, a) in data.ctrl_mut().iter_mut().zip(ctrl) {
+            *c = f64::from(*a);
+        }
+        for _ in 0..frame_skip {
+            data.step();
+        }
+        data.rne_post_constraint();
     }
 
     /// Starts a new episode in copy `index` (after its episode ended).
@@ -423,15 +430,6 @@ impl Mujoco {
         for (o, v) in out.iter_mut().zip(self.observation_f64(index)) {
             *o = v as f32;
         }
-    }
-
-    /// One bare `mj_step` of copy `index` with its current control (the raw simulator rate).
-    pub fn step_simulator(&mut self, index: usize) {
-        self.sims[index].data.step();
-    }
-
-    pub fn frame_skip(&self) -> usize {
-        self.task.frame_skip()
     }
 
     /// Steps taken so far in copy `index`'s current episode.
