@@ -245,7 +245,7 @@ fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let mut simulated = Duration::ZERO;
     for (a, done) in actions.chunks(space.dim()).cycle().zip(&done) {
         let start = Instant::now();
-        env.simulate(0, a);
+        env.mj_steps(0, a);
         simulated += start.elapsed();
         if *done {
             env.reset_one(0);

@@ -408,17 +408,25 @@ impl Mujoco {
     }
 
     /// The simulator's part of a step: control in, `frame_skip` mj_steps, then
-    /// `mj_rnePostConstraint` (Gymnasium's `do_simulation`).
+    /// `mj_rnePostConstraint` (Gymnasium's `do_simulation`). That last call only fills the
+    /// contact-force fields (cacc, cfrc_int, cfrc_ext), which feed nothing back into the
+    /// dynamics, so it is skipped for the tasks that never read them.
     pub fn simulate(&mut self, index: usize, ctrl: &[f32]) {
-        let frame_skip = self.task.frame_skip();
+        self.mj_steps(index, ctrl);
+        if matches!(self.task, Task::Ant | Task::Humanoid) {
+            self.sims[index].data.rne_post_constraint();
+        }
+    }
+
+    /// Control in, then `frame_skip` bare `mj_step` calls: the raw simulator.
+    pub fn mj_steps(&mut self, index: usize, ctrl: &[f32]) {
         let data = &mut self.sims[index].data;
         for (c, a) in data.ctrl_mut().iter_mut().zip(ctrl) {
             *c = f64::from(*a);
         }
-        for _ in 0..frame_skip {
+        for _ in 0..self.task.frame_skip() {
             data.step();
         }
-        data.rne_post_constraint();
     }
 
     /// Starts a new episode in copy `index` (after its episode ended).
