@@ -77,13 +77,13 @@ fn overrides_layer_defaults_env_method_and_env_code_defaults() {
 
 #[test]
 fn seeds_as_list_include_and_exclude() {
-    let sweep = ok(&format!(
+    let sweep = ok(
         "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"pendulum\", \"landscape\"]\nseeds = [3, 7]\n\
          [defaults]\nbatch_size = [32, 64]\n\
          [[exclude]]\nenv = \"landscape\"\nbatch_size = 64\n\
          [[exclude]]\nseed = 7\nenv = \"pendulum\"\n\
-         [[include]]\nmethod = \"td3\"\nenv = \"landscape\"\nseed = [11]\ngamma = 0.5\n"
-    ));
+         [[include]]\nmethod = \"td3\"\nenv = \"landscape\"\nseed = [11]\ngamma = 0.5\n",
+    );
     let summary: Vec<(String, u64, usize, f64)> = sweep
         .jobs
         .iter()

@@ -285,14 +285,14 @@ impl Agent for Savo {
         // Successive proposals, each perturbed before the next actor sees it.
         let mut proposals: Vec<Vec<f32>> = Vec::with_capacity(k);
         let mut previous: Vec<Tensor<2>> = Vec::with_capacity(k);
-        for i in 0..k {
+        for (i, noise) in exploration.iter_mut().enumerate() {
             let a = if i == 0 {
                 acting.actor0.forward(obs.clone())
             } else {
                 acting.actors[i - 1].forward(obs.clone(), &previous)
             };
             let mut a = values(a);
-            exploration[i].perturb(&mut a, noise_scale, rng);
+            noise.perturb(&mut a, noise_scale, rng);
             if i + 1 < k {
                 previous.push(matrix(a.clone(), rows, act_dim, &plain));
             }
@@ -349,7 +349,7 @@ impl Agent for Savo {
         self.acting = None;
         self.updates += 1;
 
-        if self.updates % self.policy_delay == 0 {
+        if self.updates.is_multiple_of(self.policy_delay) {
             // No-grad critics pass gradients to the actions only, not to their own weights.
             let frozen = self.critic.clone().no_grad();
             let mut actor_loss = frozen

@@ -108,8 +108,11 @@ pub struct EnvEntry {
     pub summary: &'static str,
     /// Hyperparameter defaults of this task, over the global ones (e.g. a shorter warm-up).
     pub defaults: fn() -> Vec<(&'static str, Value)>,
-    pub make: fn(&TrainConfig, usize) -> Result<Box<dyn VecEnv>, EnvError>,
+    pub make: MakeEnv,
 }
+
+/// Builds `n` copies of a task from a resolved config.
+pub type MakeEnv = fn(&TrainConfig, usize) -> Result<Box<dyn VecEnv>, EnvError>;
 
 /// Every task of the crate, by family: a new family is one file plus one line here.
 const FAMILIES: &[&[EnvEntry]] = &[

@@ -36,15 +36,9 @@ impl Mlp {
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let sizes: Vec<usize> = std::iter::once(input)
-            .chain(hidden.iter().copied())
-            .chain(std::iter::once(output))
-            .collect();
-        let layers = sizes
-            .windows(2)
-            .map(|w| linear(w[0], w[1], rng, device))
-            .collect();
-        Self { layers }
+        Self {
+            layers: layer_stack(input, hidden, output, rng, device),
+        }
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
@@ -54,6 +48,24 @@ impl Mlp {
             if i < last { relu(h) } else { h }
         })
     }
+}
+
+/// Linear layers `input -> hidden[0] -> ... -> output`.
+fn layer_stack(
+    input: usize,
+    hidden: &[usize],
+    output: usize,
+    rng: &mut impl Rng,
+    device: &Device,
+) -> Vec<Linear> {
+    let sizes: Vec<usize> = std::iter::once(input)
+        .chain(hidden.iter().copied())
+        .chain(std::iter::once(output))
+        .collect();
+    sizes
+        .windows(2)
+        .map(|w| linear(w[0], w[1], rng, device))
+        .collect()
 }
 
 /// U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weight and bias, as PyTorch's default.

@@ -1,7 +1,7 @@
 //! Building blocks of SAVO's successive modules: a deep-set summary of the previous actions and
 //! networks conditioned on it (FiLM after each hidden ReLU, or plain concatenation).
 
-use super::{Mlp, linear};
+use super::{Mlp, layer_stack, linear};
 use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::activation::relu;
@@ -74,14 +74,7 @@ impl ConditionedMlp {
         device: &Device,
     ) -> Self {
         let first = if film { input } else { input + summary };
-        let sizes: Vec<usize> = std::iter::once(first)
-            .chain(hidden.iter().copied())
-            .chain(std::iter::once(output))
-            .collect();
-        let layers = sizes
-            .windows(2)
-            .map(|w| linear(w[0], w[1], rng, device))
-            .collect();
+        let layers = layer_stack(first, hidden, output, rng, device);
         let films = if film {
             hidden
                 .iter()
@@ -144,27 +137,25 @@ pub struct Conditioning {
 }
 
 impl Conditioning {
-    fn parts(
+    /// The summary (if linked) and the conditioned net of a module reading `input` values.
+    #[allow(clippy::too_many_arguments)]
+    fn build(
         self,
         obs_dim: usize,
         act_dim: usize,
+        input: usize,
+        output: usize,
+        hidden: &[usize],
         rng: &mut impl Rng,
         device: &Device,
-    ) -> (Option<DeepSet>, usize) {
-        match self.summary {
-            Some((hidden, size)) => (
-                Some(DeepSet::new(
-                    obs_dim + act_dim,
-                    hidden,
-                    size,
-                    self.max_pool,
-                    rng,
-                    device,
-                )),
-                size,
-            ),
-            None => (None, 0),
-        }
+    ) -> (Option<DeepSet>, ConditionedMlp) {
+        let summary = self.summary.map(|(width, size)| {
+            DeepSet::new(obs_dim + act_dim, width, size, self.max_pool, rng, device)
+        });
+        let size = self.summary.map_or(0, |(_, size)| size);
+        let film = self.film && summary.is_some();
+        let net = ConditionedMlp::new(input, size, hidden, output, film, rng, device);
+        (summary, net)
     }
 }
 
@@ -177,12 +168,9 @@ impl SuccessiveActor {
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let (summary, size) = conditioning.parts(obs_dim, act_dim, rng, device);
-        let film = conditioning.film && summary.is_some();
-        Self {
-            summary,
-            net: ConditionedMlp::new(obs_dim, size, hidden, act_dim, film, rng, device),
-        }
+        let (summary, net) =
+            conditioning.build(obs_dim, act_dim, obs_dim, act_dim, hidden, rng, device);
+        Self { summary, net }
     }
 
     pub fn forward(&self, obs: Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
@@ -200,12 +188,9 @@ impl SuccessiveCritic {
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let (summary, size) = conditioning.parts(obs_dim, act_dim, rng, device);
-        let film = conditioning.film && summary.is_some();
-        Self {
-            summary,
-            net: ConditionedMlp::new(obs_dim + act_dim, size, hidden, 1, film, rng, device),
-        }
+        let input = obs_dim + act_dim;
+        let (summary, net) = conditioning.build(obs_dim, act_dim, input, 1, hidden, rng, device);
+        Self { summary, net }
     }
 
     pub fn forward(&self, obs: Tensor<2>, previous: &[Tensor<2>], act: Tensor<2>) -> Tensor<2> {

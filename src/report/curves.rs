@@ -20,8 +20,8 @@ pub struct Curve {
 /// Groups one env's points by method and configuration; labels name what differs.
 pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
     // (method, config) -> job -> step -> return
-    let mut groups: BTreeMap<(String, String), BTreeMap<&str, BTreeMap<u64, f64>>> =
-        BTreeMap::new();
+    type Seeds<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
+    let mut groups: BTreeMap<(String, String), Seeds> = BTreeMap::new();
     for p in points {
         let config = serde_json::to_string(&p.config).unwrap_or_default();
         groups

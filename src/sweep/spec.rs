@@ -105,6 +105,9 @@ struct Axis {
 
 type Axes = BTreeMap<String, Axis>;
 
+/// Jobs to expand: (method, env, seeds, axes, span of what asked for them).
+type Block = (String, String, Vec<u64>, Axes, Range<usize>);
+
 const JOB_FIELDS: [&str; 3] = ["method", "env", "seed"];
 
 struct Parser<'a> {
@@ -334,8 +337,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
     let method_axes = overrides(&p, &raw.method, "method", &methods)?;
     let env_axes = overrides(&p, &raw.env, "env", &envs)?;
 
-    // (method, env, seeds, axes, span of what asked for these jobs)
-    let mut blocks: Vec<(String, String, Vec<u64>, Axes, Range<usize>)> = Vec::new();
+    let mut blocks: Vec<Block> = Vec::new();
     for m in &methods {
         for e in &envs {
             let mut axes = defaults.clone();
