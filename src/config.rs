@@ -101,6 +101,10 @@ pub struct TrainConfig {
     pub landscape_dim: usize,
     /// `landscape`: number of bumps (6..=10).
     pub landscape_bumps: usize,
+    /// Q-landscape probes are taken at the first evaluation at or after each of these steps.
+    pub probe_steps: Vec<u64>,
+    /// Grid points per action axis of a probe.
+    pub probe_grid: usize,
     /// `*-hard`: the reward of a step whose action fell outside the valid regions.
     pub invalid_reward: f64,
 }
@@ -142,6 +146,8 @@ impl Default for TrainConfig {
             landscape_dim: 2,
             landscape_bumps: 8,
             invalid_reward: -10.0,
+            probe_steps: Vec::new(),
+            probe_grid: 41,
         }
     }
 }
@@ -259,6 +265,7 @@ impl TrainConfig {
             "landscape_dim" => self.landscape_dim > 0,
             "landscape_bumps" => (6..=10).contains(&self.landscape_bumps),
             "invalid_reward" => self.invalid_reward.is_finite(),
+            "probe_grid" => (2..=201).contains(&self.probe_grid),
             _ => true,
         };
         if ok {
@@ -276,6 +283,7 @@ fn range_of(key: &str) -> String {
         "buffer_size" => "must be at least batch_size".into(),
         "landscape_bumps" => "must be in 6..=10".into(),
         "invalid_reward" => "must be finite".into(),
+        "probe_grid" => "must be in 2..=201".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
         "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
             "must be a finite number >= 0".into()

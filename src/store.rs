@@ -3,6 +3,7 @@
 //! Opening never drops or rewrites stored rows; the schema is created if missing and its
 //! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.
 
+use crate::agent::QProbe;
 use crate::train::{EvalRecord, JobSpec, TrainSummary};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde_json::Value;
@@ -80,6 +81,17 @@ CREATE TABLE IF NOT EXISTS eval_metrics (
     name    TEXT NOT NULL,
     value   REAL NOT NULL,
     PRIMARY KEY (job_key, step, name)
+);
+CREATE TABLE IF NOT EXISTS q_probes (
+    job_key   TEXT NOT NULL REFERENCES jobs (job_key),
+    step      INTEGER NOT NULL,
+    critic    TEXT NOT NULL,
+    grid      INTEGER NOT NULL,
+    dims      INTEGER NOT NULL,
+    baseline  REAL,
+    obs       TEXT NOT NULL,
+    q_values  TEXT NOT NULL,
+    PRIMARY KEY (job_key, step, critic)
 );
 CREATE VIEW IF NOT EXISTS final_evals AS
     SELECT j.job_key, j.sweep, j.method, j.env, j.seed, j.config, e.step, e.return_mean, e.return_std
@@ -273,9 +285,11 @@ impl Store {
     /// Marks a job running and clears what an interrupted or failed earlier attempt left.
     pub fn start(&self, key: &str, device: &str, git_commit: &str) -> Result<(), StoreError> {
         let e = |e| self.err(e);
-        self.conn
-            .execute("DELETE FROM eval_metrics WHERE job_key = ?1", [key])
-            .map_err(e)?;
+        for table in ["eval_metrics", "q_probes"] {
+            self.conn
+                .execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])
+                .map_err(e)?;
+        }
         self.conn
             .execute("DELETE FROM evals WHERE job_key = ?1", [key])
             .map_err(e)?;
@@ -316,6 +330,35 @@ impl Store {
             stmt.execute(params![key, record.step as i64, name, value])
                 .map_err(e)?;
         }
+        Ok(())
+    }
+
+    pub fn add_probe(
+        &self,
+        key: &str,
+        step: u64,
+        obs: &[f32],
+        probe: &QProbe,
+    ) -> Result<(), StoreError> {
+        let e = |e| self.err(e);
+        let json = |v: &[f32]| serde_json::to_string(v).expect("floats serialize");
+        self.conn
+            .prepare_cached(
+                "INSERT OR REPLACE INTO q_probes (job_key, step, critic, grid, dims, baseline, obs, q_values)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            )
+            .map_err(e)?
+            .execute(params![
+                key,
+                step as i64,
+                probe.critic,
+                probe.grid as i64,
+                probe.dims as i64,
+                probe.baseline.map(f64::from),
+                json(obs),
+                json(&probe.values)
+            ])
+            .map_err(e)?;
         Ok(())
     }
 

@@ -3,7 +3,7 @@
 //! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
 //! share one code path.
 
-use crate::agent::{self, AgentContext};
+use crate::agent::{self, AgentContext, QProbe};
 use crate::config::TrainConfig;
 use crate::env::{self, VecEnv};
 use crate::nn::{Compute, DeviceKind};
@@ -90,6 +90,8 @@ pub struct TrainSummary {
 /// Where a job's evaluations go (the sweep's database writer, a test's vector).
 pub trait Recorder {
     fn eval(&mut self, record: EvalRecord);
+    /// A Q-landscape probe taken at `step` in state `obs`.
+    fn probe(&mut self, _step: u64, _obs: &[f32], _probe: QProbe) {}
 }
 
 impl Recorder for Vec<EvalRecord> {
@@ -137,10 +139,25 @@ pub fn train(
     let mut step = 0u64;
     let mut next_eval = 0u64;
     let mut last_return = f64::NAN;
+    let mut probes = config.probe_steps.clone();
+    probes.sort_unstable();
     loop {
         // Evaluate on schedule, and always at the end (the final return is the last point).
         if step >= next_eval || step >= config.total_steps {
-            let mut record = evaluator.run(agent.as_mut(), step);
+            let mut record = evaluator.run(&mut |obs| agent.act(obs, 0.0), step);
+            for variant in agent.eval_variants() {
+                let other = evaluator.run(&mut |obs| agent.act_variant(obs, variant), step);
+                record
+                    .metrics
+                    .push((format!("return_{variant}"), other.return_mean));
+            }
+            if probes.first().is_some_and(|p| *p <= step) {
+                probes.retain(|p| *p > step);
+                let obs = evaluator.probe_obs.clone();
+                for probe in agent.q_landscape(&obs, config.probe_grid) {
+                    recorder.probe(step, &obs, probe);
+                }
+            }
             record.wall_seconds = started.elapsed().as_secs_f64();
             if !finished_returns.is_empty() {
                 let mean = finished_returns.iter().sum::<f64>() / finished_returns.len() as f64;
@@ -230,14 +247,23 @@ fn check_finite(record: &EvalRecord) -> Result<()> {
 struct Evaluator {
     env: Box<dyn VecEnv>,
     seed: u64,
+    /// The first state of the first evaluation episode: where Q-landscapes are probed.
+    probe_obs: Vec<f32>,
 }
 
 impl Evaluator {
-    fn new(env: Box<dyn VecEnv>, seed: u64) -> Self {
-        Self { env, seed }
+    fn new(mut env: Box<dyn VecEnv>, seed: u64) -> Self {
+        let dim = env.observation_space().dim();
+        let probe_obs = env.reset(seed)[..dim].to_vec();
+        Self {
+            env,
+            seed,
+            probe_obs,
+        }
     }
 
-    fn run(&mut self, agent: &mut dyn agent::Agent, step: u64) -> EvalRecord {
+    /// One episode per copy with the noise-free `policy`.
+    fn run(&mut self, policy: &mut dyn FnMut(&[f32]) -> Vec<f32>, step: u64) -> EvalRecord {
         let n = self.env.num_envs();
         let metric_names: Vec<String> = self
             .env
@@ -253,7 +279,7 @@ impl Evaluator {
         let mut metric_sums = vec![0.0f64; n * m];
         let mut running = vec![true; n];
         while running.iter().any(|r| *r) {
-            let actions = agent.act(&obs, 0.0);
+            let actions = policy(&obs);
             self.env
                 .action_space()
                 .from_unit(&actions, &mut env_actions);

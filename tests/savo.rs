@@ -1,7 +1,8 @@
 //! SAVO: K = 1 is TD3 exactly; K > 1 runs deterministically and records its diagnostics.
 
+use savo::agent::QProbe;
 use savo::nn::DeviceKind;
-use savo::train::{EvalRecord, JobSpec, train};
+use savo::train::{EvalRecord, JobSpec, Recorder, train};
 use serde_json::{Map, Value, json};
 
 fn job(method: &str, env: &str, k: usize, seed: u64) -> JobSpec {
@@ -44,7 +45,7 @@ fn savo_with_k_1_gives_the_same_numbers_as_td3() {
 
 #[test]
 fn savo_k_3_is_deterministic_and_records_diagnostics() {
-    for method in ["savo", "savo-no-link"] {
+    for method in ["savo", "savo-no-link", "ensemble"] {
         let j = job(method, "landscape", 3, 1);
         let (a, b) = (curve(&j), curve(&j));
         let strip = |c: &[EvalRecord]| {
@@ -60,7 +61,13 @@ fn savo_k_3_is_deterministic_and_records_diagnostics() {
                 .find(|(n, _)| n == name)
                 .map(|(_, v)| *v)
         };
-        assert!(metric("successive_critic_loss").unwrap().is_finite());
+        let successive = metric("successive_critic_loss");
+        assert_eq!(successive.is_some(), method != "ensemble", "{method}");
+        assert!(successive.is_none_or(f64::is_finite));
+        assert!(
+            metric("return_actor0").unwrap().is_finite(),
+            "Fig. 4b: actor 0 alone"
+        );
         let shares: f64 = (0..3)
             .map(|i| metric(&format!("chosen_share_{i}")).unwrap())
             .sum();
@@ -72,5 +79,48 @@ fn savo_k_3_is_deterministic_and_records_diagnostics() {
             metric("q_improvement").unwrap() >= 0.0,
             "the chosen action is the best by Q1"
         );
+    }
+}
+
+/// Keeps probes as well as evaluations.
+#[derive(Default)]
+struct Probes(Vec<(u64, QProbe)>);
+
+impl Recorder for Probes {
+    fn eval(&mut self, _: EvalRecord) {}
+    fn probe(&mut self, step: u64, obs: &[f32], probe: QProbe) {
+        assert_eq!(obs.len(), 4, "the landscape's state");
+        self.0.push((step, probe));
+    }
+}
+
+#[test]
+fn q_landscape_probes_cover_every_critic_at_the_configured_steps() {
+    let mut j = job("savo", "landscape", 3, 0);
+    j.config.probe_steps = vec![250, 600];
+    j.config.probe_grid = 9;
+    let mut probes = Probes::default();
+    train(&j, DeviceKind::Flex, &mut probes).unwrap();
+    let seen: Vec<(u64, &str)> = probes
+        .0
+        .iter()
+        .map(|(s, p)| (*s, p.critic.as_str()))
+        .collect();
+    // Evaluations fall at 0, 300 and 600: the first at or after 250 is 300.
+    assert_eq!(
+        seen,
+        vec![
+            (300, "q0"),
+            (300, "q1"),
+            (300, "q2"),
+            (600, "q0"),
+            (600, "q1"),
+            (600, "q2")
+        ]
+    );
+    for (_, p) in &probes.0 {
+        assert_eq!((p.grid, p.dims, p.values.len()), (9, 2, 81));
+        assert!(p.values.iter().all(|v| v.is_finite()));
+        assert_eq!(p.baseline.is_some(), p.critic != "q0");
     }
 }

@@ -2,6 +2,7 @@
 //!
 //! Agents act in [-1, 1]^act_dim; the trainer maps actions onto the env's own bounds.
 
+mod ensemble;
 mod noise;
 mod savo;
 mod savo_no_link;
@@ -44,6 +45,33 @@ pub trait Agent: Send {
     fn diagnostics(&mut self) -> Vec<(String, f64)>;
     /// Trainable parameters of every online network.
     fn param_count(&self) -> usize;
+    /// Other noise-free acting rules to evaluate beside the agent's own (SAVO: `actor0`, the
+    /// primary actor alone, the paper's Fig. 4b).
+    fn eval_variants(&self) -> Vec<&'static str> {
+        Vec::new()
+    }
+    /// A noise-free action by variant `name` of `eval_variants`.
+    fn act_variant(&mut self, obs: &[f32], _name: &str) -> Vec<f32> {
+        self.act(obs, 0.0)
+    }
+    /// Q-landscape probes at one observation: each critic over a grid of the first two action
+    /// dimensions (the first one alone for 1-D actions), the other dimensions held at a_0.
+    fn q_landscape(&mut self, _obs: &[f32], _grid: usize) -> Vec<QProbe> {
+        Vec::new()
+    }
+}
+
+/// One critic's values over an action grid (SPEC section 4; the paper's Figs. 3, 10, 11).
+#[derive(Debug, Clone, PartialEq)]
+pub struct QProbe {
+    /// `q0` for the primary critic's Q1, `q1`.. for the successive critics.
+    pub critic: String,
+    /// Grid points per axis, over [-1, 1]; `values` has grid^dims entries, row-major.
+    pub grid: usize,
+    pub dims: usize,
+    pub values: Vec<f32>,
+    /// For successive critic i: max_{j<i} Qbar(s, a_j), the baseline its pruned target keeps.
+    pub baseline: Option<f32>,
 }
 
 pub struct AgentEntry {
@@ -55,7 +83,12 @@ pub struct AgentEntry {
 }
 
 /// Every method of the crate: a new method is one file plus one line here.
-pub const REGISTRY: &[AgentEntry] = &[td3::ENTRY, savo::ENTRY, savo_no_link::ENTRY];
+pub const REGISTRY: &[AgentEntry] = &[
+    td3::ENTRY,
+    savo::ENTRY,
+    savo_no_link::ENTRY,
+    ensemble::ENTRY,
+];
 
 pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
     REGISTRY

@@ -9,7 +9,7 @@
 //! actor sees it) and executes the one with the highest primary Q1. With K = 1 this is TD3,
 //! operation for operation and draw for draw.
 
-use super::{Agent, AgentContext, AgentEntry, Exploration};
+use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
 use crate::config::{Pool, TrainConfig};
 use crate::nn::{
     Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix,
@@ -26,8 +26,19 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
     validate: |_| Ok(()),
-    make: |context| Box::new(Savo::new(context, true)),
+    make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };
+
+/// SAVO and the ablations that share its machinery.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// Successive modules see a summary of the previous actions.
+    Savo,
+    /// Successive modules see only the state, still trained on the pruned targets.
+    NoLink,
+    /// K unlinked actors all ascending the primary critic; no successive critics.
+    Ensemble,
+}
 
 /// The plain (no-autodiff) copies used to act: actors and the primary critic that selects.
 struct Acting {
@@ -73,8 +84,7 @@ pub struct Savo {
 }
 
 impl Savo {
-    /// `linked`: successive modules see the summary of previous actions (`false`: savo-no-link).
-    pub fn new(context: AgentContext, linked: bool) -> Self {
+    pub fn new(context: AgentContext, variant: Variant) -> Self {
         let AgentContext {
             config,
             obs_dim,
@@ -88,7 +98,12 @@ impl Savo {
         let dev = &compute.train;
         let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
-        let conditioning = conditioning_of(config, linked);
+        let conditioning = conditioning_of(config, variant == Variant::Savo);
+        let successive_critics = if variant == Variant::Ensemble {
+            0
+        } else {
+            k - 1
+        };
         let actors: Vec<SuccessiveActor> = (1..k)
             .map(|_| {
                 SuccessiveActor::new(
@@ -101,7 +116,7 @@ impl Savo {
                 )
             })
             .collect();
-        let critics: Vec<SuccessiveCritic> = (1..k)
+        let critics: Vec<SuccessiveCritic> = (0..successive_critics)
             .map(|_| {
                 SuccessiveCritic::new(
                     obs_dim,
@@ -123,7 +138,9 @@ impl Savo {
             actor0_opt: adam(config.actor_lr),
             actor_opts: (1..k).map(|_| adam(config.actor_lr)).collect(),
             critic_opt: adam(config.critic_lr),
-            critic_opts: (1..k).map(|_| adam(config.critic_lr)).collect(),
+            critic_opts: (0..successive_critics)
+                .map(|_| adam(config.critic_lr))
+                .collect(),
             acting: None,
             actor0,
             actors,
@@ -341,10 +358,10 @@ impl Agent for Savo {
         let critic_loss = (q1 - target.clone()).square().mean() + (q2 - target).square().mean();
         self.last_critic_loss = Some(critic_loss.clone().inner());
         self.critic = self.critic_opt.step(self.critic.clone(), critic_loss);
-        let proposals = if self.k() > 1 {
-            self.update_successive_critics(batch)
-        } else {
+        let proposals = if self.critics.is_empty() {
             Vec::new()
+        } else {
+            self.update_successive_critics(batch)
         };
         self.acting = None;
         self.updates += 1;
@@ -358,12 +375,17 @@ impl Agent for Savo {
                 .neg();
             let previous: Vec<Tensor<2>> = proposals.into_iter().map(|a| a.autodiff()).collect();
             for i in 1..self.k() {
-                let prev = &previous[..i];
-                let a = self.actors[i - 1].forward(obs.clone(), prev);
-                let q = self.critics[i - 1]
-                    .clone()
-                    .no_grad()
-                    .forward(obs.clone(), prev, a);
+                let q = if self.critics.is_empty() {
+                    // Ensemble: unlinked actors, each ascending the primary critic.
+                    frozen.q1(obs.clone(), self.actors[i - 1].forward(obs.clone(), &[]))
+                } else {
+                    let prev = &previous[..i];
+                    let a = self.actors[i - 1].forward(obs.clone(), prev);
+                    self.critics[i - 1]
+                        .clone()
+                        .no_grad()
+                        .forward(obs.clone(), prev, a)
+                };
                 actor_loss = actor_loss - q.mean();
             }
             self.last_actor_loss = Some(actor_loss.clone().inner());
@@ -405,6 +427,89 @@ impl Agent for Savo {
             self.chosen.iter_mut().for_each(|c| *c = 0);
         }
         out
+    }
+
+    fn eval_variants(&self) -> Vec<&'static str> {
+        if self.k() > 1 {
+            vec!["actor0"]
+        } else {
+            Vec::new()
+        }
+    }
+
+    fn act_variant(&mut self, obs: &[f32], name: &str) -> Vec<f32> {
+        assert_eq!(name, "actor0", "unknown SAVO evaluation variant");
+        let rows = obs.len() / self.obs_dim;
+        let obs = matrix(
+            obs.to_vec(),
+            rows,
+            self.obs_dim,
+            &self.compute.plain.clone(),
+        );
+        values(self.acting_copies().actor0.forward(obs))
+    }
+
+    fn q_landscape(&mut self, obs: &[f32], grid: usize) -> Vec<QProbe> {
+        let plain = self.compute.plain.clone();
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let dims = ad.min(2);
+        let points = grid.pow(dims as u32);
+        let one = matrix(obs.to_vec(), 1, od, &plain);
+        let acting = self.acting_copies();
+        let proposals: Vec<Vec<f32>> = propose(&acting.actor0, &acting.actors, &one)
+            .into_iter()
+            .map(values)
+            .collect();
+        let repeat = |v: &[f32], width: usize| {
+            matrix(
+                v.iter().copied().cycle().take(points * width).collect(),
+                points,
+                width,
+                &plain,
+            )
+        };
+        let obs_rows = repeat(obs, od);
+        // Grid actions: a_0 with its first `dims` coordinates swept over [-1, 1].
+        let axis = |i: usize| -1.0 + 2.0 * i as f32 / (grid - 1).max(1) as f32;
+        let mut sweep = Vec::with_capacity(points * ad);
+        for p in 0..points {
+            let mut a = proposals[0].clone();
+            a[0] = axis(p / grid.pow(dims as u32 - 1));
+            if dims == 2 {
+                a[1] = axis(p % grid);
+            }
+            sweep.extend(a);
+        }
+        let sweep = matrix(sweep, points, ad, &plain);
+        let qbar: Vec<f32> = proposals
+            .iter()
+            .map(|a| {
+                values(
+                    self.critic_target
+                        .min_q(one.clone(), matrix(a.clone(), 1, ad, &plain)),
+                )[0]
+            })
+            .collect();
+        let acting = self.acting.as_ref().expect("made above");
+        let mut probes = vec![QProbe {
+            critic: "q0".into(),
+            grid,
+            dims,
+            values: values(acting.critic.q1(obs_rows.clone(), sweep.clone())),
+            baseline: None,
+        }];
+        let plain_critics: Vec<SuccessiveCritic> = self.critics.iter().map(Module::valid).collect();
+        for (i, critic) in plain_critics.iter().enumerate().map(|(i, c)| (i + 1, c)) {
+            let previous: Vec<Tensor<2>> = proposals[..i].iter().map(|a| repeat(a, ad)).collect();
+            probes.push(QProbe {
+                critic: format!("q{i}"),
+                grid,
+                dims,
+                values: values(critic.forward(obs_rows.clone(), &previous, sweep.clone())),
+                baseline: qbar[..i].iter().copied().reduce(f32::max),
+            });
+        }
+        probes
     }
 
     fn param_count(&self) -> usize {

@@ -2,11 +2,11 @@
 //! state, and is still trained on the pruned targets.
 
 use super::AgentEntry;
-use super::savo::Savo;
+use super::savo::{Savo, Variant};
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-no-link",
     summary: "SAVO ablation: successive modules see only the state (no summary of previous actions)",
     validate: |_| Ok(()),
-    make: |context| Box::new(Savo::new(context, false)),
+    make: |context| Box::new(Savo::new(context, Variant::NoLink)),
 };

@@ -4,7 +4,7 @@
 //! with a global gradient-norm clip) is in `savo.rs`, on its K = 1 path.
 
 use super::AgentEntry;
-use super::savo::Savo;
+use super::savo::{Savo, Variant};
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3",
@@ -19,5 +19,5 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
             ))
         }
     },
-    make: |context| Box::new(Savo::new(context, true)),
+    make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };

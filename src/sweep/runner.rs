@@ -4,6 +4,7 @@
 //! that commits them in batched transactions, so parallel jobs cannot meet "database is
 //! locked". A job that panics or diverges is stored as failed with its message; the rest go on.
 
+use crate::agent::QProbe;
 use crate::nn::DeviceKind;
 use crate::store::{Outcome, Status, Store, StoreError};
 use crate::train::{EvalRecord, JobSpec, Recorder, TrainSummary, train};
@@ -46,6 +47,12 @@ enum Msg {
         key: String,
         record: EvalRecord,
     },
+    Probe {
+        key: String,
+        step: u64,
+        obs: Vec<f32>,
+        probe: QProbe,
+    },
     Finish {
         key: String,
         outcome: Outcome,
@@ -63,6 +70,15 @@ impl Recorder for ChannelRecorder<'_> {
         let _ = self.tx.send(Msg::Eval {
             key: self.key.to_string(),
             record,
+        });
+    }
+
+    fn probe(&mut self, step: u64, obs: &[f32], probe: QProbe) {
+        let _ = self.tx.send(Msg::Probe {
+            key: self.key.to_string(),
+            step,
+            obs: obs.to_vec(),
+            probe,
         });
     }
 }
@@ -221,6 +237,12 @@ fn write_all(mut store: Store, rx: Receiver<Msg>) -> Result<(), StoreError> {
                 match msg {
                     Msg::Start { key, device, git } => s.start(key, device, git)?,
                     Msg::Eval { key, record } => s.add_eval(key, record)?,
+                    Msg::Probe {
+                        key,
+                        step,
+                        obs,
+                        probe,
+                    } => s.add_probe(key, *step, obs, probe)?,
                     Msg::Finish {
                         key,
                         outcome,
