@@ -34,6 +34,18 @@ pub enum Pool {
     Max,
 }
 
+/// What summarizes the previous actions for SAVO's successive modules.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Summarizer {
+    /// Per-element MLP, pooled, output MLP.
+    Deepset,
+    /// Bidirectional LSTM over the sequence of previous actions.
+    Lstm,
+    /// One self-attention layer over the previous actions.
+    Transformer,
+}
+
 /// How successive modules are conditioned on the summary of previous actions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -87,7 +99,9 @@ pub struct TrainConfig {
     pub critic_hidden: Vec<usize>,
     /// K, the number of successive actor-critic modules (1 for TD3).
     pub list_len: usize,
-    /// SAVO: width of the deep set's hidden layers.
+    /// SAVO: `"deepset"`, `"lstm"` or `"transformer"`.
+    pub summarizer: Summarizer,
+    /// SAVO: width of the summarizer's hidden layers.
     pub summary_hidden: usize,
     /// SAVO: size of the summary z of the previous actions.
     pub summary_dim: usize,
@@ -138,6 +152,7 @@ impl Default for TrainConfig {
             actor_hidden: vec![256, 256],
             critic_hidden: vec![256, 256],
             list_len: 1,
+            summarizer: Summarizer::Deepset,
             summary_hidden: 64,
             summary_dim: 32,
             summary_pool: Pool::Mean,

@@ -124,3 +124,25 @@ fn q_landscape_probes_cover_every_critic_at_the_configured_steps() {
         assert_eq!(p.baseline.is_some(), p.critic != "q0");
     }
 }
+
+#[test]
+fn every_summarizer_and_conditioning_trains_deterministically() {
+    let settings = [
+        ("summarizer", json!("lstm")),
+        ("summarizer", json!("transformer")),
+        ("summary_pool", json!("max")),
+        ("conditioning", json!("concat")),
+    ];
+    for (key, value) in settings {
+        let mut overrides = job("savo", "pendulum", 3, 2).config.to_map();
+        overrides.insert(key.to_string(), value.clone());
+        overrides.insert("total_steps".into(), json!(400));
+        let j = JobSpec::resolve("savo", "pendulum", 2, &overrides).unwrap();
+        let (a, b) = (curve(&j), curve(&j));
+        let returns = |c: &[EvalRecord]| c.iter().map(|r| r.return_mean).collect::<Vec<_>>();
+        assert_eq!(returns(&a), returns(&b), "{key} = {value}");
+        assert!(a.iter().all(|r| r.return_mean.is_finite()), "{key} = {value}");
+        let default = curve(&job("savo", "pendulum", 3, 2));
+        assert_ne!(returns(&a), returns(&default[..a.len()]), "{key} = {value} changes the agent");
+    }
+}

@@ -10,10 +10,10 @@
 //! operation for operation and draw for draw.
 
 use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
-use crate::config::{Pool, TrainConfig};
+use crate::config::{Pool, Summarizer, TrainConfig};
 use crate::nn::{
-    Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix,
-    soft_update, values,
+    Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, SummaryKind,
+    TwinCritic, matrix, soft_update, values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
@@ -253,7 +253,15 @@ impl Savo {
 
 fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
     Conditioning {
-        summary: linked.then_some((config.summary_hidden, config.summary_dim)),
+        summary: linked.then_some((
+            match config.summarizer {
+                Summarizer::Deepset => SummaryKind::DeepSet,
+                Summarizer::Lstm => SummaryKind::Lstm,
+                Summarizer::Transformer => SummaryKind::Transformer,
+            },
+            config.summary_hidden,
+            config.summary_dim,
+        )),
         max_pool: config.summary_pool == Pool::Max,
         film: config.conditioning == crate::config::Conditioning::Film,
     }

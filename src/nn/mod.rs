@@ -12,10 +12,12 @@ mod target;
 pub use actor_critic::{Actor, TwinCritic};
 pub use device::{Compute, DeviceKind};
 pub use optim::Optim;
-pub use successive::{ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic};
+pub use successive::{
+    ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic, SummaryKind,
+};
 pub use target::soft_update;
 
-use burn::module::{Module, Param};
+use burn::module::{Module, ModuleMapper, Param};
 use burn::nn::Linear;
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -42,12 +44,44 @@ impl Mlp {
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.forward_any(x)
+    }
+
+    /// The same layers on a [batch, set, features] input.
+    pub fn forward3(&self, x: Tensor<3>) -> Tensor<3> {
+        self.forward_any(x)
+    }
+
+    fn forward_any<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         let last = self.layers.len() - 1;
         self.layers.iter().enumerate().fold(x, |h, (i, layer)| {
             let h = layer.forward(h);
             if i < last { relu(h) } else { h }
         })
     }
+}
+
+/// `module` with every float parameter redrawn from U(-bound, bound) by `rng`: deterministic
+/// initialization for burn modules that would otherwise draw from burn's global generator.
+pub(crate) fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rng) -> M {
+    struct Redraw<'a, R: Rng> {
+        bound: f32,
+        rng: &'a mut R,
+    }
+    impl<R: Rng> ModuleMapper for Redraw<'_, R> {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let (bound, rng) = (self.bound, &mut *self.rng);
+            param.map(|t| {
+                let shape = t.shape();
+                let values: Vec<f32> = (0..shape.num_elements())
+                    .map(|_| rng.random_range(-bound..bound))
+                    .collect();
+                let device = t.device();
+                Tensor::from_data(TensorData::new(values, shape), &device)
+            })
+        }
+    }
+    module.map(&mut Redraw { bound, rng })
 }
 
 /// Linear layers `input -> hidden[0] -> ... -> output`.

@@ -1,9 +1,10 @@
 //! Building blocks of SAVO's successive modules: a deep-set summary of the previous actions and
 //! networks conditioned on it (FiLM after each hidden ReLU, or plain concatenation).
 
-use super::{Mlp, layer_stack, linear};
+use super::{Mlp, layer_stack, linear, redraw_uniform};
 use burn::module::Module;
-use burn::nn::Linear;
+use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
+use burn::nn::{BiLstm, BiLstmConfig, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use rand::Rng;
@@ -51,6 +52,104 @@ impl DeepSet {
         };
         let [batch, _, width] = pooled.dims();
         self.output.forward(pooled.reshape([batch, width]))
+    }
+}
+
+/// Bidirectional LSTM over the sequence concat(s, a_0) .. concat(s, a_{i-1}), its outputs
+/// averaged over the sequence, then an output MLP.
+#[derive(Module, Debug)]
+pub struct LstmSummary {
+    lstm: BiLstm,
+    output: Mlp,
+}
+
+impl LstmSummary {
+    pub fn new(
+        input: usize,
+        hidden: usize,
+        summary: usize,
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        // PyTorch's LSTM init, U(-1/sqrt(hidden), 1/sqrt(hidden)), from the job's generator.
+        let lstm = BiLstmConfig::new(input, hidden, true).init(device);
+        Self {
+            lstm: redraw_uniform(lstm, 1.0 / (hidden as f32).sqrt(), rng),
+            output: Mlp::new(2 * hidden, &[hidden], summary, rng, device),
+        }
+    }
+
+    pub fn forward(&self, obs: &Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
+        let (out, _) = self.lstm.forward(sequence(obs, previous), None);
+        let [batch, _, width] = out.dims();
+        self.output.forward(out.mean_dim(1).reshape([batch, width]))
+    }
+}
+
+/// Self-attention over the elements concat(s, a_j): embedding, one multi-head attention layer
+/// with a residual connection, mean over elements, output MLP.
+#[derive(Module, Debug)]
+pub struct AttentionSummary {
+    embed: Linear,
+    attention: MultiHeadAttention,
+    output: Mlp,
+}
+
+impl AttentionSummary {
+    pub fn new(
+        input: usize,
+        hidden: usize,
+        summary: usize,
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        let heads = if hidden % 4 == 0 { 4 } else { 1 };
+        let attention = MultiHeadAttentionConfig::new(hidden, heads)
+            .with_dropout(0.0)
+            .init(device);
+        Self {
+            embed: linear(input, hidden, rng, device),
+            attention: redraw_uniform(attention, 1.0 / (hidden as f32).sqrt(), rng),
+            output: Mlp::new(hidden, &[hidden], summary, rng, device),
+        }
+    }
+
+    pub fn forward(&self, obs: &Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
+        let tokens = relu(self.embed.forward(sequence(obs, previous)));
+        let context = self
+            .attention
+            .forward(MhaInput::self_attn(tokens.clone()))
+            .context;
+        let pooled = (tokens + context).mean_dim(1);
+        let [batch, _, width] = pooled.dims();
+        self.output.forward(pooled.reshape([batch, width]))
+    }
+}
+
+/// [batch, i, obs_dim + act_dim]: the previous actions, each beside the state.
+fn sequence(obs: &Tensor<2>, previous: &[Tensor<2>]) -> Tensor<3> {
+    let elements = previous
+        .iter()
+        .map(|a| Tensor::cat(vec![obs.clone(), a.clone()], 1))
+        .collect();
+    Tensor::stack(elements, 1)
+}
+
+/// The summary of previous actions a successive module is conditioned on.
+#[derive(Module, Debug)]
+pub enum Summary {
+    DeepSet(DeepSet),
+    Lstm(LstmSummary),
+    Attention(AttentionSummary),
+}
+
+impl Summary {
+    pub fn forward(&self, obs: &Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
+        match self {
+            Summary::DeepSet(s) => s.forward(obs, previous),
+            Summary::Lstm(s) => s.forward(obs, previous),
+            Summary::Attention(s) => s.forward(obs, previous),
+        }
     }
 }
 
@@ -116,24 +215,32 @@ impl ConditionedMlp {
 /// Actor i >= 1: a_i = tanh(f(s | summary of a_0..a_{i-1})).
 #[derive(Module, Debug)]
 pub struct SuccessiveActor {
-    summary: Option<DeepSet>,
+    summary: Option<Summary>,
     net: ConditionedMlp,
 }
 
 /// Critic i >= 1: Q_i(s, a_<i, a) = f(concat(s, a) | summary of a_<i).
 #[derive(Module, Debug)]
 pub struct SuccessiveCritic {
-    summary: Option<DeepSet>,
+    summary: Option<Summary>,
     net: ConditionedMlp,
 }
 
 /// How successive modules see the previous actions.
 #[derive(Debug, Clone, Copy)]
 pub struct Conditioning {
-    /// Deep-set width and summary size; `None` for `savo-no-link` (the state alone).
-    pub summary: Option<(usize, usize)>,
+    /// Summarizer, its width and summary size; `None` for `savo-no-link` (the state alone).
+    pub summary: Option<(SummaryKind, usize, usize)>,
     pub max_pool: bool,
     pub film: bool,
+}
+
+/// Which summarizer a linked module uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SummaryKind {
+    DeepSet,
+    Lstm,
+    Transformer,
 }
 
 impl Conditioning {
@@ -148,11 +255,25 @@ impl Conditioning {
         hidden: &[usize],
         rng: &mut impl Rng,
         device: &Device,
-    ) -> (Option<DeepSet>, ConditionedMlp) {
-        let summary = self.summary.map(|(width, size)| {
-            DeepSet::new(obs_dim + act_dim, width, size, self.max_pool, rng, device)
+    ) -> (Option<Summary>, ConditionedMlp) {
+        let elements = obs_dim + act_dim;
+        let summary = self.summary.map(|(kind, width, size)| match kind {
+            SummaryKind::DeepSet => Summary::DeepSet(DeepSet::new(
+                elements,
+                width,
+                size,
+                self.max_pool,
+                rng,
+                device,
+            )),
+            SummaryKind::Lstm => {
+                Summary::Lstm(LstmSummary::new(elements, width, size, rng, device))
+            }
+            SummaryKind::Transformer => {
+                Summary::Attention(AttentionSummary::new(elements, width, size, rng, device))
+            }
         });
-        let size = self.summary.map_or(0, |(_, size)| size);
+        let size = self.summary.map_or(0, |(_, _, size)| size);
         let film = self.film && summary.is_some();
         let net = ConditionedMlp::new(input, size, hidden, output, film, rng, device);
         (summary, net)
