@@ -103,7 +103,7 @@ impl AttentionSummary {
         rng: &mut impl Rng,
         device: &Device,
     ) -> Self {
-        let heads = if hidden % 4 == 0 { 4 } else { 1 };
+        let heads = if hidden.is_multiple_of(4) { 4 } else { 1 };
         let attention = MultiHeadAttentionConfig::new(hidden, heads)
             .with_dropout(0.0)
             .init(device);
@@ -137,6 +137,7 @@ fn sequence(obs: &Tensor<2>, previous: &[Tensor<2>]) -> Tensor<3> {
 
 /// The summary of previous actions a successive module is conditioned on.
 #[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)] // built once per module; its size does not matter
 pub enum Summary {
     DeepSet(DeepSet),
     Lstm(LstmSummary),
