@@ -109,6 +109,9 @@ pub struct TrainConfig {
     pub summary_pool: Pool,
     /// SAVO: `"film"` or `"concat"`.
     pub conditioning: Conditioning,
+    /// SAVO (paper table "add"): successive modules' weights perturbed by 0.5 N(0, 1) after
+    /// init, so that they start different from module 0.
+    pub init_add: bool,
     /// `landscape`: seed of the reward function (independent of the run seed).
     pub landscape_seed: u64,
     /// `landscape`: action dimension.
@@ -157,6 +160,7 @@ impl Default for TrainConfig {
             summary_dim: 32,
             summary_pool: Pool::Mean,
             conditioning: Conditioning::Film,
+            init_add: false,
             landscape_seed: 0,
             landscape_dim: 2,
             landscape_bumps: 8,

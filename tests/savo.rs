@@ -132,6 +132,7 @@ fn every_summarizer_and_conditioning_trains_deterministically() {
         ("summarizer", json!("transformer")),
         ("summary_pool", json!("max")),
         ("conditioning", json!("concat")),
+        ("init_add", json!(true)),
     ];
     for (key, value) in settings {
         let mut overrides = job("savo", "pendulum", 3, 2).config.to_map();
@@ -141,8 +142,15 @@ fn every_summarizer_and_conditioning_trains_deterministically() {
         let (a, b) = (curve(&j), curve(&j));
         let returns = |c: &[EvalRecord]| c.iter().map(|r| r.return_mean).collect::<Vec<_>>();
         assert_eq!(returns(&a), returns(&b), "{key} = {value}");
-        assert!(a.iter().all(|r| r.return_mean.is_finite()), "{key} = {value}");
+        assert!(
+            a.iter().all(|r| r.return_mean.is_finite()),
+            "{key} = {value}"
+        );
         let default = curve(&job("savo", "pendulum", 3, 2));
-        assert_ne!(returns(&a), returns(&default[..a.len()]), "{key} = {value} changes the agent");
+        assert_ne!(
+            returns(&a),
+            returns(&default[..a.len()]),
+            "{key} = {value} changes the agent"
+        );
     }
 }

@@ -13,7 +13,7 @@ use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
 use crate::config::{Pool, Summarizer, TrainConfig};
 use crate::nn::{
     Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, SummaryKind,
-    TwinCritic, matrix, soft_update, values,
+    TwinCritic, matrix, perturb_normal, soft_update, values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
@@ -128,6 +128,21 @@ impl Savo {
                 )
             })
             .collect();
+        let (actors, critics) = if config.init_add {
+            let mut noise = ChaCha8Rng::seed_from_u64(seed);
+            noise.set_stream(4);
+            let actors = actors
+                .into_iter()
+                .map(|a| perturb_normal(a, 0.5, &mut noise))
+                .collect();
+            let critics = critics
+                .into_iter()
+                .map(|c| perturb_normal(c, 0.5, &mut noise))
+                .collect();
+            (actors, critics)
+        } else {
+            (actors, critics)
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(2);
         let adam = |lr: f64| Optim::adam(lr, config.grad_clip);

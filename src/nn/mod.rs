@@ -63,7 +63,7 @@ impl Mlp {
 
 /// `module` with every float parameter redrawn from U(-bound, bound) by `rng`: deterministic
 /// initialization for burn modules that would otherwise draw from burn's global generator.
-pub(crate) fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rng) -> M {
+pub fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rng) -> M {
     struct Redraw<'a, R: Rng> {
         bound: f32,
         rng: &'a mut R,
@@ -82,6 +82,28 @@ pub(crate) fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rn
         }
     }
     module.map(&mut Redraw { bound, rng })
+}
+
+/// `module` with N(0, scale^2) noise added to every float parameter, drawn from `rng`.
+pub fn perturb_normal<M: Module>(module: M, scale: f32, rng: &mut impl Rng) -> M {
+    struct Perturb<'a, R: Rng> {
+        scale: f32,
+        rng: &'a mut R,
+    }
+    impl<R: Rng> ModuleMapper for Perturb<'_, R> {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let (scale, rng) = (self.scale, &mut *self.rng);
+            param.map(|t| {
+                let shape = t.shape();
+                let noise: Vec<f32> = (0..shape.num_elements())
+                    .map(|_| scale * rng.sample::<f32, _>(rand_distr::StandardNormal))
+                    .collect();
+                let device = t.device();
+                t + Tensor::from_data(TensorData::new(noise, shape), &device)
+            })
+        }
+    }
+    module.map(&mut Perturb { scale, rng })
 }
 
 /// Linear layers `input -> hidden[0] -> ... -> output`.
