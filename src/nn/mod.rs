@@ -76,8 +76,9 @@ pub fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rng) -> M
                 let values: Vec<f32> = (0..shape.num_elements())
                     .map(|_| rng.random_range(-bound..bound))
                     .collect();
-                let device = t.device();
-                Tensor::from_data(TensorData::new(values, shape), &device)
+                let (device, tracked) = (t.device(), t.is_require_grad());
+                let fresh = Tensor::from_data(TensorData::new(values, shape), &device);
+                if tracked { fresh.require_grad() } else { fresh }
             })
         }
     }
@@ -98,8 +99,12 @@ pub fn perturb_normal<M: Module>(module: M, scale: f32, rng: &mut impl Rng) -> M
                 let noise: Vec<f32> = (0..shape.num_elements())
                     .map(|_| scale * rng.sample::<f32, _>(rand_distr::StandardNormal))
                     .collect();
-                let device = t.device();
-                t + Tensor::from_data(TensorData::new(noise, shape), &device)
+                // On the inner values: the result must be a fresh leaf, not an autodiff node.
+                let tracked = t.is_require_grad();
+                let plain = t.inner();
+                let noise = Tensor::from_data(TensorData::new(noise, shape), &plain.device());
+                let fresh = Tensor::from_inner(plain + noise);
+                if tracked { fresh.require_grad() } else { fresh }
             })
         }
     }

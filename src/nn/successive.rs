@@ -320,3 +320,61 @@ impl SuccessiveCritic {
         self.net.forward(Tensor::cat(vec![obs, act], 1), z)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::optim::GradientsParams;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Every parameter of every summarizer gets a gradient (redrawn weights stay trainable).
+    #[test]
+    fn summarizers_are_trainable_and_reproducible() {
+        let device = Device::flex().autodiff();
+        let obs = Tensor::<2>::ones([5, 3], &device);
+        let previous = vec![Tensor::<2>::ones([5, 2], &device).mul_scalar(0.5); 2];
+        for kind in [
+            SummaryKind::DeepSet,
+            SummaryKind::Lstm,
+            SummaryKind::Transformer,
+        ] {
+            let conditioning = Conditioning {
+                summary: Some((kind, 8, 4)),
+                max_pool: false,
+                film: true,
+            };
+            let build = || {
+                let mut rng = ChaCha8Rng::seed_from_u64(9);
+                let (summary, _) = conditioning.build(3, 2, 3, 2, &[8], &mut rng, &device);
+                summary.unwrap()
+            };
+            let summary = build();
+            let z = summary.forward(&obs, &previous);
+            assert_eq!(z.dims(), [5, 4]);
+            assert_eq!(
+                z.clone().into_data().to_vec::<f32>().unwrap(),
+                build()
+                    .forward(&obs, &previous)
+                    .into_data()
+                    .to_vec::<f32>()
+                    .unwrap(),
+                "{kind:?}: same seed, same weights"
+            );
+            let mut params = 0;
+            struct Count<'a>(&'a mut usize);
+            impl burn::module::ModuleVisitor for Count<'_> {
+                fn visit_float<const D: usize>(&mut self, _: &burn::module::Param<Tensor<D>>) {
+                    *self.0 += 1;
+                }
+            }
+            summary.visit(&mut Count(&mut params));
+            let grads = GradientsParams::from_grads(z.sum().backward(), &summary);
+            assert_eq!(
+                grads.len(),
+                params,
+                "{kind:?}: every parameter has a gradient"
+            );
+        }
+    }
+}
