@@ -353,7 +353,7 @@ mod tests {
             let z = summary.forward(&obs, &previous);
             assert_eq!(z.dims(), [5, 4]);
             assert_eq!(
-                z.clone().into_data().to_vec::<f32>().unwrap(),
+                z.clone().into_data().try_to_vec::<f32>().unwrap(),
                 build()
                     .forward(&obs, &previous)
                     .into_data()
