@@ -353,12 +353,8 @@ mod tests {
             let z = summary.forward(&obs, &previous);
             assert_eq!(z.dims(), [5, 4]);
             assert_eq!(
-                z.clone().into_data().try_to_vec::<f32>().unwrap(),
-                build()
-                    .forward(&obs, &previous)
-                    .into_data()
-                    .to_vec::<f32>()
-                    .unwrap(),
+                super::super::values(z.clone()),
+                super::super::values(build().forward(&obs, &previous)),
                 "{kind:?}: same seed, same weights"
             );
             let mut params = 0;
