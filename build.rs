@@ -8,7 +8,8 @@ fn main() {
     let dir = std::env::var("MUJOCO_DYNAMIC_LINK_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|_| {
-            PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("vendor/mujoco-from-scripts-provision/lib")
+            PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap())
+                .join("vendor/mujoco-from-scripts-provision/lib")
         });
     let lib = dir.join("libmujoco.so");
     println!("cargo::rerun-if-changed={}", lib.display());

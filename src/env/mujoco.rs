@@ -101,7 +101,10 @@ pub fn assets_dir() -> PathBuf {
     std::env::var_os("SAVO_MUJOCO_ASSETS")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
-            PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/vendor/mujoco-from-scripts-provision/assets"))
+            PathBuf::from(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/vendor/mujoco-from-scripts-provision/assets"
+            ))
         })
 }
 

@@ -64,51 +64,36 @@ impl Mlp {
 /// `module` with every float parameter redrawn from U(-bound, bound) by `rng`: deterministic
 /// initialization for burn modules that would otherwise draw from burn's global generator.
 pub fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rng) -> M {
-    struct Redraw<'a, R: Rng> {
-        bound: f32,
-        rng: &'a mut R,
-    }
-    impl<R: Rng> ModuleMapper for Redraw<'_, R> {
-        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-            let (bound, rng) = (self.bound, &mut *self.rng);
-            param.map(|t| {
-                let shape = t.shape();
-                let values: Vec<f32> = (0..shape.num_elements())
-                    .map(|_| rng.random_range(-bound..bound))
-                    .collect();
-                let (device, tracked) = (t.device(), t.is_require_grad());
-                let fresh = Tensor::from_data(TensorData::new(values, shape), &device);
-                if tracked { fresh.require_grad() } else { fresh }
-            })
-        }
-    }
-    module.map(&mut Redraw { bound, rng })
+    remap_params(module, false, || rng.random_range(-bound..bound))
 }
 
 /// `module` with N(0, scale^2) noise added to every float parameter, drawn from `rng`.
 pub fn perturb_normal<M: Module>(module: M, scale: f32, rng: &mut impl Rng) -> M {
-    struct Perturb<'a, R: Rng> {
-        scale: f32,
-        rng: &'a mut R,
+    remap_params(module, true, || {
+        scale * rng.sample::<f32, _>(rand_distr::StandardNormal)
+    })
+}
+
+/// Every float parameter replaced by (`add`: shifted by) values from `draw`, as fresh leaves
+/// that stay trainable where they were (not autodiff nodes of the old values).
+fn remap_params<M: Module>(module: M, add: bool, draw: impl FnMut() -> f32) -> M {
+    struct Remap<F> {
+        add: bool,
+        draw: F,
     }
-    impl<R: Rng> ModuleMapper for Perturb<'_, R> {
+    impl<F: FnMut() -> f32> ModuleMapper for Remap<F> {
         fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-            let (scale, rng) = (self.scale, &mut *self.rng);
             param.map(|t| {
-                let shape = t.shape();
-                let noise: Vec<f32> = (0..shape.num_elements())
-                    .map(|_| scale * rng.sample::<f32, _>(rand_distr::StandardNormal))
-                    .collect();
-                // On the inner values: the result must be a fresh leaf, not an autodiff node.
-                let tracked = t.is_require_grad();
+                let (shape, tracked) = (t.shape(), t.is_require_grad());
+                let values: Vec<f32> = (0..shape.num_elements()).map(|_| (self.draw)()).collect();
                 let plain = t.inner();
-                let noise = Tensor::from_data(TensorData::new(noise, shape), &plain.device());
-                let fresh = Tensor::from_inner(plain + noise);
+                let drawn = Tensor::from_data(TensorData::new(values, shape), &plain.device());
+                let fresh = Tensor::from_inner(if self.add { plain + drawn } else { drawn });
                 if tracked { fresh.require_grad() } else { fresh }
             })
         }
     }
-    module.map(&mut Perturb { scale, rng })
+    module.map(&mut Remap { add, draw })
 }
 
 /// Linear layers `input -> hidden[0] -> ... -> output`.
