@@ -386,7 +386,10 @@ impl Agent for Savo {
         } else {
             self.update_successive_critics(batch)
         };
-        self.acting = None;
+        if self.k() > 1 {
+            // The acting copy's critic selects among proposals: refresh it.
+            self.acting = None;
+        }
         self.updates += 1;
 
         if self.updates.is_multiple_of(self.policy_delay) {
@@ -412,6 +415,7 @@ impl Agent for Savo {
                 actor_loss = actor_loss - q.mean();
             }
             self.last_actor_loss = Some(actor_loss.clone().inner());
+            self.acting = None;
             let mut grads = actor_loss.backward();
             self.actor0 = self.actor0_opt.apply(self.actor0.clone(), &mut grads);
             for i in 0..self.actors.len() {
