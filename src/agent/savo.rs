@@ -53,14 +53,12 @@ pub struct Savo {
     /// Actors 1..K-1 and their targets.
     actors: Vec<SuccessiveActor>,
     actors_target: Vec<SuccessiveActor>,
-    critic: TwinCritic,
-    critic_target: TwinCritic,
+    primary: Primary,
     /// Successive critics Q_1..Q_{K-1}.
     critics: Vec<SuccessiveCritic>,
     acting: Option<Acting>,
     actor0_opt: Optim,
     actor_opts: Vec<Optim>,
-    critic_opt: Optim,
     critic_opts: Vec<Optim>,
     /// One noise process per proposal index.
     exploration: Vec<Exploration>,
@@ -68,19 +66,12 @@ pub struct Savo {
     compute: Compute,
     obs_dim: usize,
     act_dim: usize,
-    gamma: f32,
     tau: f64,
     policy_delay: usize,
-    policy_noise: f64,
-    noise_clip: f64,
     updates: usize,
-    last_critic_loss: Option<Tensor<1>>,
     last_actor_loss: Option<Tensor<1>>,
     last_successive_loss: Option<Tensor<1>>,
-    /// Since the last diagnostics: sum of Q1(chosen) - Q1(a_0), rows acted, and chosen indices.
-    q_improvement: f64,
-    acted_rows: u64,
-    chosen: Vec<u64>,
+    selection: Selection,
 }
 
 impl Savo {
@@ -149,70 +140,33 @@ impl Savo {
         Self {
             actor0_target: actor0.valid(),
             actors_target: actors.iter().map(Module::valid).collect(),
-            critic_target: critic.valid(),
+
             actor0_opt: adam(config.actor_lr),
             actor_opts: (1..k).map(|_| adam(config.actor_lr)).collect(),
-            critic_opt: adam(config.critic_lr),
             critic_opts: (0..successive_critics)
                 .map(|_| adam(config.critic_lr))
                 .collect(),
             acting: None,
             actor0,
             actors,
-            critic,
+            primary: Primary::new(critic, config),
             critics,
             exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
             rng,
             compute,
             obs_dim,
             act_dim,
-            gamma: config.gamma as f32,
             tau: config.tau,
             policy_delay: config.policy_delay,
-            policy_noise: config.policy_noise,
-            noise_clip: config.noise_clip,
             updates: 0,
-            last_critic_loss: None,
             last_actor_loss: None,
             last_successive_loss: None,
-            q_improvement: 0.0,
-            acted_rows: 0,
-            chosen: vec![0; k],
+            selection: Selection::new(k),
         }
     }
 
     fn k(&self) -> usize {
         self.actors.len() + 1
-    }
-
-    /// clip(N(0, policy_noise), -noise_clip, noise_clip) for a [rows, act_dim] batch.
-    fn smoothing_noise(&mut self, rows: usize) -> Tensor<2> {
-        let (sigma, clip) = (self.policy_noise, self.noise_clip);
-        let noise = (0..rows * self.act_dim)
-            .map(|_| {
-                let z: f64 = self.rng.sample(StandardNormal);
-                (sigma * z).clamp(-clip, clip) as f32
-            })
-            .collect();
-        matrix(noise, rows, self.act_dim, &self.compute.plain)
-    }
-
-    /// y = r + gamma (1 - terminated) min(Q1', Q2')(s', clip(a' + smoothing noise)), where a' is
-    /// the target actors' proposal with the highest target Q1 (the only one when K = 1).
-    fn critic_target(&mut self, batch: &Batch) -> Tensor<2> {
-        let n = batch.size;
-        let noise = self.smoothing_noise(n);
-        let plain = &self.compute.plain;
-        let next_obs = matrix(batch.next_obs.clone(), n, self.obs_dim, plain);
-        let proposals = propose(&self.actor0_target, &self.actors_target, &next_obs);
-        let best = best_by_q1(&self.critic_target, &next_obs, proposals);
-        let next_act = (best + noise).clamp(-1.0, 1.0);
-        let next_q = self.critic_target.min_q(next_obs, next_act);
-        let reward = matrix(batch.rewards.clone(), n, 1, plain);
-        let not_done = matrix(batch.terminated.clone(), n, 1, plain)
-            .neg()
-            .add_scalar(1.0);
-        reward + not_done.mul(next_q).mul_scalar(self.gamma)
     }
 
     /// Trains Q_1..Q_{K-1} on the pruned targets; returns the (detached) current proposals.
@@ -224,10 +178,10 @@ impl Savo {
         let proposals = propose(&acting.actor0, &acting.actors, &obs_plain);
         let qbar: Vec<Tensor<2>> = proposals
             .iter()
-            .map(|a| self.critic_target.min_q(obs_plain.clone(), a.clone()))
+            .map(|a| self.primary.target.min_q(obs_plain.clone(), a.clone()))
             .collect();
         let taken_plain = matrix(batch.actions.clone(), n, self.act_dim, plain);
-        let qbar_taken = self.critic_target.min_q(obs_plain, taken_plain);
+        let qbar_taken = self.primary.target.min_q(obs_plain, taken_plain);
 
         let train = &self.compute.train;
         let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
@@ -257,7 +211,7 @@ impl Savo {
     }
 
     fn acting_copies(&mut self) -> &Acting {
-        let (actor0, actors, critic) = (&self.actor0, &self.actors, &self.critic);
+        let (actor0, actors, critic) = (&self.actor0, &self.actors, &self.primary.critic);
         self.acting.get_or_insert_with(|| Acting {
             actor0: actor0.valid(),
             actors: actors.iter().map(Module::valid).collect(),
@@ -351,17 +305,7 @@ impl Agent for Savo {
                 )
             })
             .collect();
-        let mut actions = Vec::with_capacity(rows * act_dim);
-        for r in 0..rows {
-            let best = (0..k)
-                .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
-                .expect("K >= 1");
-            actions.extend_from_slice(&proposals[best][r * act_dim..(r + 1) * act_dim]);
-            self.q_improvement += f64::from(q[best][r] - q[0][r]);
-            self.chosen[best] += 1;
-        }
-        self.acted_rows += rows as u64;
-        actions
+        self.selection.choose(&proposals, &q, act_dim)
     }
 
     fn observe(&mut self, done: &[bool]) {
@@ -371,16 +315,18 @@ impl Agent for Savo {
     }
 
     fn update(&mut self, batch: &Batch) {
-        let n = batch.size;
-        let target = self.critic_target(batch).autodiff();
-        let train = &self.compute.train;
-        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
-        let act = matrix(batch.actions.clone(), n, self.act_dim, train);
-
-        let (q1, q2) = self.critic.forward(obs.clone(), act);
-        let critic_loss = (q1 - target.clone()).square().mean() + (q2 - target).square().mean();
-        self.last_critic_loss = Some(critic_loss.clone().inner());
-        self.critic = self.critic_opt.step(self.critic.clone(), critic_loss);
+        let (actor0, actors) = (&self.actor0_target, &self.actors_target);
+        let dims = (self.obs_dim, self.act_dim);
+        self.primary
+            .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
+                propose(actor0, actors, next_obs)
+            });
+        let obs = matrix(
+            batch.obs.clone(),
+            batch.size,
+            self.obs_dim,
+            &self.compute.train,
+        );
         let proposals = if self.critics.is_empty() {
             Vec::new()
         } else {
@@ -394,7 +340,7 @@ impl Agent for Savo {
 
         if self.updates.is_multiple_of(self.policy_delay) {
             // No-grad critics pass gradients to the actions only, not to their own weights.
-            let frozen = self.critic.clone().no_grad();
+            let frozen = self.primary.critic.clone().no_grad();
             let mut actor_loss = frozen
                 .q1(obs.clone(), self.actor0.forward(obs.clone()))
                 .mean()
@@ -426,7 +372,7 @@ impl Agent for Savo {
                 self.actors_target[i] =
                     soft_update(self.actors_target[i].clone(), &self.actors[i], self.tau);
             }
-            self.critic_target = soft_update(self.critic_target.clone(), &self.critic, self.tau);
+            self.primary.soft_update(self.tau);
         }
     }
 
@@ -436,23 +382,14 @@ impl Agent for Savo {
                 .map(|t| f64::from(t.clone().into_scalar::<f32>()))
         };
         let mut out: Vec<(String, f64)> = [
-            ("critic_loss", scalar(&self.last_critic_loss)),
+            ("critic_loss", scalar(&self.primary.last_loss)),
             ("actor_loss", scalar(&self.last_actor_loss)),
             ("successive_critic_loss", scalar(&self.last_successive_loss)),
         ]
         .into_iter()
         .filter_map(|(name, v)| v.map(|v| (name.to_string(), v)))
         .collect();
-        if self.acted_rows > 0 {
-            let rows = self.acted_rows as f64;
-            out.push(("q_improvement".into(), self.q_improvement / rows));
-            for (i, c) in self.chosen.iter().enumerate() {
-                out.push((format!("chosen_share_{i}"), *c as f64 / rows));
-            }
-            self.q_improvement = 0.0;
-            self.acted_rows = 0;
-            self.chosen.iter_mut().for_each(|c| *c = 0);
-        }
+        self.selection.drain(&mut out);
         out
     }
 
@@ -512,7 +449,8 @@ impl Agent for Savo {
             .iter()
             .map(|a| {
                 values(
-                    self.critic_target
+                    self.primary
+                        .target
                         .min_q(one.clone(), matrix(a.clone(), 1, ad, &plain)),
                 )[0]
             })
@@ -541,8 +479,121 @@ impl Agent for Savo {
 
     fn param_count(&self) -> usize {
         self.actor0.num_params()
-            + self.critic.num_params()
+            + self.primary.critic.num_params()
             + self.actors.iter().map(Module::num_params).sum::<usize>()
             + self.critics.iter().map(Module::num_params).sum::<usize>()
+    }
+}
+
+/// The primary twin critic with its target and optimizer: TD3's critic half, trained the same
+/// way by every SAVO variant.
+pub(super) struct Primary {
+    pub critic: TwinCritic,
+    pub target: TwinCritic,
+    opt: Optim,
+    gamma: f32,
+    policy_noise: f64,
+    noise_clip: f64,
+    pub last_loss: Option<Tensor<1>>,
+}
+
+impl Primary {
+    pub fn new(critic: TwinCritic, config: &TrainConfig) -> Self {
+        Self {
+            target: critic.valid(),
+            critic,
+            opt: Optim::adam(config.critic_lr, config.grad_clip),
+            gamma: config.gamma as f32,
+            policy_noise: config.policy_noise,
+            noise_clip: config.noise_clip,
+            last_loss: None,
+        }
+    }
+
+    /// One TD3 critic step on `batch`: y = r + gamma (1 - terminated) min(Q1', Q2')(s', a'),
+    /// a' = clip(best + clip(N(0, policy_noise), +-noise_clip)), `best` the proposal of
+    /// `propose(s')` with the highest target Q1 (the only one when K = 1).
+    pub fn update(
+        &mut self,
+        batch: &Batch,
+        (obs_dim, act_dim): (usize, usize),
+        compute: &Compute,
+        rng: &mut ChaCha8Rng,
+        propose: impl FnOnce(&Tensor<2>) -> Vec<Tensor<2>>,
+    ) {
+        let n = batch.size;
+        let (sigma, clip) = (self.policy_noise, self.noise_clip);
+        let noise = (0..n * act_dim)
+            .map(|_| (sigma * rng.sample::<f64, _>(StandardNormal)).clamp(-clip, clip) as f32)
+            .collect();
+        let plain = &compute.plain;
+        let noise = matrix(noise, n, act_dim, plain);
+        let next_obs = matrix(batch.next_obs.clone(), n, obs_dim, plain);
+        let best = best_by_q1(&self.target, &next_obs, propose(&next_obs));
+        let next_act = (best + noise).clamp(-1.0, 1.0);
+        let next_q = self.target.min_q(next_obs, next_act);
+        let reward = matrix(batch.rewards.clone(), n, 1, plain);
+        let not_done = matrix(batch.terminated.clone(), n, 1, plain)
+            .neg()
+            .add_scalar(1.0);
+        let y = (reward + not_done.mul(next_q).mul_scalar(self.gamma)).autodiff();
+
+        let train = &compute.train;
+        let obs = matrix(batch.obs.clone(), n, obs_dim, train);
+        let act = matrix(batch.actions.clone(), n, act_dim, train);
+        let (q1, q2) = self.critic.forward(obs, act);
+        let loss = (q1 - y.clone()).square().mean() + (q2 - y).square().mean();
+        self.last_loss = Some(loss.clone().inner());
+        self.critic = self.opt.step(self.critic.clone(), loss);
+    }
+
+    pub fn soft_update(&mut self, tau: f64) {
+        self.target = soft_update(self.target.clone(), &self.critic, tau);
+    }
+}
+
+/// Which proposal acting executed, and by how much it beat a_0 under Q1.
+pub(super) struct Selection {
+    q_improvement: f64,
+    rows: u64,
+    chosen: Vec<u64>,
+}
+
+impl Selection {
+    pub fn new(k: usize) -> Self {
+        Self {
+            q_improvement: 0.0,
+            rows: 0,
+            chosen: vec![0; k],
+        }
+    }
+
+    /// Per row, the proposal with the highest Q1 (`q[i][row]` for proposal i), recorded.
+    pub fn choose(&mut self, proposals: &[Vec<f32>], q: &[Vec<f32>], act_dim: usize) -> Vec<f32> {
+        let rows = q[0].len();
+        let mut actions = Vec::with_capacity(rows * act_dim);
+        for r in 0..rows {
+            let best = (0..proposals.len())
+                .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
+                .expect("at least one proposal");
+            actions.extend_from_slice(&proposals[best][r * act_dim..(r + 1) * act_dim]);
+            self.q_improvement += f64::from(q[best][r] - q[0][r]);
+            self.chosen[best] += 1;
+        }
+        self.rows += rows as u64;
+        actions
+    }
+
+    /// `q_improvement` and `chosen_share_i` since the last call, then starts over.
+    pub fn drain(&mut self, out: &mut Vec<(String, f64)>) {
+        if self.rows == 0 {
+            return;
+        }
+        let rows = self.rows as f64;
+        out.push(("q_improvement".into(), self.q_improvement / rows));
+        for (i, c) in self.chosen.iter().enumerate() {
+            out.push((format!("chosen_share_{i}"), *c as f64 / rows));
+        }
+        *self = Self::new(self.chosen.len());
     }
 }
