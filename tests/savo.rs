@@ -45,7 +45,7 @@ fn savo_with_k_1_gives_the_same_numbers_as_td3() {
 
 #[test]
 fn savo_k_3_is_deterministic_and_records_diagnostics() {
-    for method in ["savo", "savo-no-link", "ensemble"] {
+    for method in ["savo", "savo-no-link", "ensemble", "savo-joint"] {
         let j = job(method, "landscape", 3, 1);
         let (a, b) = (curve(&j), curve(&j));
         let strip = |c: &[EvalRecord]| {
@@ -62,12 +62,18 @@ fn savo_k_3_is_deterministic_and_records_diagnostics() {
                 .map(|(_, v)| *v)
         };
         let successive = metric("successive_critic_loss");
-        assert_eq!(successive.is_some(), method != "ensemble", "{method}");
+        let linked = ["savo", "savo-no-link"].contains(&method);
+        assert_eq!(successive.is_some(), linked, "{method}");
         assert!(successive.is_none_or(f64::is_finite));
-        assert!(
-            metric("return_actor0").unwrap().is_finite(),
-            "Fig. 4b: actor 0 alone"
-        );
+        let joint = metric("joint_critic_loss");
+        assert_eq!(joint.is_some(), method == "savo-joint", "{method}");
+        assert!(joint.is_none_or(f64::is_finite));
+        if method != "savo-joint" {
+            assert!(
+                metric("return_actor0").unwrap().is_finite(),
+                "Fig. 4b: actor 0 alone"
+            );
+        }
         let shares: f64 = (0..3)
             .map(|i| metric(&format!("chosen_share_{i}")).unwrap())
             .sum();

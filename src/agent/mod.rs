@@ -5,6 +5,7 @@
 mod ensemble;
 mod noise;
 mod savo;
+mod savo_joint;
 mod savo_no_link;
 mod td3;
 
@@ -87,6 +88,7 @@ pub const REGISTRY: &[AgentEntry] = &[
     td3::ENTRY,
     savo::ENTRY,
     savo_no_link::ENTRY,
+    savo_joint::ENTRY,
     ensemble::ENTRY,
 ];
 

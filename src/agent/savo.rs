@@ -377,18 +377,11 @@ impl Agent for Savo {
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
-        let scalar = |t: &Option<Tensor<1>>| {
-            t.as_ref()
-                .map(|t| f64::from(t.clone().into_scalar::<f32>()))
-        };
-        let mut out: Vec<(String, f64)> = [
-            ("critic_loss", scalar(&self.primary.last_loss)),
-            ("actor_loss", scalar(&self.last_actor_loss)),
-            ("successive_critic_loss", scalar(&self.last_successive_loss)),
-        ]
-        .into_iter()
-        .filter_map(|(name, v)| v.map(|v| (name.to_string(), v)))
-        .collect();
+        let mut out = losses(&[
+            ("critic_loss", &self.primary.last_loss),
+            ("actor_loss", &self.last_actor_loss),
+            ("successive_critic_loss", &self.last_successive_loss),
+        ]);
         self.selection.drain(&mut out);
         out
     }
@@ -596,4 +589,15 @@ impl Selection {
         }
         *self = Self::new(self.chosen.len());
     }
+}
+
+/// The named losses that have been computed, read back as numbers.
+pub(super) fn losses(named: &[(&str, &Option<Tensor<1>>)]) -> Vec<(String, f64)> {
+    named
+        .iter()
+        .filter_map(|(name, t)| {
+            t.as_ref()
+                .map(|t| (name.to_string(), f64::from(t.clone().into_scalar::<f32>())))
+        })
+        .collect()
 }

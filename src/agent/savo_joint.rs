@@ -1,0 +1,200 @@
+//! `savo-joint` (SPEC section 1, the paper's section 4.1): one actor emits K * D numbers, split
+//! into K actions; a joint critic over (s, a_1..a_K) regresses max_i Qbar(s, a_i) (Qbar = min of
+//! the target twin primary critics) and is what the actor ascends. Acting and the primary
+//! critic's target pick the best of the K actions by Q1, as in SAVO.
+
+use super::savo::{Primary, Selection, losses};
+use super::{Agent, AgentContext, AgentEntry, Exploration};
+use crate::nn::{Actor, Compute, Mlp, Optim, TwinCritic, matrix, soft_update, values};
+use crate::replay::Batch;
+use burn::module::Module;
+use burn::tensor::Tensor;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "savo-joint",
+    summary: "SAVO ablation: one joint actor of K actions, a joint critic of the best one's value",
+    validate: |_| Ok(()),
+    make: |context| Box::new(SavoJoint::new(context)),
+};
+
+pub struct SavoJoint {
+    /// s -> K * act_dim numbers in [-1, 1].
+    actor: Actor,
+    actor_target: Actor,
+    /// Plain copies of the actor and the primary critic, for acting.
+    acting: Option<(Actor, TwinCritic)>,
+    primary: Primary,
+    /// Q_joint(s, a_1..a_K).
+    joint: Mlp,
+    actor_opt: Optim,
+    joint_opt: Optim,
+    exploration: Exploration,
+    selection: Selection,
+    rng: ChaCha8Rng,
+    compute: Compute,
+    obs_dim: usize,
+    act_dim: usize,
+    k: usize,
+    tau: f64,
+    policy_delay: usize,
+    updates: usize,
+    last_joint_loss: Option<Tensor<1>>,
+    last_actor_loss: Option<Tensor<1>>,
+}
+
+impl SavoJoint {
+    pub fn new(context: AgentContext) -> Self {
+        let AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute,
+            seed,
+        } = context;
+        let k = config.list_len;
+        let mut init = ChaCha8Rng::seed_from_u64(seed);
+        init.set_stream(1);
+        let dev = &compute.train;
+        let actor = Actor::new(obs_dim, k * act_dim, &config.actor_hidden, &mut init, dev);
+        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let joint = Mlp::new(
+            obs_dim + k * act_dim,
+            &config.critic_hidden,
+            1,
+            &mut init,
+            dev,
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(2);
+        Self {
+            actor_target: actor.valid(),
+            actor,
+            acting: None,
+            primary: Primary::new(critic, config),
+            joint,
+            actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
+            joint_opt: Optim::adam(config.critic_lr, config.grad_clip),
+            exploration: Exploration::new(config, k * act_dim),
+            selection: Selection::new(k),
+            rng,
+            compute,
+            obs_dim,
+            act_dim,
+            k,
+            tau: config.tau,
+            policy_delay: config.policy_delay,
+            updates: 0,
+            last_joint_loss: None,
+            last_actor_loss: None,
+        }
+    }
+
+    /// The K actions of a [n, K * act_dim] joint output, each [n, act_dim].
+    fn split(&self, joint: Tensor<2>) -> Vec<Tensor<2>> {
+        (0..self.k)
+            .map(|i| joint.clone().narrow(1, i * self.act_dim, self.act_dim))
+            .collect()
+    }
+
+    fn acting_copies(&mut self) -> &(Actor, TwinCritic) {
+        let (actor, critic) = (&self.actor, &self.primary.critic);
+        self.acting
+            .get_or_insert_with(|| (actor.valid(), critic.valid()))
+    }
+}
+
+impl Agent for SavoJoint {
+    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+        let (rows, ad, k) = (obs.len() / self.obs_dim, self.act_dim, self.k);
+        let plain = self.compute.plain.clone();
+        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
+        let mut joint = values(self.acting_copies().0.forward(obs.clone()));
+        self.exploration
+            .perturb(&mut joint, noise_scale, &mut self.rng);
+        // Row r of proposal i is columns i*ad..(i+1)*ad of row r of the joint output.
+        let proposals: Vec<Vec<f32>> = (0..k)
+            .map(|i| {
+                joint
+                    .chunks(k * ad)
+                    .flat_map(|row| row[i * ad..(i + 1) * ad].iter().copied())
+                    .collect()
+            })
+            .collect();
+        let critic = &self.acting.as_ref().expect("made above").1;
+        let q: Vec<Vec<f32>> = proposals
+            .iter()
+            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, ad, &plain))))
+            .collect();
+        self.selection.choose(&proposals, &q, ad)
+    }
+
+    fn observe(&mut self, done: &[bool]) {
+        self.exploration.reset(done);
+    }
+
+    fn update(&mut self, batch: &Batch) {
+        let n = batch.size;
+        let target_joint = self.actor_target.forward(matrix(
+            batch.next_obs.clone(),
+            n,
+            self.obs_dim,
+            &self.compute.plain,
+        ));
+        let next_proposals = self.split(target_joint);
+        let dims = (self.obs_dim, self.act_dim);
+        self.primary
+            .update(batch, dims, &self.compute, &mut self.rng, |_| {
+                next_proposals
+            });
+
+        // The joint critic regresses the best proposal's value under the target twin critics.
+        let plain = &self.compute.plain;
+        let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
+        let joint_plain = self.actor.valid().forward(obs_plain.clone());
+        let best = self
+            .split(joint_plain.clone())
+            .into_iter()
+            .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
+            .reduce(|x, y| x.max_pair(y))
+            .expect("K >= 1");
+        let train = &self.compute.train;
+        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
+        let q = self
+            .joint
+            .forward(Tensor::cat(vec![obs.clone(), joint_plain.autodiff()], 1));
+        let joint_loss = (q - best.autodiff()).square().mean();
+        self.last_joint_loss = Some(joint_loss.clone().inner());
+        self.joint = self.joint_opt.step(self.joint.clone(), joint_loss);
+        self.acting = None;
+        self.updates += 1;
+
+        if self.updates.is_multiple_of(self.policy_delay) {
+            let frozen = self.joint.clone().no_grad();
+            let actions = self.actor.forward(obs.clone());
+            let actor_loss = frozen
+                .forward(Tensor::cat(vec![obs, actions], 1))
+                .mean()
+                .neg();
+            self.last_actor_loss = Some(actor_loss.clone().inner());
+            self.actor = self.actor_opt.step(self.actor.clone(), actor_loss);
+            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.tau);
+            self.primary.soft_update(self.tau);
+        }
+    }
+
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        let mut out = losses(&[
+            ("critic_loss", &self.primary.last_loss),
+            ("actor_loss", &self.last_actor_loss),
+            ("joint_critic_loss", &self.last_joint_loss),
+        ]);
+        self.selection.drain(&mut out);
+        out
+    }
+
+    fn param_count(&self) -> usize {
+        self.actor.num_params() + self.primary.critic.num_params() + self.joint.num_params()
+    }
+}
