@@ -1,6 +1,6 @@
 //! `savo-sweep`: the command line over the savo library.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Parser, Subcommand};
 use savo::bench::{self, BenchOptions};
 use savo::config::parse_cli_value;
@@ -301,7 +301,7 @@ fn status(db: &Path, sweep: Option<&str>) -> Result<()> {
     if !db.exists() {
         bail!("no database at {}", db.display());
     }
-    let store = Store::open(db).with_context(|| format!("opening {}", db.display()))?;
+    let store = Store::open(db)?;
     let counts = store.summary(sweep)?;
     let total: i64 = counts.iter().map(|(_, n)| n).sum();
     println!("{}: {total} job(s)", db.display());

@@ -17,13 +17,13 @@ pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
 pub enum StoreError {
-    #[error("database {path}: {source}")]
+    #[error("database {path}")]
     Sqlite {
         path: PathBuf,
         #[source]
         source: rusqlite::Error,
     },
-    #[error("cannot create the folder of database {path}: {source}")]
+    #[error("cannot create the folder of database {path}")]
     Folder {
         path: PathBuf,
         #[source]

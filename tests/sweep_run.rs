@@ -340,6 +340,17 @@ fn cli_errors_are_clear_and_lose_nothing() {
         cwd,
     );
     assert!(!ok && out.contains("expected KEY=VALUE"), "{out}");
+    std::fs::write(cwd.join("notes.txt"), "not a database").unwrap();
+    std::fs::write(cwd.join("good.toml"), TINY).unwrap();
+    let (ok, out) = savo(&["run", "good.toml", "--db", "notes.txt", "--quiet"], cwd);
+    assert!(
+        !ok && out.contains("database notes.txt: file is not a database"),
+        "{out}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(cwd.join("notes.txt")).unwrap(),
+        "not a database"
+    );
     let (ok, out) = savo(&["report", "--db", "none.sqlite"], cwd);
     assert!(!ok && out.contains("no database at none.sqlite"), "{out}");
     let (ok, out) = savo(
