@@ -109,6 +109,9 @@ pub struct TrainConfig {
     pub summary_pool: Pool,
     /// SAVO: `"film"` or `"concat"`.
     pub conditioning: Conditioning,
+    /// SAVO: one summarizer read by every successive actor (and another by every successive
+    /// critic) instead of one per module.
+    pub shared_summarizer: bool,
     /// SAVO (paper table "add"): successive modules' weights perturbed by 0.5 N(0, 1) after
     /// init, so that they start different from module 0.
     pub init_add: bool,
@@ -160,6 +163,7 @@ impl Default for TrainConfig {
             summary_dim: 32,
             summary_pool: Pool::Mean,
             conditioning: Conditioning::Film,
+            shared_summarizer: false,
             init_add: false,
             landscape_seed: 0,
             landscape_dim: 2,

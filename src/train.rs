@@ -15,6 +15,10 @@ use serde::Serialize;
 use serde_json::{Map, Value, json};
 use std::time::Instant;
 
+/// Version of the crate's hyperparameter defaults, part of every job key: bump it when a
+/// default value changes meaning (adding a hyperparameter does not need a bump).
+pub const DEFAULTS_VERSION: u32 = 1;
+
 /// A fully resolved job: what runs and what its key is hashed from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct JobSpec {
@@ -25,13 +29,26 @@ pub struct JobSpec {
 }
 
 impl JobSpec {
-    /// Canonical JSON of the job: method, env, seed and every hyperparameter in a fixed order.
+    /// Canonical JSON of the job: method, env, seed and the hyperparameters that differ from
+    /// the crate's defaults, in a fixed order, with the defaults' version.
+    ///
+    /// Leaving defaults out keeps every stored key valid when a new hyperparameter arrives (its
+    /// default must reproduce the old behaviour); changing a default's value bumps
+    /// `DEFAULTS_VERSION` instead, which changes every key.
     pub fn canonical_json(&self) -> String {
+        let defaults = TrainConfig::default_map();
+        let changed: Map<String, Value> = self
+            .config
+            .to_map()
+            .into_iter()
+            .filter(|(key, value)| defaults.get(key) != Some(value))
+            .collect();
         serde_json::to_string(&json!({
+            "defaults": DEFAULTS_VERSION,
             "method": self.method,
             "env": self.env,
             "seed": self.seed,
-            "config": self.config.to_map(),
+            "config": changed,
         }))
         .expect("job serializes")
     }
@@ -355,6 +372,11 @@ mod tests {
         assert_ne!(job.key(), other.key());
         assert_eq!(job.key(), job.clone().key());
         assert_eq!(job.key().len(), 16);
+        // Pinned: a key changes only when the job does, or DEFAULTS_VERSION is bumped.
+        assert_eq!(
+            job.canonical_json(),
+            r#"{"defaults":1,"method":"td3","env":"pendulum","seed":0,"config":{"warmup_steps":1000}}"#
+        );
         assert_eq!(
             job.config.warmup_steps, 1000,
             "pendulum's own default applies"

@@ -139,6 +139,7 @@ fn every_summarizer_and_conditioning_trains_deterministically() {
         ("summary_pool", json!("max")),
         ("conditioning", json!("concat")),
         ("init_add", json!(true)),
+        ("shared_summarizer", json!(true)),
     ];
     for (key, value) in settings {
         let mut overrides = job("savo", "pendulum", 3, 2).config.to_map();
@@ -159,4 +160,26 @@ fn every_summarizer_and_conditioning_trains_deterministically() {
             "{key} = {value} changes the agent"
         );
     }
+}
+
+#[test]
+fn a_shared_summarizer_is_one_per_kind_of_module() {
+    let params = |k: usize, shared: bool| {
+        let mut overrides = job("savo", "landscape", k, 0).config.to_map();
+        overrides.insert("shared_summarizer".into(), json!(shared));
+        overrides.insert("total_steps".into(), json!(1));
+        let j = JobSpec::resolve("savo", "landscape", 0, &overrides).unwrap();
+        train(&j, DeviceKind::Flex, &mut Vec::new())
+            .unwrap()
+            .param_count
+    };
+    // K = 2: one successive actor and one critic, so sharing changes nothing.
+    assert_eq!(params(2, true), params(2, false));
+    // Going from K = 2 to 3 adds an actor and a critic, each with its own summarizer (S
+    // parameters) unless shared: the difference of the two increments is 2 S.
+    let two_summarizers =
+        (params(3, false) - params(2, false)) - (params(3, true) - params(2, true));
+    assert!(two_summarizers > 0);
+    // K = 4: three summarizers per kind become one, 4 S fewer.
+    assert_eq!(params(4, false) - params(4, true), 2 * two_summarizers);
 }

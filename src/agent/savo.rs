@@ -12,12 +12,12 @@
 use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
 use crate::config::{Pool, Summarizer, TrainConfig};
 use crate::nn::{
-    Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, SummaryKind,
+    Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, Summary, SummaryKind,
     TwinCritic, matrix, perturb_normal, soft_update, values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::{Int, Tensor};
+use burn::tensor::{Gradients, Int, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -40,26 +40,88 @@ pub enum Variant {
     Ensemble,
 }
 
+/// Actor 0, actors 1..K-1 and, with `shared_summarizer`, the one summarizer they all read.
+#[derive(Module, Debug)]
+struct Actors {
+    first: Actor,
+    successive: Vec<SuccessiveActor>,
+    summary: Option<Summary>,
+}
+
+impl Actors {
+    /// Actor i >= 1 given the previous proposals a_0..a_{i-1}.
+    fn nth(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
+        self.successive[i - 1].forward(obs, previous, self.summary.as_ref())
+    }
+
+    /// The K successive proposals (noise-free) at `obs`.
+    fn propose(&self, obs: &Tensor<2>) -> Vec<Tensor<2>> {
+        let mut list = vec![self.first.forward(obs.clone())];
+        for i in 1..=self.successive.len() {
+            let next = self.nth(i, obs.clone(), &list);
+            list.push(next);
+        }
+        list
+    }
+}
+
+/// Successive critics Q_1..Q_{K-1} and, with `shared_summarizer`, their one summarizer.
+#[derive(Module, Debug)]
+struct Critics {
+    successive: Vec<SuccessiveCritic>,
+    summary: Option<Summary>,
+}
+
+impl Critics {
+    /// Q_i(s, a_<i, act), i >= 1.
+    fn q(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>], act: Tensor<2>) -> Tensor<2> {
+        self.successive[i - 1].forward(obs, previous, act, self.summary.as_ref())
+    }
+}
+
+/// One optimizer per module (each clips its own gradient norm) and one for a shared summarizer.
+struct Optims {
+    modules: Vec<Optim>,
+    summary: Option<Optim>,
+}
+
+impl Optims {
+    fn new(modules: usize, shared: bool, lr: f64, config: &TrainConfig) -> Self {
+        let adam = || Optim::adam(lr, config.grad_clip);
+        Self {
+            modules: (0..modules).map(|_| adam()).collect(),
+            summary: shared.then(adam),
+        }
+    }
+
+    /// Steps module `i` with its share of `grads`.
+    fn apply<M: Module>(&mut self, i: usize, module: &mut M, grads: &mut Gradients) {
+        *module = self.modules[i].apply(module.clone(), grads);
+    }
+
+    /// Steps the shared summarizer, if there is one, with its share of `grads`.
+    fn apply_summary(&mut self, summary: &mut Option<Summary>, grads: &mut Gradients) {
+        if let (Some(summary), Some(opt)) = (summary, &mut self.summary) {
+            *summary = opt.apply(summary.clone(), grads);
+        }
+    }
+}
+
 /// The plain (no-autodiff) copies used to act: actors and the primary critic that selects.
 struct Acting {
-    actor0: Actor,
-    actors: Vec<SuccessiveActor>,
+    actors: Actors,
     critic: TwinCritic,
 }
 
 pub struct Savo {
-    actor0: Actor,
-    actor0_target: Actor,
-    /// Actors 1..K-1 and their targets.
-    actors: Vec<SuccessiveActor>,
-    actors_target: Vec<SuccessiveActor>,
+    actors: Actors,
+    actors_target: Actors,
     primary: Primary,
-    /// Successive critics Q_1..Q_{K-1}.
-    critics: Vec<SuccessiveCritic>,
+    critics: Critics,
     acting: Option<Acting>,
-    actor0_opt: Optim,
-    actor_opts: Vec<Optim>,
-    critic_opts: Vec<Optim>,
+    /// Actor 0 first, then actors 1..K-1.
+    actor_opts: Optims,
+    critic_opts: Optims,
     /// One noise process per proposal index.
     exploration: Vec<Exploration>,
     rng: ChaCha8Rng,
@@ -89,7 +151,8 @@ impl Savo {
         let dev = &compute.train;
         let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
-        let conditioning = conditioning_of(config, variant == Variant::Savo);
+        let linked = variant == Variant::Savo;
+        let conditioning = conditioning_of(config, linked);
         let successive_critics = if variant == Variant::Ensemble {
             0
         } else {
@@ -134,20 +197,38 @@ impl Savo {
         } else {
             (actors, critics)
         };
+        // Drawn last, so that per-module runs keep the draws they had before sharing existed.
+        let shared = conditioning.shared && k > 1;
+        let mut shared_summary = || {
+            shared
+                .then(|| conditioning.summarizer(obs_dim, act_dim, &mut init, dev))
+                .flatten()
+        };
+        let actors = Actors {
+            first: actor0,
+            successive: actors,
+            summary: shared_summary(),
+        };
+        let critics = Critics {
+            successive: critics,
+            summary: if successive_critics > 0 {
+                shared_summary()
+            } else {
+                None
+            },
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(2);
-        let adam = |lr: f64| Optim::adam(lr, config.grad_clip);
         Self {
-            actor0_target: actor0.valid(),
-            actors_target: actors.iter().map(Module::valid).collect(),
-
-            actor0_opt: adam(config.actor_lr),
-            actor_opts: (1..k).map(|_| adam(config.actor_lr)).collect(),
-            critic_opts: (0..successive_critics)
-                .map(|_| adam(config.critic_lr))
-                .collect(),
+            actors_target: actors.valid(),
+            actor_opts: Optims::new(k, actors.summary.is_some(), config.actor_lr, config),
+            critic_opts: Optims::new(
+                successive_critics,
+                critics.summary.is_some(),
+                config.critic_lr,
+                config,
+            ),
             acting: None,
-            actor0,
             actors,
             primary: Primary::new(critic, config),
             critics,
@@ -166,7 +247,7 @@ impl Savo {
     }
 
     fn k(&self) -> usize {
-        self.actors.len() + 1
+        self.actors.successive.len() + 1
     }
 
     /// Trains Q_1..Q_{K-1} on the pruned targets; returns the (detached) current proposals.
@@ -174,8 +255,7 @@ impl Savo {
         let n = batch.size;
         let plain = &self.compute.plain.clone();
         let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
-        let acting = self.acting_copies();
-        let proposals = propose(&acting.actor0, &acting.actors, &obs_plain);
+        let proposals = self.acting_copies().actors.propose(&obs_plain);
         let qbar: Vec<Tensor<2>> = proposals
             .iter()
             .map(|a| self.primary.target.min_q(obs_plain.clone(), a.clone()))
@@ -188,33 +268,37 @@ impl Savo {
         let taken = matrix(batch.actions.clone(), n, self.act_dim, train);
         let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
         let mut best_before = qbar[0].clone();
-        let mut total = None;
+        let mut total: Option<Tensor<1>> = None;
         for i in 1..self.k() {
             let best = best_before.clone().max_pair(qbar[i].clone());
             let taken_target = qbar_taken.clone().max_pair(best_before.clone());
-            let critic = &self.critics[i - 1];
             let prev = &previous[..i];
-            let on_proposal = critic.forward(obs.clone(), prev, previous[i].clone());
-            let on_taken = critic.forward(obs.clone(), prev, taken.clone());
+            let on_proposal = self.critics.q(i, obs.clone(), prev, previous[i].clone());
+            let on_taken = self.critics.q(i, obs.clone(), prev, taken.clone());
             let loss = (on_proposal - best.clone().autodiff()).square().mean()
                 + (on_taken - taken_target.autodiff()).square().mean();
+            // Q_i's loss reaches only Q_i (and a shared summarizer): one backward serves all.
             total = Some(match total {
-                Some(t) => t + loss.clone().inner(),
-                None => loss.clone().inner(),
+                Some(t) => t + loss,
+                None => loss,
             });
-            let module = self.critics[i - 1].clone();
-            self.critics[i - 1] = self.critic_opts[i - 1].step(module, loss);
             best_before = best;
         }
-        self.last_successive_loss = total;
+        let total = total.expect("K >= 2 when there are successive critics");
+        self.last_successive_loss = Some(total.clone().inner());
+        let mut grads = total.backward();
+        let opts = &mut self.critic_opts;
+        for (i, critic) in self.critics.successive.iter_mut().enumerate() {
+            opts.apply(i, critic, &mut grads);
+        }
+        opts.apply_summary(&mut self.critics.summary, &mut grads);
         proposals
     }
 
     fn acting_copies(&mut self) -> &Acting {
-        let (actor0, actors, critic) = (&self.actor0, &self.actors, &self.primary.critic);
+        let (actors, critic) = (&self.actors, &self.primary.critic);
         self.acting.get_or_insert_with(|| Acting {
-            actor0: actor0.valid(),
-            actors: actors.iter().map(Module::valid).collect(),
+            actors: actors.valid(),
             critic: critic.valid(),
         })
     }
@@ -233,17 +317,8 @@ fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
         )),
         max_pool: config.summary_pool == Pool::Max,
         film: config.conditioning == crate::config::Conditioning::Film,
+        shared: config.shared_summarizer,
     }
-}
-
-/// The K successive proposals (noise-free) of `actor0` and `actors` at `obs`.
-fn propose(actor0: &Actor, actors: &[SuccessiveActor], obs: &Tensor<2>) -> Vec<Tensor<2>> {
-    let mut list = vec![actor0.forward(obs.clone())];
-    for actor in actors {
-        let next = actor.forward(obs.clone(), &list);
-        list.push(next);
-    }
-    list
 }
 
 /// Per row, the proposal with the highest Q1 of `critic`.
@@ -281,9 +356,9 @@ impl Agent for Savo {
         let mut previous: Vec<Tensor<2>> = Vec::with_capacity(k);
         for (i, noise) in exploration.iter_mut().enumerate() {
             let a = if i == 0 {
-                acting.actor0.forward(obs.clone())
+                acting.actors.first.forward(obs.clone())
             } else {
-                acting.actors[i - 1].forward(obs.clone(), &previous)
+                acting.actors.nth(i, obs.clone(), &previous)
             };
             let mut a = values(a);
             noise.perturb(&mut a, noise_scale, rng);
@@ -315,11 +390,11 @@ impl Agent for Savo {
     }
 
     fn update(&mut self, batch: &Batch) {
-        let (actor0, actors) = (&self.actor0_target, &self.actors_target);
+        let targets = &self.actors_target;
         let dims = (self.obs_dim, self.act_dim);
         self.primary
             .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
-                propose(actor0, actors, next_obs)
+                targets.propose(next_obs)
             });
         let obs = matrix(
             batch.obs.clone(),
@@ -327,7 +402,7 @@ impl Agent for Savo {
             self.obs_dim,
             &self.compute.train,
         );
-        let proposals = if self.critics.is_empty() {
+        let proposals = if self.critics.successive.is_empty() {
             Vec::new()
         } else {
             self.update_successive_critics(batch)
@@ -342,36 +417,32 @@ impl Agent for Savo {
             // No-grad critics pass gradients to the actions only, not to their own weights.
             let frozen = self.primary.critic.clone().no_grad();
             let mut actor_loss = frozen
-                .q1(obs.clone(), self.actor0.forward(obs.clone()))
+                .q1(obs.clone(), self.actors.first.forward(obs.clone()))
                 .mean()
                 .neg();
             let previous: Vec<Tensor<2>> = proposals.into_iter().map(|a| a.autodiff()).collect();
+            let critics = self.critics.clone().no_grad();
             for i in 1..self.k() {
-                let q = if self.critics.is_empty() {
+                let q = if critics.successive.is_empty() {
                     // Ensemble: unlinked actors, each ascending the primary critic.
-                    frozen.q1(obs.clone(), self.actors[i - 1].forward(obs.clone(), &[]))
+                    frozen.q1(obs.clone(), self.actors.nth(i, obs.clone(), &[]))
                 } else {
                     let prev = &previous[..i];
-                    let a = self.actors[i - 1].forward(obs.clone(), prev);
-                    self.critics[i - 1]
-                        .clone()
-                        .no_grad()
-                        .forward(obs.clone(), prev, a)
+                    let a = self.actors.nth(i, obs.clone(), prev);
+                    critics.q(i, obs.clone(), prev, a)
                 };
                 actor_loss = actor_loss - q.mean();
             }
             self.last_actor_loss = Some(actor_loss.clone().inner());
             self.acting = None;
             let mut grads = actor_loss.backward();
-            self.actor0 = self.actor0_opt.apply(self.actor0.clone(), &mut grads);
-            for i in 0..self.actors.len() {
-                self.actors[i] = self.actor_opts[i].apply(self.actors[i].clone(), &mut grads);
+            let opts = &mut self.actor_opts;
+            opts.apply(0, &mut self.actors.first, &mut grads);
+            for (i, actor) in self.actors.successive.iter_mut().enumerate() {
+                opts.apply(i + 1, actor, &mut grads);
             }
-            self.actor0_target = soft_update(self.actor0_target.clone(), &self.actor0, self.tau);
-            for i in 0..self.actors.len() {
-                self.actors_target[i] =
-                    soft_update(self.actors_target[i].clone(), &self.actors[i], self.tau);
-            }
+            opts.apply_summary(&mut self.actors.summary, &mut grads);
+            self.actors_target = soft_update(self.actors_target.clone(), &self.actors, self.tau);
             self.primary.soft_update(self.tau);
         }
     }
@@ -403,7 +474,7 @@ impl Agent for Savo {
             self.obs_dim,
             &self.compute.plain.clone(),
         );
-        values(self.acting_copies().actor0.forward(obs))
+        values(self.acting_copies().actors.first.forward(obs))
     }
 
     fn q_landscape(&mut self, obs: &[f32], grid: usize) -> Vec<QProbe> {
@@ -413,7 +484,9 @@ impl Agent for Savo {
         let points = grid.pow(dims as u32);
         let one = matrix(obs.to_vec(), 1, od, &plain);
         let acting = self.acting_copies();
-        let proposals: Vec<Vec<f32>> = propose(&acting.actor0, &acting.actors, &one)
+        let proposals: Vec<Vec<f32>> = acting
+            .actors
+            .propose(&one)
             .into_iter()
             .map(values)
             .collect();
@@ -456,14 +529,14 @@ impl Agent for Savo {
             values: values(acting.critic.q1(obs_rows.clone(), sweep.clone())),
             baseline: None,
         }];
-        let plain_critics: Vec<SuccessiveCritic> = self.critics.iter().map(Module::valid).collect();
-        for (i, critic) in plain_critics.iter().enumerate().map(|(i, c)| (i + 1, c)) {
+        let critics = self.critics.valid();
+        for i in 1..=critics.successive.len() {
             let previous: Vec<Tensor<2>> = proposals[..i].iter().map(|a| repeat(a, ad)).collect();
             probes.push(QProbe {
                 critic: format!("q{i}"),
                 grid,
                 dims,
-                values: values(critic.forward(obs_rows.clone(), &previous, sweep.clone())),
+                values: values(critics.q(i, obs_rows.clone(), &previous, sweep.clone())),
                 baseline: qbar[..i].iter().copied().reduce(f32::max),
             });
         }
@@ -471,10 +544,7 @@ impl Agent for Savo {
     }
 
     fn param_count(&self) -> usize {
-        self.actor0.num_params()
-            + self.primary.critic.num_params()
-            + self.actors.iter().map(Module::num_params).sum::<usize>()
-            + self.critics.iter().map(Module::num_params).sum::<usize>()
+        self.actors.num_params() + self.primary.critic.num_params() + self.critics.num_params()
     }
 }
 

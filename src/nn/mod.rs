@@ -13,7 +13,7 @@ pub use actor_critic::{Actor, TwinCritic};
 pub use device::{Compute, DeviceKind};
 pub use optim::Optim;
 pub use successive::{
-    ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic, SummaryKind,
+    ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic, Summary, SummaryKind,
 };
 pub use target::soft_update;
 

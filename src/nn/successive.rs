@@ -214,6 +214,8 @@ impl ConditionedMlp {
 }
 
 /// Actor i >= 1: a_i = tanh(f(s | summary of a_0..a_{i-1})).
+///
+/// The summary is the module's own, or (`Conditioning::shared`) one that the caller passes in.
 #[derive(Module, Debug)]
 pub struct SuccessiveActor {
     summary: Option<Summary>,
@@ -234,6 +236,8 @@ pub struct Conditioning {
     pub summary: Option<(SummaryKind, usize, usize)>,
     pub max_pool: bool,
     pub film: bool,
+    /// One summarizer shared by all modules of a kind (held by the caller), not one each.
+    pub shared: bool,
 }
 
 /// Which summarizer a linked module uses.
@@ -245,20 +249,16 @@ pub enum SummaryKind {
 }
 
 impl Conditioning {
-    /// The summary (if linked) and the conditioned net of a module reading `input` values.
-    #[allow(clippy::too_many_arguments)]
-    fn build(
+    /// A summarizer of previous actions (`None` when not linked).
+    pub fn summarizer(
         self,
         obs_dim: usize,
         act_dim: usize,
-        input: usize,
-        output: usize,
-        hidden: &[usize],
         rng: &mut impl Rng,
         device: &Device,
-    ) -> (Option<Summary>, ConditionedMlp) {
+    ) -> Option<Summary> {
         let elements = obs_dim + act_dim;
-        let summary = self.summary.map(|(kind, width, size)| match kind {
+        self.summary.map(|(kind, width, size)| match kind {
             SummaryKind::DeepSet => Summary::DeepSet(DeepSet::new(
                 elements,
                 width,
@@ -273,9 +273,29 @@ impl Conditioning {
             SummaryKind::Transformer => {
                 Summary::Attention(AttentionSummary::new(elements, width, size, rng, device))
             }
-        });
+        })
+    }
+
+    /// The module's own summary (if linked and not shared) and its conditioned net reading
+    /// `input` values.
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        self,
+        obs_dim: usize,
+        act_dim: usize,
+        input: usize,
+        output: usize,
+        hidden: &[usize],
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> (Option<Summary>, ConditionedMlp) {
+        let summary = if self.shared {
+            None
+        } else {
+            self.summarizer(obs_dim, act_dim, rng, device)
+        };
         let size = self.summary.map_or(0, |(_, _, size)| size);
-        let film = self.film && summary.is_some();
+        let film = self.film && self.summary.is_some();
         let net = ConditionedMlp::new(input, size, hidden, output, film, rng, device);
         (summary, net)
     }
@@ -295,8 +315,14 @@ impl SuccessiveActor {
         Self { summary, net }
     }
 
-    pub fn forward(&self, obs: Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
-        let z = self.summary.as_ref().map(|s| s.forward(&obs, previous));
+    /// `shared` is the summarizer of a module built with `Conditioning::shared`.
+    pub fn forward(
+        &self,
+        obs: Tensor<2>,
+        previous: &[Tensor<2>],
+        shared: Option<&Summary>,
+    ) -> Tensor<2> {
+        let z = summarize(&self.summary, shared, &obs, previous);
         self.net.forward(obs, z).tanh()
     }
 }
@@ -315,10 +341,25 @@ impl SuccessiveCritic {
         Self { summary, net }
     }
 
-    pub fn forward(&self, obs: Tensor<2>, previous: &[Tensor<2>], act: Tensor<2>) -> Tensor<2> {
-        let z = self.summary.as_ref().map(|s| s.forward(&obs, previous));
+    pub fn forward(
+        &self,
+        obs: Tensor<2>,
+        previous: &[Tensor<2>],
+        act: Tensor<2>,
+        shared: Option<&Summary>,
+    ) -> Tensor<2> {
+        let z = summarize(&self.summary, shared, &obs, previous);
         self.net.forward(Tensor::cat(vec![obs, act], 1), z)
     }
+}
+
+fn summarize(
+    own: &Option<Summary>,
+    shared: Option<&Summary>,
+    obs: &Tensor<2>,
+    previous: &[Tensor<2>],
+) -> Option<Tensor<2>> {
+    own.as_ref().or(shared).map(|s| s.forward(obs, previous))
 }
 
 #[cfg(test)]
@@ -343,6 +384,7 @@ mod tests {
                 summary: Some((kind, 8, 4)),
                 max_pool: false,
                 film: true,
+                shared: false,
             };
             let build = || {
                 let mut rng = ChaCha8Rng::seed_from_u64(9);
