@@ -4,7 +4,7 @@
 
 use crate::agent::{self, AgentContext};
 use crate::config::TrainConfig;
-use crate::env::{self, Mujoco, Task, VecEnv};
+use crate::env::{self, ActionSet, Mujoco, Task, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
 use crate::train::{EvalRecord, JobSpec, train};
@@ -20,7 +20,12 @@ pub struct BenchOptions {
     pub seconds: f64,
     pub repeats: usize,
     pub device: DeviceKind,
+    /// Run only the groups whose name contains one of these (all when empty).
+    pub only: Vec<String>,
 }
+
+/// The groups of rows, by name, for `--only`.
+pub const GROUPS: &[&str] = &["updates", "pendulum", "mujoco", "knn"];
 
 /// One printed row.
 #[derive(Debug, Clone)]
@@ -56,31 +61,45 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             println!("{row}");
             rows.push(row);
         };
-        // HalfCheetah's dimensions (17 observations, 6 actions).
-        emit(updates(
-            "td3 update, 400-300 nets, batch 256",
-            "td3",
-            1,
-            &[400, 300],
-            Some(70.0),
-            options,
-        )?);
-        emit(updates(
-            "td3 update, 64-32 nets, batch 256",
-            "td3",
-            1,
-            &[64, 32],
-            Some(800.0),
-            options,
-        )?);
-        for k in [1, 3, 5] {
-            let name = format!("savo update, K = {k}, 256-256 nets, batch 256");
-            emit(updates(&name, "savo", k, &[256, 256], None, options)?);
+        let wanted = |group: &str| {
+            options.only.is_empty() || options.only.iter().any(|o| group.contains(o.as_str()))
+        };
+        if wanted("updates") {
+            // HalfCheetah's dimensions (17 observations, 6 actions).
+            emit(updates(
+                "td3 update, 400-300 nets, batch 256",
+                "td3",
+                1,
+                &[400, 300],
+                Some(70.0),
+                options,
+            )?);
+            emit(updates(
+                "td3 update, 64-32 nets, batch 256",
+                "td3",
+                1,
+                &[64, 32],
+                Some(800.0),
+                options,
+            )?);
+            for k in [1, 3, 5] {
+                let name = format!("savo update, K = {k}, 256-256 nets, batch 256");
+                emit(updates(&name, "savo", k, &[256, 256], None, options)?);
+            }
         }
-        emit(env_steps(options));
-        emit(end_to_end(options)?);
-        for task in [Task::Hopper, Task::Humanoid] {
-            for row in mujoco_rows(task, options)? {
+        if wanted("pendulum") {
+            emit(env_steps(options));
+            emit(end_to_end(options)?);
+        }
+        if wanted("mujoco") {
+            for task in [Task::Hopper, Task::Humanoid] {
+                for row in mujoco_rows(task, options)? {
+                    emit(row);
+                }
+            }
+        }
+        if wanted("knn") {
+            for row in knn_rows(options)? {
                 emit(row);
             }
         }
@@ -118,6 +137,7 @@ fn updates(
             act_dim,
             compute: Compute::new(options.device).map_err(anyhow::Error::msg)?,
             seed: 0,
+            action_set: None,
         },
     )?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -317,4 +337,41 @@ fn gymnasium_rate(task: Task, options: &BenchOptions) -> Option<f64> {
         return None;
     }
     String::from_utf8_lossy(&out.stdout).trim().parse().ok()
+}
+
+/// Exact 1-NN queries per second over 500K items x 45 dimensions (RecSim-500k's size), in
+/// batches of 256 proposals: one thread, then every core.
+fn knn_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let (items, dim, batch) = (500_000, 45, 256);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let set = ActionSet::new(
+        (0..items * dim)
+            .map(|_| rng.random_range(-1.0..=1.0))
+            .collect(),
+        dim,
+    );
+    let queries: Vec<f32> = (0..batch * dim)
+        .map(|_| rng.random_range(-1.0..=1.0))
+        .collect();
+    let mut query = || {
+        std::hint::black_box(set.nearest(&queries, 1));
+    };
+    let single = rate_of(options, batch, &mut query);
+    let all = rayon::ThreadPoolBuilder::new().build()?;
+    let threads = all.current_num_threads();
+    let parallel = all.install(|| rate_of(options, batch, &mut query));
+    Ok(vec![
+        BenchRow {
+            name: format!("1-NN, {items} x {dim} items, one thread"),
+            rate: single,
+            unit: "queries/s",
+            target: None,
+        },
+        BenchRow {
+            name: format!("1-NN, {items} x {dim} items, {threads} threads"),
+            rate: parallel,
+            unit: "queries/s",
+            target: Some(2000.0),
+        },
+    ])
 }

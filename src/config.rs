@@ -26,6 +26,16 @@ pub enum NoiseKind {
     Ou,
 }
 
+/// RecSim's click model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClickModel {
+    /// Softmax over [<e_u, e_i>, score_skip] (the paper).
+    Softmax,
+    /// softplus(score) / (softplus(score) + 2) (the authors' code).
+    Proportional,
+}
+
 /// How a deep set pools its elements.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -127,6 +137,30 @@ pub struct TrainConfig {
     pub probe_grid: usize,
     /// `*-hard`: the reward of a step whose action fell outside the valid regions.
     pub invalid_reward: f64,
+    /// Discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the
+    /// action representations' noise), independent of the run seed.
+    pub task_seed: u64,
+    /// `mine`: the same layout (drawn from `task_seed`) in every episode.
+    pub fixed_layout: bool,
+    /// `recsim*`: number of items (the env names set 10K, 100K, 500K).
+    pub items: usize,
+    /// `recsim*`: standard deviation of the per-item noise on the true embedding in the
+    /// action representation.
+    pub item_noise: f64,
+    /// `recsim*`: random dimensions appended to the action representations.
+    pub extra_dims: usize,
+    /// `recsim*`: `"softmax"` or `"proportional"`.
+    pub click_model: ClickModel,
+    /// `recsim*`: the skip option's score in the softmax click model.
+    pub score_skip: f64,
+    /// `recsim*`: step size y of the interest dynamics.
+    pub interest_step: f64,
+    /// `recsim*`: steps per episode.
+    pub episode_len: usize,
+    /// `recsim-data`: a MovieLens directory (ml-100k or ml-latest-small layout).
+    pub data_dir: String,
+    /// `recsim-data`: rank of the ratings factorization (the item and user embeddings).
+    pub factor_rank: usize,
 }
 
 impl Default for TrainConfig {
@@ -171,6 +205,17 @@ impl Default for TrainConfig {
             invalid_reward: -10.0,
             probe_steps: Vec::new(),
             probe_grid: 41,
+            task_seed: 0,
+            fixed_layout: false,
+            items: 10_000,
+            item_noise: 1.0,
+            extra_dims: 15,
+            click_model: ClickModel::Softmax,
+            score_skip: 0.0,
+            interest_step: 0.3,
+            episode_len: 20,
+            data_dir: String::new(),
+            factor_rank: 16,
         }
     }
 }
@@ -289,6 +334,12 @@ impl TrainConfig {
             "landscape_bumps" => (6..=10).contains(&self.landscape_bumps),
             "invalid_reward" => self.invalid_reward.is_finite(),
             "probe_grid" => (2..=201).contains(&self.probe_grid),
+            "items" => self.items >= 30,
+            "item_noise" | "score_skip" => {
+                self.item_noise >= 0.0 && self.item_noise.is_finite() && self.score_skip.is_finite()
+            }
+            "interest_step" => unit(self.interest_step),
+            "episode_len" | "factor_rank" => self.episode_len > 0 && self.factor_rank > 0,
             _ => true,
         };
         if ok {
@@ -307,6 +358,9 @@ fn range_of(key: &str) -> String {
         "landscape_bumps" => "must be in 6..=10".into(),
         "invalid_reward" => "must be finite".into(),
         "probe_grid" => "must be in 2..=201".into(),
+        "items" => "must be at least 30 (one per category)".into(),
+        "interest_step" => "must be in [0, 1]".into(),
+        "item_noise" | "score_skip" => "must be finite (item_noise >= 0)".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
         "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
             "must be a finite number >= 0".into()

@@ -109,6 +109,9 @@ enum Command {
         repeats: usize,
         #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
         device: DeviceKind,
+        /// Only these groups of rows (repeatable): updates, pendulum, mujoco, knn.
+        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(bench::GROUPS))]
+        only: Vec<String>,
     },
 }
 
@@ -202,6 +205,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seconds,
             repeats,
             device,
+            only,
         } => {
             println!(
                 "savo bench: single thread, median of {repeats} x {seconds}s, device {device}"
@@ -210,6 +214,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 seconds,
                 repeats,
                 device,
+                only,
             })?;
             Ok(ExitCode::SUCCESS)
         }

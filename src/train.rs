@@ -134,6 +134,7 @@ pub fn train(
     );
     let obs_dim = env.observation_space().dim();
     let act_dim = env.action_space().dim();
+    let action_set = env.action_set();
     let mut agent = agent::make(
         &job.method,
         AgentContext {
@@ -142,6 +143,7 @@ pub fn train(
             act_dim,
             compute,
             seed: job.seed,
+            action_set: action_set.clone(),
         },
     )?;
     let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim);
@@ -191,9 +193,15 @@ pub fn train(
             break;
         }
         let actions = if step < config.warmup_steps {
-            (0..n * act_dim)
-                .map(|_| rng.random_range(-1.0f32..=1.0))
-                .collect()
+            match &action_set {
+                // Uniformly random items, as their representations.
+                Some(set) => (0..n)
+                    .flat_map(|_| set.rep(rng.random_range(0..set.len())).to_vec())
+                    .collect(),
+                None => (0..n * act_dim)
+                    .map(|_| rng.random_range(-1.0f32..=1.0))
+                    .collect(),
+            }
         } else {
             agent.act(&obs, epsilon(config, step))
         };
@@ -315,13 +323,20 @@ impl Evaluator {
             obs = out.obs;
         }
         let (mean, std) = mean_std(&returns);
+        let summed = self.env.summed_metrics();
         let metrics = metric_names
             .into_iter()
             .enumerate()
             .map(|(j, name)| {
-                let per_episode: Vec<f64> = (0..n)
-                    .map(|i| metric_sums[i * m + j] / lengths[i] as f64)
-                    .collect();
+                let steps = |i: usize| {
+                    if summed.contains(&name.as_str()) {
+                        1.0
+                    } else {
+                        lengths[i] as f64
+                    }
+                };
+                let per_episode: Vec<f64> =
+                    (0..n).map(|i| metric_sums[i * m + j] / steps(i)).collect();
                 (name, mean_std(&per_episode).0)
             })
             .collect();

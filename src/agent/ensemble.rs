@@ -7,6 +7,7 @@ use super::savo::{Savo, Variant};
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "ensemble",
     summary: "K independent actors on the primary critic, the best by Q1 executed",
+    discrete: true,
     validate: |_| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Ensemble)),
 };

@@ -13,8 +13,10 @@ pub use noise::Exploration;
 pub use savo::Savo;
 
 use crate::config::TrainConfig;
+use crate::env::ActionSet;
 use crate::nn::Compute;
 use crate::replay::Batch;
+use std::sync::Arc;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -32,6 +34,8 @@ pub struct AgentContext<'a> {
     pub act_dim: usize,
     pub compute: Compute,
     pub seed: u64,
+    /// Discrete tasks: the items, which actions must be representations of.
+    pub action_set: Option<Arc<ActionSet>>,
 }
 
 pub trait Agent: Send {
@@ -78,6 +82,8 @@ pub struct QProbe {
 pub struct AgentEntry {
     pub name: &'static str,
     pub summary: &'static str,
+    /// Whether the method runs on discrete tasks (action sets) as well as continuous ones.
+    pub discrete: bool,
     /// Method-specific checks of a resolved config.
     pub validate: fn(&TrainConfig) -> Result<(), String>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
@@ -110,6 +116,13 @@ pub fn names() -> Vec<&'static str> {
 pub fn make(method: &str, context: AgentContext) -> Result<Box<dyn Agent>, AgentError> {
     let entry = lookup(method)?;
     validate(entry, context.config)?;
+    if context.action_set.is_some() && !entry.discrete {
+        return Err(AgentError::Invalid {
+            method: method.to_string(),
+            message: "runs on continuous tasks only, and this task has a discrete action set"
+                .into(),
+        });
+    }
     Ok((entry.make)(context))
 }
 

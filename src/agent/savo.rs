@@ -8,9 +8,17 @@
 //! Actor i ascends its own Q_i. Acting proposes all K actions (noise on each, before the next
 //! actor sees it) and executes the one with the highest primary Q1. With K = 1 this is TD3,
 //! operation for operation and draw for draw.
+//!
+//! Discrete tasks: proposals live in the representation space and are mapped to their nearest
+//! items (1-NN) wherever the primary critic scores them, which only ever sees item
+//! representations; the target action is the best target proposal's item, without smoothing
+//! noise (it would leave the item set). Since the critic is never trained between items,
+//! actor 0 ascends a separate surrogate Q_0(s, a) regressed to Qbar(s, 1-NN(a)) (and to
+//! Qbar(s, a_taken) on the executed item), the i = 0 case of the successive critics.
 
 use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
 use crate::config::{Pool, Summarizer, TrainConfig};
+use crate::env::ActionSet;
 use crate::nn::{
     Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, Summary, SummaryKind,
     TwinCritic, matrix, perturb_normal, soft_update, values,
@@ -21,10 +29,12 @@ use burn::tensor::{Gradients, Int, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use std::sync::Arc;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
+    discrete: true,
     validate: |_| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };
@@ -113,7 +123,15 @@ struct Acting {
     critic: TwinCritic,
 }
 
+/// Discrete tasks: the items and the surrogate Q_0 that actor 0 (and ensemble actors) ascend.
+struct Discrete {
+    set: Arc<ActionSet>,
+    surrogate: SuccessiveCritic,
+    opt: Optim,
+}
+
 pub struct Savo {
+    discrete: Option<Discrete>,
     actors: Actors,
     actors_target: Actors,
     primary: Primary,
@@ -144,6 +162,7 @@ impl Savo {
             act_dim,
             compute,
             seed,
+            action_set,
         } = context;
         let k = config.list_len;
         let mut init = ChaCha8Rng::seed_from_u64(seed);
@@ -217,9 +236,26 @@ impl Savo {
                 None
             },
         };
+        let discrete = action_set.map(|set| {
+            let unlinked = conditioning_of(config, false);
+            Discrete {
+                set,
+                surrogate: SuccessiveCritic::new(
+                    obs_dim,
+                    act_dim,
+                    &config.critic_hidden,
+                    unlinked,
+                    &mut init,
+                    dev,
+                ),
+                opt: Optim::adam(config.critic_lr, config.grad_clip),
+            }
+        });
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(2);
         Self {
+            primary: Primary::new(critic, config, discrete.is_none()),
+            discrete,
             actors_target: actors.valid(),
             actor_opts: Optims::new(k, actors.summary.is_some(), config.actor_lr, config),
             critic_opts: Optims::new(
@@ -230,7 +266,6 @@ impl Savo {
             ),
             acting: None,
             actors,
-            primary: Primary::new(critic, config),
             critics,
             exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
             rng,
@@ -250,15 +285,20 @@ impl Savo {
         self.actors.successive.len() + 1
     }
 
-    /// Trains Q_1..Q_{K-1} on the pruned targets; returns the (detached) current proposals.
+    /// Trains Q_1..Q_{K-1} (and the discrete surrogate Q_0) on the pruned targets; returns
+    /// the (detached) current proposals.
     fn update_successive_critics(&mut self, batch: &Batch) -> Vec<Tensor<2>> {
         let n = batch.size;
         let plain = &self.compute.plain.clone();
         let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
         let proposals = self.acting_copies().actors.propose(&obs_plain);
+        let set = self.discrete.as_ref().map(|d| d.set.clone());
         let qbar: Vec<Tensor<2>> = proposals
             .iter()
-            .map(|a| self.primary.target.min_q(obs_plain.clone(), a.clone()))
+            .map(|a| {
+                let a = items_of(set.as_deref(), a.clone());
+                self.primary.target.min_q(obs_plain.clone(), a)
+            })
             .collect();
         let taken_plain = matrix(batch.actions.clone(), n, self.act_dim, plain);
         let qbar_taken = self.primary.target.min_q(obs_plain, taken_plain);
@@ -268,8 +308,15 @@ impl Savo {
         let taken = matrix(batch.actions.clone(), n, self.act_dim, train);
         let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
         let mut best_before = qbar[0].clone();
-        let mut total: Option<Tensor<1>> = None;
-        for i in 1..self.k() {
+        let mut total: Option<Tensor<1>> = self.discrete.as_ref().map(|d| {
+            let on_proposal = d
+                .surrogate
+                .forward(obs.clone(), &[], previous[0].clone(), None);
+            let on_taken = d.surrogate.forward(obs.clone(), &[], taken.clone(), None);
+            (on_proposal - qbar[0].clone().autodiff()).square().mean()
+                + (on_taken - qbar_taken.clone().autodiff()).square().mean()
+        });
+        for i in 1..self.critics.successive.len() + 1 {
             let best = best_before.clone().max_pair(qbar[i].clone());
             let taken_target = qbar_taken.clone().max_pair(best_before.clone());
             let prev = &previous[..i];
@@ -284,9 +331,12 @@ impl Savo {
             });
             best_before = best;
         }
-        let total = total.expect("K >= 2 when there are successive critics");
+        let total = total.expect("successive critics or a surrogate to train");
         self.last_successive_loss = Some(total.clone().inner());
         let mut grads = total.backward();
+        if let Some(d) = &mut self.discrete {
+            d.surrogate = d.opt.apply(d.surrogate.clone(), &mut grads);
+        }
         let opts = &mut self.critic_opts;
         for (i, critic) in self.critics.successive.iter_mut().enumerate() {
             opts.apply(i, critic, &mut grads);
@@ -302,6 +352,19 @@ impl Savo {
             critic: critic.valid(),
         })
     }
+}
+
+/// Discrete tasks: each row of `a` replaced by its nearest item's representation.
+fn items_of(set: Option<&ActionSet>, a: Tensor<2>) -> Tensor<2> {
+    let Some(set) = set else { return a };
+    let [n, d] = a.dims();
+    let device = a.device();
+    let reps = set
+        .nearest(&values(a), 1)
+        .into_iter()
+        .flat_map(|i| set.rep(i).to_vec())
+        .collect();
+    matrix(reps, n, d, &device)
 }
 
 fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
@@ -347,6 +410,7 @@ impl Agent for Savo {
             acting,
             exploration,
             rng,
+            discrete,
             ..
         } = self;
         let acting = acting.as_ref().expect("made above");
@@ -366,6 +430,16 @@ impl Agent for Savo {
                 previous.push(matrix(a.clone(), rows, act_dim, &plain));
             }
             proposals.push(a);
+        }
+        if let Some(d) = discrete {
+            for a in &mut proposals {
+                *a = d
+                    .set
+                    .nearest(a, 1)
+                    .into_iter()
+                    .flat_map(|i| d.set.rep(i).to_vec())
+                    .collect();
+            }
         }
         if k == 1 {
             return proposals.pop().expect("one proposal");
@@ -391,10 +465,15 @@ impl Agent for Savo {
 
     fn update(&mut self, batch: &Batch) {
         let targets = &self.actors_target;
+        let set = self.discrete.as_ref().map(|d| d.set.clone());
         let dims = (self.obs_dim, self.act_dim);
         self.primary
             .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
-                targets.propose(next_obs)
+                let proposals = targets.propose(next_obs);
+                proposals
+                    .into_iter()
+                    .map(|a| items_of(set.as_deref(), a))
+                    .collect()
             });
         let obs = matrix(
             batch.obs.clone(),
@@ -402,7 +481,7 @@ impl Agent for Savo {
             self.obs_dim,
             &self.compute.train,
         );
-        let proposals = if self.critics.successive.is_empty() {
+        let proposals = if self.critics.successive.is_empty() && self.discrete.is_none() {
             Vec::new()
         } else {
             self.update_successive_critics(batch)
@@ -415,17 +494,23 @@ impl Agent for Savo {
 
         if self.updates.is_multiple_of(self.policy_delay) {
             // No-grad critics pass gradients to the actions only, not to their own weights.
+            // What actor 0 ascends: the primary Q1, or (discrete) the surrogate Q_0.
             let frozen = self.primary.critic.clone().no_grad();
-            let mut actor_loss = frozen
-                .q1(obs.clone(), self.actors.first.forward(obs.clone()))
-                .mean()
-                .neg();
+            let surrogate = self
+                .discrete
+                .as_ref()
+                .map(|d| d.surrogate.clone().no_grad());
+            let q0 = |a: Tensor<2>| match &surrogate {
+                Some(q) => q.forward(obs.clone(), &[], a, None),
+                None => frozen.q1(obs.clone(), a),
+            };
+            let mut actor_loss = q0(self.actors.first.forward(obs.clone())).mean().neg();
             let previous: Vec<Tensor<2>> = proposals.into_iter().map(|a| a.autodiff()).collect();
             let critics = self.critics.clone().no_grad();
             for i in 1..self.k() {
                 let q = if critics.successive.is_empty() {
-                    // Ensemble: unlinked actors, each ascending the primary critic.
-                    frozen.q1(obs.clone(), self.actors.nth(i, obs.clone(), &[]))
+                    // Ensemble: unlinked actors, each ascending what actor 0 ascends.
+                    q0(self.actors.nth(i, obs.clone(), &[]))
                 } else {
                     let prev = &previous[..i];
                     let a = self.actors.nth(i, obs.clone(), prev);
@@ -544,7 +629,13 @@ impl Agent for Savo {
     }
 
     fn param_count(&self) -> usize {
-        self.actors.num_params() + self.primary.critic.num_params() + self.critics.num_params()
+        self.actors.num_params()
+            + self.primary.critic.num_params()
+            + self.critics.num_params()
+            + self
+                .discrete
+                .as_ref()
+                .map_or(0, |d| d.surrogate.num_params())
     }
 }
 
@@ -557,11 +648,13 @@ pub(super) struct Primary {
     gamma: f32,
     policy_noise: f64,
     noise_clip: f64,
+    /// Target policy smoothing (off for discrete tasks, whose target action is an item).
+    smooth: bool,
     pub last_loss: Option<Tensor<1>>,
 }
 
 impl Primary {
-    pub fn new(critic: TwinCritic, config: &TrainConfig) -> Self {
+    pub fn new(critic: TwinCritic, config: &TrainConfig, smooth: bool) -> Self {
         Self {
             target: critic.valid(),
             critic,
@@ -569,6 +662,7 @@ impl Primary {
             gamma: config.gamma as f32,
             policy_noise: config.policy_noise,
             noise_clip: config.noise_clip,
+            smooth,
             last_loss: None,
         }
     }
@@ -585,15 +679,16 @@ impl Primary {
         propose: impl FnOnce(&Tensor<2>) -> Vec<Tensor<2>>,
     ) {
         let n = batch.size;
-        let (sigma, clip) = (self.policy_noise, self.noise_clip);
-        let noise = (0..n * act_dim)
-            .map(|_| (sigma * rng.sample::<f64, _>(StandardNormal)).clamp(-clip, clip) as f32)
-            .collect();
         let plain = &compute.plain;
-        let noise = matrix(noise, n, act_dim, plain);
         let next_obs = matrix(batch.next_obs.clone(), n, obs_dim, plain);
-        let best = best_by_q1(&self.target, &next_obs, propose(&next_obs));
-        let next_act = (best + noise).clamp(-1.0, 1.0);
+        let mut next_act = best_by_q1(&self.target, &next_obs, propose(&next_obs));
+        if self.smooth {
+            let (sigma, clip) = (self.policy_noise, self.noise_clip);
+            let noise = (0..n * act_dim)
+                .map(|_| (sigma * rng.sample::<f64, _>(StandardNormal)).clamp(-clip, clip) as f32)
+                .collect();
+            next_act = (next_act + matrix(noise, n, act_dim, plain)).clamp(-1.0, 1.0);
+        }
         let next_q = self.target.min_q(next_obs, next_act);
         let reward = matrix(batch.rewards.clone(), n, 1, plain);
         let not_done = matrix(batch.terminated.clone(), n, 1, plain)

@@ -15,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-joint",
     summary: "SAVO ablation: one joint actor of K actions, a joint critic of the best one's value",
+    discrete: false,
     validate: |_| Ok(()),
     make: |context| Box::new(SavoJoint::new(context)),
 };
@@ -52,6 +53,7 @@ impl SavoJoint {
             act_dim,
             compute,
             seed,
+            ..
         } = context;
         let k = config.list_len;
         let mut init = ChaCha8Rng::seed_from_u64(seed);
@@ -72,7 +74,7 @@ impl SavoJoint {
             actor_target: actor.valid(),
             actor,
             acting: None,
-            primary: Primary::new(critic, config),
+            primary: Primary::new(critic, config, true),
             joint,
             actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
             joint_opt: Optim::adam(config.critic_lr, config.grad_clip),

@@ -7,6 +7,7 @@ use super::savo::{Savo, Variant};
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-no-link",
     summary: "SAVO ablation: successive modules see only the state (no summary of previous actions)",
+    discrete: true,
     validate: |_| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::NoLink)),
 };

@@ -9,6 +9,7 @@ use super::savo::{Savo, Variant};
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3",
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
+    discrete: true,
     validate: |config| {
         if config.list_len == 1 {
             Ok(())

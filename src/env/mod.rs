@@ -4,18 +4,27 @@
 //! reset themselves when an episode ends; the observation that ended the episode is handed back
 //! separately so that a replay buffer can store the true final state of a truncated episode.
 
+mod action_set;
+mod discrete;
 mod hard;
 mod landscape;
+mod mine;
 mod mujoco;
 mod pendulum;
+mod recsim;
 
+pub use action_set::ActionSet;
+pub use discrete::{DiscreteEnv, DiscreteTask, Outcome};
 pub use hard::{Hard, Regions, volume_multiplier};
 pub use landscape::{Landscape, LandscapeParams};
+pub use mine::{Layout, MineWorld, Rules, Tool};
 pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
+pub use recsim::{Catalog, MovieLens, RecSim, UserModel};
 
 use crate::config::TrainConfig;
 use serde_json::Value;
+use std::sync::Arc;
 use thiserror::Error;
 
 /// Errors from building an environment.
@@ -91,9 +100,19 @@ pub trait VecEnv: Send {
     fn num_envs(&self) -> usize;
     fn observation_space(&self) -> &BoxSpace;
     /// Continuous action space; agents act in [-1, 1]^dim and the trainer maps onto it.
+    /// Discrete tasks: the representation space [-1, 1]^d of their action set.
     fn action_space(&self) -> &BoxSpace;
+    /// Discrete tasks: the items, whose representations `step` receives (any other vector
+    /// stands for its nearest item).
+    fn action_set(&self) -> Option<Arc<ActionSet>> {
+        None
+    }
     /// Names of the per-step metrics the task reports (averaged per episode by the trainer).
     fn metric_names(&self) -> &[&'static str] {
+        &[]
+    }
+    /// Those of `metric_names` summed over an episode instead of averaged (e.g. success).
+    fn summed_metrics(&self) -> &[&'static str] {
         &[]
     }
     /// Resets every copy; copy i draws from a generator seeded by (seed, i).
@@ -120,6 +139,8 @@ const FAMILIES: &[&[EnvEntry]] = &[
     &[landscape::ENTRY],
     mujoco::ENTRIES,
     hard::ENTRIES,
+    &[mine::ENTRY],
+    recsim::ENTRIES,
 ];
 
 pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {

@@ -1,0 +1,261 @@
+//! Mine World (the paper's appendix B.1, SPEC section 3): reach the far corner of an 8x8 grid
+//! through mines that must be transformed by the right tools and then broken.
+//!
+//! 54 actions: 4 moves (right, down, left, up: turn, then step if the front cell is empty or
+//! the goal) and 50 tools. Mine types form two layers (0-6, 7-14); every layer-0 type has a
+//! tool turning it into a layer-1 type, every layer-1 type a tool breaking it, and 35 more
+//! layer-0 -> layer-1 tools are drawn without replacement. A tool acts on the front cell only
+//! if its start type matches. The tools and the action representations are fixed by
+//! `task_seed`; the layout is drawn anew at each reset (or once, with `fixed_layout`).
+
+use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
+use super::{ActionSet, EnvEntry};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde_json::json;
+use std::sync::Arc;
+
+pub(super) const ENTRY: EnvEntry = EnvEntry {
+    name: "mine",
+    summary: "Mine World: 8x8 grid, 15 mine types in two layers, 54 actions (4 moves, 50 tools)",
+    defaults: || {
+        vec![
+            ("warmup_steps", json!(1000)),
+            ("eval_episodes", json!(20)),
+            ("actor_hidden", json!([64, 64])),
+            ("critic_hidden", json!([64, 64])),
+        ]
+    },
+    make: |config, n| {
+        let rules = Arc::new(Rules::new(config.task_seed));
+        let layout = config
+            .fixed_layout
+            .then(|| Layout::draw(&mut ChaCha8Rng::seed_from_u64(config.task_seed)));
+        let copies = (0..n)
+            .map(|_| MineWorld::new(rules.clone(), layout))
+            .collect();
+        Ok(Box::new(DiscreteEnv::new(
+            copies,
+            rules.set.clone(),
+            0.0,
+            1.0,
+        )))
+    },
+};
+
+pub const SIZE: usize = 8;
+pub const TYPES: usize = 15;
+/// Types 0..LAYER are layer 0 (need a transform); LAYER..TYPES are layer 1 (can be broken).
+pub const LAYER: usize = 7;
+pub const TOOLS: usize = 50;
+pub const MOVES: usize = 4;
+pub const ACTIONS: usize = MOVES + TOOLS;
+pub const MINE_PROBABILITY: f64 = 0.7;
+pub const TIME_LIMIT: usize = 100;
+pub const GOAL: (usize, usize) = (SIZE - 1, SIZE - 1);
+/// x, y, direction, 4 neighbour flags, one-hot of the front cell over the types + "none".
+pub const OBS_DIM: usize = 8 + TYPES;
+const NOISE_DIMS: usize = 5;
+/// Right, down, left, up.
+const STEPS: [(i32, i32); 4] = [(1, 0), (0, 1), (-1, 0), (0, -1)];
+
+/// A tool turns mines of type `start` into `result`, or breaks them (`None`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tool {
+    pub start: usize,
+    pub result: Option<usize>,
+}
+
+/// The tools and the action set of one Mine World.
+#[derive(Debug)]
+pub struct Rules {
+    pub tools: Vec<Tool>,
+    pub set: Arc<ActionSet>,
+}
+
+impl Rules {
+    pub fn new(task_seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(task_seed);
+        rng.set_stream(1);
+        let mut tools: Vec<Tool> = (0..LAYER)
+            .map(|start| Tool {
+                start,
+                result: Some(rng.random_range(LAYER..TYPES)),
+            })
+            .collect();
+        tools.extend((LAYER..TYPES).map(|start| Tool {
+            start,
+            result: None,
+        }));
+        let mut more: Vec<Tool> = (0..LAYER)
+            .flat_map(|start| {
+                (LAYER..TYPES).map(move |r| Tool {
+                    start,
+                    result: Some(r),
+                })
+            })
+            .filter(|t| !tools.contains(t))
+            .collect();
+        more.shuffle(&mut rng);
+        tools.extend(more.into_iter().take(TOOLS - tools.len()));
+        // [category, direction, tool start type, tool result] + fixed per-action noise.
+        let mut features = Vec::with_capacity(ACTIONS * (4 + NOISE_DIMS));
+        for a in 0..ACTIONS {
+            let row = match a.checked_sub(MOVES) {
+                None => [0.0, a as f32, -1.0, -1.0],
+                Some(t) => {
+                    let tool = tools[t];
+                    let result = tool.result.unwrap_or(TYPES) as f32;
+                    [1.0, -1.0, tool.start as f32, result]
+                }
+            };
+            features.extend(row);
+            features.extend((0..NOISE_DIMS).map(|_| rng.sample::<f32, _>(StandardNormal)));
+        }
+        Self {
+            tools,
+            set: Arc::new(ActionSet::min_max_scaled(features, 4 + NOISE_DIMS)),
+        }
+    }
+}
+
+/// Mine types per cell (`None`: empty); the start and the goal are always empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout(pub [[Option<usize>; SIZE]; SIZE]);
+
+impl Layout {
+    pub fn draw(rng: &mut ChaCha8Rng) -> Self {
+        let mut cells = [[None; SIZE]; SIZE];
+        for (y, row) in cells.iter_mut().enumerate() {
+            for (x, cell) in row.iter_mut().enumerate() {
+                let free = (x, y) == (0, 0) || (x, y) == GOAL;
+                if !free && rng.random_bool(MINE_PROBABILITY) {
+                    *cell = Some(rng.random_range(0..TYPES));
+                }
+            }
+        }
+        Self(cells)
+    }
+
+    fn mine(&self, (x, y): (usize, usize)) -> Option<usize> {
+        self.0[y][x]
+    }
+}
+
+/// One copy: the layout, the agent's cell and direction, the time.
+#[derive(Debug, Clone)]
+pub struct MineWorld {
+    rules: Arc<Rules>,
+    fixed: Option<Layout>,
+    pub layout: Layout,
+    pub pos: (usize, usize),
+    /// Index into right, down, left, up.
+    pub dir: usize,
+    pub t: usize,
+}
+
+impl MineWorld {
+    pub fn new(rules: Arc<Rules>, fixed: Option<Layout>) -> Self {
+        Self {
+            rules,
+            fixed,
+            layout: fixed.unwrap_or(Layout([[None; SIZE]; SIZE])),
+            pos: (0, 0),
+            dir: 0,
+            t: 0,
+        }
+    }
+
+    pub fn rules(&self) -> &Rules {
+        &self.rules
+    }
+
+    /// The cell one step in direction `dir`, if inside the grid.
+    fn neighbour(&self, dir: usize) -> Option<(usize, usize)> {
+        let (dx, dy) = STEPS[dir];
+        let (x, y) = (self.pos.0 as i32 + dx, self.pos.1 as i32 + dy);
+        let inside = (0..SIZE as i32).contains(&x) && (0..SIZE as i32).contains(&y);
+        inside.then_some((x as usize, y as usize))
+    }
+
+    fn observe(&self, obs: &mut [f32]) {
+        obs.fill(0.0);
+        let top = (SIZE - 1) as f32;
+        obs[0] = self.pos.0 as f32 / top;
+        obs[1] = self.pos.1 as f32 / top;
+        obs[2] = self.dir as f32 / 3.0;
+        for dir in 0..4 {
+            let open = self
+                .neighbour(dir)
+                .is_some_and(|c| self.layout.mine(c).is_none());
+            obs[3 + dir] = f32::from(u8::from(open));
+        }
+        let front = self.neighbour(self.dir).and_then(|c| self.layout.mine(c));
+        obs[7 + front.unwrap_or(TYPES)] = 1.0;
+    }
+}
+
+fn manhattan((x, y): (usize, usize)) -> f64 {
+    ((GOAL.0 - x) + (GOAL.1 - y)) as f64
+}
+
+impl DiscreteTask for MineWorld {
+    const METRICS: &'static [&'static str] = &["success"];
+    const SUMMED: &'static [&'static str] = &["success"];
+
+    fn obs_dim(&self) -> usize {
+        OBS_DIM
+    }
+
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        self.layout = self.fixed.unwrap_or_else(|| Layout::draw(rng));
+        self.pos = (0, 0);
+        self.dir = 0;
+        self.t = 0;
+        self.observe(obs);
+    }
+
+    fn step(
+        &mut self,
+        item: usize,
+        _rng: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        metrics: &mut Vec<f64>,
+    ) -> Outcome {
+        self.t += 1;
+        let mut reward = 0.0;
+        if item < MOVES {
+            self.dir = item;
+            if let Some(cell) = self.neighbour(item)
+                && self.layout.mine(cell).is_none()
+            {
+                reward += 0.1 * (manhattan(self.pos) - manhattan(cell));
+                self.pos = cell;
+            }
+        } else {
+            let tool = self.rules.tools[item - MOVES];
+            if let Some((x, y)) = self.neighbour(self.dir)
+                && self.layout.0[y][x] == Some(tool.start)
+            {
+                reward += 0.1;
+                self.layout.0[y][x] = tool.result;
+                if tool.result.is_none() {
+                    reward += 0.1;
+                }
+            }
+        }
+        let terminated = self.pos == GOAL;
+        if terminated {
+            reward += 10.0 * (1.0 - 0.9 * self.t as f64 / TIME_LIMIT as f64);
+        }
+        metrics.push(f64::from(u8::from(terminated)));
+        self.observe(obs);
+        Outcome {
+            reward,
+            terminated,
+            truncated: !terminated && self.t >= TIME_LIMIT,
+        }
+    }
+}

@@ -1,0 +1,540 @@
+//! RecSim (the paper's appendix B.2, SPEC section 3) and RecSim on MovieLens data.
+//!
+//! A user with interest e_u in [-1, 1]^e (the observation, fully observable) is shown one item
+//! per step and clicks with a probability from the score <e_u, e_i>: softmax over
+//! [score, score_skip] (`click_model = "softmax"`) or softplus(score) / (softplus(score) + 2)
+//! (`"proportional"`). Reward 1 per click. On a click the interest moves toward the item with
+//! probability (1 + cos(e_u, e_i)) / 2 and away otherwise, by y (1 - |e_u|) (e_i - e_u)
+//! elementwise, clipped to [-1, 1]. Episodes last `episode_len` steps.
+//!
+//! `recsim*`: 30 categories with centres +-(unit axis), e_i ~ N(c_k, 0.35^2 I); the agent sees
+//! e_i + N(0, item_noise^2) with `extra_dims` random dimensions appended, each column min-max
+//! scaled to [-1, 1]. `recsim-data`: MovieLens movies; e_i and the users' starting interests
+//! come from a rank-`factor_rank` factorization of the centred ratings, the representation is
+//! [genres, e_i], and each episode starts from a real user.
+
+use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
+use super::{ActionSet, EnvEntry, EnvError};
+use crate::config::{ClickModel, TrainConfig};
+use nalgebra::{DMatrix, SymmetricEigen};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, Weak};
+
+pub const CATEGORIES: usize = 30;
+const ITEM_SPREAD: f32 = 0.35;
+
+fn defaults(items: usize) -> Vec<(&'static str, Value)> {
+    vec![
+        ("items", json!(items)),
+        ("warmup_steps", json!(1000)),
+        ("eval_episodes", json!(50)),
+        ("actor_hidden", json!([64, 64])),
+        ("critic_hidden", json!([64, 64])),
+    ]
+}
+
+pub(super) const ENTRIES: &[EnvEntry] = &[
+    EnvEntry {
+        name: "recsim",
+        summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
+        defaults: || defaults(10_000),
+        make: make_synthetic,
+    },
+    EnvEntry {
+        name: "recsim-100k",
+        summary: "RecSim with 100K items",
+        defaults: || defaults(100_000),
+        make: make_synthetic,
+    },
+    EnvEntry {
+        name: "recsim-500k",
+        summary: "RecSim with 500K items",
+        defaults: || defaults(500_000),
+        make: make_synthetic,
+    },
+    EnvEntry {
+        name: "recsim-data",
+        summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
+        defaults: || defaults(10_000),
+        make: make_data,
+    },
+];
+
+/// The items of one simulator: what users respond to and what the agent sees.
+pub struct Catalog {
+    /// N x dim: the true embeddings e_i.
+    embeddings: Vec<f32>,
+    dim: usize,
+    pub set: Arc<ActionSet>,
+    /// Starting interests to draw from (rows of `dim`); empty: uniform on [-1, 1]^dim.
+    users: Vec<f32>,
+}
+
+impl Catalog {
+    /// Synthetic items from `task_seed`.
+    pub fn synthetic(items: usize, noise: f64, extra_dims: usize, task_seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(task_seed);
+        rng.set_stream(2);
+        let mut embeddings = Vec::with_capacity(items * CATEGORIES);
+        let width = CATEGORIES + extra_dims;
+        let mut features = Vec::with_capacity(items * width);
+        for _ in 0..items {
+            let k = rng.random_range(0..CATEGORIES);
+            let start = embeddings.len();
+            for axis in 0..CATEGORIES {
+                let centre = match (axis == k % 15, k < 15) {
+                    (true, true) => 1.0,
+                    (true, false) => -1.0,
+                    _ => 0.0,
+                };
+                embeddings.push(centre + ITEM_SPREAD * rng.sample::<f32, _>(StandardNormal));
+            }
+            for e in &embeddings[start..] {
+                features.push(e + noise as f32 * rng.sample::<f32, _>(StandardNormal));
+            }
+            features.extend((0..extra_dims).map(|_| rng.sample::<f32, _>(StandardNormal)));
+        }
+        Self {
+            embeddings,
+            dim: CATEGORIES,
+            set: Arc::new(ActionSet::min_max_scaled(features, width)),
+            users: Vec::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.embeddings.len() / self.dim
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.embeddings.is_empty()
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    pub fn embedding(&self, item: usize) -> &[f32] {
+        &self.embeddings[item * self.dim..(item + 1) * self.dim]
+    }
+}
+
+/// How a user responds to a recommendation.
+#[derive(Debug, Clone, Copy)]
+pub struct UserModel {
+    pub click_model: ClickModel,
+    pub score_skip: f64,
+    pub interest_step: f32,
+    pub episode_len: usize,
+}
+
+impl UserModel {
+    fn of(config: &TrainConfig) -> Self {
+        Self {
+            click_model: config.click_model,
+            score_skip: config.score_skip,
+            interest_step: config.interest_step as f32,
+            episode_len: config.episode_len,
+        }
+    }
+
+    /// Probability of a click on an item of score <e_u, e_i>.
+    pub fn click_probability(&self, score: f64) -> f64 {
+        match self.click_model {
+            ClickModel::Softmax => 1.0 / (1.0 + (self.score_skip - score).exp()),
+            ClickModel::Proportional => {
+                let softplus = score.max(0.0) + (-score.abs()).exp().ln_1p();
+                softplus / (softplus + 2.0)
+            }
+        }
+    }
+}
+
+/// One user session.
+pub struct RecSim {
+    catalog: Arc<Catalog>,
+    model: UserModel,
+    pub interest: Vec<f32>,
+    t: usize,
+}
+
+impl RecSim {
+    pub fn new(catalog: Arc<Catalog>, model: UserModel) -> Self {
+        Self {
+            interest: vec![0.0; catalog.dim],
+            catalog,
+            model,
+            t: 0,
+        }
+    }
+
+    pub fn score(&self, item: usize) -> f64 {
+        dot(&self.interest, self.catalog.embedding(item))
+    }
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| f64::from(*x) * f64::from(*y))
+        .sum()
+}
+
+impl DiscreteTask for RecSim {
+    const METRICS: &'static [&'static str] = &["click_probability"];
+
+    fn obs_dim(&self) -> usize {
+        self.catalog.dim
+    }
+
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        let d = self.catalog.dim;
+        let users = &self.catalog.users;
+        if users.is_empty() {
+            for v in &mut self.interest {
+                *v = rng.random_range(-1.0..=1.0);
+            }
+        } else {
+            let u = rng.random_range(0..users.len() / d);
+            self.interest.copy_from_slice(&users[u * d..(u + 1) * d]);
+        }
+        self.t = 0;
+        obs.copy_from_slice(&self.interest);
+    }
+
+    fn step(
+        &mut self,
+        item: usize,
+        rng: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        metrics: &mut Vec<f64>,
+    ) -> Outcome {
+        let score = self.score(item);
+        let p = self.model.click_probability(score);
+        let clicked = rng.random_bool(p.clamp(0.0, 1.0));
+        if clicked {
+            let e = self.catalog.embedding(item);
+            let norms = dot(&self.interest, &self.interest).sqrt() * dot(e, e).sqrt();
+            let cos = if norms > 0.0 { score / norms } else { 0.0 };
+            let sign = if rng.random_bool(((1.0 + cos) / 2.0).clamp(0.0, 1.0)) {
+                1.0
+            } else {
+                -1.0
+            };
+            let y = self.model.interest_step;
+            for (u, x) in self.interest.iter_mut().zip(e) {
+                *u = (*u + sign * y * (1.0 - u.abs()) * (x - *u)).clamp(-1.0, 1.0);
+            }
+        }
+        self.t += 1;
+        metrics.push(p);
+        obs.copy_from_slice(&self.interest);
+        Outcome {
+            reward: f64::from(u8::from(clicked)),
+            terminated: false,
+            truncated: self.t >= self.model.episode_len,
+        }
+    }
+}
+
+/// Catalogs are large (500K items) and every job builds two envs: share them while alive.
+fn cached(
+    key: String,
+    build: impl FnOnce() -> Result<Catalog, EnvError>,
+) -> Result<Arc<Catalog>, EnvError> {
+    static CACHE: Mutex<Vec<(String, Weak<Catalog>)>> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    cache.retain(|(_, c)| c.strong_count() > 0);
+    if let Some(c) = cache
+        .iter()
+        .find(|(k, _)| *k == key)
+        .and_then(|(_, c)| c.upgrade())
+    {
+        return Ok(c);
+    }
+    let catalog = Arc::new(build()?);
+    cache.push((key, Arc::downgrade(&catalog)));
+    Ok(catalog)
+}
+
+fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
+    let model = UserModel::of(config);
+    let copies = (0..n)
+        .map(|_| RecSim::new(catalog.clone(), model))
+        .collect();
+    Box::new(DiscreteEnv::new(copies, catalog.set.clone(), -1.0, 1.0))
+}
+
+fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
+    let key = format!(
+        "synthetic {} {} {} {}",
+        config.items, config.item_noise, config.extra_dims, config.task_seed
+    );
+    let catalog = cached(key, || {
+        Ok(Catalog::synthetic(
+            config.items,
+            config.item_noise,
+            config.extra_dims,
+            config.task_seed,
+        ))
+    })?;
+    Ok(env_of(catalog, config, n))
+}
+
+fn make_data(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
+    let dir = PathBuf::from(&config.data_dir);
+    let key = format!("movielens {} {}", dir.display(), config.factor_rank);
+    let catalog = cached(key, || {
+        let data = MovieLens::load(&dir)?;
+        Ok(data.catalog(config.factor_rank))
+    })?;
+    Ok(env_of(catalog, config, n))
+}
+
+fn data_error(message: String) -> EnvError {
+    EnvError::Invalid {
+        env: "recsim-data".into(),
+        message,
+    }
+}
+
+const EXPECTED: &str = "a MovieLens directory holding u.item and u.data (ml-100k) or movies.csv \
+                        and ratings.csv (ml-latest-small)";
+
+/// Movies with their genres, and ratings, from a MovieLens directory.
+pub struct MovieLens {
+    /// Per movie, a 0/1 flag per genre.
+    genres: Vec<Vec<f32>>,
+    /// (user, movie, rating), dense indices.
+    ratings: Vec<(usize, usize, f32)>,
+    users: usize,
+}
+
+impl MovieLens {
+    pub fn load(dir: &Path) -> Result<Self, EnvError> {
+        if dir.as_os_str().is_empty() {
+            return Err(data_error(format!("needs --set data_dir=PATH, {EXPECTED}")));
+        }
+        let has = |f: &str| dir.join(f).is_file();
+        if has("u.item") && has("u.data") {
+            Self::load_100k(dir)
+        } else if has("movies.csv") && has("ratings.csv") {
+            Self::load_latest(dir)
+        } else {
+            Err(data_error(format!(
+                "data_dir {} is not {EXPECTED}",
+                dir.display()
+            )))
+        }
+    }
+
+    fn read(path: &Path) -> Result<String, EnvError> {
+        // ml-100k is Latin-1: read bytes, keep what is not UTF-8 as replacement characters
+        // (only titles have any, and titles are not used).
+        std::fs::read(path)
+            .map(|b| String::from_utf8_lossy(&b).into_owned())
+            .map_err(|e| data_error(format!("{}: {e}", path.display())))
+    }
+
+    fn load_100k(dir: &Path) -> Result<Self, EnvError> {
+        let items_path = dir.join("u.item");
+        let mut ids = HashMap::new();
+        let mut genres = Vec::new();
+        for (line_no, line) in Self::read(&items_path)?.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let fields: Vec<&str> = line.split('|').collect();
+            let bad = || {
+                data_error(format!(
+                    "{}:{}: expected `id|title|date|video date|url|` and 19 genre flags",
+                    items_path.display(),
+                    line_no + 1
+                ))
+            };
+            if fields.len() < 6 {
+                return Err(bad());
+            }
+            let id: u64 = fields[0].trim().parse().map_err(|_| bad())?;
+            let flags = fields[5..]
+                .iter()
+                .map(|f| f.trim().parse::<f32>().map_err(|_| bad()))
+                .collect::<Result<Vec<_>, _>>()?;
+            ids.insert(id, genres.len());
+            genres.push(flags);
+        }
+        let ratings_path = dir.join("u.data");
+        let ratings = Self::ratings(&ratings_path, '\t', false, &ids)?;
+        Self::new(genres, ratings)
+    }
+
+    fn load_latest(dir: &Path) -> Result<Self, EnvError> {
+        let movies_path = dir.join("movies.csv");
+        let mut ids = HashMap::new();
+        let mut names: Vec<String> = Vec::new();
+        let mut movie_genres: Vec<Vec<usize>> = Vec::new();
+        for (line_no, line) in Self::read(&movies_path)?.lines().enumerate().skip(1) {
+            if line.trim().is_empty() {
+                continue;
+            }
+            // movieId,title,genres: the title may hold quoted commas, the others cannot.
+            let (id, rest) = line.split_once(',').unwrap_or((line, ""));
+            let genre_field = rest.rsplit_once(',').map(|(_, g)| g);
+            let id: Option<u64> = id.trim().parse().ok();
+            let (Some(id), Some(genre_field)) = (id, genre_field) else {
+                return Err(data_error(format!(
+                    "{}:{}: expected `movieId,title,genres`",
+                    movies_path.display(),
+                    line_no + 1
+                )));
+            };
+            let mut list = Vec::new();
+            for g in genre_field.trim().split('|') {
+                let index = match names.iter().position(|n| n == g) {
+                    Some(i) => i,
+                    None => {
+                        names.push(g.to_string());
+                        names.len() - 1
+                    }
+                };
+                list.push(index);
+            }
+            ids.insert(id, movie_genres.len());
+            movie_genres.push(list);
+        }
+        let genres = movie_genres
+            .iter()
+            .map(|list| {
+                let mut flags = vec![0.0; names.len()];
+                for g in list {
+                    flags[*g] = 1.0;
+                }
+                flags
+            })
+            .collect();
+        let ratings_path = dir.join("ratings.csv");
+        let ratings = Self::ratings(&ratings_path, ',', true, &ids)?;
+        Self::new(genres, ratings)
+    }
+
+    /// `user<sep>movie<sep>rating<sep>...` lines; users get dense indices in order of appearance.
+    fn ratings(
+        path: &Path,
+        sep: char,
+        header: bool,
+        ids: &HashMap<u64, usize>,
+    ) -> Result<Vec<(u64, usize, f32)>, EnvError> {
+        let mut out = Vec::new();
+        for (line_no, line) in Self::read(path)?
+            .lines()
+            .enumerate()
+            .skip(usize::from(header))
+        {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let mut fields = line.split(sep).map(str::trim);
+            let parsed = (|| {
+                let user: u64 = fields.next()?.parse().ok()?;
+                let movie: u64 = fields.next()?.parse().ok()?;
+                let rating: f32 = fields.next()?.parse().ok()?;
+                Some((user, movie, rating))
+            })();
+            let Some((user, movie, rating)) = parsed else {
+                return Err(data_error(format!(
+                    "{}:{}: expected user, movie and rating",
+                    path.display(),
+                    line_no + 1
+                )));
+            };
+            let Some(&movie) = ids.get(&movie) else {
+                return Err(data_error(format!(
+                    "{}:{}: movie {movie} is not in the movie list",
+                    path.display(),
+                    line_no + 1
+                )));
+            };
+            out.push((user, movie, rating));
+        }
+        Ok(out)
+    }
+
+    fn new(genres: Vec<Vec<f32>>, raw: Vec<(u64, usize, f32)>) -> Result<Self, EnvError> {
+        if genres.len() < 2 || raw.is_empty() {
+            return Err(data_error(
+                "the data has fewer than 2 movies or no ratings".into(),
+            ));
+        }
+        let mut users = HashMap::new();
+        let ratings = raw
+            .into_iter()
+            .map(|(u, m, r)| {
+                let next = users.len();
+                (*users.entry(u).or_insert(next), m, r)
+            })
+            .collect();
+        Ok(Self {
+            genres,
+            ratings,
+            users: users.len(),
+        })
+    }
+
+    pub fn movies(&self) -> usize {
+        self.genres.len()
+    }
+
+    /// Items and users from a rank-`rank` factorization of the centred ratings (zero where
+    /// unrated): R ~ P Q^T with P = U sqrt(S), Q = V sqrt(S), from the eigenvectors of R R^T;
+    /// both scaled together into [-1, 1].
+    pub fn catalog(&self, rank: usize) -> Catalog {
+        let (u, m) = (self.users, self.movies());
+        let mean =
+            self.ratings.iter().map(|r| f64::from(r.2)).sum::<f64>() / self.ratings.len() as f64;
+        let mut r = DMatrix::<f64>::zeros(u, m);
+        for &(user, movie, rating) in &self.ratings {
+            r[(user, movie)] = f64::from(rating) - mean;
+        }
+        let eigen = SymmetricEigen::new(&r * r.transpose());
+        let mut order: Vec<usize> = (0..u).collect();
+        order.sort_by(|a, b| eigen.eigenvalues[*b].total_cmp(&eigen.eigenvalues[*a]));
+        let rank = rank.min(u);
+        let mut users = DMatrix::<f64>::zeros(u, rank);
+        let mut items = DMatrix::<f64>::zeros(m, rank);
+        for (c, &k) in order.iter().take(rank).enumerate() {
+            let sigma = eigen.eigenvalues[k].max(0.0).sqrt();
+            if sigma <= 1e-12 {
+                continue;
+            }
+            let uk = eigen.eigenvectors.column(k);
+            let vk = r.transpose() * uk / sigma;
+            users.set_column(c, &(uk * sigma.sqrt()));
+            items.set_column(c, &(vk * sigma.sqrt()));
+        }
+        let scale = users.amax().max(items.amax()).max(1e-12);
+        let to_f32 = |x: &DMatrix<f64>| -> Vec<f32> {
+            // Row-major rows of `rank`.
+            (0..x.nrows())
+                .flat_map(|i| (0..rank).map(move |c| (x[(i, c)] / scale) as f32))
+                .collect()
+        };
+        let embeddings = to_f32(&items);
+        let genre_dims = self.genres[0].len();
+        let mut features = Vec::with_capacity(m * (genre_dims + rank));
+        for (movie, flags) in self.genres.iter().enumerate() {
+            features.extend_from_slice(flags);
+            features.extend_from_slice(&embeddings[movie * rank..(movie + 1) * rank]);
+        }
+        Catalog {
+            dim: rank,
+            set: Arc::new(ActionSet::min_max_scaled(features, genre_dims + rank)),
+            users: to_f32(&users),
+            embeddings,
+        }
+    }
+}
