@@ -11,9 +11,11 @@ use rayon::prelude::*;
 use std::collections::HashMap;
 
 /// Items per block: one block's products for a block of queries stay in cache.
-const ITEM_BLOCK: usize = 2048;
-/// Queries per matrix product.
-const QUERY_BLOCK: usize = 64;
+const ITEM_BLOCK: usize = 1024;
+/// Queries per matrix product (the items of a block are packed once per product).
+const QUERY_BLOCK: usize = 256;
+/// Values checked against the bound at once, so that the check is vectorized.
+const LANES: usize = 64;
 
 pub struct ActionSet {
     /// N x d, row-major.
@@ -207,8 +209,14 @@ impl ActionSet {
                     // Tighten first with a vectorized minimum: few offers pass the bound.
                     c.bound = c.bound.min(row_min(row) + c.margin);
                 }
-                for (j, value) in row.iter().enumerate() {
-                    c.offer(*value, (start + j) as u32);
+                for (ci, chunk) in row.chunks(LANES).enumerate() {
+                    let bound = c.bound;
+                    if chunk.iter().filter(|v| **v <= bound).count() == 0 {
+                        continue;
+                    }
+                    for (j, value) in chunk.iter().enumerate() {
+                        c.offer(*value, (start + ci * LANES + j) as u32);
+                    }
                 }
             }
         }
