@@ -67,13 +67,14 @@ impl JobSpec {
         overrides: &Map<String, Value>,
     ) -> Result<Self> {
         let entry = agent::lookup(method)?;
-        let mut all: Map<String, Value> = (env::lookup(env_name)?.defaults)()
+        let env_entry = env::lookup(env_name)?;
+        let mut all: Map<String, Value> = (env_entry.defaults)()
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect();
         all.extend(overrides.clone());
         let config = TrainConfig::from_overrides(&all)?;
-        agent::validate(entry, &config)?;
+        agent::validate(entry, &config, env_entry.discrete)?;
         Ok(Self {
             method: method.to_string(),
             env: env_name.to_string(),

@@ -84,8 +84,8 @@ pub struct AgentEntry {
     pub summary: &'static str,
     /// Whether the method runs on discrete tasks (action sets) as well as continuous ones.
     pub discrete: bool,
-    /// Method-specific checks of a resolved config.
-    pub validate: fn(&TrainConfig) -> Result<(), String>,
+    /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
+    pub validate: fn(&TrainConfig, bool) -> Result<(), String>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
 }
 
@@ -115,20 +115,25 @@ pub fn names() -> Vec<&'static str> {
 /// Validates `config` for `method` and builds the agent.
 pub fn make(method: &str, context: AgentContext) -> Result<Box<dyn Agent>, AgentError> {
     let entry = lookup(method)?;
-    validate(entry, context.config)?;
-    if context.action_set.is_some() && !entry.discrete {
-        return Err(AgentError::Invalid {
-            method: method.to_string(),
-            message: "runs on continuous tasks only, and this task has a discrete action set"
-                .into(),
-        });
-    }
+    validate(entry, context.config, context.action_set.is_some())?;
     Ok((entry.make)(context))
 }
 
-pub fn validate(entry: &AgentEntry, config: &TrainConfig) -> Result<(), AgentError> {
-    (entry.validate)(config).map_err(|message| AgentError::Invalid {
-        method: entry.name.to_string(),
-        message,
-    })
+/// Checks that `entry` runs on this kind of task with `config`.
+pub fn validate(
+    entry: &AgentEntry,
+    config: &TrainConfig,
+    discrete: bool,
+) -> Result<(), AgentError> {
+    let supported = if discrete && !entry.discrete {
+        Err("runs on continuous tasks only, and this task has a discrete action set".to_string())
+    } else {
+        Ok(())
+    };
+    supported
+        .and_then(|()| (entry.validate)(config, discrete))
+        .map_err(|message| AgentError::Invalid {
+            method: entry.name.to_string(),
+            message,
+        })
 }

@@ -35,7 +35,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
     discrete: true,
-    validate: |_| Ok(()),
+    validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };
 

@@ -161,6 +161,7 @@ macro_rules! entries {
         pub(super) const ENTRIES: &[EnvEntry] = &[$(
             EnvEntry {
                 name: $name,
+                discrete: false,
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
                 defaults: || defaults_of($name),
                 make: |config, n| make($name, n, config.invalid_reward),

@@ -14,6 +14,7 @@ use serde_json::json;
 
 pub(super) const ENTRY: EnvEntry = EnvEntry {
     name: "landscape",
+    discrete: false,
     summary: "one-step multimodal reward with a known optimum; records normalized regret",
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     make: |config, n| Ok(Box::new(Landscape::new(params_of(config)?, n))),

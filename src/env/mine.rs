@@ -19,6 +19,7 @@ use std::sync::Arc;
 
 pub(super) const ENTRY: EnvEntry = EnvEntry {
     name: "mine",
+    discrete: true,
     summary: "Mine World: 8x8 grid, 15 mine types in two layers, 54 actions (4 moves, 50 tools)",
     defaults: || {
         vec![

@@ -124,6 +124,8 @@ pub trait VecEnv: Send {
 /// How a task family is named, built and tuned by default.
 pub struct EnvEntry {
     pub name: &'static str,
+    /// Whether the task has a discrete action set (`VecEnv::action_set`).
+    pub discrete: bool,
     pub summary: &'static str,
     /// Hyperparameter defaults of this task, over the global ones (e.g. a shorter warm-up).
     pub defaults: fn() -> Vec<(&'static str, Value)>,

@@ -533,6 +533,7 @@ macro_rules! entries {
         pub(super) const ENTRIES: &[EnvEntry] = &[$(
             EnvEntry {
                 name: $task,
+                discrete: false,
                 summary: $summary,
                 defaults: || defaults_of($task),
                 make: |_, n| make($task, n),

@@ -14,6 +14,7 @@ use std::f64::consts::PI;
 
 pub(super) const ENTRY: EnvEntry = EnvEntry {
     name: "pendulum",
+    discrete: false,
     summary: "Gymnasium Pendulum-v1 (swing-up, 200 steps, 1-D torque)",
     defaults: || vec![("warmup_steps", json!(1000))],
     make: |_, n| Ok(Box::new(Pendulum::new(n))),

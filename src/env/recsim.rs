@@ -41,24 +41,28 @@ fn defaults(items: usize) -> Vec<(&'static str, Value)> {
 pub(super) const ENTRIES: &[EnvEntry] = &[
     EnvEntry {
         name: "recsim",
+        discrete: true,
         summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
         defaults: || defaults(10_000),
         make: make_synthetic,
     },
     EnvEntry {
         name: "recsim-100k",
+        discrete: true,
         summary: "RecSim with 100K items",
         defaults: || defaults(100_000),
         make: make_synthetic,
     },
     EnvEntry {
         name: "recsim-500k",
+        discrete: true,
         summary: "RecSim with 500K items",
         defaults: || defaults(500_000),
         make: make_synthetic,
     },
     EnvEntry {
         name: "recsim-data",
+        discrete: true,
         summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
         defaults: || defaults(10_000),
         make: make_data,
