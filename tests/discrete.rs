@@ -411,13 +411,13 @@ fn td3_and_savo_run_deterministically_on_discrete_tasks() {
             assert!(names.contains(&"successive_critic_loss"), "{names:?}");
         }
     }
-    let err = train(
-        &short("savo-joint", "mine", 3),
-        DeviceKind::Flex,
-        &mut Vec::new(),
-    )
-    .err()
-    .unwrap()
-    .to_string();
-    assert!(err.contains("continuous tasks only"), "{err}");
+    // Refused when the job is resolved, before anything runs.
+    let err = JobSpec::resolve("savo-joint", "mine", 0, &Map::new())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("savo-joint") && err.contains("continuous tasks only"),
+        "{err}"
+    );
 }
