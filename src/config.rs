@@ -161,6 +161,22 @@ pub struct TrainConfig {
     pub data_dir: String,
     /// `recsim-data`: rank of the ratings factorization (the item and user embeddings).
     pub factor_rank: usize,
+    /// `wolpertinger`, `td3-sampling` on discrete tasks: candidates as a fraction of the items
+    /// (0: `list_len` candidates, the same number of Q evaluations as SAVO).
+    pub k_frac: f64,
+    /// `wolpertinger`, `td3-sampling` on continuous tasks: std of the Gaussian candidates
+    /// around the actor's action.
+    pub sample_sigma: f64,
+    /// `cem`: population, elites and iterations of the cross-entropy method.
+    pub cem_population: usize,
+    pub cem_elites: usize,
+    pub cem_iterations: usize,
+    /// `greedy-ac`, `greedy-td3`: actions sampled from the proposal policy per state (N).
+    pub greedy_samples: usize,
+    /// `greedy-ac`, `greedy-td3`: the top fraction of the samples by Q1 both policies move to.
+    pub greedy_rho: f64,
+    /// `greedy-ac`, `greedy-td3`: entropy bonus of the proposal policy.
+    pub greedy_entropy: f64,
 }
 
 impl Default for TrainConfig {
@@ -216,6 +232,14 @@ impl Default for TrainConfig {
             episode_len: 20,
             data_dir: String::new(),
             factor_rank: 16,
+            k_frac: 0.0,
+            sample_sigma: 0.1,
+            cem_population: 64,
+            cem_elites: 6,
+            cem_iterations: 2,
+            greedy_samples: 30,
+            greedy_rho: 0.1,
+            greedy_entropy: 0.01,
         }
     }
 }
@@ -340,6 +364,18 @@ impl TrainConfig {
             }
             "interest_step" => unit(self.interest_step),
             "episode_len" | "factor_rank" => self.episode_len > 0 && self.factor_rank > 0,
+            "k_frac" | "greedy_rho" => {
+                unit(self.k_frac) && self.greedy_rho > 0.0 && self.greedy_rho <= 1.0
+            }
+            "sample_sigma" | "greedy_entropy" => [self.sample_sigma, self.greedy_entropy]
+                .iter()
+                .all(|v| *v >= 0.0 && v.is_finite()),
+            "cem_population" | "cem_elites" | "cem_iterations" => {
+                self.cem_iterations > 0
+                    && self.cem_elites > 0
+                    && self.cem_elites <= self.cem_population
+            }
+            "greedy_samples" => self.greedy_samples > 0,
             _ => true,
         };
         if ok {
@@ -359,6 +395,11 @@ fn range_of(key: &str) -> String {
         "invalid_reward" => "must be finite".into(),
         "probe_grid" => "must be in 2..=201".into(),
         "items" => "must be at least 30 (one per category)".into(),
+        "k_frac" | "greedy_rho" => "must be in [0, 1] (greedy_rho above 0)".into(),
+        "cem_population" | "cem_elites" | "cem_iterations" => {
+            "must be positive, with cem_elites <= cem_population".into()
+        }
+        "sample_sigma" | "greedy_entropy" => "must be a finite number >= 0".into(),
         "interest_step" => "must be in [0, 1]".into(),
         "item_noise" | "score_skip" => "must be finite (item_noise >= 0)".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),

@@ -2,12 +2,18 @@
 //!
 //! Agents act in [-1, 1]^act_dim; the trainer maps actions onto the env's own bounds.
 
+mod candidates;
+mod cem;
 mod ensemble;
+mod greedy;
+mod greedy_td3;
 mod noise;
 mod savo;
 mod savo_joint;
 mod savo_no_link;
 mod td3;
+mod td3_sampling;
+mod wolpertinger;
 
 pub use noise::Exploration;
 pub use savo::Savo;
@@ -96,6 +102,11 @@ pub const REGISTRY: &[AgentEntry] = &[
     savo_no_link::ENTRY,
     savo_joint::ENTRY,
     ensemble::ENTRY,
+    wolpertinger::ENTRY,
+    td3_sampling::ENTRY,
+    cem::ENTRY,
+    greedy::ENTRY,
+    greedy_td3::ENTRY,
 ];
 
 pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {

@@ -16,6 +16,7 @@
 //! actor 0 ascends a separate surrogate Q_0(s, a) regressed to Qbar(s, 1-NN(a)) (and to
 //! Qbar(s, a_taken) on the executed item), the i = 0 case of the successive critics.
 
+use super::candidates::{items_of, nearest_reps};
 use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
 use crate::config::{Pool, Summarizer, TrainConfig};
 use crate::env::ActionSet;
@@ -354,19 +355,6 @@ impl Savo {
     }
 }
 
-/// Discrete tasks: each row of `a` replaced by its nearest item's representation.
-fn items_of(set: Option<&ActionSet>, a: Tensor<2>) -> Tensor<2> {
-    let Some(set) = set else { return a };
-    let [n, d] = a.dims();
-    let device = a.device();
-    let reps = set
-        .nearest(&values(a), 1)
-        .into_iter()
-        .flat_map(|i| set.rep(i).to_vec())
-        .collect();
-    matrix(reps, n, d, &device)
-}
-
 fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
     Conditioning {
         summary: linked.then_some((
@@ -385,7 +373,11 @@ fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
 }
 
 /// Per row, the proposal with the highest Q1 of `critic`.
-fn best_by_q1(critic: &TwinCritic, obs: &Tensor<2>, mut proposals: Vec<Tensor<2>>) -> Tensor<2> {
+pub(super) fn best_by_q1(
+    critic: &TwinCritic,
+    obs: &Tensor<2>,
+    mut proposals: Vec<Tensor<2>>,
+) -> Tensor<2> {
     if proposals.len() == 1 {
         return proposals.pop().expect("one proposal");
     }
@@ -433,12 +425,7 @@ impl Agent for Savo {
         }
         if let Some(d) = discrete {
             for a in &mut proposals {
-                *a = d
-                    .set
-                    .nearest(a, 1)
-                    .into_iter()
-                    .flat_map(|i| d.set.rep(i).to_vec())
-                    .collect();
+                *a = nearest_reps(&d.set, a, 1).swap_remove(0);
             }
         }
         if k == 1 {
@@ -749,7 +736,11 @@ impl Selection {
         }
         let rows = self.rows as f64;
         out.push(("q_improvement".into(), self.q_improvement / rows));
-        for (i, c) in self.chosen.iter().enumerate() {
+        let k = self.chosen.len();
+        out.push(("q_evaluations".into(), k as f64));
+        // Many candidates (k-NN over a fraction of the items): only how often the first wins.
+        let shown = if k <= 16 { k } else { 1 };
+        for (i, c) in self.chosen.iter().take(shown).enumerate() {
             out.push((format!("chosen_share_{i}"), *c as f64 / rows));
         }
         *self = Self::new(self.chosen.len());

@@ -65,3 +65,44 @@ impl TwinCritic {
         q1.min_pair(q2)
     }
 }
+
+/// A diagonal Gaussian policy: mean tanh(MLP(s)), log std from the same MLP clamped to
+/// [-5, 1] (Greedy Actor-Critic's actor and proposal policy).
+#[derive(Module, Debug)]
+pub struct GaussianPolicy {
+    net: Mlp,
+    act_dim: usize,
+}
+
+impl GaussianPolicy {
+    pub fn new(
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        rng: &mut impl Rng,
+        device: &Device,
+    ) -> Self {
+        Self {
+            net: Mlp::new(obs_dim, hidden, 2 * act_dim, rng, device),
+            act_dim,
+        }
+    }
+
+    /// Mean and log standard deviation, each [batch, act_dim].
+    pub fn forward(&self, obs: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let out = self.net.forward(obs);
+        let d = self.act_dim;
+        let mean = out.clone().narrow(1, 0, d).tanh();
+        let log_std = out.narrow(1, d, d).clamp(-5.0, 1.0);
+        (mean, log_std)
+    }
+
+    /// log pi(a | s) of `act` [batch, act_dim] given the policy's (mean, log std) at s.
+    pub fn log_prob(mean: Tensor<2>, log_std: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
+        let z = (act - mean) / log_std.clone().exp();
+        let half_log_tau = 0.5 * std::f32::consts::TAU.ln();
+        (z.square().mul_scalar(-0.5) - log_std)
+            .sub_scalar(half_log_tau)
+            .sum_dim(1)
+    }
+}

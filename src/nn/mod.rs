@@ -9,7 +9,7 @@ mod optim;
 mod successive;
 mod target;
 
-pub use actor_critic::{Actor, TwinCritic};
+pub use actor_critic::{Actor, GaussianPolicy, TwinCritic};
 pub use device::{Compute, DeviceKind};
 pub use optim::Optim;
 pub use successive::{

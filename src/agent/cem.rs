@@ -1,0 +1,223 @@
+//! CEM actor: no actor network; the action is found by the cross-entropy method over the
+//! primary critic's Q1 (SPEC section 1: population 64, elites 6, 2 iterations, starting from
+//! N(0, 1) clipped to [-1, 1]), for acting and for the target action. Discrete tasks: every
+//! sample is mapped to its nearest item before it is scored.
+
+use super::candidates::nearest_reps;
+use super::savo::{Primary, losses};
+use super::{Agent, AgentContext, AgentEntry, Exploration};
+use crate::env::ActionSet;
+use crate::nn::{Compute, TwinCritic, matrix, values};
+use crate::replay::Batch;
+use burn::module::Module;
+use burn::tensor::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::sync::Arc;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "cem",
+    summary: "CEM actor: cross-entropy maximization of Q1 (64 samples, 6 elites, 2 rounds)",
+    discrete: true,
+    validate: |_, _| Ok(()),
+    make: |context| Box::new(Cem::new(context)),
+};
+
+/// The cross-entropy method's settings.
+#[derive(Debug, Clone, Copy)]
+struct Search {
+    population: usize,
+    elites: usize,
+    iterations: usize,
+}
+
+pub struct Cem {
+    primary: Primary,
+    acting: Option<TwinCritic>,
+    set: Option<Arc<ActionSet>>,
+    search: Search,
+    exploration: Exploration,
+    rng: ChaCha8Rng,
+    /// The search's own draws.
+    sampling: ChaCha8Rng,
+    compute: Compute,
+    obs_dim: usize,
+    act_dim: usize,
+    tau: f64,
+    policy_delay: usize,
+    updates: usize,
+}
+
+impl Cem {
+    pub fn new(context: AgentContext) -> Self {
+        let AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute,
+            seed,
+            action_set,
+        } = context;
+        let mut init = ChaCha8Rng::seed_from_u64(seed);
+        init.set_stream(1);
+        let critic = TwinCritic::new(
+            obs_dim,
+            act_dim,
+            &config.critic_hidden,
+            &mut init,
+            &compute.train,
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(2);
+        let mut sampling = ChaCha8Rng::seed_from_u64(seed);
+        sampling.set_stream(5);
+        Self {
+            primary: Primary::new(critic, config, action_set.is_none()),
+            acting: None,
+            set: action_set,
+            search: Search {
+                population: config.cem_population,
+                elites: config.cem_elites,
+                iterations: config.cem_iterations,
+            },
+            exploration: Exploration::new(config, act_dim),
+            rng,
+            sampling,
+            compute,
+            obs_dim,
+            act_dim,
+            tau: config.tau,
+            policy_delay: config.policy_delay,
+            updates: 0,
+        }
+    }
+}
+
+/// The best action found for each row of `obs` ([n, obs_dim]) by the cross-entropy method
+/// over `q`: sample around the mean (clipped to [-1, 1]; nearest items on discrete tasks),
+/// refit mean and std to the elites, and keep the best sample seen.
+fn maximize(
+    q: impl Fn(Tensor<2>, Tensor<2>) -> Tensor<2>,
+    obs: &Tensor<2>,
+    act_dim: usize,
+    search: Search,
+    set: Option<&ActionSet>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<f32> {
+    let [n, obs_dim] = obs.dims();
+    let (p, d) = (search.population, act_dim);
+    let device = obs.device();
+    let obs_rows = obs
+        .clone()
+        .unsqueeze_dim::<3>(1)
+        .expand([n, p, obs_dim])
+        .reshape([n * p, obs_dim]);
+    let mut mean = vec![0.0f32; n * d];
+    let mut std = vec![1.0f32; n * d];
+    let mut best = vec![0.0f32; n * d];
+    let mut best_q = vec![f32::NEG_INFINITY; n];
+    for _ in 0..search.iterations {
+        let mut samples = Vec::with_capacity(n * p * d);
+        for r in 0..n {
+            for _ in 0..p {
+                for j in 0..d {
+                    let z: f32 = rng.sample(StandardNormal);
+                    samples.push((mean[r * d + j] + std[r * d + j] * z).clamp(-1.0, 1.0));
+                }
+            }
+        }
+        if let Some(set) = set {
+            samples = nearest_reps(set, &samples, 1).swap_remove(0);
+        }
+        let scores = values(q(
+            obs_rows.clone(),
+            matrix(samples.clone(), n * p, d, &device),
+        ));
+        for r in 0..n {
+            let mut order: Vec<usize> = (0..p).collect();
+            order.sort_by(|a, b| scores[r * p + b].total_cmp(&scores[r * p + a]));
+            let top = order[0];
+            if scores[r * p + top] > best_q[r] {
+                best_q[r] = scores[r * p + top];
+                best[r * d..(r + 1) * d]
+                    .copy_from_slice(&samples[(r * p + top) * d..(r * p + top + 1) * d]);
+            }
+            let elites = &order[..search.elites];
+            for j in 0..d {
+                let of = |e: &usize| samples[(r * p + e) * d + j];
+                let m = elites.iter().map(of).sum::<f32>() / elites.len() as f32;
+                let v =
+                    elites.iter().map(|e| (of(e) - m).powi(2)).sum::<f32>() / elites.len() as f32;
+                mean[r * d + j] = m;
+                std[r * d + j] = v.sqrt();
+            }
+        }
+    }
+    best
+}
+
+impl Agent for Cem {
+    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+        let rows = obs.len() / self.obs_dim;
+        let plain = self.compute.plain.clone();
+        let critic = &self.primary.critic;
+        let critic = self.acting.get_or_insert_with(|| critic.valid());
+        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
+        let mut action = maximize(
+            |s, a| critic.q1(s, a),
+            &obs,
+            self.act_dim,
+            self.search,
+            self.set.as_deref(),
+            &mut self.sampling,
+        );
+        self.exploration
+            .perturb(&mut action, noise_scale, &mut self.rng);
+        match &self.set {
+            // Exploration moved the item's representation: back to the nearest item.
+            Some(set) if noise_scale > 0.0 => nearest_reps(set, &action, 1).swap_remove(0),
+            _ => action,
+        }
+    }
+
+    fn observe(&mut self, done: &[bool]) {
+        self.exploration.reset(done);
+    }
+
+    fn update(&mut self, batch: &Batch) {
+        let n = batch.size;
+        let (search, act_dim) = (self.search, self.act_dim);
+        let (set, sampling) = (self.set.clone(), &mut self.sampling);
+        let target = self.primary.target.clone();
+        let dims = (self.obs_dim, self.act_dim);
+        self.primary
+            .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
+                let best = maximize(
+                    |s, a| target.q1(s, a),
+                    next_obs,
+                    act_dim,
+                    search,
+                    set.as_deref(),
+                    sampling,
+                );
+                vec![matrix(best, n, act_dim, &next_obs.device())]
+            });
+        self.acting = None;
+        self.updates += 1;
+        if self.updates.is_multiple_of(self.policy_delay) {
+            self.primary.soft_update(self.tau);
+        }
+    }
+
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        let mut out = losses(&[("critic_loss", &self.primary.last_loss)]);
+        let per_step = self.search.population * self.search.iterations;
+        out.push(("q_evaluations".into(), per_step as f64));
+        out
+    }
+
+    fn param_count(&self) -> usize {
+        self.primary.critic.num_params()
+    }
+}

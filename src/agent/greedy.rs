@@ -1,0 +1,306 @@
+//! Greedy Actor-Critic (Neumann et al. 2018) and Greedy-TD3 (SPEC section 1).
+//!
+//! A Gaussian proposal policy samples N actions per state; the primary critic's Q1 keeps the
+//! top rho of them, and the actor moves toward those (the conditional cross-entropy update),
+//! while the proposal raises their log-likelihood plus an entropy bonus so that it keeps
+//! searching. Greedy-AC's actor is itself Gaussian: it explores by sampling, acts by its mean
+//! when evaluated, and its critic bootstraps with an action sampled from it. Greedy-TD3's actor
+//! is TD3's: deterministic, explored with TD3's noise, regressed onto the top actions, with a
+//! smoothed target actor. Greedy-TD3 runs on discrete tasks (samples and proposals mapped to
+//! their nearest items); Greedy-AC does not: the density of a representation is not the
+//! probability of the item it maps to, so its likelihood update would not be the algorithm's.
+
+use super::candidates::{items_of, nearest_reps};
+use super::savo::{Primary, losses};
+use super::{Agent, AgentContext, AgentEntry, Exploration};
+use crate::env::ActionSet;
+use crate::nn::{Actor, Compute, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
+use crate::replay::Batch;
+use burn::module::Module;
+use burn::tensor::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::sync::Arc;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "greedy-ac",
+    summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
+    discrete: false,
+    validate: |_, _| Ok(()),
+    make: |context| Box::new(Greedy::new(context, false)),
+};
+
+/// The actor of each variant.
+enum Policy {
+    /// Greedy-AC: a Gaussian actor (no target copy).
+    Gaussian(GaussianPolicy),
+    /// Greedy-TD3: a deterministic actor, its target, and TD3's exploration noise.
+    Deterministic {
+        actor: Actor,
+        target: Actor,
+        exploration: Exploration,
+    },
+}
+
+pub struct Greedy {
+    policy: Policy,
+    actor_opt: Optim,
+    proposal: GaussianPolicy,
+    proposal_opt: Optim,
+    primary: Primary,
+    set: Option<Arc<ActionSet>>,
+    samples: usize,
+    top: usize,
+    entropy: f64,
+    rng: ChaCha8Rng,
+    /// Sampling from the policies.
+    sampling: ChaCha8Rng,
+    compute: Compute,
+    obs_dim: usize,
+    act_dim: usize,
+    tau: f64,
+    policy_delay: usize,
+    updates: usize,
+    last_actor_loss: Option<Tensor<1>>,
+    last_proposal_loss: Option<Tensor<1>>,
+    /// Mean Q1(best sample) - Q1(actor's action) at the last policy update.
+    last_improvement: Option<f64>,
+}
+
+impl Greedy {
+    pub fn new(context: AgentContext, deterministic: bool) -> Self {
+        let AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute,
+            seed,
+            action_set,
+        } = context;
+        let mut init = ChaCha8Rng::seed_from_u64(seed);
+        init.set_stream(1);
+        let dev = &compute.train;
+        let hidden = &config.actor_hidden;
+        let policy = if deterministic {
+            let actor = Actor::new(obs_dim, act_dim, hidden, &mut init, dev);
+            Policy::Deterministic {
+                target: actor.valid(),
+                actor,
+                exploration: Exploration::new(config, act_dim),
+            }
+        } else {
+            Policy::Gaussian(GaussianPolicy::new(
+                obs_dim, act_dim, hidden, &mut init, dev,
+            ))
+        };
+        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let proposal = GaussianPolicy::new(obs_dim, act_dim, hidden, &mut init, dev);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(2);
+        let mut sampling = ChaCha8Rng::seed_from_u64(seed);
+        sampling.set_stream(5);
+        let samples = config.greedy_samples;
+        Self {
+            policy,
+            actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
+            proposal,
+            proposal_opt: Optim::adam(config.actor_lr, config.grad_clip),
+            // Greedy-AC's bootstrap action is already a sample: no smoothing on top.
+            primary: Primary::new(critic, config, deterministic && action_set.is_none()),
+            set: action_set,
+            samples,
+            top: ((config.greedy_rho * samples as f64).ceil() as usize).clamp(1, samples),
+            entropy: config.greedy_entropy,
+            rng,
+            sampling,
+            compute,
+            obs_dim,
+            act_dim,
+            tau: config.tau,
+            policy_delay: config.policy_delay,
+            updates: 0,
+            last_actor_loss: None,
+            last_proposal_loss: None,
+            last_improvement: None,
+        }
+    }
+
+    /// The actor's action at `obs` (plain), sampled with std scaled by `spread` (Greedy-AC) or
+    /// perturbed by exploration noise of scale `spread` (Greedy-TD3); nearest items on
+    /// discrete tasks.
+    fn actor_action(&mut self, obs: Tensor<2>, spread: f64) -> Vec<f32> {
+        let mut a = match &mut self.policy {
+            Policy::Gaussian(actor) => {
+                let (mean, log_std) = actor.valid().forward(obs);
+                gaussian_sample(&values(mean), &values(log_std), spread, &mut self.sampling)
+            }
+            Policy::Deterministic {
+                actor, exploration, ..
+            } => {
+                let mut a = values(actor.valid().forward(obs));
+                exploration.perturb(&mut a, spread, &mut self.rng);
+                a
+            }
+        };
+        if let Some(set) = &self.set {
+            a = nearest_reps(set, &a, 1).swap_remove(0);
+        }
+        a
+    }
+
+    /// The top `self.top` of `self.samples` proposal samples per row of `obs` by Q1, as
+    /// ([n * top, obs_dim] states, [n * top, act_dim] actions) on the plain device, and the
+    /// best sample's Q1 per row.
+    fn elites(&mut self, obs: &Tensor<2>) -> (Tensor<2>, Tensor<2>, Vec<f32>) {
+        let [n, od] = obs.dims();
+        let (m, d, top) = (self.samples, self.act_dim, self.top);
+        let device = obs.device();
+        let repeat = |x: &Tensor<2>, times: usize, width: usize| {
+            x.clone()
+                .unsqueeze_dim::<3>(1)
+                .expand([n, times, width])
+                .reshape([n * times, width])
+        };
+        let (mean, log_std) = self.proposal.valid().forward(obs.clone());
+        let mut samples = gaussian_sample(
+            &values(repeat(&mean, m, d)),
+            &values(repeat(&log_std, m, d)),
+            1.0,
+            &mut self.sampling,
+        );
+        if let Some(set) = &self.set {
+            samples = nearest_reps(set, &samples, 1).swap_remove(0);
+        }
+        let q = values(self.primary.critic.valid().q1(
+            repeat(obs, m, od),
+            matrix(samples.clone(), n * m, d, &device),
+        ));
+        let mut chosen = Vec::with_capacity(n * top * d);
+        let mut best = Vec::with_capacity(n);
+        for r in 0..n {
+            let mut order: Vec<usize> = (0..m).collect();
+            order.sort_by(|a, b| q[r * m + b].total_cmp(&q[r * m + a]));
+            best.push(q[r * m + order[0]]);
+            for i in &order[..top] {
+                chosen.extend_from_slice(&samples[(r * m + i) * d..(r * m + i + 1) * d]);
+            }
+        }
+        (
+            repeat(obs, top, od),
+            matrix(chosen, n * top, d, &device),
+            best,
+        )
+    }
+}
+
+/// mean + spread * exp(log_std) * N(0, 1), clipped to [-1, 1], elementwise.
+fn gaussian_sample(mean: &[f32], log_std: &[f32], spread: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    mean.iter()
+        .zip(log_std)
+        .map(|(m, s)| {
+            let z: f32 = rng.sample(StandardNormal);
+            (m + spread as f32 * s.exp() * z).clamp(-1.0, 1.0)
+        })
+        .collect()
+}
+
+impl Agent for Greedy {
+    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+        let rows = obs.len() / self.obs_dim;
+        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &self.compute.plain);
+        self.actor_action(obs, noise_scale)
+    }
+
+    fn observe(&mut self, done: &[bool]) {
+        if let Policy::Deterministic { exploration, .. } = &mut self.policy {
+            exploration.reset(done);
+        }
+    }
+
+    fn update(&mut self, batch: &Batch) {
+        let n = batch.size;
+        let plain = self.compute.plain.clone();
+        let next_obs = matrix(batch.next_obs.clone(), n, self.obs_dim, &plain);
+        let next = match &self.policy {
+            Policy::Gaussian(_) => {
+                let a = self.actor_action(next_obs, 1.0);
+                matrix(a, n, self.act_dim, &plain)
+            }
+            Policy::Deterministic { target, .. } => {
+                items_of(self.set.as_deref(), target.forward(next_obs))
+            }
+        };
+        let dims = (self.obs_dim, self.act_dim);
+        self.primary
+            .update(batch, dims, &self.compute, &mut self.rng, |_| vec![next]);
+        self.updates += 1;
+        if !self.updates.is_multiple_of(self.policy_delay) {
+            return;
+        }
+        let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
+        let own = self.actor_action(obs_plain.clone(), 0.0);
+        let own_q = values(
+            self.primary
+                .critic
+                .valid()
+                .q1(obs_plain.clone(), matrix(own, n, self.act_dim, &plain)),
+        );
+        let (states, chosen, best) = self.elites(&obs_plain);
+        self.last_improvement = Some(
+            best.iter()
+                .zip(&own_q)
+                .map(|(b, o)| f64::from(b - o))
+                .sum::<f64>()
+                / n as f64,
+        );
+        let (states, chosen) = (states.autodiff(), chosen.autodiff());
+        match &mut self.policy {
+            Policy::Gaussian(actor) => {
+                let (mean, log_std) = actor.forward(states.clone());
+                let loss = GaussianPolicy::log_prob(mean, log_std, chosen.clone())
+                    .mean()
+                    .neg();
+                self.last_actor_loss = Some(loss.clone().inner());
+                *actor = self.actor_opt.step(actor.clone(), loss);
+            }
+            Policy::Deterministic { actor, target, .. } => {
+                let loss = (actor.forward(states.clone()) - chosen.clone())
+                    .square()
+                    .sum_dim(1)
+                    .mean();
+                self.last_actor_loss = Some(loss.clone().inner());
+                *actor = self.actor_opt.step(actor.clone(), loss);
+                *target = soft_update(target.clone(), actor, self.tau);
+            }
+        }
+        let (mean, log_std) = self.proposal.forward(states);
+        let entropy = log_std.clone().sum_dim(1).mean();
+        let proposal_loss = GaussianPolicy::log_prob(mean, log_std, chosen).mean().neg()
+            - entropy.mul_scalar(self.entropy);
+        self.last_proposal_loss = Some(proposal_loss.clone().inner());
+        self.proposal = self.proposal_opt.step(self.proposal.clone(), proposal_loss);
+        self.primary.soft_update(self.tau);
+    }
+
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        let mut out = losses(&[
+            ("critic_loss", &self.primary.last_loss),
+            ("actor_loss", &self.last_actor_loss),
+            ("proposal_loss", &self.last_proposal_loss),
+        ]);
+        if let Some(improvement) = self.last_improvement {
+            out.push(("q_improvement".into(), improvement));
+        }
+        out.push(("q_evaluations".into(), self.samples as f64));
+        out
+    }
+
+    fn param_count(&self) -> usize {
+        let actor = match &self.policy {
+            Policy::Gaussian(a) => a.num_params(),
+            Policy::Deterministic { actor, .. } => actor.num_params(),
+        };
+        actor + self.proposal.num_params() + self.primary.critic.num_params()
+    }
+}

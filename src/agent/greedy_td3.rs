@@ -1,0 +1,13 @@
+//! Greedy-TD3: Greedy Actor-Critic's selection with TD3's deterministic actor and exploration
+//! noise (the machinery is in `greedy.rs`).
+
+use super::AgentEntry;
+use super::greedy::Greedy;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "greedy-td3",
+    summary: "Greedy-TD3: a TD3 actor regressed onto the top rho of N proposal samples by Q1",
+    discrete: true,
+    validate: |_, _| Ok(()),
+    make: |context| Box::new(Greedy::new(context, true)),
+};

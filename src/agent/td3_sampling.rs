@@ -1,0 +1,13 @@
+//! TD3+Sampling: Wolpertinger's candidates and selection, with an extra twin critic imitating
+//! the best candidate's value training the actor (the machinery is in `wolpertinger.rs`).
+
+use super::AgentEntry;
+use super::wolpertinger::{Wolpertinger, validate_k};
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "td3-sampling",
+    summary: "TD3+Sampling: Wolpertinger whose actor ascends a critic of the best candidate",
+    discrete: true,
+    validate: validate_k,
+    make: |context| Box::new(Wolpertinger::new(context, true)),
+};

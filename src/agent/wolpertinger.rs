@@ -1,0 +1,237 @@
+//! Wolpertinger (Dulac-Arnold et al. 2015) and TD3+Sampling on the TD3 base (SPEC section 1).
+//!
+//! One actor proposes an action; its k candidates are the k nearest items (discrete) or the
+//! action itself and k - 1 Gaussian samples around it (continuous, std `sample_sigma`). The
+//! primary critic's Q1 picks among them, when acting and for the target action. Wolpertinger's
+//! actor ascends the primary critic at its own action; TD3+Sampling's ascends an extra twin
+//! critic trained to imitate max over the candidates of Qbar, so that the actor learns where
+//! the selection will lead, not the critic's local slope.
+
+use super::candidates::{around, count};
+use super::savo::{Primary, Selection, losses};
+use super::{Agent, AgentContext, AgentEntry, Exploration};
+use crate::env::ActionSet;
+use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
+use crate::replay::Batch;
+use burn::module::Module;
+use burn::tensor::Tensor;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+pub(super) const ENTRY: AgentEntry = AgentEntry {
+    name: "wolpertinger",
+    summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
+    discrete: true,
+    validate: validate_k,
+    make: |context| Box::new(Wolpertinger::new(context, false)),
+};
+
+/// `k_frac` counts items, so it needs a discrete task.
+pub(super) fn validate_k(
+    config: &crate::config::TrainConfig,
+    discrete: bool,
+) -> Result<(), String> {
+    if config.k_frac > 0.0 && !discrete {
+        return Err(
+            "k_frac is a fraction of the items: it needs a discrete task (continuous \
+                    tasks take list_len candidates)"
+                .into(),
+        );
+    }
+    Ok(())
+}
+
+pub struct Wolpertinger {
+    actor: Actor,
+    actor_target: Actor,
+    actor_opt: Optim,
+    primary: Primary,
+    /// TD3+Sampling: the twin critic imitating the best candidate's value, and its optimizer.
+    imitation: Option<(TwinCritic, Optim)>,
+    /// Plain copies used to act.
+    acting: Option<(Actor, TwinCritic)>,
+    set: Option<Arc<ActionSet>>,
+    k: usize,
+    sigma: f64,
+    exploration: Exploration,
+    selection: Selection,
+    /// TD3's draws (target smoothing).
+    rng: ChaCha8Rng,
+    /// Gaussian candidates' draws.
+    sampling: ChaCha8Rng,
+    compute: Compute,
+    obs_dim: usize,
+    act_dim: usize,
+    tau: f64,
+    policy_delay: usize,
+    updates: usize,
+    last_actor_loss: Option<Tensor<1>>,
+    last_imitation_loss: Option<Tensor<1>>,
+}
+
+impl Wolpertinger {
+    pub fn new(context: AgentContext, imitate: bool) -> Self {
+        let AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute,
+            seed,
+            action_set,
+        } = context;
+        let mut init = ChaCha8Rng::seed_from_u64(seed);
+        init.set_stream(1);
+        let dev = &compute.train;
+        let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
+        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let imitation = imitate.then(|| {
+            (
+                TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev),
+                Optim::adam(config.critic_lr, config.grad_clip),
+            )
+        });
+        let k = count(config.list_len, config.k_frac, action_set.as_deref());
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(2);
+        let mut sampling = ChaCha8Rng::seed_from_u64(seed);
+        sampling.set_stream(5);
+        Self {
+            actor_target: actor.valid(),
+            actor,
+            actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
+            primary: Primary::new(critic, config, action_set.is_none()),
+            imitation,
+            acting: None,
+            set: action_set,
+            k,
+            sigma: config.sample_sigma,
+            exploration: Exploration::new(config, act_dim),
+            selection: Selection::new(k),
+            rng,
+            sampling,
+            compute,
+            obs_dim,
+            act_dim,
+            tau: config.tau,
+            policy_delay: config.policy_delay,
+            updates: 0,
+            last_actor_loss: None,
+            last_imitation_loss: None,
+        }
+    }
+
+    /// The k candidates around each row of `actions` (a [n, d] tensor), as [n, d] tensors.
+    fn candidates(&mut self, actions: Tensor<2>) -> Vec<Tensor<2>> {
+        let [n, d] = actions.dims();
+        let device = actions.device();
+        around(
+            self.set.as_deref(),
+            &values(actions),
+            self.k,
+            self.sigma,
+            &mut self.sampling,
+        )
+        .into_iter()
+        .map(|c| matrix(c, n, d, &device))
+        .collect()
+    }
+}
+
+impl Agent for Wolpertinger {
+    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+        let rows = obs.len() / self.obs_dim;
+        let plain = self.compute.plain.clone();
+        let (actor, critic) = (&self.actor, &self.primary.critic);
+        let (actor, _) = self
+            .acting
+            .get_or_insert_with(|| (actor.valid(), critic.valid()));
+        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
+        let mut proto = values(actor.forward(obs.clone()));
+        self.exploration
+            .perturb(&mut proto, noise_scale, &mut self.rng);
+        let candidates = around(
+            self.set.as_deref(),
+            &proto,
+            self.k,
+            self.sigma,
+            &mut self.sampling,
+        );
+        let critic = &self.acting.as_ref().expect("made above").1;
+        let q: Vec<Vec<f32>> = candidates
+            .iter()
+            .map(|a| {
+                let a = matrix(a.clone(), rows, self.act_dim, &plain);
+                values(critic.q1(obs.clone(), a))
+            })
+            .collect();
+        self.selection.choose(&candidates, &q, self.act_dim)
+    }
+
+    fn observe(&mut self, done: &[bool]) {
+        self.exploration.reset(done);
+    }
+
+    fn update(&mut self, batch: &Batch) {
+        let n = batch.size;
+        let plain = self.compute.plain.clone();
+        let next_obs = matrix(batch.next_obs.clone(), n, self.obs_dim, &plain);
+        let next = self.candidates(self.actor_target.forward(next_obs));
+        let dims = (self.obs_dim, self.act_dim);
+        self.primary
+            .update(batch, dims, &self.compute, &mut self.rng, |_| next);
+        self.acting = None;
+        let train = &self.compute.train.clone();
+        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
+
+        if self.imitation.is_some() {
+            // max over the candidates of Qbar, around the actor's current actions.
+            let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
+            let own = self.actor.valid().forward(obs_plain.clone());
+            let best = self
+                .candidates(own.clone())
+                .into_iter()
+                .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
+                .reduce(|x, y| x.max_pair(y))
+                .expect("k >= 1")
+                .autodiff();
+            let (critic, opt) = self.imitation.as_mut().expect("checked above");
+            let (q1, q2) = critic.forward(obs.clone(), own.autodiff());
+            let loss = (q1 - best.clone()).square().mean() + (q2 - best).square().mean();
+            self.last_imitation_loss = Some(loss.clone().inner());
+            *critic = opt.step(critic.clone(), loss);
+        }
+        self.updates += 1;
+
+        if self.updates.is_multiple_of(self.policy_delay) {
+            let teacher = match &self.imitation {
+                Some((critic, _)) => critic.clone().no_grad(),
+                None => self.primary.critic.clone().no_grad(),
+            };
+            let loss = teacher
+                .q1(obs.clone(), self.actor.forward(obs))
+                .mean()
+                .neg();
+            self.last_actor_loss = Some(loss.clone().inner());
+            self.actor = self.actor_opt.step(self.actor.clone(), loss);
+            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.tau);
+            self.primary.soft_update(self.tau);
+        }
+    }
+
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        let mut out = losses(&[
+            ("critic_loss", &self.primary.last_loss),
+            ("actor_loss", &self.last_actor_loss),
+            ("imitation_critic_loss", &self.last_imitation_loss),
+        ]);
+        self.selection.drain(&mut out);
+        out
+    }
+
+    fn param_count(&self) -> usize {
+        self.actor.num_params()
+            + self.primary.critic.num_params()
+            + self.imitation.as_ref().map_or(0, |(c, _)| c.num_params())
+    }
+}
