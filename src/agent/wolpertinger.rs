@@ -185,18 +185,32 @@ impl Agent for Wolpertinger {
         let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
 
         if self.imitation.is_some() {
-            // max over the candidates of Qbar, around the actor's current actions.
+            // Q_s(s, a) -> max over the candidates around a of Qbar(s, c), at the actor's
+            // actions perturbed as exploration does (so that Q_s has a slope there) and at the
+            // replay's actions (so that it covers the action space).
             let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
-            let own = self.actor.valid().forward(obs_plain.clone());
+            let mut own = values(self.actor.valid().forward(obs_plain.clone()));
+            self.exploration.perturb(&mut own, 1.0, &mut self.sampling);
+            let points = Tensor::cat(
+                vec![
+                    matrix(own, n, self.act_dim, &plain),
+                    matrix(batch.actions.clone(), n, self.act_dim, &plain),
+                ],
+                0,
+            );
+            let states = Tensor::cat(vec![obs_plain.clone(), obs_plain], 0);
             let best = self
-                .candidates(own.clone())
+                .candidates(points.clone())
                 .into_iter()
-                .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
+                .map(|a| self.primary.target.min_q(states.clone(), a))
                 .reduce(|x, y| x.max_pair(y))
                 .expect("k >= 1")
                 .autodiff();
             let (critic, opt) = self.imitation.as_mut().expect("checked above");
-            let (q1, q2) = critic.forward(obs.clone(), own.autodiff());
+            let (q1, q2) = critic.forward(
+                Tensor::cat(vec![obs.clone(), obs.clone()], 0),
+                points.autodiff(),
+            );
             let loss = (q1 - best.clone()).square().mean() + (q2 - best).square().mean();
             self.last_imitation_loss = Some(loss.clone().inner());
             *critic = opt.step(critic.clone(), loss);
