@@ -25,7 +25,9 @@ pub struct BenchOptions {
 }
 
 /// The groups of rows, by name, for `--only`.
-pub const GROUPS: &[&str] = &["updates", "pendulum", "mujoco", "knn"];
+pub const GROUPS: &[&str] = &[
+    "updates", "pendulum", "mujoco", "knn", "methods", "discrete",
+];
 
 /// One printed row.
 #[derive(Debug, Clone)]
@@ -89,7 +91,7 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
         if wanted("pendulum") {
             emit(env_steps(options));
-            emit(end_to_end(options)?);
+            emit(end_to_end("td3", 1, options)?);
         }
         if wanted("mujoco") {
             for task in [Task::Hopper, Task::Humanoid] {
@@ -100,6 +102,19 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
         if wanted("knn") {
             for row in knn_rows(options)? {
+                emit(row);
+            }
+        }
+        if wanted("methods") {
+            for method in agent::names() {
+                let k = if method == "td3" { 1 } else { 3 };
+                let name = format!("{method} update, K = {k}, 256-256 nets, batch 256");
+                emit(updates(&name, method, k, &[256, 256], None, options)?);
+                emit(end_to_end(method, k, options)?);
+            }
+        }
+        if wanted("discrete") {
+            for row in discrete_rows(options)? {
                 emit(row);
             }
         }
@@ -196,19 +211,20 @@ fn env_steps(options: &BenchOptions) -> BenchRow {
     }
 }
 
-/// Whole training loop on Pendulum (TD3, 64-32 nets, one update per step, evaluation included).
-fn end_to_end(options: &BenchOptions) -> Result<BenchRow> {
+/// Whole training loop on Pendulum (64-32 nets, one update per step, evaluation included).
+fn end_to_end(method: &str, list_len: usize, options: &BenchOptions) -> Result<BenchRow> {
     let overrides: Map<String, serde_json::Value> = [
         ("total_steps", json!(4_000)),
         ("eval_every", json!(2_000)),
         ("warmup_steps", json!(1_000)),
         ("actor_hidden", json!([64, 32])),
         ("critic_hidden", json!([64, 32])),
+        ("list_len", json!(list_len)),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    let job = JobSpec::resolve("td3", "pendulum", 0, &overrides)?;
+    let job = JobSpec::resolve(method, "pendulum", 0, &overrides)?;
     let rates = (0..options.repeats)
         .map(|_| {
             let mut curve: Vec<EvalRecord> = Vec::new();
@@ -216,7 +232,7 @@ fn end_to_end(options: &BenchOptions) -> Result<BenchRow> {
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(BenchRow {
-        name: "pendulum td3 training, end to end (64-32)".into(),
+        name: format!("pendulum {method} training, end to end (64-32, K = {list_len})"),
         rate: median(rates),
         unit: "env steps/s",
         target: None,
@@ -374,4 +390,48 @@ fn knn_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             target: Some(2000.0),
         },
     ])
+}
+
+/// Seconds per 1K training steps (act, env step, one update) of td3 and savo (K = 3) on RecSim
+/// at 10K, 100K and 500K items with the paper's RecSim nets, timed over fewer steps where one
+/// step is slow (1-NN at every proposal, on one thread, dominates at 500K items).
+fn discrete_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let mut rows = Vec::new();
+    for (env, steps) in [("recsim", 1000), ("recsim-100k", 200), ("recsim-500k", 40)] {
+        for (method, k) in [("td3", 1), ("savo", 3)] {
+            let warmup = 200u64;
+            let overrides: Map<String, serde_json::Value> = [
+                ("total_steps", json!(warmup + steps)),
+                ("eval_every", json!(warmup)),
+                ("warmup_steps", json!(warmup)),
+                ("eval_episodes", json!(1)),
+                ("list_len", json!(k)),
+            ]
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+            let job = JobSpec::resolve(method, env, 0, &overrides)?;
+            let seconds = (0..options.repeats.min(2))
+                .map(|_| {
+                    let mut curve: Vec<EvalRecord> = Vec::new();
+                    train(&job, options.device, &mut curve)?;
+                    // From the end of warm-up (after the env and its items are built) to the end.
+                    let at = |step: u64| {
+                        curve
+                            .iter()
+                            .find(|r| r.step >= step)
+                            .map_or(0.0, |r| r.wall_seconds)
+                    };
+                    Ok((at(warmup + steps) - at(warmup)) * 1000.0 / steps as f64)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            rows.push(BenchRow {
+                name: format!("{method} (K = {k}) on {env}, per 1K steps (timed over {steps})"),
+                rate: median(seconds),
+                unit: "s",
+                target: None,
+            });
+        }
+    }
+    Ok(rows)
 }

@@ -109,7 +109,7 @@ enum Command {
         repeats: usize,
         #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
         device: DeviceKind,
-        /// Only these groups of rows (repeatable): updates, pendulum, mujoco, knn.
+        /// Only these groups of rows (repeatable): updates, pendulum, mujoco, knn, methods, discrete.
         #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(bench::GROUPS))]
         only: Vec<String>,
     },

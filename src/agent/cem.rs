@@ -5,13 +5,13 @@
 
 use super::candidates::nearest_reps;
 use super::savo::{Primary, losses};
-use super::{Agent, AgentContext, AgentEntry, Exploration};
+use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
 use crate::nn::{Compute, TwinCritic, matrix, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::Arc;
@@ -44,9 +44,7 @@ pub struct Cem {
     compute: Compute,
     obs_dim: usize,
     act_dim: usize,
-    tau: f64,
-    policy_delay: usize,
-    updates: usize,
+    delay: Delay,
 }
 
 impl Cem {
@@ -59,8 +57,7 @@ impl Cem {
             seed,
             action_set,
         } = context;
-        let mut init = ChaCha8Rng::seed_from_u64(seed);
-        init.set_stream(1);
+        let mut init = stream(seed, Stream::Init);
         let critic = TwinCritic::new(
             obs_dim,
             act_dim,
@@ -68,10 +65,6 @@ impl Cem {
             &mut init,
             &compute.train,
         );
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(2);
-        let mut sampling = ChaCha8Rng::seed_from_u64(seed);
-        sampling.set_stream(5);
         Self {
             primary: Primary::new(critic, config, action_set.is_none()),
             acting: None,
@@ -82,14 +75,12 @@ impl Cem {
                 iterations: config.cem_iterations,
             },
             exploration: Exploration::new(config, act_dim),
-            rng,
-            sampling,
+            rng: stream(seed, Stream::Td3),
+            sampling: stream(seed, Stream::Sampling),
             compute,
             obs_dim,
             act_dim,
-            tau: config.tau,
-            policy_delay: config.policy_delay,
-            updates: 0,
+            delay: Delay::new(config),
         }
     }
 }
@@ -204,9 +195,8 @@ impl Agent for Cem {
                 vec![matrix(best, n, act_dim, &next_obs.device())]
             });
         self.acting = None;
-        self.updates += 1;
-        if self.updates.is_multiple_of(self.policy_delay) {
-            self.primary.soft_update(self.tau);
+        if self.delay.tick() {
+            self.primary.soft_update(self.delay.tau);
         }
     }
 

@@ -12,13 +12,13 @@
 
 use super::candidates::{items_of, nearest_reps};
 use super::savo::{Primary, losses};
-use super::{Agent, AgentContext, AgentEntry, Exploration};
+use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
 use crate::nn::{Actor, Compute, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::Arc;
@@ -59,9 +59,7 @@ pub struct Greedy {
     compute: Compute,
     obs_dim: usize,
     act_dim: usize,
-    tau: f64,
-    policy_delay: usize,
-    updates: usize,
+    delay: Delay,
     last_actor_loss: Option<Tensor<1>>,
     last_proposal_loss: Option<Tensor<1>>,
     /// Mean Q1(best sample) - Q1(actor's action) at the last policy update.
@@ -78,8 +76,7 @@ impl Greedy {
             seed,
             action_set,
         } = context;
-        let mut init = ChaCha8Rng::seed_from_u64(seed);
-        init.set_stream(1);
+        let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
         let hidden = &config.actor_hidden;
         let policy = if deterministic {
@@ -96,10 +93,6 @@ impl Greedy {
         };
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let proposal = GaussianPolicy::new(obs_dim, act_dim, hidden, &mut init, dev);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(2);
-        let mut sampling = ChaCha8Rng::seed_from_u64(seed);
-        sampling.set_stream(5);
         let samples = config.greedy_samples;
         Self {
             policy,
@@ -112,14 +105,12 @@ impl Greedy {
             samples,
             top: ((config.greedy_rho * samples as f64).ceil() as usize).clamp(1, samples),
             entropy: config.greedy_entropy,
-            rng,
-            sampling,
+            rng: stream(seed, Stream::Td3),
+            sampling: stream(seed, Stream::Sampling),
             compute,
             obs_dim,
             act_dim,
-            tau: config.tau,
-            policy_delay: config.policy_delay,
-            updates: 0,
+            delay: Delay::new(config),
             last_actor_loss: None,
             last_proposal_loss: None,
             last_improvement: None,
@@ -234,8 +225,7 @@ impl Agent for Greedy {
         let dims = (self.obs_dim, self.act_dim);
         self.primary
             .update(batch, dims, &self.compute, &mut self.rng, |_| vec![next]);
-        self.updates += 1;
-        if !self.updates.is_multiple_of(self.policy_delay) {
+        if !self.delay.tick() {
             return;
         }
         let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
@@ -271,7 +261,7 @@ impl Agent for Greedy {
                     .mean();
                 self.last_actor_loss = Some(loss.clone().inner());
                 *actor = self.actor_opt.step(actor.clone(), loss);
-                *target = soft_update(target.clone(), actor, self.tau);
+                *target = soft_update(target.clone(), actor, self.delay.tau);
             }
         }
         let (mean, log_std) = self.proposal.forward(states);
@@ -280,7 +270,7 @@ impl Agent for Greedy {
             - entropy.mul_scalar(self.entropy);
         self.last_proposal_loss = Some(proposal_loss.clone().inner());
         self.proposal = self.proposal_opt.step(self.proposal.clone(), proposal_loss);
-        self.primary.soft_update(self.tau);
+        self.primary.soft_update(self.delay.tau);
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {

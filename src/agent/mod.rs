@@ -22,6 +22,8 @@ use crate::config::TrainConfig;
 use crate::env::ActionSet;
 use crate::nn::Compute;
 use crate::replay::Batch;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use thiserror::Error;
 
@@ -83,6 +85,51 @@ pub struct QProbe {
     pub values: Vec<f32>,
     /// For successive critic i: max_{j<i} Qbar(s, a_j), the baseline its pruned target keeps.
     pub baseline: Option<f32>,
+}
+
+/// What each of a job's agent generators draws, one ChaCha stream each, so that a change in
+/// one purpose's draws leaves the others (and so the curves of other settings) unchanged.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Stream {
+    /// Network weights.
+    Init = 1,
+    /// TD3's draws: exploration and target smoothing noise.
+    Td3 = 2,
+    /// `init_add`'s perturbations.
+    InitAdd = 4,
+    /// Candidate, search and policy samples of the baselines.
+    Sampling = 5,
+}
+
+/// The generator of `stream` for a job seeded `seed`.
+pub(crate) fn stream(seed: u64, stream: Stream) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream as u64);
+    rng
+}
+
+/// TD3's delay: the actors and every target network move (at Polyak rate `tau`) once every
+/// `every` critic updates.
+pub(crate) struct Delay {
+    pub tau: f64,
+    every: usize,
+    updates: usize,
+}
+
+impl Delay {
+    pub fn new(config: &TrainConfig) -> Self {
+        Self {
+            tau: config.tau,
+            every: config.policy_delay,
+            updates: 0,
+        }
+    }
+
+    /// Counts one critic update; true when the delayed updates are due.
+    pub fn tick(&mut self) -> bool {
+        self.updates += 1;
+        self.updates.is_multiple_of(self.every)
+    }
 }
 
 pub struct AgentEntry {

@@ -17,7 +17,7 @@
 //! Qbar(s, a_taken) on the executed item), the i = 0 case of the successive critics.
 
 use super::candidates::{items_of, nearest_reps};
-use super::{Agent, AgentContext, AgentEntry, Exploration, QProbe};
+use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, QProbe, Stream, stream};
 use crate::config::{Pool, Summarizer, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::{
@@ -27,7 +27,7 @@ use crate::nn::{
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::{Gradients, Int, Tensor};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::Arc;
@@ -147,9 +147,7 @@ pub struct Savo {
     compute: Compute,
     obs_dim: usize,
     act_dim: usize,
-    tau: f64,
-    policy_delay: usize,
-    updates: usize,
+    delay: Delay,
     last_actor_loss: Option<Tensor<1>>,
     last_successive_loss: Option<Tensor<1>>,
     selection: Selection,
@@ -166,8 +164,7 @@ impl Savo {
             action_set,
         } = context;
         let k = config.list_len;
-        let mut init = ChaCha8Rng::seed_from_u64(seed);
-        init.set_stream(1);
+        let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
         let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
@@ -203,8 +200,7 @@ impl Savo {
             })
             .collect();
         let (actors, critics) = if config.init_add {
-            let mut noise = ChaCha8Rng::seed_from_u64(seed);
-            noise.set_stream(4);
+            let mut noise = stream(seed, Stream::InitAdd);
             let actors = actors
                 .into_iter()
                 .map(|a| perturb_normal(a, 0.5, &mut noise))
@@ -252,8 +248,6 @@ impl Savo {
                 opt: Optim::adam(config.critic_lr, config.grad_clip),
             }
         });
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(2);
         Self {
             primary: Primary::new(critic, config, discrete.is_none()),
             discrete,
@@ -269,13 +263,11 @@ impl Savo {
             actors,
             critics,
             exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
-            rng,
+            rng: stream(seed, Stream::Td3),
             compute,
             obs_dim,
             act_dim,
-            tau: config.tau,
-            policy_delay: config.policy_delay,
-            updates: 0,
+            delay: Delay::new(config),
             last_actor_loss: None,
             last_successive_loss: None,
             selection: Selection::new(k),
@@ -477,9 +469,8 @@ impl Agent for Savo {
             // The acting copy's critic selects among proposals: refresh it.
             self.acting = None;
         }
-        self.updates += 1;
 
-        if self.updates.is_multiple_of(self.policy_delay) {
+        if self.delay.tick() {
             // No-grad critics pass gradients to the actions only, not to their own weights.
             // What actor 0 ascends: the primary Q1, or (discrete) the surrogate Q_0.
             let frozen = self.primary.critic.clone().no_grad();
@@ -514,8 +505,9 @@ impl Agent for Savo {
                 opts.apply(i + 1, actor, &mut grads);
             }
             opts.apply_summary(&mut self.actors.summary, &mut grads);
-            self.actors_target = soft_update(self.actors_target.clone(), &self.actors, self.tau);
-            self.primary.soft_update(self.tau);
+            self.actors_target =
+                soft_update(self.actors_target.clone(), &self.actors, self.delay.tau);
+            self.primary.soft_update(self.delay.tau);
         }
     }
 

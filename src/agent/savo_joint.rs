@@ -4,12 +4,11 @@
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
 use super::savo::{Primary, Selection, losses};
-use super::{Agent, AgentContext, AgentEntry, Exploration};
+use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::nn::{Actor, Compute, Mlp, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
@@ -38,9 +37,7 @@ pub struct SavoJoint {
     obs_dim: usize,
     act_dim: usize,
     k: usize,
-    tau: f64,
-    policy_delay: usize,
-    updates: usize,
+    delay: Delay,
     last_joint_loss: Option<Tensor<1>>,
     last_actor_loss: Option<Tensor<1>>,
 }
@@ -56,8 +53,7 @@ impl SavoJoint {
             ..
         } = context;
         let k = config.list_len;
-        let mut init = ChaCha8Rng::seed_from_u64(seed);
-        init.set_stream(1);
+        let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
         let actor = Actor::new(obs_dim, k * act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
@@ -68,8 +64,6 @@ impl SavoJoint {
             &mut init,
             dev,
         );
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(2);
         Self {
             actor_target: actor.valid(),
             actor,
@@ -80,14 +74,12 @@ impl SavoJoint {
             joint_opt: Optim::adam(config.critic_lr, config.grad_clip),
             exploration: Exploration::new(config, k * act_dim),
             selection: Selection::new(k),
-            rng,
+            rng: stream(seed, Stream::Td3),
             compute,
             obs_dim,
             act_dim,
             k,
-            tau: config.tau,
-            policy_delay: config.policy_delay,
-            updates: 0,
+            delay: Delay::new(config),
             last_joint_loss: None,
             last_actor_loss: None,
         }
@@ -170,9 +162,8 @@ impl Agent for SavoJoint {
         self.last_joint_loss = Some(joint_loss.clone().inner());
         self.joint = self.joint_opt.step(self.joint.clone(), joint_loss);
         self.acting = None;
-        self.updates += 1;
 
-        if self.updates.is_multiple_of(self.policy_delay) {
+        if self.delay.tick() {
             let frozen = self.joint.clone().no_grad();
             let actions = self.actor.forward(obs.clone());
             let actor_loss = frozen
@@ -181,8 +172,8 @@ impl Agent for SavoJoint {
                 .neg();
             self.last_actor_loss = Some(actor_loss.clone().inner());
             self.actor = self.actor_opt.step(self.actor.clone(), actor_loss);
-            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.tau);
-            self.primary.soft_update(self.tau);
+            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.delay.tau);
+            self.primary.soft_update(self.delay.tau);
         }
     }
 

@@ -9,13 +9,12 @@
 
 use super::candidates::{around, count};
 use super::savo::{Primary, Selection, losses};
-use super::{Agent, AgentContext, AgentEntry, Exploration};
+use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
 use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
@@ -63,9 +62,7 @@ pub struct Wolpertinger {
     compute: Compute,
     obs_dim: usize,
     act_dim: usize,
-    tau: f64,
-    policy_delay: usize,
-    updates: usize,
+    delay: Delay,
     last_actor_loss: Option<Tensor<1>>,
     last_imitation_loss: Option<Tensor<1>>,
 }
@@ -80,8 +77,7 @@ impl Wolpertinger {
             seed,
             action_set,
         } = context;
-        let mut init = ChaCha8Rng::seed_from_u64(seed);
-        init.set_stream(1);
+        let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
         let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
@@ -92,10 +88,6 @@ impl Wolpertinger {
             )
         });
         let k = count(config.list_len, config.k_frac, action_set.as_deref());
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(2);
-        let mut sampling = ChaCha8Rng::seed_from_u64(seed);
-        sampling.set_stream(5);
         Self {
             actor_target: actor.valid(),
             actor,
@@ -108,14 +100,12 @@ impl Wolpertinger {
             sigma: config.sample_sigma,
             exploration: Exploration::new(config, act_dim),
             selection: Selection::new(k),
-            rng,
-            sampling,
+            rng: stream(seed, Stream::Td3),
+            sampling: stream(seed, Stream::Sampling),
             compute,
             obs_dim,
             act_dim,
-            tau: config.tau,
-            policy_delay: config.policy_delay,
-            updates: 0,
+            delay: Delay::new(config),
             last_actor_loss: None,
             last_imitation_loss: None,
         }
@@ -215,9 +205,8 @@ impl Agent for Wolpertinger {
             self.last_imitation_loss = Some(loss.clone().inner());
             *critic = opt.step(critic.clone(), loss);
         }
-        self.updates += 1;
 
-        if self.updates.is_multiple_of(self.policy_delay) {
+        if self.delay.tick() {
             let teacher = match &self.imitation {
                 Some((critic, _)) => critic.clone().no_grad(),
                 None => self.primary.critic.clone().no_grad(),
@@ -228,8 +217,8 @@ impl Agent for Wolpertinger {
                 .neg();
             self.last_actor_loss = Some(loss.clone().inner());
             self.actor = self.actor_opt.step(self.actor.clone(), loss);
-            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.tau);
-            self.primary.soft_update(self.tau);
+            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.delay.tau);
+            self.primary.soft_update(self.delay.tau);
         }
     }
 

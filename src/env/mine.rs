@@ -25,8 +25,9 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         vec![
             ("warmup_steps", json!(1000)),
             ("eval_episodes", json!(20)),
-            ("actor_hidden", json!([64, 64])),
-            ("critic_hidden", json!([64, 64])),
+            // The paper's table (appendix E) for Mine World.
+            ("actor_hidden", json!([128, 64, 64, 32])),
+            ("critic_hidden", json!([128, 128])),
         ]
     },
     make: |config, n| {

@@ -33,8 +33,9 @@ fn defaults(items: usize) -> Vec<(&'static str, Value)> {
         ("items", json!(items)),
         ("warmup_steps", json!(1000)),
         ("eval_episodes", json!(50)),
-        ("actor_hidden", json!([64, 64])),
-        ("critic_hidden", json!([64, 64])),
+        // The paper's table (appendix E) for RecSim.
+        ("actor_hidden", json!([64, 32, 32, 16])),
+        ("critic_hidden", json!([64, 32])),
     ]
 }
 
