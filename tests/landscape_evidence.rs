@@ -76,6 +76,7 @@ fn savo_k3_ends_closer_to_the_optimum_than_td3_and_prunes_below_the_baseline() {
     });
     for (seed, pair) in SEEDS.iter().zip(runs.chunks(2)) {
         let (td3, savo) = (pair[0].final_regret(), pair[1].final_regret());
+        eprintln!("seed {seed}: final regret td3 {td3:.3}, savo {savo:.3}");
         assert!(
             savo + 0.05 < td3,
             "seed {seed}: savo regret {savo:.3} vs td3 {td3:.3}"
@@ -90,6 +91,12 @@ fn savo_k3_ends_closer_to_the_optimum_than_td3_and_prunes_below_the_baseline() {
                 .filter(|q| **q >= baseline - 0.02)
                 .count();
             let fraction = near as f64 / probe.values.len() as f64;
+            let above = probe.values.iter().filter(|q| **q >= baseline).count();
+            eprintln!(
+                "seed {seed} {}: {fraction:.3} within 0.02 of the baseline {baseline:.3}, {:.3} at or above it",
+                probe.critic,
+                above as f64 / probe.values.len() as f64
+            );
             assert!(
                 fraction >= 0.9,
                 "seed {seed} {}: {fraction:.3} of the grid within 0.02 of the baseline {baseline:.3}",

@@ -25,6 +25,10 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         vec![
             ("warmup_steps", json!(1000)),
             ("eval_episodes", json!(20)),
+            // Noise of 0.1 on the 9-dim representations almost never changes the nearest of
+            // the 54 items, so TD3 would not explore (measured: return 0.02 after 20K steps,
+            // against 8.5 to 10 with 0.4).
+            ("expl_noise", json!(0.4)),
             // The paper's table (appendix E) for Mine World.
             ("actor_hidden", json!([128, 64, 64, 32])),
             ("critic_hidden", json!([128, 128])),
