@@ -174,7 +174,8 @@ impl ActionSet {
         let start = b * ITEM_BLOCK;
         let n = ITEM_BLOCK.min(self.len() - start);
         let rows = queries.len() / d;
-        let mut dots = vec![0.0f32; QUERY_BLOCK * n];
+        // Sized for this call: acting asks for one row at a time.
+        let mut dots = vec![0.0f32; QUERY_BLOCK.min(rows) * n];
         let mut out: Vec<Candidates> = margin.iter().map(|m| Candidates::new(k, *m)).collect();
         for q0 in (0..rows).step_by(QUERY_BLOCK) {
             let m = QUERY_BLOCK.min(rows - q0);
