@@ -122,6 +122,9 @@ pub struct TrainConfig {
     /// SAVO: one summarizer read by every successive actor (and another by every successive
     /// critic) instead of one per module.
     pub shared_summarizer: bool,
+    /// SAVO and the methods that pick among proposals by Q1: while exploring, the probability
+    /// of executing a uniformly random proposal instead (the paper's "epsilon critic").
+    pub selection_epsilon: f64,
     /// SAVO (paper table "add"): successive modules' weights perturbed by 0.5 N(0, 1) after
     /// init, so that they start different from module 0.
     pub init_add: bool,
@@ -214,6 +217,7 @@ impl Default for TrainConfig {
             summary_pool: Pool::Mean,
             conditioning: Conditioning::Film,
             shared_summarizer: false,
+            selection_epsilon: 0.0,
             init_add: false,
             landscape_seed: 0,
             landscape_dim: 2,
@@ -364,6 +368,7 @@ impl TrainConfig {
             }
             "interest_step" => unit(self.interest_step),
             "episode_len" | "factor_rank" => self.episode_len > 0 && self.factor_rank > 0,
+            "selection_epsilon" => unit(self.selection_epsilon),
             "k_frac" | "greedy_rho" => {
                 unit(self.k_frac) && self.greedy_rho > 0.0 && self.greedy_rho <= 1.0
             }
@@ -388,7 +393,7 @@ impl TrainConfig {
 
 fn range_of(key: &str) -> String {
     match key {
-        "gamma" | "eps_start" | "eps_end" => "must be in [0, 1]".into(),
+        "gamma" | "eps_start" | "eps_end" | "selection_epsilon" => "must be in [0, 1]".into(),
         "tau" => "must be in (0, 1]".into(),
         "buffer_size" => "must be at least batch_size".into(),
         "landscape_bumps" => "must be in 6..=10".into(),

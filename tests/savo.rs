@@ -183,3 +183,42 @@ fn a_shared_summarizer_is_one_per_kind_of_module() {
     // K = 4: three summarizers per kind become one, 4 S fewer.
     assert_eq!(params(4, false) - params(4, true), 2 * two_summarizers);
 }
+
+#[test]
+fn selection_epsilon_executes_random_proposals_while_exploring() {
+    let mut overrides = job("savo", "landscape", 3, 5).config.to_map();
+    overrides.insert("selection_epsilon".into(), json!(1.0));
+    let j = JobSpec::resolve("savo", "landscape", 5, &overrides).unwrap();
+    let last = curve(&j).pop().unwrap();
+    // 400 acting steps after warm-up, each proposal executed with probability 1/3.
+    for i in 0..3 {
+        let share = last
+            .metrics
+            .iter()
+            .find(|(n, _)| *n == format!("chosen_share_{i}"))
+            .unwrap()
+            .1;
+        assert!((0.25..0.42).contains(&share), "proposal {i}: {share}");
+    }
+    let again = curve(&j).pop().unwrap();
+    assert_eq!(
+        (again.return_mean, again.metrics),
+        (last.return_mean, last.metrics.clone()),
+        "deterministic"
+    );
+    let err = JobSpec::resolve(
+        "savo",
+        "landscape",
+        0,
+        &[("selection_epsilon".to_string(), json!(1.5))]
+            .into_iter()
+            .collect(),
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        err.contains("selection_epsilon") && err.contains("[0, 1]"),
+        "{err}"
+    );
+}

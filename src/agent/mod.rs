@@ -99,6 +99,8 @@ pub(crate) enum Stream {
     InitAdd = 4,
     /// Candidate, search and policy samples of the baselines.
     Sampling = 5,
+    /// Random choices among proposals (`selection_epsilon`).
+    Selection = 6,
 }
 
 /// The generator of `stream` for a job seeded `seed`.

@@ -270,7 +270,7 @@ impl Savo {
             delay: Delay::new(config),
             last_actor_loss: None,
             last_successive_loss: None,
-            selection: Selection::new(k),
+            selection: Selection::new(k, config, seed),
         }
     }
 
@@ -433,7 +433,8 @@ impl Agent for Savo {
                 )
             })
             .collect();
-        self.selection.choose(&proposals, &q, act_dim)
+        self.selection
+            .choose(&proposals, &q, act_dim, noise_scale > 0.0)
     }
 
     fn observe(&mut self, done: &[bool]) {
@@ -694,25 +695,42 @@ pub(super) struct Selection {
     q_improvement: f64,
     rows: u64,
     chosen: Vec<u64>,
+    epsilon: f64,
+    rng: ChaCha8Rng,
 }
 
 impl Selection {
-    pub fn new(k: usize) -> Self {
+    pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
         Self {
             q_improvement: 0.0,
             rows: 0,
             chosen: vec![0; k],
+            epsilon: config.selection_epsilon,
+            rng: stream(seed, Stream::Selection),
         }
     }
 
     /// Per row, the proposal with the highest Q1 (`q[i][row]` for proposal i), recorded.
-    pub fn choose(&mut self, proposals: &[Vec<f32>], q: &[Vec<f32>], act_dim: usize) -> Vec<f32> {
+    /// While `exploring`, a row takes a uniformly random proposal instead with probability
+    /// `selection_epsilon`.
+    pub fn choose(
+        &mut self,
+        proposals: &[Vec<f32>],
+        q: &[Vec<f32>],
+        act_dim: usize,
+        exploring: bool,
+    ) -> Vec<f32> {
         let rows = q[0].len();
         let mut actions = Vec::with_capacity(rows * act_dim);
         for r in 0..rows {
-            let best = (0..proposals.len())
-                .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
-                .expect("at least one proposal");
+            let random = exploring && self.epsilon > 0.0 && self.rng.random_bool(self.epsilon);
+            let best = if random {
+                self.rng.random_range(0..proposals.len())
+            } else {
+                (0..proposals.len())
+                    .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
+                    .expect("at least one proposal")
+            };
             actions.extend_from_slice(&proposals[best][r * act_dim..(r + 1) * act_dim]);
             self.q_improvement += f64::from(q[best][r] - q[0][r]);
             self.chosen[best] += 1;
@@ -735,7 +753,9 @@ impl Selection {
         for (i, c) in self.chosen.iter().take(shown).enumerate() {
             out.push((format!("chosen_share_{i}"), *c as f64 / rows));
         }
-        *self = Self::new(self.chosen.len());
+        self.q_improvement = 0.0;
+        self.rows = 0;
+        self.chosen.fill(0);
     }
 }
 

@@ -73,7 +73,7 @@ impl SavoJoint {
             actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
             joint_opt: Optim::adam(config.critic_lr, config.grad_clip),
             exploration: Exploration::new(config, k * act_dim),
-            selection: Selection::new(k),
+            selection: Selection::new(k, config, seed),
             rng: stream(seed, Stream::Td3),
             compute,
             obs_dim,
@@ -121,7 +121,7 @@ impl Agent for SavoJoint {
             .iter()
             .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, ad, &plain))))
             .collect();
-        self.selection.choose(&proposals, &q, ad)
+        self.selection.choose(&proposals, &q, ad, noise_scale > 0.0)
     }
 
     fn observe(&mut self, done: &[bool]) {

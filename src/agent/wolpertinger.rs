@@ -99,7 +99,7 @@ impl Wolpertinger {
             k,
             sigma: config.sample_sigma,
             exploration: Exploration::new(config, act_dim),
-            selection: Selection::new(k),
+            selection: Selection::new(k, config, seed),
             rng: stream(seed, Stream::Td3),
             sampling: stream(seed, Stream::Sampling),
             compute,
@@ -155,7 +155,8 @@ impl Agent for Wolpertinger {
                 values(critic.q1(obs.clone(), a))
             })
             .collect();
-        self.selection.choose(&candidates, &q, self.act_dim)
+        self.selection
+            .choose(&candidates, &q, self.act_dim, noise_scale > 0.0)
     }
 
     fn observe(&mut self, done: &[bool]) {
