@@ -23,17 +23,30 @@ pub(super) fn nearest_reps(set: &ActionSet, rows: &[f32], k: usize) -> Vec<Vec<f
         .collect()
 }
 
+/// Each row of `rows` replaced by its nearest item's representation.
+pub(super) fn nearest_item_reps(set: &ActionSet, rows: &[f32]) -> Vec<f32> {
+    nearest_reps(set, rows, 1).swap_remove(0)
+}
+
+/// Discrete tasks: every row of every proposal replaced by its nearest item's representation,
+/// in one search over the items for all of them (continuous tasks: unchanged).
+pub(super) fn items_of_each(set: Option<&ActionSet>, proposals: Vec<Tensor<2>>) -> Vec<Tensor<2>> {
+    let Some(set) = set else { return proposals };
+    let Some([n, d]) = proposals.first().map(Tensor::dims) else {
+        return proposals;
+    };
+    let device = proposals[0].device();
+    let k = proposals.len();
+    let all = nearest_item_reps(set, &values(Tensor::cat(proposals, 0)));
+    all.chunks(n * d)
+        .take(k)
+        .map(|rows| matrix(rows.to_vec(), n, d, &device))
+        .collect()
+}
+
 /// Discrete tasks: each row of `a` replaced by its nearest item's representation.
 pub(super) fn items_of(set: Option<&ActionSet>, a: Tensor<2>) -> Tensor<2> {
-    let Some(set) = set else { return a };
-    let [n, d] = a.dims();
-    let device = a.device();
-    matrix(
-        nearest_reps(set, &values(a), 1).swap_remove(0),
-        n,
-        d,
-        &device,
-    )
+    items_of_each(set, vec![a]).swap_remove(0)
 }
 
 /// k candidates per row of `proto` (d per row): its k nearest items (discrete), or the row

@@ -3,7 +3,7 @@
 //! N(0, 1) clipped to [-1, 1]), for acting and for the target action. Discrete tasks: every
 //! sample is mapped to its nearest item before it is scored.
 
-use super::candidates::nearest_reps;
+use super::candidates::nearest_item_reps;
 use super::savo::{Primary, losses};
 use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
@@ -119,7 +119,7 @@ fn maximize(
             }
         }
         if let Some(set) = set {
-            samples = nearest_reps(set, &samples, 1).swap_remove(0);
+            samples = nearest_item_reps(set, &samples);
         }
         let scores = values(q(
             obs_rows.clone(),
@@ -167,7 +167,7 @@ impl Agent for Cem {
             .perturb(&mut action, noise_scale, &mut self.rng);
         match &self.set {
             // Exploration moved the item's representation: back to the nearest item.
-            Some(set) if noise_scale > 0.0 => nearest_reps(set, &action, 1).swap_remove(0),
+            Some(set) if noise_scale > 0.0 => nearest_item_reps(set, &action),
             _ => action,
         }
     }

@@ -10,7 +10,7 @@
 //! their nearest items); Greedy-AC does not: the density of a representation is not the
 //! probability of the item it maps to, so its likelihood update would not be the algorithm's.
 
-use super::candidates::{items_of, nearest_reps};
+use super::candidates::{items_of, nearest_item_reps};
 use super::savo::{Primary, losses};
 use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
@@ -135,7 +135,7 @@ impl Greedy {
             }
         };
         if let Some(set) = &self.set {
-            a = nearest_reps(set, &a, 1).swap_remove(0);
+            a = nearest_item_reps(set, &a);
         }
         a
     }
@@ -161,7 +161,7 @@ impl Greedy {
             &mut self.sampling,
         );
         if let Some(set) = &self.set {
-            samples = nearest_reps(set, &samples, 1).swap_remove(0);
+            samples = nearest_item_reps(set, &samples);
         }
         let q = values(self.primary.critic.valid().q1(
             repeat(obs, m, od),

@@ -16,7 +16,7 @@
 //! actor 0 ascends a separate surrogate Q_0(s, a) regressed to Qbar(s, 1-NN(a)) (and to
 //! Qbar(s, a_taken) on the executed item), the i = 0 case of the successive critics.
 
-use super::candidates::{items_of, nearest_reps};
+use super::candidates::{items_of_each, nearest_item_reps};
 use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, QProbe, Stream, stream};
 use crate::config::{Pool, Summarizer, TrainConfig};
 use crate::env::ActionSet;
@@ -286,12 +286,9 @@ impl Savo {
         let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
         let proposals = self.acting_copies().actors.propose(&obs_plain);
         let set = self.discrete.as_ref().map(|d| d.set.clone());
-        let qbar: Vec<Tensor<2>> = proposals
-            .iter()
-            .map(|a| {
-                let a = items_of(set.as_deref(), a.clone());
-                self.primary.target.min_q(obs_plain.clone(), a)
-            })
+        let qbar: Vec<Tensor<2>> = items_of_each(set.as_deref(), proposals.clone())
+            .into_iter()
+            .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
             .collect();
         let taken_plain = matrix(batch.actions.clone(), n, self.act_dim, plain);
         let qbar_taken = self.primary.target.min_q(obs_plain, taken_plain);
@@ -416,25 +413,17 @@ impl Agent for Savo {
             proposals.push(a);
         }
         if let Some(d) = discrete {
-            for a in &mut proposals {
-                *a = nearest_reps(&d.set, a, 1).swap_remove(0);
+            // One search over the items for all K proposals.
+            let items = nearest_item_reps(&d.set, &proposals.concat());
+            for (a, rows) in proposals.iter_mut().zip(items.chunks(rows * act_dim)) {
+                *a = rows.to_vec();
             }
         }
         if k == 1 {
             return proposals.pop().expect("one proposal");
         }
-        let q: Vec<Vec<f32>> = proposals
-            .iter()
-            .map(|a| {
-                values(
-                    acting
-                        .critic
-                        .q1(obs.clone(), matrix(a.clone(), rows, act_dim, &plain)),
-                )
-            })
-            .collect();
         self.selection
-            .choose(&proposals, &q, act_dim, noise_scale > 0.0)
+            .choose_by_q1(&acting.critic, &obs, &proposals, noise_scale > 0.0)
     }
 
     fn observe(&mut self, done: &[bool]) {
@@ -449,11 +438,7 @@ impl Agent for Savo {
         let dims = (self.obs_dim, self.act_dim);
         self.primary
             .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
-                let proposals = targets.propose(next_obs);
-                proposals
-                    .into_iter()
-                    .map(|a| items_of(set.as_deref(), a))
-                    .collect()
+                items_of_each(set.as_deref(), targets.propose(next_obs))
             });
         let obs = matrix(
             batch.obs.clone(),
@@ -710,17 +695,23 @@ impl Selection {
         }
     }
 
-    /// Per row, the proposal with the highest Q1 (`q[i][row]` for proposal i), recorded.
-    /// While `exploring`, a row takes a uniformly random proposal instead with probability
-    /// `selection_epsilon`.
-    pub fn choose(
+    /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`,
+    /// recorded. While `exploring`, a row takes a uniformly random proposal instead with
+    /// probability `selection_epsilon`.
+    pub fn choose_by_q1(
         &mut self,
+        critic: &TwinCritic,
+        obs: &Tensor<2>,
         proposals: &[Vec<f32>],
-        q: &[Vec<f32>],
-        act_dim: usize,
         exploring: bool,
     ) -> Vec<f32> {
-        let rows = q[0].len();
+        let [rows, _] = obs.dims();
+        let act_dim = proposals[0].len() / rows;
+        let device = obs.device();
+        let q: Vec<Vec<f32>> = proposals
+            .iter()
+            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
+            .collect();
         let mut actions = Vec::with_capacity(rows * act_dim);
         for r in 0..rows {
             let random = exploring && self.epsilon > 0.0 && self.rng.random_bool(self.epsilon);

@@ -117,11 +117,8 @@ impl Agent for SavoJoint {
             })
             .collect();
         let critic = &self.acting.as_ref().expect("made above").1;
-        let q: Vec<Vec<f32>> = proposals
-            .iter()
-            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, ad, &plain))))
-            .collect();
-        self.selection.choose(&proposals, &q, ad, noise_scale > 0.0)
+        self.selection
+            .choose_by_q1(critic, &obs, &proposals, noise_scale > 0.0)
     }
 
     fn observe(&mut self, done: &[bool]) {

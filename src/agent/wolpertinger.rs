@@ -148,15 +148,8 @@ impl Agent for Wolpertinger {
             &mut self.sampling,
         );
         let critic = &self.acting.as_ref().expect("made above").1;
-        let q: Vec<Vec<f32>> = candidates
-            .iter()
-            .map(|a| {
-                let a = matrix(a.clone(), rows, self.act_dim, &plain);
-                values(critic.q1(obs.clone(), a))
-            })
-            .collect();
         self.selection
-            .choose(&candidates, &q, self.act_dim, noise_scale > 0.0)
+            .choose_by_q1(critic, &obs, &candidates, noise_scale > 0.0)
     }
 
     fn observe(&mut self, done: &[bool]) {

@@ -58,10 +58,6 @@ impl<T: DiscreteTask> DiscreteEnv<T> {
             set,
         }
     }
-
-    pub fn copies(&self) -> &[T] {
-        &self.copies
-    }
 }
 
 impl<T: DiscreteTask> VecEnv for DiscreteEnv<T> {
