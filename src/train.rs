@@ -206,7 +206,7 @@ pub fn train(
         } else {
             agent.act(&obs, epsilon(config, step))
         };
-        env.action_space().from_unit(&actions, &mut env_actions);
+        env.env_actions(&actions, &mut env_actions);
         let out = env.step(&env_actions);
         let mut done = vec![false; n];
         for i in 0..n {
@@ -306,9 +306,7 @@ impl Evaluator {
         let mut running = vec![true; n];
         while running.iter().any(|r| *r) {
             let actions = policy(&obs);
-            self.env
-                .action_space()
-                .from_unit(&actions, &mut env_actions);
+            self.env.env_actions(&actions, &mut env_actions);
             let out = self.env.step(&env_actions);
             for i in 0..n {
                 if !running[i] {

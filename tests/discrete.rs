@@ -421,3 +421,20 @@ fn td3_and_savo_run_deterministically_on_discrete_tasks() {
         "{err}"
     );
 }
+
+#[test]
+fn discrete_envs_take_item_representations_bit_for_bit() {
+    let config = TrainConfig {
+        items: 500,
+        ..TrainConfig::default()
+    };
+    let env = env::make("recsim", &config, 1).unwrap();
+    let set = env.action_set().unwrap();
+    for item in 0..set.len() {
+        let rep = set.rep(item);
+        let mut out = vec![0.0; rep.len()];
+        env.env_actions(rep, &mut out);
+        assert_eq!(out, rep, "item {item}");
+        assert_eq!(set.item_of(&out), item);
+    }
+}

@@ -73,6 +73,12 @@ impl<T: DiscreteTask> VecEnv for DiscreteEnv<T> {
     fn action_set(&self) -> Option<Arc<ActionSet>> {
         Some(self.set.clone())
     }
+    /// Representations as they are: an affine map onto [-1, 1] keeps the bits of min-max
+    /// scaled ones but can round arbitrary ones, and a rounded one costs a search over all
+    /// items instead of the exact lookup.
+    fn env_actions(&self, unit: &[f32], out: &mut [f32]) {
+        out.copy_from_slice(unit);
+    }
     fn metric_names(&self) -> &[&'static str] {
         T::METRICS
     }

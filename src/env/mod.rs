@@ -107,6 +107,10 @@ pub trait VecEnv: Send {
     fn action_set(&self) -> Option<Arc<ActionSet>> {
         None
     }
+    /// What `step` takes for agent actions in [-1, 1]^dim: the action space's own bounds.
+    fn env_actions(&self, unit: &[f32], out: &mut [f32]) {
+        self.action_space().from_unit(unit, out);
+    }
     /// Names of the per-step metrics the task reports (averaged per episode by the trainer).
     fn metric_names(&self) -> &[&'static str] {
         &[]
