@@ -179,12 +179,24 @@ fn catalog() -> Arc<Catalog> {
 fn recsim_items_cluster_around_their_category_centres() {
     let c = catalog();
     assert_eq!((c.len(), c.dim()), (2000, 30));
-    // Each embedding has one coordinate near +-1 (its centre) and the rest near 0.
+    // Each embedding's largest coordinate is its centre's: +1 on axes 0..15, -1 on 15..30.
+    let mut on_centre = 0;
+    let mut axes = std::collections::HashSet::new();
     for i in 0..c.len() {
         let e = c.embedding(i);
-        let big = e.iter().filter(|v| v.abs() > 0.5).count();
-        assert!(big >= 1, "item {i}");
+        let j = (0..30)
+            .max_by(|a, b| e[*a].abs().total_cmp(&e[*b].abs()))
+            .unwrap();
+        axes.insert(j);
+        on_centre += usize::from((e[j] > 0.0) == (j < 15));
     }
+    // The other 29 coordinates, N(0, 0.35^2), outgrow the centre's now and then.
+    assert!(
+        on_centre * 100 >= 75 * c.len(),
+        "{on_centre} of {}",
+        c.len()
+    );
+    assert_eq!(axes.len(), 30, "every category has its own axis");
     assert_eq!(c.set.dim(), 45);
 }
 

@@ -92,7 +92,8 @@ impl Catalog {
             let k = rng.random_range(0..CATEGORIES);
             let start = embeddings.len();
             for axis in 0..CATEGORIES {
-                let centre = match (axis == k % 15, k < 15) {
+                // c_k: the unit vector along axis k, negated for k >= 15.
+                let centre = match (axis == k, k < CATEGORIES / 2) {
                     (true, true) => 1.0,
                     (true, false) => -1.0,
                     _ => 0.0,
