@@ -15,7 +15,9 @@ use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use std::sync::Arc;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
@@ -53,6 +55,8 @@ pub struct Wolpertinger {
     set: Option<Arc<ActionSet>>,
     k: usize,
     sigma: f64,
+    /// TD3's Gaussian exploration std, for the imitation critic's perturbed actions.
+    expl_noise: f64,
     exploration: Exploration,
     selection: Selection,
     /// TD3's draws (target smoothing).
@@ -98,6 +102,7 @@ impl Wolpertinger {
             set: action_set,
             k,
             sigma: config.sample_sigma,
+            expl_noise: config.expl_noise,
             exploration: Exploration::new(config, act_dim),
             selection: Selection::new(k, config, seed),
             rng: stream(seed, Stream::Td3),
@@ -173,8 +178,15 @@ impl Agent for Wolpertinger {
             // actions perturbed as exploration does (so that Q_s has a slope there) and at the
             // replay's actions (so that it covers the action space).
             let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
-            let mut own = values(self.actor.valid().forward(obs_plain.clone()));
-            self.exploration.perturb(&mut own, 1.0, &mut self.sampling);
+            // Gaussian, as TD3's exploration by default, but never the acting noise process
+            // itself (an OU state belongs to the env copies, not to a batch).
+            let own: Vec<f32> = values(self.actor.valid().forward(obs_plain.clone()))
+                .into_iter()
+                .map(|a| {
+                    let z: f64 = self.sampling.sample(StandardNormal);
+                    (f64::from(a) + self.expl_noise * z).clamp(-1.0, 1.0) as f32
+                })
+                .collect();
             let points = Tensor::cat(
                 vec![
                     matrix(own, n, self.act_dim, &plain),
