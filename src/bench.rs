@@ -156,11 +156,12 @@ fn updates(
         },
     )?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut replay = ReplayBuffer::new(20_000, obs_dim, act_dim);
+    let mut replay = ReplayBuffer::new(20_000, obs_dim, act_dim, agent.replay_extras());
     for _ in 0..20_000 {
         let o: Vec<f32> = (0..obs_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         let a: Vec<f32> = (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
-        replay.push(&o, &a, rng.random_range(-1.0..1.0), &o, false);
+        let extras = agent.warmup_extras(&a);
+        replay.push(&o, &a, rng.random_range(-1.0..1.0), &o, false, &extras);
     }
     let batches: Vec<_> = (0..64).map(|_| replay.sample(batch, &mut rng)).collect();
     for b in batches.iter().take(10) {

@@ -66,6 +66,38 @@ pub enum Conditioning {
     Concat,
 }
 
+/// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SuccessiveData {
+    /// The proposals as made while acting, noise included, stored with each transition
+    /// (Algorithm 1, line 16; the authors' code).
+    Stored,
+    /// The current noise-free proposals pi_j(s), recomputed at update time.
+    Current,
+}
+
+/// Where SAVO's exploration noise enters the chain of proposals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoisePlacement {
+    /// On each a_i before the next actor sees it (Algorithm 1, line 10).
+    BeforeNext,
+    /// On all K after a noise-free chain (the authors' code on continuous tasks).
+    AfterChain,
+}
+
+/// How network weights are initialized.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitScheme {
+    /// PyTorch's `nn.Linear` default: U(+-1/sqrt(fan_in)) for weights and biases.
+    Pytorch,
+    /// The authors' code: orthogonal hidden weights with the ReLU gain, output layers with
+    /// gain 0.001, zero biases.
+    Orthogonal,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
@@ -79,8 +111,11 @@ pub struct TrainConfig {
     pub num_envs: usize,
     /// Uniformly random actions before learning starts.
     pub warmup_steps: u64,
-    /// Gradient updates per transition after warm-up.
-    pub updates_per_step: usize,
+    /// After warm-up, an update phase of `updates_per_phase` gradient updates runs every
+    /// `update_every` transitions (summed over copies): 1 and 1 is one update per transition,
+    /// the paper's epochs are e.g. 1250 and 50 (0.04 per transition).
+    pub update_every: u64,
+    pub updates_per_phase: usize,
     pub batch_size: usize,
     pub buffer_size: usize,
     pub gamma: f64,
@@ -123,8 +158,20 @@ pub struct TrainConfig {
     /// critic) instead of one per module.
     pub shared_summarizer: bool,
     /// SAVO and the methods that pick among proposals by Q1: while exploring, the probability
-    /// of executing a uniformly random proposal instead (the paper's "epsilon critic").
+    /// of executing a uniformly random proposal instead (the paper's "epsilon critic"). With
+    /// `selection_eps_decay_steps` > 0 it decays linearly to `selection_eps_end` over that many
+    /// acting transitions after warm-up.
     pub selection_epsilon: f64,
+    pub selection_eps_end: f64,
+    pub selection_eps_decay_steps: u64,
+    /// SAVO: what the successive critics are fitted at, `"stored"` or `"current"`.
+    pub successive_data: SuccessiveData,
+    /// SAVO: where exploration noise enters the chain, `"before_next"` or `"after_chain"`.
+    pub noise_placement: NoisePlacement,
+    /// Weight initialization of every network, `"pytorch"` or `"orthogonal"` (the authors').
+    pub init: InitScheme,
+    /// A LayerNorm on each actor's pre-tanh output (the authors' `WOLP_if_actor_norm_final`).
+    pub actor_final_norm: bool,
     /// SAVO (paper table "add"): successive modules' weights perturbed by 0.5 N(0, 1) after
     /// init, so that they start different from module 0.
     pub init_add: bool,
@@ -190,7 +237,8 @@ impl Default for TrainConfig {
             eval_episodes: 10,
             num_envs: 1,
             warmup_steps: 10_000,
-            updates_per_step: 1,
+            update_every: 1,
+            updates_per_phase: 1,
             batch_size: 256,
             buffer_size: 1_000_000,
             gamma: 0.99,
@@ -218,6 +266,12 @@ impl Default for TrainConfig {
             conditioning: Conditioning::Film,
             shared_summarizer: false,
             selection_epsilon: 0.0,
+            selection_eps_end: 0.0,
+            selection_eps_decay_steps: 0,
+            successive_data: SuccessiveData::Stored,
+            noise_placement: NoisePlacement::BeforeNext,
+            init: InitScheme::Pytorch,
+            actor_final_norm: false,
             init_add: false,
             landscape_seed: 0,
             landscape_dim: 2,
@@ -318,6 +372,15 @@ impl TrainConfig {
                 "differs from eps_start but eps_decay_steps is 0 (no decay)",
             ));
         }
+        if self.selection_eps_decay_steps == 0
+            && self.selection_eps_end != 0.0
+            && self.selection_eps_end != self.selection_epsilon
+        {
+            return Err(bad(
+                "selection_eps_end",
+                "differs from selection_epsilon but selection_eps_decay_steps is 0 (no decay)",
+            ));
+        }
         Ok(())
     }
 
@@ -328,7 +391,9 @@ impl TrainConfig {
             "total_steps" | "eval_every" => self.total_steps > 0 && self.eval_every > 0,
             "eval_episodes" => self.eval_episodes > 0,
             "num_envs" => self.num_envs > 0,
-            "updates_per_step" => self.updates_per_step > 0,
+            "update_every" | "updates_per_phase" => {
+                self.update_every > 0 && self.updates_per_phase > 0
+            }
             "batch_size" => self.batch_size > 0,
             "buffer_size" => self.buffer_size >= self.batch_size.max(1),
             "gamma" => unit(self.gamma),
@@ -368,7 +433,9 @@ impl TrainConfig {
             }
             "interest_step" => unit(self.interest_step),
             "episode_len" | "factor_rank" => self.episode_len > 0 && self.factor_rank > 0,
-            "selection_epsilon" => unit(self.selection_epsilon),
+            "selection_epsilon" | "selection_eps_end" => {
+                unit(self.selection_epsilon) && unit(self.selection_eps_end)
+            }
             "k_frac" | "greedy_rho" => {
                 unit(self.k_frac) && self.greedy_rho > 0.0 && self.greedy_rho <= 1.0
             }
@@ -393,7 +460,9 @@ impl TrainConfig {
 
 fn range_of(key: &str) -> String {
     match key {
-        "gamma" | "eps_start" | "eps_end" | "selection_epsilon" => "must be in [0, 1]".into(),
+        "gamma" | "eps_start" | "eps_end" | "selection_epsilon" | "selection_eps_end" => {
+            "must be in [0, 1]".into()
+        }
         "tau" => "must be in (0, 1]".into(),
         "buffer_size" => "must be at least batch_size".into(),
         "landscape_bumps" => "must be in 6..=10".into(),
@@ -415,7 +484,19 @@ fn range_of(key: &str) -> String {
     }
 }
 
+/// Keys of earlier releases and what replaced them.
+const RENAMED: &[(&str, &str)] = &[(
+    "updates_per_step",
+    "`updates_per_phase` (updates per phase, one phase every `update_every` transitions)",
+)];
+
 fn unknown(key: &str) -> ConfigError {
+    if let Some((_, now)) = RENAMED.iter().find(|(old, _)| *old == key) {
+        return ConfigError::BadValue {
+            key: key.to_string(),
+            message: format!("was replaced by {now}"),
+        };
+    }
     ConfigError::UnknownKey {
         key: key.to_string(),
         known: TrainConfig::known_keys().join(", "),
@@ -454,6 +535,8 @@ mod tests {
         assert_eq!(err.to_string(), "hyperparameter `gamma`: must be in [0, 1]");
         let err = TrainConfig::check_value("lr", &json!(1)).unwrap_err();
         assert!(err.to_string().contains("known: total_steps"), "{err}");
+        let err = TrainConfig::check_value("updates_per_step", &json!(2)).unwrap_err();
+        assert!(err.to_string().contains("`updates_per_phase`"), "{err}");
         let err = TrainConfig::check_value("noise", &json!("pink")).unwrap_err();
         assert!(err.to_string().contains("`gaussian`"), "{err}");
     }

@@ -12,12 +12,16 @@ pub struct Batch {
     pub rewards: Vec<f32>,
     pub next_obs: Vec<f32>,
     pub terminated: Vec<f32>,
+    /// What the agent asked to keep with each transition (`Agent::replay_extras` floats per
+    /// row; SAVO: its proposals as made while acting); empty when it asked for none.
+    pub extras: Vec<f32>,
 }
 
 pub struct ReplayBuffer {
     capacity: usize,
     obs_dim: usize,
     act_dim: usize,
+    extras_dim: usize,
     len: usize,
     next: usize,
     obs: Vec<f32>,
@@ -25,16 +29,19 @@ pub struct ReplayBuffer {
     rewards: Vec<f32>,
     next_obs: Vec<f32>,
     terminated: Vec<f32>,
+    extras: Vec<f32>,
 }
 
 impl ReplayBuffer {
     /// Storage grows with use up to `capacity` rows, so a 1M buffer costs nothing up front.
-    pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+    /// Each row holds `extras_dim` floats of the agent's own beside the transition.
+    pub fn new(capacity: usize, obs_dim: usize, act_dim: usize, extras_dim: usize) -> Self {
         assert!(capacity > 0, "replay capacity must be positive");
         Self {
             capacity,
             obs_dim,
             act_dim,
+            extras_dim,
             len: 0,
             next: 0,
             obs: Vec::new(),
@@ -42,6 +49,7 @@ impl ReplayBuffer {
             rewards: Vec::new(),
             next_obs: Vec::new(),
             terminated: Vec::new(),
+            extras: Vec::new(),
         }
     }
 
@@ -60,9 +68,15 @@ impl ReplayBuffer {
         reward: f32,
         next_obs: &[f32],
         terminated: bool,
+        extras: &[f32],
     ) {
         debug_assert_eq!(obs.len(), self.obs_dim);
         debug_assert_eq!(action.len(), self.act_dim);
+        assert_eq!(
+            extras.len(),
+            self.extras_dim,
+            "replay extras of the wrong width"
+        );
         let term = if terminated { 1.0 } else { 0.0 };
         if self.len < self.capacity {
             self.obs.extend_from_slice(obs);
@@ -70,9 +84,12 @@ impl ReplayBuffer {
             self.rewards.push(reward);
             self.next_obs.extend_from_slice(next_obs);
             self.terminated.push(term);
+            self.extras.extend_from_slice(extras);
             self.len += 1;
         } else {
             let (o, a) = (self.next * self.obs_dim, self.next * self.act_dim);
+            let x = self.next * self.extras_dim;
+            self.extras[x..x + self.extras_dim].copy_from_slice(extras);
             self.obs[o..o + self.obs_dim].copy_from_slice(obs);
             self.actions[a..a + self.act_dim].copy_from_slice(action);
             self.rewards[self.next] = reward;
@@ -92,6 +109,7 @@ impl ReplayBuffer {
             rewards: Vec::with_capacity(size),
             next_obs: Vec::with_capacity(size * self.obs_dim),
             terminated: Vec::with_capacity(size),
+            extras: Vec::with_capacity(size * self.extras_dim),
         };
         for _ in 0..size {
             let i = rng.random_range(0..self.len);
@@ -105,6 +123,10 @@ impl ReplayBuffer {
                 .next_obs
                 .extend_from_slice(&self.next_obs[o..o + self.obs_dim]);
             batch.terminated.push(self.terminated[i]);
+            let x = i * self.extras_dim;
+            batch
+                .extras
+                .extend_from_slice(&self.extras[x..x + self.extras_dim]);
         }
         batch
     }
@@ -118,16 +140,20 @@ mod tests {
 
     #[test]
     fn ring_overwrites_oldest_and_samples_only_stored_rows() {
-        let mut buffer = ReplayBuffer::new(3, 1, 1);
+        let mut buffer = ReplayBuffer::new(3, 1, 1, 2);
         for i in 0..5 {
             let x = i as f32;
-            buffer.push(&[x], &[x], x, &[x + 0.5], i % 2 == 0);
+            buffer.push(&[x], &[x], x, &[x + 0.5], i % 2 == 0, &[x, -x]);
         }
         assert_eq!(buffer.len(), 3);
         let batch = buffer.sample(200, &mut ChaCha8Rng::seed_from_u64(0));
         assert!(batch.rewards.iter().all(|r| [2.0, 3.0, 4.0].contains(r)));
         for i in 0..batch.size {
             assert_eq!(batch.next_obs[i], batch.obs[i] + 0.5);
+            assert_eq!(
+                batch.extras[2 * i..2 * i + 2],
+                [batch.obs[i], -batch.obs[i]]
+            );
             assert_eq!(
                 batch.terminated[i],
                 if batch.rewards[i] as i32 % 2 == 0 {

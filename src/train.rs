@@ -3,7 +3,7 @@
 //! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
 //! share one code path.
 
-use crate::agent::{self, AgentContext, QProbe};
+use crate::agent::{self, AgentContext, EpsilonSchedule, QProbe};
 use crate::config::TrainConfig;
 use crate::env::{self, VecEnv};
 use crate::nn::{Compute, DeviceKind};
@@ -17,7 +17,9 @@ use std::time::Instant;
 
 /// Version of the crate's hyperparameter defaults, part of every job key: bump it when a
 /// default value changes meaning (adding a hyperparameter does not need a bump).
-pub const DEFAULTS_VERSION: u32 = 1;
+///
+/// Version 2: SAVO's successive critics fit the stored proposals (`successive_data`).
+pub const DEFAULTS_VERSION: u32 = 2;
 
 /// A fully resolved job: what runs and what its key is hashed from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -147,7 +149,8 @@ pub fn train(
             action_set: action_set.clone(),
         },
     )?;
-    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim);
+    let extras_dim = agent.replay_extras();
+    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, extras_dim);
     let mut rng = ChaCha8Rng::seed_from_u64(job.seed);
     rng.set_stream(3);
 
@@ -161,6 +164,10 @@ pub fn train(
     let mut last_return = f64::NAN;
     let mut probes = config.probe_steps.clone();
     probes.sort_unstable();
+    let noise_scale = EpsilonSchedule::actor_noise(config);
+    // Transitions since the last update phase (counted once learning has started).
+    let mut since_update = 0u64;
+    let mut updates = 0u64;
     loop {
         // Evaluate on schedule, and always at the end (the final return is the last point).
         if step >= next_eval || step >= config.total_steps {
@@ -184,6 +191,7 @@ pub fn train(
                 record.metrics.push(("train_return".into(), mean));
                 finished_returns.clear();
             }
+            record.metrics.push(("updates".into(), updates as f64));
             record.metrics.extend(agent.diagnostics());
             check_finite(&record)?;
             last_return = record.return_mean;
@@ -193,8 +201,8 @@ pub fn train(
         if step >= config.total_steps {
             break;
         }
-        let actions = if step < config.warmup_steps {
-            match &action_set {
+        let (actions, extras) = if step < config.warmup_steps {
+            let actions: Vec<f32> = match &action_set {
                 // Uniformly random items, as their representations.
                 Some(set) => (0..n)
                     .flat_map(|_| set.rep(rng.random_range(0..set.len())).to_vec())
@@ -202,9 +210,13 @@ pub fn train(
                 None => (0..n * act_dim)
                     .map(|_| rng.random_range(-1.0f32..=1.0))
                     .collect(),
-            }
+            };
+            let extras = agent.warmup_extras(&actions);
+            (actions, extras)
         } else {
-            agent.act(&obs, epsilon(config, step))
+            let scale = noise_scale.at(step.saturating_sub(config.warmup_steps));
+            let actions = agent.act(&obs, scale);
+            (actions, agent.take_extras())
         };
         env.env_actions(&actions, &mut env_actions);
         let out = env.step(&env_actions);
@@ -217,6 +229,7 @@ pub fn train(
                 out.reward[i] as f32,
                 &out.final_obs[row],
                 out.terminated[i],
+                &extras[i * extras_dim..(i + 1) * extras_dim],
             );
             episode_return[i] += out.reward[i];
             if out.done(i) {
@@ -229,9 +242,13 @@ pub fn train(
         obs = out.obs;
         step += n as u64;
         if step >= config.warmup_steps {
-            for _ in 0..n * config.updates_per_step {
+            since_update += n as u64;
+            let phases = since_update / config.update_every;
+            since_update %= config.update_every;
+            for _ in 0..phases as usize * config.updates_per_phase {
                 let batch = replay.sample(config.batch_size, &mut rng);
                 agent.update(&batch);
+                updates += 1;
             }
         }
     }
@@ -243,16 +260,6 @@ pub fn train(
         param_count: agent.param_count(),
         final_return: last_return,
     })
-}
-
-/// Exploration scale: linear from eps_start to eps_end over eps_decay_steps after warm-up.
-fn epsilon(config: &TrainConfig, step: u64) -> f64 {
-    if config.eps_decay_steps == 0 {
-        return config.eps_start;
-    }
-    let progress =
-        (step.saturating_sub(config.warmup_steps) as f64 / config.eps_decay_steps as f64).min(1.0);
-    config.eps_start + (config.eps_end - config.eps_start) * progress
 }
 
 fn check_finite(record: &EvalRecord) -> Result<()> {
@@ -362,20 +369,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn epsilon_decays_linearly_after_warmup() {
-        let config = TrainConfig {
-            warmup_steps: 100,
-            eps_start: 1.0,
-            eps_end: 0.0,
-            eps_decay_steps: 100,
-            ..TrainConfig::default()
-        };
-        assert_eq!(epsilon(&config, 50), 1.0);
-        assert_eq!(epsilon(&config, 150), 0.5);
-        assert_eq!(epsilon(&config, 1000), 0.0);
-    }
-
-    #[test]
     fn job_key_depends_on_every_field() {
         let job = JobSpec::resolve("td3", "pendulum", 0, &Map::new()).unwrap();
         let mut other = job.clone();
@@ -389,7 +382,7 @@ mod tests {
         // Pinned: a key changes only when the job does, or DEFAULTS_VERSION is bumped.
         assert_eq!(
             job.canonical_json(),
-            r#"{"defaults":1,"method":"td3","env":"pendulum","seed":0,"config":{"warmup_steps":1000}}"#
+            r#"{"defaults":2,"method":"td3","env":"pendulum","seed":0,"config":{"warmup_steps":1000}}"#
         );
         assert_eq!(
             job.config.warmup_steps, 1000,

@@ -2,7 +2,10 @@
 //! and its successive critics are pruned to the max-baseline.
 //!
 //! The ordering does not hold on every seed at this budget (the note on issue 4 counts it over
-//! 10 seeds); these are seeds where it does, so a change that loses it fails here.
+//! 10 seeds); these are seeds where it does, so a change that loses it fails here. It was
+//! measured with the successive critics on the current proposals, so that is what runs here
+//! (`successive_data = "current"`); with the stored proposals (the default) the same 10 seeds
+//! give no ordering at this budget (README, "The paper's ordering").
 
 use savo::agent::QProbe;
 use savo::nn::DeviceKind;
@@ -27,6 +30,7 @@ fn job(method: &str, seed: u64) -> JobSpec {
     .collect();
     if method == "savo" {
         overrides.insert("list_len".into(), json!(3));
+        overrides.insert("successive_data".into(), json!("current"));
         overrides.insert("probe_steps".into(), json!([STEPS]));
     }
     JobSpec::resolve(method, "landscape", seed, &overrides).unwrap()

@@ -20,6 +20,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "cem",
     summary: "CEM actor: cross-entropy maximization of Q1 (64 samples, 6 elites, 2 rounds)",
     discrete: true,
+    authors_init: false,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Cem::new(context)),
 };

@@ -8,6 +8,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "ensemble",
     summary: "K independent actors on the primary critic, the best by Q1 executed",
     discrete: true,
+    authors_init: true,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Ensemble)),
 };

@@ -27,6 +27,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-ac",
     summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
     discrete: false,
+    authors_init: false,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, false)),
 };

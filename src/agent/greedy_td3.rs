@@ -8,6 +8,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-td3",
     summary: "Greedy-TD3: a TD3 actor regressed onto the top rho of N proposal samples by Q1",
     discrete: true,
+    authors_init: false,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, true)),
 };

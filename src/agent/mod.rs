@@ -15,10 +15,10 @@ mod td3;
 mod td3_sampling;
 mod wolpertinger;
 
-pub use noise::Exploration;
+pub use noise::{EpsilonSchedule, Exploration};
 pub use savo::Savo;
 
-use crate::config::TrainConfig;
+use crate::config::{InitScheme, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::Compute;
 use crate::replay::Batch;
@@ -50,6 +50,19 @@ pub trait Agent: Send {
     /// Actions for a row-major batch of observations; `noise_scale` multiplies the exploration
     /// noise (0 for evaluation).
     fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32>;
+    /// Floats per transition the agent keeps in replay beside it (SAVO: its proposals as made
+    /// while acting, `Batch::extras` at update time); 0 for none.
+    fn replay_extras(&self) -> usize {
+        0
+    }
+    /// The extras of the rows of the last `act` call, row-major, moved out.
+    fn take_extras(&mut self) -> Vec<f32> {
+        Vec::new()
+    }
+    /// The extras of warm-up rows, whose `actions` (row-major) were drawn at random.
+    fn warmup_extras(&mut self, _actions: &[f32]) -> Vec<f32> {
+        Vec::new()
+    }
     /// Which copies of the env just ended an episode (per-copy noise processes restart).
     fn observe(&mut self, done: &[bool]);
     /// One gradient update from a replay minibatch.
@@ -101,6 +114,10 @@ pub(crate) enum Stream {
     Sampling = 5,
     /// Random choices among proposals (`selection_epsilon`).
     Selection = 6,
+    /// SAVO's stored proposals of the random warm-up steps.
+    Warmup = 7,
+    /// Orthogonal initialization (`init = "orthogonal"`).
+    InitOrthogonal = 8,
 }
 
 /// The generator of `stream` for a job seeded `seed`.
@@ -139,6 +156,9 @@ pub struct AgentEntry {
     pub summary: &'static str,
     /// Whether the method runs on discrete tasks (action sets) as well as continuous ones.
     pub discrete: bool,
+    /// Whether the method builds its networks with the authors' options (`init`,
+    /// `actor_final_norm`), as the methods on `savo.rs` do.
+    pub authors_init: bool,
     /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
     pub validate: fn(&TrainConfig, bool) -> Result<(), String>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
@@ -185,8 +205,19 @@ pub fn validate(
     config: &TrainConfig,
     discrete: bool,
 ) -> Result<(), AgentError> {
+    let authors = config.init != InitScheme::Pytorch || config.actor_final_norm;
     let supported = if discrete && !entry.discrete {
         Err("runs on continuous tasks only, and this task has a discrete action set".to_string())
+    } else if authors && !entry.authors_init {
+        Err(format!(
+            "`init = \"orthogonal\"` and `actor_final_norm` are implemented for {} only",
+            REGISTRY
+                .iter()
+                .filter(|e| e.authors_init)
+                .map(|e| e.name)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))
     } else {
         Ok(())
     };

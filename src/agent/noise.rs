@@ -5,6 +5,44 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+/// A linear schedule from `start` to `end` over `steps` (constant `start` when `steps` is 0),
+/// counted from the end of warm-up: the scale of the actors' noise, and the epsilon critic.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpsilonSchedule {
+    pub start: f64,
+    pub end: f64,
+    pub steps: u64,
+}
+
+impl EpsilonSchedule {
+    /// `eps_start` to `eps_end` over `eps_decay_steps`: the scale of the exploration noise.
+    pub fn actor_noise(config: &TrainConfig) -> Self {
+        Self {
+            start: config.eps_start,
+            end: config.eps_end,
+            steps: config.eps_decay_steps,
+        }
+    }
+
+    /// `selection_epsilon` to `selection_eps_end` over `selection_eps_decay_steps`.
+    pub fn selection(config: &TrainConfig) -> Self {
+        Self {
+            start: config.selection_epsilon,
+            end: config.selection_eps_end,
+            steps: config.selection_eps_decay_steps,
+        }
+    }
+
+    /// The value after `t` steps.
+    pub fn at(&self, t: u64) -> f64 {
+        if self.steps == 0 {
+            return self.start;
+        }
+        let progress = (t as f64 / self.steps as f64).min(1.0);
+        self.start + (self.end - self.start) * progress
+    }
+}
+
 /// Per-copy exploration noise in the agent's [-1, 1] action space.
 pub struct Exploration {
     kind: NoiseKind,
@@ -65,6 +103,21 @@ impl Exploration {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn schedules_decay_linearly_then_hold() {
+        let config = TrainConfig {
+            eps_start: 1.0,
+            eps_end: 0.0,
+            eps_decay_steps: 100,
+            selection_epsilon: 0.5,
+            ..TrainConfig::default()
+        };
+        let noise = EpsilonSchedule::actor_noise(&config);
+        assert_eq!([noise.at(0), noise.at(50), noise.at(1000)], [1.0, 0.5, 0.0]);
+        let constant = EpsilonSchedule::selection(&config);
+        assert_eq!([constant.at(0), constant.at(10_000)], [0.5, 0.5]);
+    }
 
     #[test]
     fn gaussian_noise_has_the_configured_spread_and_zero_scale_is_exact() {

@@ -15,18 +15,26 @@
 //! noise (it would leave the item set). Since the critic is never trained between items,
 //! actor 0 ascends a separate surrogate Q_0(s, a) regressed to Qbar(s, 1-NN(a)) (and to
 //! Qbar(s, a_taken) on the executed item), the i = 0 case of the successive critics.
+//!
+//! What the successive critics (and the surrogate) are fitted at (`successive_data`): by default
+//! the proposals as made while acting, noise included and before any 1-NN mapping, stored with
+//! each transition (Algorithm 1, line 16; the authors' `mu_list_eps`): Q_i sees the stored a_i
+//! given the stored a_<i, and its targets score the stored proposals' items. Actors still ascend
+//! their Q_i at their current outputs, given the current noise-free a_<i (as the authors' code).
 
-use super::candidates::{items_of_each, nearest_item_reps};
-use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, QProbe, Stream, stream};
-use crate::config::{Pool, Summarizer, TrainConfig};
+use super::candidates::items_of_each;
+use super::{
+    Agent, AgentContext, AgentEntry, Delay, EpsilonSchedule, Exploration, QProbe, Stream, stream,
+};
+use crate::config::{InitScheme, NoisePlacement, Pool, SuccessiveData, Summarizer, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::{
-    Actor, Compute, Conditioning, Optim, SuccessiveActor, SuccessiveCritic, Summary, SummaryKind,
-    TwinCritic, matrix, perturb_normal, soft_update, values,
+    Actor, Compute, Conditioning, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, Summary,
+    SummaryKind, TwinCritic, matrix, soft_update, values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::{Gradients, Int, Tensor};
+use burn::tensor::{Device, Gradients, Int, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -36,6 +44,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
     discrete: true,
+    authors_init: true,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };
@@ -151,6 +160,90 @@ pub struct Savo {
     last_actor_loss: Option<Tensor<1>>,
     last_successive_loss: Option<Tensor<1>>,
     selection: Selection,
+    noise_placement: NoisePlacement,
+    /// Set when the successive critics fit the stored proposals: what each transition keeps.
+    stored: Option<StoredLayout>,
+    /// The last `act` call's rows in that layout, until the trainer takes them.
+    extras: Vec<f32>,
+    /// Draws of the warm-up rows' proposals.
+    warmup: ChaCha8Rng,
+}
+
+/// SAVO's replay extras per transition: the K proposals as proposed (K x d; noise included,
+/// before any 1-NN mapping), on discrete tasks the index of each one's nearest item (so that
+/// updates need no search), and the index of the executed proposal. In f32, which holds item
+/// indices exactly up to 2^24.
+#[derive(Debug, Clone, Copy)]
+struct StoredLayout {
+    k: usize,
+    d: usize,
+    discrete: bool,
+}
+
+/// Stored proposals of a minibatch, proposal by proposal, each [n, d] (plain device).
+struct StoredBatch {
+    proposals: Vec<Tensor<2>>,
+    /// What the primary critic scores: the proposals' items (discrete) or the proposals.
+    scored: Vec<Tensor<2>>,
+}
+
+impl StoredLayout {
+    fn width(&self) -> usize {
+        self.k * self.d + if self.discrete { self.k } else { 0 } + 1
+    }
+
+    /// Rows of `proposals` (each row-major over the same rows), their nearest `items`
+    /// (proposal-major, discrete tasks only) and the `chosen` proposal of each row.
+    fn pack(&self, proposals: &[Vec<f32>], items: Option<&[usize]>, chosen: &[usize]) -> Vec<f32> {
+        let (k, d, rows) = (self.k, self.d, chosen.len());
+        let mut out = Vec::with_capacity(rows * self.width());
+        for (r, executed) in chosen.iter().enumerate() {
+            for a in proposals {
+                out.extend_from_slice(&a[r * d..(r + 1) * d]);
+            }
+            if let Some(items) = items {
+                out.extend((0..k).map(|i| items[i * rows + r] as f32));
+            }
+            out.push(*executed as f32);
+        }
+        out
+    }
+
+    fn unpack(
+        &self,
+        extras: &[f32],
+        n: usize,
+        set: Option<&ActionSet>,
+        plain: &Device,
+    ) -> StoredBatch {
+        let (k, d, w) = (self.k, self.d, self.width());
+        debug_assert_eq!(extras.len(), n * w, "a batch of stored proposals");
+        let column = |i: usize| -> Vec<f32> {
+            extras
+                .chunks(w)
+                .flat_map(|row| row[i * d..(i + 1) * d].iter().copied())
+                .collect()
+        };
+        let raw: Vec<Vec<f32>> = (0..k).map(column).collect();
+        let scored = match set {
+            Some(set) => (0..k)
+                .map(|i| {
+                    extras
+                        .chunks(w)
+                        .flat_map(|row| set.rep(row[k * d + i] as usize).iter().copied())
+                        .collect()
+                })
+                .collect(),
+            None => raw.clone(),
+        };
+        let tensors = |rows: Vec<Vec<f32>>| -> Vec<Tensor<2>> {
+            rows.into_iter().map(|a| matrix(a, n, d, plain)).collect()
+        };
+        StoredBatch {
+            proposals: tensors(raw),
+            scored: tensors(scored),
+        }
+    }
 }
 
 impl Savo {
@@ -166,8 +259,15 @@ impl Savo {
         let k = config.list_len;
         let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
+        // `init = "orthogonal"` redraws each network right after its default draws, from a
+        // stream of its own, so that the default draws stay what they were.
+        let mut orthogonal =
+            (config.init == InitScheme::Orthogonal).then(|| stream(seed, Stream::InitOrthogonal));
+        let o = &mut orthogonal;
         let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
+        let actor0 = final_norm(reinit(actor0, o), config, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let critic = reinit(critic, o);
         let linked = variant == Variant::Savo;
         let conditioning = conditioning_of(config, linked);
         let successive_critics = if variant == Variant::Ensemble {
@@ -177,37 +277,34 @@ impl Savo {
         };
         let actors: Vec<SuccessiveActor> = (1..k)
             .map(|_| {
-                SuccessiveActor::new(
-                    obs_dim,
-                    act_dim,
-                    &config.actor_hidden,
-                    conditioning,
-                    &mut init,
-                    dev,
-                )
+                let hidden = &config.actor_hidden;
+                let a =
+                    SuccessiveActor::new(obs_dim, act_dim, hidden, conditioning, &mut init, dev);
+                let a = reinit(a, o);
+                if config.actor_final_norm {
+                    a.with_final_norm(dev)
+                } else {
+                    a
+                }
             })
             .collect();
         let critics: Vec<SuccessiveCritic> = (0..successive_critics)
             .map(|_| {
-                SuccessiveCritic::new(
-                    obs_dim,
-                    act_dim,
-                    &config.critic_hidden,
-                    conditioning,
-                    &mut init,
-                    dev,
-                )
+                let hidden = &config.critic_hidden;
+                let c =
+                    SuccessiveCritic::new(obs_dim, act_dim, hidden, conditioning, &mut init, dev);
+                reinit(c, o)
             })
             .collect();
         let (actors, critics) = if config.init_add {
             let mut noise = stream(seed, Stream::InitAdd);
             let actors = actors
                 .into_iter()
-                .map(|a| perturb_normal(a, 0.5, &mut noise))
+                .map(|a| a.perturb_weights(0.5, &mut noise))
                 .collect();
             let critics = critics
                 .into_iter()
-                .map(|c| perturb_normal(c, 0.5, &mut noise))
+                .map(|c| c.perturb_weights(0.5, &mut noise))
                 .collect();
             (actors, critics)
         } else {
@@ -235,20 +332,28 @@ impl Savo {
         };
         let discrete = action_set.map(|set| {
             let unlinked = conditioning_of(config, false);
+            let hidden = &config.critic_hidden;
+            let surrogate =
+                SuccessiveCritic::new(obs_dim, act_dim, hidden, unlinked, &mut init, dev);
             Discrete {
                 set,
-                surrogate: SuccessiveCritic::new(
-                    obs_dim,
-                    act_dim,
-                    &config.critic_hidden,
-                    unlinked,
-                    &mut init,
-                    dev,
-                ),
+                surrogate: reinit(surrogate, &mut orthogonal),
                 opt: Optim::adam(config.critic_lr, config.grad_clip),
             }
         });
+        // The surrogate Q_0 (discrete) and Q_1.. are what the stored proposals feed.
+        let fits_proposals = successive_critics > 0 || discrete.is_some();
+        let stored = (config.successive_data == SuccessiveData::Stored && fits_proposals)
+            .then_some(StoredLayout {
+                k,
+                d: act_dim,
+                discrete: discrete.is_some(),
+            });
         Self {
+            noise_placement: config.noise_placement,
+            stored,
+            extras: Vec::new(),
+            warmup: stream(seed, Stream::Warmup),
             primary: Primary::new(critic, config, discrete.is_none()),
             discrete,
             actors_target: actors.valid(),
@@ -278,15 +383,26 @@ impl Savo {
         self.actors.successive.len() + 1
     }
 
-    /// Trains Q_1..Q_{K-1} (and the discrete surrogate Q_0) on the pruned targets; returns
-    /// the (detached) current proposals.
-    fn update_successive_critics(&mut self, batch: &Batch) -> Vec<Tensor<2>> {
+    /// Trains Q_1..Q_{K-1} (and the discrete surrogate Q_0) on the pruned targets, at the
+    /// stored proposals or (`successive_data = "current"`) at the current ones, which it then
+    /// returns (detached) for the actors' update.
+    fn update_successive_critics(&mut self, batch: &Batch) -> Option<Vec<Tensor<2>>> {
         let n = batch.size;
         let plain = &self.compute.plain.clone();
         let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
-        let proposals = self.acting_copies().actors.propose(&obs_plain);
         let set = self.discrete.as_ref().map(|d| d.set.clone());
-        let qbar: Vec<Tensor<2>> = items_of_each(set.as_deref(), proposals.clone())
+        let (proposals, scored, current) = match self.stored {
+            Some(layout) => {
+                let stored = layout.unpack(&batch.extras, n, set.as_deref(), plain);
+                (stored.proposals, stored.scored, false)
+            }
+            None => {
+                let proposals = self.acting_copies().actors.propose(&obs_plain);
+                let scored = items_of_each(set.as_deref(), proposals.clone());
+                (proposals, scored, true)
+            }
+        };
+        let qbar: Vec<Tensor<2>> = scored
             .into_iter()
             .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
             .collect();
@@ -332,7 +448,7 @@ impl Savo {
             opts.apply(i, critic, &mut grads);
         }
         opts.apply_summary(&mut self.critics.summary, &mut grads);
-        proposals
+        current.then_some(proposals)
     }
 
     fn acting_copies(&mut self) -> &Acting {
@@ -341,6 +457,23 @@ impl Savo {
             actors: actors.valid(),
             critic: critic.valid(),
         })
+    }
+}
+
+/// `net` redrawn by the authors' initialization when it is on (`rng` is its stream).
+fn reinit<N: Orthogonal>(net: N, rng: &mut Option<ChaCha8Rng>) -> N {
+    match rng {
+        Some(rng) => net.orthogonal(rng),
+        None => net,
+    }
+}
+
+/// Actor 0 with the authors' final LayerNorm when `actor_final_norm` is on.
+fn final_norm(actor: Actor, config: &TrainConfig, device: &Device) -> Actor {
+    if config.actor_final_norm {
+        actor.with_final_norm(device)
+    } else {
+        actor
     }
 }
 
@@ -396,7 +529,9 @@ impl Agent for Savo {
         } = self;
         let acting = acting.as_ref().expect("made above");
         let obs = matrix(obs.to_vec(), rows, obs_dim, &plain);
-        // Successive proposals, each perturbed before the next actor sees it.
+        // Successive proposals, each perturbed before the next actor sees it, or (`after_chain`)
+        // a noise-free chain perturbed at the end; the draws are the same either way.
+        let after_chain = self.noise_placement == NoisePlacement::AfterChain;
         let mut proposals: Vec<Vec<f32>> = Vec::with_capacity(k);
         let mut previous: Vec<Tensor<2>> = Vec::with_capacity(k);
         for (i, noise) in exploration.iter_mut().enumerate() {
@@ -406,24 +541,82 @@ impl Agent for Savo {
                 acting.actors.nth(i, obs.clone(), &previous)
             };
             let mut a = values(a);
-            noise.perturb(&mut a, noise_scale, rng);
+            if !after_chain {
+                noise.perturb(&mut a, noise_scale, rng);
+            }
             if i + 1 < k {
                 previous.push(matrix(a.clone(), rows, act_dim, &plain));
             }
             proposals.push(a);
         }
-        if let Some(d) = discrete {
-            // One search over the items for all K proposals.
-            let items = nearest_item_reps(&d.set, &proposals.concat());
-            for (a, rows) in proposals.iter_mut().zip(items.chunks(rows * act_dim)) {
-                *a = rows.to_vec();
+        if after_chain {
+            for (a, noise) in proposals.iter_mut().zip(exploration.iter_mut()) {
+                noise.perturb(a, noise_scale, rng);
             }
+        }
+        let as_proposed = self.stored.map(|_| proposals.clone());
+        let items = discrete.as_ref().map(|d| {
+            // One search over the items for all K proposals.
+            let items = d.set.nearest(&proposals.concat(), 1);
+            for (a, items) in proposals.iter_mut().zip(items.chunks(rows)) {
+                *a = items.iter().flat_map(|i| d.set.rep(*i).to_vec()).collect();
+            }
+            items
+        });
+        let chosen = if k == 1 {
+            vec![0; rows]
+        } else {
+            self.selection
+                .choose(&acting.critic, &obs, &proposals, noise_scale > 0.0)
+        };
+        if let (Some(layout), Some(as_proposed)) = (self.stored, as_proposed) {
+            self.extras = layout.pack(&as_proposed, items.as_deref(), &chosen);
         }
         if k == 1 {
             return proposals.pop().expect("one proposal");
         }
-        self.selection
-            .choose_by_q1(&acting.critic, &obs, &proposals, noise_scale > 0.0)
+        gather_rows(&proposals, &chosen)
+    }
+
+    fn replay_extras(&self) -> usize {
+        self.stored.map_or(0, |layout| layout.width())
+    }
+
+    fn take_extras(&mut self) -> Vec<f32> {
+        std::mem::take(&mut self.extras)
+    }
+
+    /// Warm-up rows were proposed by no actor: their stored lists hold the random action
+    /// actually taken at a uniformly random index and K - 1 further uniformly random actions
+    /// (random items on discrete tasks), as the authors' random branch does.
+    fn warmup_extras(&mut self, actions: &[f32]) -> Vec<f32> {
+        let Some(layout) = self.stored else {
+            return Vec::new();
+        };
+        let (k, d) = (layout.k, layout.d);
+        let rows = actions.len() / d;
+        let set = self.discrete.as_ref().map(|d| d.set.clone());
+        let rng = &mut self.warmup;
+        let chosen: Vec<usize> = (0..rows).map(|_| rng.random_range(0..k)).collect();
+        let mut proposals = vec![Vec::with_capacity(rows * d); k];
+        let mut items = vec![0usize; k * rows];
+        for (r, executed) in chosen.iter().enumerate() {
+            let taken = &actions[r * d..(r + 1) * d];
+            for (i, proposal) in proposals.iter_mut().enumerate() {
+                let item = match &set {
+                    Some(set) if i == *executed => set.item_of(taken),
+                    Some(set) => rng.random_range(0..set.len()),
+                    None => 0,
+                };
+                items[i * rows + r] = item;
+                match &set {
+                    _ if i == *executed => proposal.extend_from_slice(taken),
+                    Some(set) => proposal.extend_from_slice(set.rep(item)),
+                    None => proposal.extend((0..d).map(|_| rng.random_range(-1.0f32..=1.0))),
+                }
+            }
+        }
+        layout.pack(&proposals, set.is_some().then_some(&items[..]), &chosen)
     }
 
     fn observe(&mut self, done: &[bool]) {
@@ -446,8 +639,8 @@ impl Agent for Savo {
             self.obs_dim,
             &self.compute.train,
         );
-        let proposals = if self.critics.successive.is_empty() && self.discrete.is_none() {
-            Vec::new()
+        let current = if self.critics.successive.is_empty() && self.discrete.is_none() {
+            None
         } else {
             self.update_successive_critics(batch)
         };
@@ -469,8 +662,20 @@ impl Agent for Savo {
                 None => frozen.q1(obs.clone(), a),
             };
             let mut actor_loss = q0(self.actors.first.forward(obs.clone())).mean().neg();
-            let previous: Vec<Tensor<2>> = proposals.into_iter().map(|a| a.autodiff()).collect();
             let critics = self.critics.clone().no_grad();
+            // Actor i ascends Q_i given the current noise-free a_<i (detached).
+            let previous: Vec<Tensor<2>> = match current {
+                Some(proposals) => proposals,
+                None if critics.successive.is_empty() => Vec::new(),
+                None => {
+                    let plain = &self.compute.plain;
+                    let obs = matrix(batch.obs.clone(), batch.size, self.obs_dim, plain);
+                    self.acting_copies().actors.propose(&obs)
+                }
+            }
+            .into_iter()
+            .map(|a| a.autodiff())
+            .collect();
             for i in 1..self.k() {
                 let q = if critics.successive.is_empty() {
                     // Ensemble: unlinked actors, each ascending what actor 0 ascends.
@@ -680,7 +885,9 @@ pub(super) struct Selection {
     q_improvement: f64,
     rows: u64,
     chosen: Vec<u64>,
-    epsilon: f64,
+    epsilon: EpsilonSchedule,
+    /// Rows chosen while exploring: the epsilon schedule's clock (transitions after warm-up).
+    explored: u64,
     rng: ChaCha8Rng,
 }
 
@@ -690,14 +897,15 @@ impl Selection {
             q_improvement: 0.0,
             rows: 0,
             chosen: vec![0; k],
-            epsilon: config.selection_epsilon,
+            epsilon: EpsilonSchedule::selection(config),
+            explored: 0,
             rng: stream(seed, Stream::Selection),
         }
     }
 
     /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`,
     /// recorded. While `exploring`, a row takes a uniformly random proposal instead with
-    /// probability `selection_epsilon`.
+    /// probability epsilon (`selection_epsilon`, on its schedule).
     pub fn choose_by_q1(
         &mut self,
         critic: &TwinCritic,
@@ -705,6 +913,18 @@ impl Selection {
         proposals: &[Vec<f32>],
         exploring: bool,
     ) -> Vec<f32> {
+        let chosen = self.choose(critic, obs, proposals, exploring);
+        gather_rows(proposals, &chosen)
+    }
+
+    /// As `choose_by_q1`, but the index of the chosen proposal of each row.
+    pub fn choose(
+        &mut self,
+        critic: &TwinCritic,
+        obs: &Tensor<2>,
+        proposals: &[Vec<f32>],
+        exploring: bool,
+    ) -> Vec<usize> {
         let [rows, _] = obs.dims();
         let act_dim = proposals[0].len() / rows;
         let device = obs.device();
@@ -712,9 +932,15 @@ impl Selection {
             .iter()
             .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
             .collect();
-        let mut actions = Vec::with_capacity(rows * act_dim);
+        let mut chosen = Vec::with_capacity(rows);
         for r in 0..rows {
-            let random = exploring && self.epsilon > 0.0 && self.rng.random_bool(self.epsilon);
+            let epsilon = if exploring {
+                self.explored += 1;
+                self.epsilon.at(self.explored - 1)
+            } else {
+                0.0
+            };
+            let random = epsilon > 0.0 && self.rng.random_bool(epsilon);
             let best = if random {
                 self.rng.random_range(0..proposals.len())
             } else {
@@ -722,12 +948,12 @@ impl Selection {
                     .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
                     .expect("at least one proposal")
             };
-            actions.extend_from_slice(&proposals[best][r * act_dim..(r + 1) * act_dim]);
             self.q_improvement += f64::from(q[best][r] - q[0][r]);
             self.chosen[best] += 1;
+            chosen.push(best);
         }
         self.rows += rows as u64;
-        actions
+        chosen
     }
 
     /// `q_improvement` and `chosen_share_i` since the last call, then starts over.
@@ -750,6 +976,16 @@ impl Selection {
     }
 }
 
+/// Row r of the result is row r of `proposals[chosen[r]]` (each proposal row-major).
+fn gather_rows(proposals: &[Vec<f32>], chosen: &[usize]) -> Vec<f32> {
+    let d = proposals[0].len() / chosen.len();
+    chosen
+        .iter()
+        .enumerate()
+        .flat_map(|(r, i)| proposals[*i][r * d..(r + 1) * d].iter().copied())
+        .collect()
+}
+
 /// The named losses that have been computed, read back as numbers.
 pub(super) fn losses(named: &[(&str, &Option<Tensor<1>>)]) -> Vec<(String, f64)> {
     named
@@ -759,4 +995,39 @@ pub(super) fn losses(named: &[(&str, &Option<Tensor<1>>)]) -> Vec<(String, f64)>
                 .map(|t| (name.to_string(), f64::from(t.clone().into_scalar::<f32>())))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn the_epsilon_critic_decays_to_q1s_choice() {
+        let config = TrainConfig {
+            selection_epsilon: 1.0,
+            selection_eps_end: 0.0,
+            selection_eps_decay_steps: 100,
+            ..TrainConfig::default()
+        };
+        let device = Device::flex();
+        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(0), &device);
+        let obs = matrix(vec![0.3, -0.2], 1, 2, &device);
+        let proposals = vec![vec![-0.9], vec![0.1], vec![0.8]];
+        let mut selection = Selection::new(3, &config, 0);
+        // Not exploring: Q1's choice, without drawing or advancing the schedule.
+        let greedy = selection.choose(&critic, &obs, &proposals, false)[0];
+        let chosen: Vec<usize> = (0..300)
+            .map(|_| selection.choose(&critic, &obs, &proposals, true)[0])
+            .collect();
+        let random_early = chosen[..50].iter().filter(|c| **c != greedy).count();
+        assert!(
+            random_early > 5,
+            "{random_early} of the first 50 off Q1's choice"
+        );
+        assert!(
+            chosen[100..].iter().all(|c| *c == greedy),
+            "epsilon 0 after 100 rows"
+        );
+    }
 }

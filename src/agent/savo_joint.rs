@@ -15,6 +15,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-joint",
     summary: "SAVO ablation: one joint actor of K actions, a joint critic of the best one's value",
     discrete: false,
+    authors_init: false,
     validate: |_, _| Ok(()),
     make: |context| Box::new(SavoJoint::new(context)),
 };

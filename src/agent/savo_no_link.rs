@@ -8,6 +8,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-no-link",
     summary: "SAVO ablation: successive modules see only the state (no summary of previous actions)",
     discrete: true,
+    authors_init: true,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::NoLink)),
 };

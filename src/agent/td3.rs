@@ -10,6 +10,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3",
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
     discrete: true,
+    authors_init: true,
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())

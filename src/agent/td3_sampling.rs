@@ -8,6 +8,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3-sampling",
     summary: "TD3+Sampling: Wolpertinger whose actor ascends a critic of the best candidate",
     discrete: true,
+    authors_init: false,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, true)),
 };

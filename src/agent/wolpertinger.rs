@@ -24,6 +24,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "wolpertinger",
     summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
     discrete: true,
+    authors_init: false,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, false)),
 };

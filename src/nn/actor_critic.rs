@@ -1,6 +1,6 @@
 //! The two networks of every TD3-family method: a deterministic actor and twin critics.
 
-use super::Mlp;
+use super::{Mlp, Orthogonal};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use rand::Rng;
@@ -24,8 +24,29 @@ impl Actor {
         }
     }
 
+    /// A LayerNorm before the output layer (the authors' actors, `actor_final_norm`).
+    pub fn with_final_norm(mut self, device: &Device) -> Self {
+        self.net = self.net.with_final_norm(device);
+        self
+    }
+
     pub fn forward(&self, obs: Tensor<2>) -> Tensor<2> {
         self.net.forward(obs).tanh()
+    }
+}
+
+impl Orthogonal for Actor {
+    fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
+        self.net = self.net.orthogonal(rng);
+        self
+    }
+}
+
+impl Orthogonal for TwinCritic {
+    fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
+        self.q1 = self.q1.orthogonal(rng);
+        self.q2 = self.q2.orthogonal(rng);
+        self
     }
 }
 

@@ -18,15 +18,17 @@ pub use successive::{
 pub use target::soft_update;
 
 use burn::module::{Module, ModuleMapper, Param};
-use burn::nn::Linear;
+use burn::nn::{LayerNorm, LayerNormConfig, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 
-/// A fully connected net: Linear layers with ReLU between them, none after the last.
+/// A fully connected net: Linear layers with ReLU between them, none after the last; with
+/// `with_final_norm`, a LayerNorm on the last hidden layer's output.
 #[derive(Module, Debug)]
 pub struct Mlp {
     layers: Vec<Linear>,
+    norm: Option<LayerNorm>,
 }
 
 impl Mlp {
@@ -40,7 +42,15 @@ impl Mlp {
     ) -> Self {
         Self {
             layers: layer_stack(input, hidden, output, rng, device),
+            norm: None,
         }
+    }
+
+    /// The net with a LayerNorm (gain 1, bias 0) before its output layer, as the authors'
+    /// actors (`WOLP_if_actor_norm_final`).
+    pub fn with_final_norm(mut self, device: &Device) -> Self {
+        self.norm = Some(final_norm(&self.layers, device));
+        self
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
@@ -55,9 +65,20 @@ impl Mlp {
     fn forward_any<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         let last = self.layers.len() - 1;
         self.layers.iter().enumerate().fold(x, |h, (i, layer)| {
+            let h = match (&self.norm, i == last) {
+                (Some(norm), true) => norm.forward(h),
+                _ => h,
+            };
             let h = layer.forward(h);
             if i < last { relu(h) } else { h }
         })
+    }
+}
+
+impl Orthogonal for Mlp {
+    fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
+        self.layers = orthogonal_stack(self.layers, rng);
+        self
     }
 }
 
@@ -67,11 +88,24 @@ pub fn redraw_uniform<M: Module>(module: M, bound: f32, rng: &mut impl Rng) -> M
     remap_params(module, false, || rng.random_range(-bound..bound))
 }
 
-/// `module` with N(0, scale^2) noise added to every float parameter, drawn from `rng`.
-pub fn perturb_normal<M: Module>(module: M, scale: f32, rng: &mut impl Rng) -> M {
-    remap_params(module, true, || {
+/// `layer` with N(0, scale^2) noise added to its weight (not its bias), drawn from `rng`.
+fn perturb_weight(layer: Linear, scale: f32, rng: &mut impl Rng) -> Linear {
+    let weight_only = Linear {
+        weight: layer.weight,
+        bias: None,
+    };
+    let perturbed = remap_params(weight_only, true, || {
         scale * rng.sample::<f32, _>(rand_distr::StandardNormal)
-    })
+    });
+    Linear {
+        bias: layer.bias,
+        ..perturbed
+    }
+}
+
+/// Networks whose weights can be redrawn as the authors' code does (`init = "orthogonal"`).
+pub trait Orthogonal: Sized {
+    fn orthogonal(self, rng: &mut impl Rng) -> Self;
 }
 
 /// Every float parameter replaced by (`add`: shifted by) values from `draw`, as fresh leaves
@@ -94,6 +128,73 @@ fn remap_params<M: Module>(module: M, add: bool, draw: impl FnMut() -> f32) -> M
         }
     }
     module.map(&mut Remap { add, draw })
+}
+
+/// A LayerNorm over the input of the last of `layers`.
+fn final_norm(layers: &[Linear], device: &Device) -> LayerNorm {
+    let width = layers.last().expect("a layer").weight.dims()[0];
+    LayerNormConfig::new(width).init(device)
+}
+
+/// The authors' initialization of a layer stack (`large_rl/commons/init_layer.py`,
+/// `policy/arch/mlp.py`): orthogonal hidden weights with the ReLU gain sqrt(2) and zero biases;
+/// the output layer orthogonal with gain 0.001, its bias left at PyTorch's default.
+fn orthogonal_stack(layers: Vec<Linear>, rng: &mut impl Rng) -> Vec<Linear> {
+    let last = layers.len() - 1;
+    layers
+        .into_iter()
+        .enumerate()
+        .map(|(i, layer)| {
+            if i < last {
+                orthogonal_linear(layer, std::f32::consts::SQRT_2, true, rng)
+            } else {
+                orthogonal_linear(layer, 0.001, false, rng)
+            }
+        })
+        .collect()
+}
+
+/// `layer` with an orthogonal weight of gain `gain` (PyTorch's `orthogonal_`), and a zero bias
+/// if `zero_bias`.
+fn orthogonal_linear(layer: Linear, gain: f32, zero_bias: bool, rng: &mut impl Rng) -> Linear {
+    let [fan_in, fan_out] = layer.weight.dims();
+    let device = layer.weight.val().device();
+    // PyTorch's weight is [out, in]: orthonormal rows when out <= in, else orthonormal columns.
+    let (rows, cols) = (fan_out.max(fan_in), fan_out.min(fan_in));
+    let normal = nalgebra::DMatrix::<f64>::from_fn(rows, cols, |_, _| {
+        rng.sample::<f64, _>(rand_distr::StandardNormal)
+    });
+    let qr = normal.qr();
+    let (mut q, r) = (qr.q(), qr.r());
+    for (j, mut column) in q.column_iter_mut().enumerate() {
+        if r[(j, j)] < 0.0 {
+            column.neg_mut();
+        }
+    }
+    // q is rows x cols; burn's weight is [in, out].
+    let weight: Vec<f32> = (0..fan_in)
+        .flat_map(|i| (0..fan_out).map(move |o| (i, o)))
+        .map(|(i, o)| {
+            let v = if fan_out >= fan_in {
+                q[(o, i)]
+            } else {
+                q[(i, o)]
+            };
+            gain * v as f32
+        })
+        .collect();
+    let bias = if zero_bias {
+        Some(Param::from_data(
+            TensorData::new(vec![0.0f32; fan_out], [fan_out]),
+            &device,
+        ))
+    } else {
+        layer.bias
+    };
+    Linear {
+        weight: Param::from_data(TensorData::new(weight, [fan_in, fan_out]), &device),
+        bias,
+    }
 }
 
 /// Linear layers `input -> hidden[0] -> ... -> output`.
@@ -139,4 +240,49 @@ pub fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
         .into_data()
         .try_into_vec::<f32>()
         .expect("float tensors hold f32")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// burn's [in, out] weight of an orthogonal layer: W^T W = gain^2 I when out <= in (the
+    /// PyTorch weight's rows orthonormal), W W^T = gain^2 I when out > in.
+    #[test]
+    fn orthogonal_layers_are_orthogonal_with_their_gain() {
+        let device = Device::flex();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for (fan_in, fan_out, gain) in [(6, 4, 2f32.sqrt()), (3, 7, 1.0), (5, 5, 0.001)] {
+            let layer = linear(fan_in, fan_out, &mut rng, &device);
+            let layer = orthogonal_linear(layer, gain, true, &mut rng);
+            let w = values(layer.weight.val());
+            let at = |i: usize, o: usize| f64::from(w[i * fan_out + o]);
+            let (n, dot): (usize, Box<dyn Fn(usize, usize) -> f64>) = if fan_out <= fan_in {
+                (
+                    fan_out,
+                    Box::new(|a, b| (0..fan_in).map(|i| at(i, a) * at(i, b)).sum()),
+                )
+            } else {
+                (
+                    fan_in,
+                    Box::new(|a, b| (0..fan_out).map(|o| at(a, o) * at(b, o)).sum()),
+                )
+            };
+            let g2 = f64::from(gain).powi(2);
+            for a in 0..n {
+                for b in 0..n {
+                    let expected = if a == b { g2 } else { 0.0 };
+                    assert!(
+                        (dot(a, b) - expected).abs() < 1e-5 * g2.max(1e-6) + 1e-9,
+                        "{fan_in}x{fan_out} ({a}, {b}): {}",
+                        dot(a, b)
+                    );
+                }
+            }
+            let bias = values(layer.bias.unwrap().val());
+            assert!(bias.iter().all(|b| *b == 0.0));
+        }
+    }
 }

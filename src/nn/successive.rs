@@ -1,10 +1,13 @@
 //! Building blocks of SAVO's successive modules: a deep-set summary of the previous actions and
 //! networks conditioned on it (FiLM after each hidden ReLU, or plain concatenation).
 
-use super::{Mlp, layer_stack, linear, redraw_uniform};
+use super::{
+    Mlp, Orthogonal, final_norm, layer_stack, linear, orthogonal_linear, orthogonal_stack,
+    perturb_weight, redraw_uniform,
+};
 use burn::module::Module;
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
-use burn::nn::{BiLstm, BiLstmConfig, Linear};
+use burn::nn::{BiLstm, BiLstmConfig, LayerNorm, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 use rand::Rng;
@@ -155,12 +158,14 @@ impl Summary {
 }
 
 /// An MLP conditioned on a summary z: FiLM (h <- h * gamma(z) + beta(z) after each hidden ReLU)
-/// or, with `film = false`, z concatenated to the input.
+/// or, with `film = false`, z concatenated to the input; optionally a LayerNorm before the output
+/// layer.
 #[derive(Module, Debug)]
 pub struct ConditionedMlp {
     layers: Vec<Linear>,
     films: Vec<Linear>,
     film: bool,
+    norm: Option<LayerNorm>,
 }
 
 impl ConditionedMlp {
@@ -187,7 +192,33 @@ impl ConditionedMlp {
             layers,
             films,
             film,
+            norm: None,
         }
+    }
+
+    /// The FiLM layers count as hidden layers (the authors' `init_layer` on `film_gamma`,
+    /// `film_beta`).
+    fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
+        self.layers = orthogonal_stack(self.layers, rng);
+        self.films = self
+            .films
+            .into_iter()
+            .map(|l| orthogonal_linear(l, std::f32::consts::SQRT_2, true, rng))
+            .collect();
+        self
+    }
+
+    /// N(0, scale^2) added to every weight, biases left (the authors' `init_layer_add_noise`).
+    fn perturb_weights(mut self, scale: f32, rng: &mut impl Rng) -> Self {
+        let perturb = |layers: Vec<Linear>, rng: &mut _| -> Vec<Linear> {
+            layers
+                .into_iter()
+                .map(|l| perturb_weight(l, scale, rng))
+                .collect()
+        };
+        self.layers = perturb(self.layers, rng);
+        self.films = perturb(self.films, rng);
+        self
     }
 
     /// `z` is the summary of the previous actions; `None` for a module that sees the state only.
@@ -198,6 +229,9 @@ impl ConditionedMlp {
             _ => x,
         };
         for (i, layer) in self.layers.iter().enumerate() {
+            if let (Some(norm), true) = (&self.norm, i == last) {
+                h = norm.forward(h);
+            }
             h = layer.forward(h);
             if i < last {
                 h = relu(h);
@@ -315,6 +349,18 @@ impl SuccessiveActor {
         Self { summary, net }
     }
 
+    /// See `Actor::with_final_norm`.
+    pub fn with_final_norm(mut self, device: &Device) -> Self {
+        self.net.norm = Some(final_norm(&self.net.layers, device));
+        self
+    }
+
+    /// `init_add`: the conditioned net's weights perturbed, its summary left as drawn.
+    pub fn perturb_weights(mut self, scale: f32, rng: &mut impl Rng) -> Self {
+        self.net = self.net.perturb_weights(scale, rng);
+        self
+    }
+
     /// `shared` is the summarizer of a module built with `Conditioning::shared`.
     pub fn forward(
         &self,
@@ -341,6 +387,12 @@ impl SuccessiveCritic {
         Self { summary, net }
     }
 
+    /// See `SuccessiveActor::perturb_weights`.
+    pub fn perturb_weights(mut self, scale: f32, rng: &mut impl Rng) -> Self {
+        self.net = self.net.perturb_weights(scale, rng);
+        self
+    }
+
     pub fn forward(
         &self,
         obs: Tensor<2>,
@@ -350,6 +402,22 @@ impl SuccessiveCritic {
     ) -> Tensor<2> {
         let z = summarize(&self.summary, shared, &obs, previous);
         self.net.forward(Tensor::cat(vec![obs, act], 1), z)
+    }
+}
+
+/// The conditioned net is redrawn; the summary keeps PyTorch's init, as the authors' list
+/// encoders do.
+impl Orthogonal for SuccessiveActor {
+    fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
+        self.net = self.net.orthogonal(rng);
+        self
+    }
+}
+
+impl Orthogonal for SuccessiveCritic {
+    fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
+        self.net = self.net.orthogonal(rng);
+        self
     }
 }
 
