@@ -148,6 +148,14 @@ pub struct CurvePoint {
     pub return_mean: f64,
 }
 
+/// What a done job ended with, beside its last return.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobFinal {
+    pub wall_seconds: f64,
+    /// The metrics of its last evaluation.
+    pub metrics: Vec<(String, f64)>,
+}
+
 pub struct Store {
     conn: Connection,
     path: PathBuf,
@@ -461,6 +469,45 @@ impl Store {
             })
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// Per done job: its wall time and the metrics of its last evaluation.
+    pub fn final_metrics(
+        &self,
+        sweep: Option<&str>,
+    ) -> Result<HashMap<String, JobFinal>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.wall_seconds, m.name, m.value
+                 FROM jobs j LEFT JOIN eval_metrics m ON m.job_key = j.job_key
+                   AND m.step = (SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key)
+                 WHERE j.status = 'done'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))",
+            )
+            .map_err(|e| self.err(e))?;
+        let mut finals: HashMap<String, JobFinal> = HashMap::new();
+        let rows = stmt
+            .query_map([sweep], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, Option<f64>>(1)?,
+                    r.get::<_, Option<String>>(2)?,
+                    r.get::<_, Option<f64>>(3)?,
+                ))
+            })
+            .map_err(|e| self.err(e))?;
+        for row in rows {
+            let (key, wall, name, value) = row.map_err(|e| self.err(e))?;
+            let entry = finals.entry(key).or_insert_with(|| JobFinal {
+                wall_seconds: wall.unwrap_or(f64::NAN),
+                metrics: Vec::new(),
+            });
+            if let (Some(name), Some(value)) = (name, value) {
+                entry.metrics.push((name, value));
+            }
+        }
+        Ok(finals)
     }
 
     /// Raw access for queries the API does not cover (tests, ad-hoc reports).

@@ -270,6 +270,13 @@ fn cli_list_run_status_report_train() {
         let svg: PathBuf = cwd.join(format!("figs/learning_curves_{env}.svg"));
         assert!(std::fs::read_to_string(&svg).unwrap().contains("td3"));
     }
+    // The final-return table: one row per env for td3 over its 2 seeds.
+    let table = std::fs::read_to_string(cwd.join("figs/final_returns.md")).unwrap();
+    for env in ["pendulum", "landscape"] {
+        assert!(table.contains(&format!("| {env} | td3 | 2 |")), "{table}");
+    }
+    let csv = std::fs::read_to_string(cwd.join("figs/final_returns.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
 
     let (ok, out) = savo(&["list", "tiny.toml"], cwd);
     assert!(ok && out.matches(" done ").count() == 4, "{out}");

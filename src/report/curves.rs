@@ -17,11 +17,18 @@ pub struct Curve {
     pub points: Vec<(u64, f64, f64, usize)>,
 }
 
+/// One method with one setting in one env: its jobs' curves (job key -> step -> return).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Group<'a> {
+    pub label: String,
+    pub method: String,
+    pub jobs: BTreeMap<&'a str, BTreeMap<u64, f64>>,
+}
+
 /// Groups one env's points by method and configuration; labels name what differs.
-pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
-    // (method, config) -> job -> step -> return
-    type Seeds<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
-    let mut groups: BTreeMap<(String, String), Seeds> = BTreeMap::new();
+pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
+    type Jobs<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
+    let mut groups: BTreeMap<(String, String), Jobs> = BTreeMap::new();
     for p in points {
         let config = serde_json::to_string(&p.config).unwrap_or_default();
         groups
@@ -42,12 +49,26 @@ pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
                 .map(|k| format!("{k}={}", config[k.as_str()]))
                 .collect();
             let label = if setting.is_empty() {
-                method
+                method.clone()
             } else {
                 format!("{method} {}", setting.join(" "))
             };
+            Group {
+                label,
+                method,
+                jobs,
+            }
+        })
+        .collect()
+}
+
+/// One env's curves: each group's mean and std over seeds at every step.
+pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
+    groups_of(points)
+        .into_iter()
+        .map(|group| {
             let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-            for curve in jobs.values() {
+            for curve in group.jobs.values() {
                 for (step, r) in curve {
                     by_step.entry(*step).or_default().push(*r);
                 }
@@ -59,7 +80,10 @@ pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
                     (step, mean, std, rs.len())
                 })
                 .collect();
-            Curve { label, points }
+            Curve {
+                label: group.label,
+                points,
+            }
         })
         .collect()
 }
@@ -76,14 +100,19 @@ fn varying_keys(configs: &[&Value]) -> Vec<String> {
         .collect()
 }
 
-/// Writes `learning_curves_{env}.svg` into `out` for every env among `points`.
-pub fn render(points: &[CurvePoint], out: &Path) -> Result<Vec<PathBuf>> {
+/// `points` by env.
+pub fn by_env(points: &[CurvePoint]) -> BTreeMap<&str, Vec<&CurvePoint>> {
     let mut by_env: BTreeMap<&str, Vec<&CurvePoint>> = BTreeMap::new();
     for p in points {
         by_env.entry(p.env.as_str()).or_default().push(p);
     }
+    by_env
+}
+
+/// Writes `learning_curves_{env}.svg` into `out` for every env among `points`.
+pub fn render(points: &[CurvePoint], out: &Path) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
-    for (env, points) in by_env {
+    for (env, points) in by_env(points) {
         let path = out.join(format!("learning_curves_{env}.svg"));
         plot(env, &curves_of(&points), &path)?;
         written.push(path);

@@ -1,6 +1,8 @@
-//! Figures from the result database, as SVG.
+//! Figures (SVG) and tables (Markdown, CSV) from the result database.
 
 pub mod curves;
+pub mod stats;
+pub mod table;
 
 use crate::store::Store;
 use anyhow::{Context, Result, bail};
@@ -26,5 +28,7 @@ pub fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<Vec<PathBuf>
         );
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    curves::render(&points, out)
+    let mut written = curves::render(&points, out)?;
+    written.extend(table::render(&points, &store.final_metrics(sweep)?, out)?);
+    Ok(written)
 }
