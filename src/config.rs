@@ -87,6 +87,16 @@ pub enum NoisePlacement {
     AfterChain,
 }
 
+/// Which definition of Mine World and RecSim a job runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskVariant {
+    /// The paper's text (SPEC section 3).
+    Paper,
+    /// The authors' code (`large_rl/envs/mining/`, `large_rl/envs/recsim/`).
+    Authors,
+}
+
 /// How network weights are initialized.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -192,6 +202,8 @@ pub struct TrainConfig {
     pub task_seed: u64,
     /// `mine`: the same layout (drawn from `task_seed`) in every episode.
     pub fixed_layout: bool,
+    /// `mine`, `recsim`, `recsim-100k`, `recsim-500k`: `"paper"` or `"authors"`.
+    pub task_variant: TaskVariant,
     /// `recsim*`: number of items (the env names set 10K, 100K, 500K).
     pub items: usize,
     /// `recsim*`: standard deviation of the per-item noise on the true embedding in the
@@ -281,6 +293,7 @@ impl Default for TrainConfig {
             probe_grid: 41,
             task_seed: 0,
             fixed_layout: false,
+            task_variant: TaskVariant::Paper,
             items: 10_000,
             item_noise: 1.0,
             extra_dims: 15,

@@ -3,9 +3,11 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use savo::config::{ClickModel, TrainConfig};
+use savo::config::{ClickModel, TaskVariant, TrainConfig};
 use savo::env::Catalog;
-use savo::env::{self, DiscreteTask, Layout, MineWorld, MovieLens, RecSim, Rules, UserModel};
+use savo::env::{
+    self, DiscreteTask, Layout, MineWorld, MovieLens, RecSim, Rewards, Rules, UserModel,
+};
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
 use serde_json::{Map, Value, json};
@@ -449,4 +451,161 @@ fn discrete_envs_take_item_representations_bit_for_bit() {
         assert_eq!(out, rep, "item {item}");
         assert_eq!(set.item_of(&out), item);
     }
+}
+
+/// The authors' Mine World (`task_variant = "authors"`).
+fn authors_world(seed: u64) -> MineWorld {
+    let rules = Arc::new(Rules::of(0, TaskVariant::Authors));
+    let mut w = MineWorld::new(rules, None).with_own_map(seed);
+    w.reset(&mut ChaCha8Rng::seed_from_u64(1), &mut [0.0; 23]);
+    w
+}
+
+#[test]
+fn authors_mine_world_keeps_its_sites_and_start_direction_and_pays_their_rewards() {
+    let rules = Rules::of(0, TaskVariant::Authors);
+    assert_eq!(rules.rewards, Rewards::AUTHORS);
+    // 4-dim representations: moves [1, d/3, 0, 0], tools [0, 0, start/15, result/15], scaled.
+    assert_eq!((rules.set.len(), rules.set.dim()), (54, 4));
+    for d in 0..4 {
+        let rep = rules.set.rep(d);
+        assert_eq!(rep[0], 1.0);
+        assert!(
+            (rep[1] - (2.0 * d as f32 / 3.0 - 1.0)).abs() < 1e-6,
+            "{rep:?}"
+        );
+    }
+    for (t, tool) in rules.tools.iter().enumerate() {
+        let rep = rules.set.rep(4 + t);
+        assert_eq!((rep[0], rep[1], rep[2] <= 1.0), (-1.0, -1.0, true));
+        assert_eq!(
+            rep[3] == 1.0,
+            tool.result.is_none(),
+            "breakers end at 15: {tool:?}"
+        );
+    }
+    // Sites and direction are the copy's own; only the types change at a reset.
+    let mut w = authors_world(5);
+    let sites = |w: &MineWorld| w.layout.0.map(|row| row.map(|c| c.is_some()));
+    let (first_sites, first_types, dir) = (sites(&w), w.layout, w.dir);
+    let mut retyped = false;
+    for seed in 2..6 {
+        w.reset(&mut ChaCha8Rng::seed_from_u64(seed), &mut [0.0; 23]);
+        assert_eq!((sites(&w), w.dir), (first_sites, dir));
+        retyped |= w.layout != first_types;
+    }
+    assert!(retyped, "mine types are redrawn at resets");
+    let others: Vec<_> = (6..12).map(|s| sites(&authors_world(s))).collect();
+    assert!(
+        others.iter().any(|s| *s != first_sites),
+        "copies have their own maps"
+    );
+    // Rewards: 0.2 per cell of progress, raw coordinates in the observation.
+    let mut open = MineWorld::new(Arc::new(rules), Some(Layout([[None; 8]; 8])));
+    open.reset(&mut ChaCha8Rng::seed_from_u64(0), &mut [0.0; 23]);
+    let (r, _, _, obs) = step(&mut open, DOWN);
+    assert!((r - 0.2).abs() < 1e-12, "{r}");
+    assert_eq!((obs[0], obs[1], obs[2]), (0.0, 1.0, 1.0));
+    let mut last = 0.0;
+    for a in [DOWN; 6].into_iter().chain([RIGHT; 7]) {
+        last = step(&mut open, a).0;
+    }
+    let expected = 0.2 + 30.0 * (1.0 - 0.9 * 14.0 / 100.0);
+    assert!((last - expected).abs() < 1e-9, "{last} vs {expected}");
+}
+
+#[test]
+fn authors_mine_tools_pay_a_twentieth() {
+    let rules = Arc::new(Rules::of(0, TaskVariant::Authors));
+    let mut layout = Layout([[None; 8]; 8]);
+    layout.0[0][1] = Some(2);
+    let mut w = MineWorld::new(rules, Some(layout));
+    w.reset(&mut ChaCha8Rng::seed_from_u64(0), &mut [0.0; 23]);
+    step(&mut w, RIGHT);
+    let transform = tool(&w, |t| t.start == 2 && t.result.is_some());
+    assert!((step(&mut w, transform).0 - 0.05).abs() < 1e-12);
+    let result = w.layout.0[0][1];
+    let breaker = tool(&w, |t| Some(t.start) == result && t.result.is_none());
+    assert!((step(&mut w, breaker).0 - 0.1).abs() < 1e-12);
+}
+
+#[test]
+fn authors_recsim_users_spend_a_time_budget() {
+    let catalog = Arc::new(Catalog::synthetic_authors(300, 1.0, 5, 0));
+    assert_eq!(catalog.set.dim(), 35);
+    // The true embeddings are min-max scaled per column.
+    for axis in 0..30 {
+        let column = (0..300).map(|i| catalog.embedding(i)[axis]);
+        let (lo, hi) = column.fold((f32::MAX, f32::MIN), |(l, h), v| (l.min(v), h.max(v)));
+        assert_eq!((lo, hi), (-1.0, 1.0), "axis {axis}");
+    }
+    let model = UserModel {
+        click_model: ClickModel::Softmax,
+        score_skip: 0.0,
+        interest_step: 0.3,
+        episode_len: 1000,
+    };
+    let mut user = RecSim::new(catalog.clone(), model).with_budgeted_user(3);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut obs = vec![0.0; 30];
+    user.reset(&mut rng, &mut obs);
+    let initial = user.budgeted.clone().unwrap();
+    assert_eq!(obs, initial.initial, "the copy's own initial user");
+    assert!(initial.initial[0] > 0.0, "drawn around centre 0");
+    let (mut clicks, mut steps) = (0, 0);
+    loop {
+        let item = steps % 300;
+        let before = user.budgeted.clone().unwrap();
+        let d: f64 = user.score(item);
+        let s = if d < 0.0 { d - 1.5 } else { d };
+        let s = s.max(0.0) + (-s.abs()).exp().ln_1p();
+        let mut metrics = Vec::new();
+        let o = user.step(item, &mut rng, &mut obs, &mut metrics);
+        steps += 1;
+        assert!(
+            (metrics[0] - s / (s + 2.0)).abs() < 1e-12,
+            "click probability"
+        );
+        let after = user.budgeted.clone().unwrap();
+        let expected = if o.reward > 0.0 {
+            clicks += 1;
+            let spent = before.budget.min(4.0);
+            before.budget - spent + before.alpha * spent * f64::from(catalog.quality(item).unwrap())
+        } else {
+            before.budget - 0.5
+        };
+        assert!((after.budget - expected).abs() < 1e-9, "step {steps}");
+        assert_eq!(o.terminated, after.budget <= 0.0);
+        assert!(!o.truncated);
+        if o.terminated {
+            break;
+        }
+        assert!(steps < 1000, "the budget runs out");
+    }
+    // A reset restores the initial interest and budget.
+    user.reset(&mut rng, &mut obs);
+    assert_eq!(obs, initial.initial);
+    assert_eq!(user.budgeted.as_ref().unwrap().budget, 20.0);
+    eprintln!("{clicks} clicks in {steps} steps");
+}
+
+#[test]
+fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
+    for env_name in ["mine", "recsim"] {
+        let mut job = short("td3", env_name, 1);
+        job.config.task_variant = TaskVariant::Authors;
+        let mut records = Vec::new();
+        train(&job, DeviceKind::Flex, &mut records).unwrap();
+        assert!(
+            records.iter().all(|r| r.return_mean.is_finite()),
+            "{env_name}"
+        );
+    }
+    let mut config = TrainConfig::default();
+    config.task_variant = TaskVariant::Authors;
+    let err = env::make("recsim-data", &config, 1)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("synthetic"), "{err}");
 }

@@ -69,19 +69,7 @@ impl ActionSet {
     /// Items from raw feature columns: each column min-max scaled to [-1, 1] (a constant
     /// column becomes 0), as SPEC section 3 builds every task's representations.
     pub fn min_max_scaled(mut features: Vec<f32>, dim: usize) -> Self {
-        for c in 0..dim {
-            let column = features.iter().skip(c).step_by(dim);
-            let (lo, hi) = column.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), v| {
-                (l.min(*v), h.max(*v))
-            });
-            for v in features.iter_mut().skip(c).step_by(dim) {
-                *v = if hi > lo {
-                    2.0 * (*v - lo) / (hi - lo) - 1.0
-                } else {
-                    0.0
-                };
-            }
-        }
+        min_max_columns(&mut features, dim);
         Self::new(features, dim)
     }
 
@@ -292,6 +280,24 @@ fn row_min(row: &[f32]) -> f32 {
     rest.iter()
         .chain(&lanes)
         .fold(f32::INFINITY, |a, b| a.min(*b))
+}
+
+/// Each column of `values` (rows of `dim`) min-max scaled to [-1, 1] in place; a constant
+/// column becomes 0.
+pub fn min_max_columns(values: &mut [f32], dim: usize) {
+    for c in 0..dim {
+        let column = values.iter().skip(c).step_by(dim);
+        let (lo, hi) = column.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), v| {
+            (l.min(*v), h.max(*v))
+        });
+        for v in values.iter_mut().skip(c).step_by(dim) {
+            *v = if hi > lo {
+                2.0 * (*v - lo) / (hi - lo) - 1.0
+            } else {
+                0.0
+            };
+        }
+    }
 }
 
 fn bits_hash(a: &[f32]) -> u64 {

@@ -7,9 +7,19 @@
 //! layer-0 -> layer-1 tools are drawn without replacement. A tool acts on the front cell only
 //! if its start type matches. The tools and the action representations are fixed by
 //! `task_seed`; the layout is drawn anew at each reset (or once, with `fixed_layout`).
+//!
+//! `task_variant = "authors"` is the authors' code (`large_rl/envs/mining/`): goal 30 (1 - 0.9 t
+//! / 100), step 0.2 per cell of Manhattan progress, 0.05 per correct tool and 0.05 more per
+//! break; each copy keeps its mine sites and start direction (drawn once, from `task_seed` and
+//! the copy's index) and redraws only the mines' types at each reset; 4-dim representations,
+//! moves [1, d/3, 0, 0] and tools [0, 0, start/15, result/15] (a break's result is 15), min-max
+//! scaled, without noise; observations unnormalized (x, y in 0..7, direction in 0..3). Their
+//! code builds every copy from one seed (a late-binding closure), so its copies share one map;
+//! here each copy has its own.
 
 use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
-use super::{ActionSet, EnvEntry};
+use super::{ActionSet, EnvEntry, copy_seed};
+use crate::config::TaskVariant;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -35,18 +45,29 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         ]
     },
     make: |config, n| {
-        let rules = Arc::new(Rules::new(config.task_seed));
+        let variant = config.task_variant;
+        let rules = Arc::new(Rules::of(config.task_seed, variant));
         let layout = config
             .fixed_layout
             .then(|| Layout::draw(&mut ChaCha8Rng::seed_from_u64(config.task_seed)));
         let copies = (0..n)
-            .map(|_| MineWorld::new(rules.clone(), layout))
+            .map(|i| {
+                let world = MineWorld::new(rules.clone(), layout);
+                match variant {
+                    TaskVariant::Paper => world,
+                    TaskVariant::Authors => world.with_own_map(copy_seed(config.task_seed, i)),
+                }
+            })
             .collect();
+        let top = match variant {
+            TaskVariant::Paper => 1.0,
+            TaskVariant::Authors => (SIZE - 1) as f32,
+        };
         Ok(Box::new(DiscreteEnv::new(
             copies,
             rules.set.clone(),
             0.0,
-            1.0,
+            top,
         )))
     },
 };
@@ -74,15 +95,50 @@ pub struct Tool {
     pub result: Option<usize>,
 }
 
-/// The tools and the action set of one Mine World.
+/// What a step pays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rewards {
+    /// At the goal, times (1 - 0.9 t / TIME_LIMIT).
+    pub goal: f64,
+    /// Per cell of progress towards the goal (Manhattan), negative when moving away.
+    pub step: f64,
+    /// A tool applied to a mine of its start type.
+    pub tool: f64,
+    /// On top of `tool` when the tool breaks the mine.
+    pub bonus: f64,
+}
+
+impl Rewards {
+    pub const PAPER: Rewards = Rewards {
+        goal: 10.0,
+        step: 0.1,
+        tool: 0.1,
+        bonus: 0.1,
+    };
+    pub const AUTHORS: Rewards = Rewards {
+        goal: 30.0,
+        step: 0.2,
+        tool: 0.05,
+        bonus: 0.05,
+    };
+}
+
+/// The tools, the action set and the rewards of one Mine World.
 #[derive(Debug)]
 pub struct Rules {
     pub tools: Vec<Tool>,
     pub set: Arc<ActionSet>,
+    pub rewards: Rewards,
+    pub variant: TaskVariant,
 }
 
 impl Rules {
+    /// The paper's Mine World.
     pub fn new(task_seed: u64) -> Self {
+        Self::of(task_seed, TaskVariant::Paper)
+    }
+
+    pub fn of(task_seed: u64, variant: TaskVariant) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(task_seed);
         rng.set_stream(1);
         let mut tools: Vec<Tool> = (0..LAYER)
@@ -106,6 +162,9 @@ impl Rules {
             .collect();
         more.shuffle(&mut rng);
         tools.extend(more.into_iter().take(TOOLS - tools.len()));
+        if variant == TaskVariant::Authors {
+            return Self::authors(tools);
+        }
         // [category, direction, tool start type, tool result] + fixed per-action noise.
         let mut features = Vec::with_capacity(ACTIONS * (4 + NOISE_DIMS));
         for a in 0..ACTIONS {
@@ -123,6 +182,30 @@ impl Rules {
         Self {
             tools,
             set: Arc::new(ActionSet::min_max_scaled(features, 4 + NOISE_DIMS)),
+            rewards: Rewards::PAPER,
+            variant,
+        }
+    }
+
+    /// The authors' representations (`mw_action_id`, `mw_embedding_perfect`): moves
+    /// [1, d/3, 0, 0], tools [0, 0, start/15, result/15], no noise, min-max scaled.
+    fn authors(tools: Vec<Tool>) -> Self {
+        let types = TYPES as f32;
+        let features = (0..ACTIONS)
+            .flat_map(|a| match a.checked_sub(MOVES) {
+                None => [1.0, a as f32 / 3.0, 0.0, 0.0],
+                Some(t) => {
+                    let tool = tools[t];
+                    let result = tool.result.unwrap_or(TYPES) as f32;
+                    [0.0, 0.0, tool.start as f32 / types, result / types]
+                }
+            })
+            .collect();
+        Self {
+            tools,
+            set: Arc::new(ActionSet::min_max_scaled(features, 4)),
+            rewards: Rewards::AUTHORS,
+            variant: TaskVariant::Authors,
         }
     }
 }
@@ -145,6 +228,15 @@ impl Layout {
         Self(cells)
     }
 
+    /// The same mine sites with every type drawn anew (the authors' reset).
+    fn retyped(&self, rng: &mut ChaCha8Rng) -> Self {
+        let mut cells = self.0;
+        for cell in cells.iter_mut().flatten().filter(|c| c.is_some()) {
+            *cell = Some(rng.random_range(0..TYPES));
+        }
+        Self(cells)
+    }
+
     fn mine(&self, (x, y): (usize, usize)) -> Option<usize> {
         self.0[y][x]
     }
@@ -155,6 +247,8 @@ impl Layout {
 pub struct MineWorld {
     rules: Arc<Rules>,
     fixed: Option<Layout>,
+    /// The authors' variant: this copy's mine sites and start direction, kept across resets.
+    own_map: Option<(Layout, usize)>,
     pub layout: Layout,
     pub pos: (usize, usize),
     /// Index into right, down, left, up.
@@ -167,11 +261,22 @@ impl MineWorld {
         Self {
             rules,
             fixed,
+            own_map: None,
             layout: fixed.unwrap_or(Layout([[None; SIZE]; SIZE])),
             pos: (0, 0),
             dir: 0,
             t: 0,
         }
+    }
+
+    /// This copy with mine sites and a start direction of its own, drawn from `seed` (the
+    /// authors' variant); resets redraw only the types.
+    pub fn with_own_map(mut self, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(3);
+        let sites = Layout::draw(&mut rng);
+        self.own_map = Some((sites, rng.random_range(0..4)));
+        self
     }
 
     pub fn rules(&self) -> &Rules {
@@ -188,10 +293,14 @@ impl MineWorld {
 
     fn observe(&self, obs: &mut [f32]) {
         obs.fill(0.0);
-        let top = (SIZE - 1) as f32;
+        // The paper's observation is min-max normalized, the authors' raw.
+        let (top, turns) = match self.rules.variant {
+            TaskVariant::Paper => ((SIZE - 1) as f32, 3.0),
+            TaskVariant::Authors => (1.0, 1.0),
+        };
         obs[0] = self.pos.0 as f32 / top;
         obs[1] = self.pos.1 as f32 / top;
-        obs[2] = self.dir as f32 / 3.0;
+        obs[2] = self.dir as f32 / turns;
         for dir in 0..4 {
             let open = self
                 .neighbour(dir)
@@ -216,9 +325,12 @@ impl DiscreteTask for MineWorld {
     }
 
     fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
-        self.layout = self.fixed.unwrap_or_else(|| Layout::draw(rng));
+        (self.layout, self.dir) = match (self.fixed, &self.own_map) {
+            (Some(fixed), own) => (fixed, own.map_or(0, |(_, dir)| dir)),
+            (None, Some((sites, dir))) => (sites.retyped(rng), *dir),
+            (None, None) => (Layout::draw(rng), 0),
+        };
         self.pos = (0, 0);
-        self.dir = 0;
         self.t = 0;
         self.observe(obs);
     }
@@ -231,13 +343,14 @@ impl DiscreteTask for MineWorld {
         metrics: &mut Vec<f64>,
     ) -> Outcome {
         self.t += 1;
+        let pays = self.rules.rewards;
         let mut reward = 0.0;
         if item < MOVES {
             self.dir = item;
             if let Some(cell) = self.neighbour(item)
                 && self.layout.mine(cell).is_none()
             {
-                reward += 0.1 * (manhattan(self.pos) - manhattan(cell));
+                reward += pays.step * (manhattan(self.pos) - manhattan(cell));
                 self.pos = cell;
             }
         } else {
@@ -245,16 +358,16 @@ impl DiscreteTask for MineWorld {
             if let Some((x, y)) = self.neighbour(self.dir)
                 && self.layout.0[y][x] == Some(tool.start)
             {
-                reward += 0.1;
+                reward += pays.tool;
                 self.layout.0[y][x] = tool.result;
                 if tool.result.is_none() {
-                    reward += 0.1;
+                    reward += pays.bonus;
                 }
             }
         }
         let terminated = self.pos == GOAL;
         if terminated {
-            reward += 10.0 * (1.0 - 0.9 * self.t as f64 / TIME_LIMIT as f64);
+            reward += pays.goal * (1.0 - 0.9 * self.t as f64 / TIME_LIMIT as f64);
         }
         metrics.push(f64::from(u8::from(terminated)));
         self.observe(obs);

@@ -17,7 +17,7 @@ pub use action_set::ActionSet;
 pub use discrete::{DiscreteEnv, DiscreteTask, Outcome};
 pub use hard::{Hard, Regions, volume_multiplier};
 pub use landscape::{Landscape, LandscapeParams};
-pub use mine::{Layout, MineWorld, Rules, Tool};
+pub use mine::{Layout, MineWorld, Rewards, Rules, Tool};
 pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
 pub use recsim::{Catalog, MovieLens, RecSim, UserModel};

@@ -12,11 +12,24 @@
 //! scaled to [-1, 1]. `recsim-data`: MovieLens movies; e_i and the users' starting interests
 //! come from a rank-`factor_rank` factorization of the centred ratings, the representation is
 //! [genres, e_i], and each episode starts from a real user.
+//!
+//! `task_variant = "authors"` (synthetic catalogs) is the authors' code (`large_rl/envs/recsim/`):
+//! categories balanced (N/30 items each, shuffled) and the true embeddings min-max scaled per
+//! column before anything reads them; items carry a quality ~ N(m_k, 0.1), m the 30 values
+//! linspace(-3, 0, 21) ++ linspace(0, 3, 9); each copy keeps one initial user, clip(c_0 +
+//! 0.35 z) (their one-sample `make_blobs` always draws from centre 0), and draws an update rate
+//! alpha ~ U(0, 1) at each reset. Clicks with p = s / (s + 2), s = softplus(d - 1.5 [d < 0]),
+//! d = <e_u, e_i>. On a click, with alpha_j = (|u_j| - min |u|) / (max |u| - min |u|), the
+//! interest moves by +-alpha (e_i - e_u) (towards with probability sigmoid(d)), clipped. A time
+//! budget of 20 loses 0.5 per skipped item, and min(budget, 4) (1 - alpha quality_i) per click;
+//! the episode terminates when it is spent (and is truncated at `episode_len`).
 
+use super::action_set::min_max_columns;
 use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
-use super::{ActionSet, EnvEntry, EnvError};
-use crate::config::{ClickModel, TrainConfig};
+use super::{ActionSet, EnvEntry, EnvError, copy_seed};
+use crate::config::{ClickModel, TaskVariant, TrainConfig};
 use nalgebra::{DMatrix, SymmetricEigen};
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -78,6 +91,22 @@ pub struct Catalog {
     pub set: Arc<ActionSet>,
     /// Starting interests to draw from (rows of `dim`); empty: uniform on [-1, 1]^dim.
     users: Vec<f32>,
+    /// The authors' variant: each item's quality, which a click's cost in budget reads.
+    quality: Vec<f32>,
+}
+
+/// The authors' user: budget 20, 0.5 per skipped item, at most 4 per click.
+const BUDGET: f64 = 20.0;
+const SKIP_COST: f64 = 0.5;
+const CLICK_COST: f64 = 4.0;
+
+/// The centre c_k of category k: the unit vector along axis k, negated for k >= 15.
+fn centre(k: usize, axis: usize) -> f32 {
+    match (axis == k, k < CATEGORIES / 2) {
+        (true, true) => 1.0,
+        (true, false) => -1.0,
+        _ => 0.0,
+    }
 }
 
 impl Catalog {
@@ -92,13 +121,8 @@ impl Catalog {
             let k = rng.random_range(0..CATEGORIES);
             let start = embeddings.len();
             for axis in 0..CATEGORIES {
-                // c_k: the unit vector along axis k, negated for k >= 15.
-                let centre = match (axis == k, k < CATEGORIES / 2) {
-                    (true, true) => 1.0,
-                    (true, false) => -1.0,
-                    _ => 0.0,
-                };
-                embeddings.push(centre + ITEM_SPREAD * rng.sample::<f32, _>(StandardNormal));
+                embeddings
+                    .push(centre(k, axis) + ITEM_SPREAD * rng.sample::<f32, _>(StandardNormal));
             }
             for e in &embeddings[start..] {
                 features.push(e + noise as f32 * rng.sample::<f32, _>(StandardNormal));
@@ -110,6 +134,51 @@ impl Catalog {
             dim: CATEGORIES,
             set: Arc::new(ActionSet::min_max_scaled(features, width)),
             users: Vec::new(),
+            quality: Vec::new(),
+        }
+    }
+
+    /// The authors' synthetic items: balanced categories, true embeddings min-max scaled,
+    /// the representation (scaled e_i + N(0, noise^2), `extra_dims` N(0, 1) columns) min-max
+    /// scaled again, and a quality per item.
+    pub fn synthetic_authors(items: usize, noise: f64, extra_dims: usize, task_seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(task_seed);
+        rng.set_stream(5);
+        let mut categories: Vec<usize> = (0..items).map(|i| i % CATEGORIES).collect();
+        categories.shuffle(&mut rng);
+        let mut embeddings: Vec<f32> = categories
+            .iter()
+            .flat_map(|k| (0..CATEGORIES).map(move |axis| centre(*k, axis)))
+            .map(|c| c + ITEM_SPREAD * rng.sample::<f32, _>(StandardNormal))
+            .collect();
+        min_max_columns(&mut embeddings, CATEGORIES);
+        let width = CATEGORIES + extra_dims;
+        let mut features = Vec::with_capacity(items * width);
+        for e in embeddings.chunks(CATEGORIES) {
+            features.extend(
+                e.iter()
+                    .map(|x| x + noise as f32 * rng.sample::<f32, _>(StandardNormal)),
+            );
+            features.extend((0..extra_dims).map(|_| rng.sample::<f32, _>(StandardNormal)));
+        }
+        // m_k: linspace(-3, 0, 21) then linspace(0, 3, 9).
+        let mean = |k: usize| {
+            if k < 21 {
+                -3.0 + 0.15 * k as f32
+            } else {
+                0.375 * (k - 21) as f32
+            }
+        };
+        let quality = categories
+            .iter()
+            .map(|k| mean(*k) + 0.1 * rng.sample::<f32, _>(StandardNormal))
+            .collect();
+        Self {
+            embeddings,
+            dim: CATEGORIES,
+            set: Arc::new(ActionSet::min_max_scaled(features, width)),
+            users: Vec::new(),
+            quality,
         }
     }
 
@@ -127,6 +196,11 @@ impl Catalog {
 
     pub fn embedding(&self, item: usize) -> &[f32] {
         &self.embeddings[item * self.dim..(item + 1) * self.dim]
+    }
+
+    /// The authors' variant: the item's quality.
+    pub fn quality(&self, item: usize) -> Option<f32> {
+        self.quality.get(item).copied()
     }
 }
 
@@ -154,8 +228,8 @@ impl UserModel {
         match self.click_model {
             ClickModel::Softmax => 1.0 / (1.0 + (self.score_skip - score).exp()),
             ClickModel::Proportional => {
-                let softplus = score.max(0.0) + (-score.abs()).exp().ln_1p();
-                softplus / (softplus + 2.0)
+                let s = softplus(score);
+                s / (s + 2.0)
             }
         }
     }
@@ -167,6 +241,17 @@ pub struct RecSim {
     model: UserModel,
     pub interest: Vec<f32>,
     t: usize,
+    /// The authors' variant: this copy's user.
+    pub budgeted: Option<BudgetedUser>,
+}
+
+/// The authors' user: one initial interest per copy, an update rate drawn at each reset, and a
+/// time budget that ends the session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BudgetedUser {
+    pub initial: Vec<f32>,
+    pub alpha: f64,
+    pub budget: f64,
 }
 
 impl RecSim {
@@ -176,7 +261,27 @@ impl RecSim {
             catalog,
             model,
             t: 0,
+            budgeted: None,
         }
+    }
+
+    /// The authors' user for this copy, its initial interest clip(c_0 + 0.35 z) drawn from
+    /// `seed`.
+    pub fn with_budgeted_user(mut self, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(4);
+        let initial = (0..self.catalog.dim)
+            .map(|axis| {
+                let z: f32 = rng.sample(StandardNormal);
+                (centre(0, axis) + ITEM_SPREAD * z).clamp(-1.0, 1.0)
+            })
+            .collect();
+        self.budgeted = Some(BudgetedUser {
+            initial,
+            alpha: 0.0,
+            budget: BUDGET,
+        });
+        self
     }
 
     pub fn score(&self, item: usize) -> f64 {
@@ -201,7 +306,11 @@ impl DiscreteTask for RecSim {
     fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
         let d = self.catalog.dim;
         let users = &self.catalog.users;
-        if users.is_empty() {
+        if let Some(user) = &mut self.budgeted {
+            self.interest.copy_from_slice(&user.initial);
+            user.alpha = rng.random_range(0.0..1.0);
+            user.budget = BUDGET;
+        } else if users.is_empty() {
             for v in &mut self.interest {
                 *v = rng.random_range(-1.0..=1.0);
             }
@@ -220,6 +329,9 @@ impl DiscreteTask for RecSim {
         obs: &mut [f32],
         metrics: &mut Vec<f64>,
     ) -> Outcome {
+        if self.budgeted.is_some() {
+            return self.budgeted_step(item, rng, obs, metrics);
+        }
         let score = self.score(item);
         let p = self.model.click_probability(score);
         let clicked = rng.random_bool(p.clamp(0.0, 1.0));
@@ -248,6 +360,59 @@ impl DiscreteTask for RecSim {
     }
 }
 
+impl RecSim {
+    /// A step of the authors' user (see the module's documentation).
+    fn budgeted_step(
+        &mut self,
+        item: usize,
+        rng: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        metrics: &mut Vec<f64>,
+    ) -> Outcome {
+        let d = self.score(item);
+        let s = softplus(if d < 0.0 { d - 1.5 } else { d });
+        let p = s / (s + 2.0);
+        let clicked = rng.random_bool(p.clamp(0.0, 1.0));
+        let user = self.budgeted.as_mut().expect("a budgeted user");
+        if clicked {
+            let e = self.catalog.embedding(item);
+            let (lo, hi) = self
+                .interest
+                .iter()
+                .fold((f32::INFINITY, 0.0f32), |(l, h), u| {
+                    (l.min(u.abs()), h.max(u.abs()))
+                });
+            let towards = rng.random_bool(1.0 / (1.0 + (-d).exp()));
+            let sign = if towards { 1.0 } else { -1.0 };
+            for (u, x) in self.interest.iter_mut().zip(e) {
+                let alpha = if hi > lo {
+                    (u.abs() - lo) / (hi - lo)
+                } else {
+                    0.0
+                };
+                *u = (*u + sign * alpha * (x - *u)).clamp(-1.0, 1.0);
+            }
+            let spent = user.budget.min(CLICK_COST);
+            user.budget += -spent + user.alpha * spent * f64::from(self.catalog.quality[item]);
+        } else {
+            user.budget -= SKIP_COST;
+        }
+        let terminated = user.budget <= 0.0;
+        self.t += 1;
+        metrics.push(p);
+        obs.copy_from_slice(&self.interest);
+        Outcome {
+            reward: f64::from(u8::from(clicked)),
+            terminated,
+            truncated: !terminated && self.t >= self.model.episode_len,
+        }
+    }
+}
+
+fn softplus(x: f64) -> f64 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
 /// Catalogs are large (500K items) and every job builds two envs: share them while alive.
 fn cached(
     key: String,
@@ -270,19 +435,31 @@ fn cached(
 
 fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
     let model = UserModel::of(config);
+    let authors = !catalog.quality.is_empty();
     let copies = (0..n)
-        .map(|_| RecSim::new(catalog.clone(), model))
+        .map(|i| {
+            let copy = RecSim::new(catalog.clone(), model);
+            if authors {
+                copy.with_budgeted_user(copy_seed(config.task_seed, i))
+            } else {
+                copy
+            }
+        })
         .collect();
     Box::new(DiscreteEnv::new(copies, catalog.set.clone(), -1.0, 1.0))
 }
 
 fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
     let key = format!(
-        "synthetic {} {} {} {}",
-        config.items, config.item_noise, config.extra_dims, config.task_seed
+        "synthetic {} {} {} {} {:?}",
+        config.items, config.item_noise, config.extra_dims, config.task_seed, config.task_variant
     );
     let catalog = cached(key, || {
-        Ok(Catalog::synthetic(
+        let build = match config.task_variant {
+            TaskVariant::Paper => Catalog::synthetic,
+            TaskVariant::Authors => Catalog::synthetic_authors,
+        };
+        Ok(build(
             config.items,
             config.item_noise,
             config.extra_dims,
@@ -293,6 +470,13 @@ fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEn
 }
 
 fn make_data(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
+    if config.task_variant == TaskVariant::Authors {
+        return Err(data_error(
+            "task_variant = \"authors\" is defined for the synthetic catalogs (recsim, \
+             recsim-100k, recsim-500k) only"
+                .into(),
+        ));
+    }
     let dir = PathBuf::from(&config.data_dir);
     let key = format!("movielens {} {}", dir.display(), config.factor_rank);
     let catalog = cached(key, || {
@@ -541,6 +725,7 @@ impl MovieLens {
             set: Arc::new(ActionSet::min_max_scaled(features, genre_dims + rank)),
             users: to_f32(&users),
             embeddings,
+            quality: Vec::new(),
         }
     }
 }
