@@ -118,6 +118,29 @@ fn exclude_compares_canonical_values_and_warns_when_unused() {
 }
 
 #[test]
+fn exclude_drops_pairs_that_would_not_resolve() {
+    let text = "[sweep]\nname = \"t\"\nmethods = [\"td3\", \"savo-joint\"]\nenvs = [\"mine\", \"landscape\"]\nseeds = 1\n[defaults]\nlist_len = 1\n";
+    assert_err(text, Some(3), &["savo-joint", "continuous tasks only"]);
+    let sweep = ok(&format!(
+        "{text}[[exclude]]\nmethod = \"savo-joint\"\nenv = \"mine\"\n"
+    ));
+    let pairs: Vec<(&str, &str)> = sweep
+        .jobs
+        .iter()
+        .map(|j| (j.method.as_str(), j.env.as_str()))
+        .collect();
+    assert_eq!(
+        pairs,
+        [
+            ("td3", "mine"),
+            ("td3", "landscape"),
+            ("savo-joint", "landscape")
+        ]
+    );
+    assert!(sweep.warnings.is_empty(), "{:?}", sweep.warnings);
+}
+
+#[test]
 fn duplicate_jobs_from_include_are_merged() {
     let sweep = ok(&format!(
         "{HEADER}[[include]]\nmethod = \"td3\"\nenv = \"pendulum\"\n"

@@ -397,6 +397,15 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
     for (method, env_name, block_seeds, axes, span) in blocks {
         for combo in cartesian(&axes) {
             for &seed in &block_seeds {
+                let dropped: Vec<usize> = (0..rules.len())
+                    .filter(|i| rules[*i].drops_unresolved(&method, &env_name, seed))
+                    .collect();
+                if !dropped.is_empty() {
+                    for i in dropped {
+                        rule_hits[i] += 1;
+                    }
+                    continue;
+                }
                 let overrides: Map<String, Value> =
                     combo.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
                 let job =
@@ -493,12 +502,25 @@ struct ExcludeRule {
 impl ExcludeRule {
     fn matches(&self, job: &JobSpec) -> bool {
         let config = job.config.to_map();
+        self.matches_names(&job.method, &job.env, job.seed)
+            && self.params.iter().all(|(k, vs)| vs.contains(&config[k]))
+    }
+
+    fn matches_names(&self, method: &str, env: &str, seed: u64) -> bool {
         self.methods
             .as_ref()
-            .is_none_or(|m| m.contains(&job.method))
-            && self.envs.as_ref().is_none_or(|e| e.contains(&job.env))
-            && self.seeds.as_ref().is_none_or(|s| s.contains(&job.seed))
-            && self.params.iter().all(|(k, vs)| vs.contains(&config[k]))
+            .is_none_or(|m| m.iter().any(|x| x == method))
+            && self
+                .envs
+                .as_ref()
+                .is_none_or(|e| e.iter().any(|x| x == env))
+            && self.seeds.as_ref().is_none_or(|s| s.contains(&seed))
+    }
+
+    /// A rule of names and seeds only drops a job before it is resolved, so that it can drop
+    /// pairs that would not resolve (a continuous-only method on a discrete task).
+    fn drops_unresolved(&self, method: &str, env: &str, seed: u64) -> bool {
+        self.params.is_empty() && self.matches_names(method, env, seed)
     }
 }
 
