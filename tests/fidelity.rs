@@ -2,38 +2,22 @@
 //! acting, where the exploration noise enters the chain, the update schedule, and the authors'
 //! initialization, each an option that changes what it should and nothing else.
 
+mod common;
+
+use common::{curve, small_overrides};
 use savo::agent::{self, Agent, AgentContext};
 use savo::config::TrainConfig;
 use savo::env::ActionSet;
 use savo::nn::{Compute, DeviceKind};
 use savo::train::{EvalRecord, JobSpec, train};
-use serde_json::{Map, Value, json};
+use serde_json::{Value, json};
 use std::sync::Arc;
 
 const OBS: usize = 4;
 const ACT: usize = 2;
 
-fn overrides(pairs: &[(&str, Value)]) -> Map<String, Value> {
-    let mut map: Map<String, Value> = [
-        ("total_steps", json!(600)),
-        ("eval_every", json!(300)),
-        ("warmup_steps", json!(200)),
-        ("batch_size", json!(32)),
-        ("eval_episodes", json!(4)),
-        ("actor_hidden", json!([16, 16])),
-        ("critic_hidden", json!([16, 16])),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-    for (k, v) in pairs {
-        map.insert(k.to_string(), v.clone());
-    }
-    map
-}
-
 fn config(pairs: &[(&str, Value)]) -> TrainConfig {
-    TrainConfig::from_overrides(&overrides(pairs)).unwrap()
+    TrainConfig::from_overrides(&small_overrides(pairs)).unwrap()
 }
 
 fn make(method: &str, config: &TrainConfig, set: Option<Arc<ActionSet>>) -> Box<dyn Agent> {
@@ -64,11 +48,8 @@ fn proposal(extras: &[f32], width: usize, r: usize, i: usize) -> &[f32] {
     &extras[r * width + i * ACT..r * width + (i + 1) * ACT]
 }
 
-fn curve(method: &str, env: &str, pairs: &[(&str, Value)]) -> Vec<EvalRecord> {
-    let job = JobSpec::resolve(method, env, 3, &overrides(pairs)).unwrap();
-    let mut records = Vec::new();
-    train(&job, DeviceKind::Flex, &mut records).unwrap();
-    records
+fn run(method: &str, env: &str, pairs: &[(&str, Value)]) -> Vec<EvalRecord> {
+    curve(&JobSpec::resolve(method, env, 3, &small_overrides(pairs)).unwrap())
 }
 
 /// Everything but the wall clock.
@@ -221,7 +202,7 @@ fn noise_after_the_chain_moves_only_the_later_proposals() {
 #[test]
 fn stored_and_current_successive_data_differ_only_where_proposals_are_fitted() {
     let k3 = |data: &str| {
-        curve(
+        run(
             "savo",
             "landscape",
             &[("list_len", json!(3)), ("successive_data", json!(data))],
@@ -233,14 +214,14 @@ fn stored_and_current_successive_data_differ_only_where_proposals_are_fitted() {
     // Untrained, the two agents are the same agent.
     assert_eq!(strip(&stored[..1]), strip(&current[..1]));
     // K = 1 on a continuous task fits no proposals: the option changes nothing.
-    let td3 = |data: &str| curve("td3", "pendulum", &[("successive_data", json!(data))]);
+    let td3 = |data: &str| run("td3", "pendulum", &[("successive_data", json!(data))]);
     assert_eq!(strip(&td3("stored")), strip(&td3("current")));
 }
 
 #[test]
 fn updates_run_in_phases_of_the_configured_size() {
     for (num_envs, every, per_phase) in [(1, 1, 1), (2, 1, 2), (3, 50, 7), (2, 100, 5)] {
-        let records = curve(
+        let records = run(
             "td3",
             "pendulum",
             &[
@@ -273,7 +254,7 @@ fn updates_run_in_phases_of_the_configured_size() {
 
 #[test]
 fn the_authors_initialization_is_an_option_of_the_savo_family() {
-    let td3 = |pairs: &[(&str, Value)]| curve("td3", "pendulum", pairs);
+    let td3 = |pairs: &[(&str, Value)]| run("td3", "pendulum", pairs);
     let default = td3(&[]);
     let orthogonal = td3(&[("init", json!("orthogonal"))]);
     assert_ne!(strip(&default), strip(&orthogonal));
@@ -287,7 +268,7 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
     let params = |method: &str, pairs: &[(&str, Value)]| {
         let mut pairs = pairs.to_vec();
         pairs.push(("total_steps", json!(1)));
-        let job = JobSpec::resolve(method, "landscape", 0, &overrides(&pairs)).unwrap();
+        let job = JobSpec::resolve(method, "landscape", 0, &small_overrides(&pairs)).unwrap();
         train(&job, DeviceKind::Flex, &mut Vec::new())
             .unwrap()
             .param_count
@@ -305,7 +286,7 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
         "wolpertinger",
         "landscape",
         0,
-        &overrides(&[("init", json!("orthogonal"))]),
+        &small_overrides(&[("init", json!("orthogonal"))]),
     )
     .err()
     .unwrap()
@@ -318,7 +299,7 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
 
 #[test]
 fn the_epsilon_critic_follows_its_schedule() {
-    let err = TrainConfig::from_overrides(&overrides(&[
+    let err = TrainConfig::from_overrides(&small_overrides(&[
         ("selection_epsilon", json!(0.5)),
         ("selection_eps_end", json!(0.1)),
     ]))

@@ -1,31 +1,16 @@
 //! SAVO: K = 1 is TD3 exactly; K > 1 runs deterministically and records its diagnostics.
 
+mod common;
+
+use common::{curve, small_overrides};
 use savo::agent::QProbe;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, Recorder, train};
-use serde_json::{Map, Value, json};
+use serde_json::json;
 
 fn job(method: &str, env: &str, k: usize, seed: u64) -> JobSpec {
-    let overrides: Map<String, Value> = [
-        ("total_steps", json!(600)),
-        ("eval_every", json!(300)),
-        ("warmup_steps", json!(200)),
-        ("batch_size", json!(32)),
-        ("eval_episodes", json!(4)),
-        ("actor_hidden", json!([16, 16])),
-        ("critic_hidden", json!([16, 16])),
-        ("list_len", json!(k)),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
+    let overrides = small_overrides(&[("list_len", json!(k))]);
     JobSpec::resolve(method, env, seed, &overrides).unwrap()
-}
-
-fn curve(job: &JobSpec) -> Vec<EvalRecord> {
-    let mut records = Vec::new();
-    train(job, DeviceKind::Flex, &mut records).unwrap();
-    records
 }
 
 #[test]
