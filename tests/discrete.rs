@@ -601,8 +601,10 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
             "{env_name}"
         );
     }
-    let mut config = TrainConfig::default();
-    config.task_variant = TaskVariant::Authors;
+    let config = TrainConfig {
+        task_variant: TaskVariant::Authors,
+        ..TrainConfig::default()
+    };
     let err = env::make("recsim-data", &config, 1)
         .err()
         .unwrap()

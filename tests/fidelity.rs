@@ -52,8 +52,11 @@ fn run(method: &str, env: &str, pairs: &[(&str, Value)]) -> Vec<EvalRecord> {
     curve(&JobSpec::resolve(method, env, 3, &small_overrides(pairs)).unwrap())
 }
 
+/// An evaluation without its wall clock: step, return mean and std, metrics.
+type Point = (u64, f64, f64, Vec<(String, f64)>);
+
 /// Everything but the wall clock.
-fn strip(c: &[EvalRecord]) -> Vec<(u64, f64, f64, Vec<(String, f64)>)> {
+fn strip(c: &[EvalRecord]) -> Vec<Point> {
     c.iter()
         .map(|r| (r.step, r.return_mean, r.return_std, r.metrics.clone()))
         .collect()
@@ -275,7 +278,10 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
     };
     let k3 = ("list_len", json!(3));
     let normed = params("savo", &[k3.clone(), ("actor_final_norm", json!(true))]);
-    assert_eq!(normed - params("savo", &[k3.clone()]), 3 * 2 * 16);
+    assert_eq!(
+        normed - params("savo", std::slice::from_ref(&k3)),
+        3 * 2 * 16
+    );
     let redrawn = params("savo", &[k3.clone(), ("init", json!("orthogonal"))]);
     assert_eq!(
         redrawn,

@@ -33,6 +33,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
 };
 
 /// The actor of each variant.
+#[allow(clippy::large_enum_variant)] // one per agent; its size does not matter
 enum Policy {
     /// Greedy-AC: a Gaussian actor (no target copy).
     Gaussian(GaussianPolicy),

@@ -933,6 +933,7 @@ impl Selection {
             .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
             .collect();
         let mut chosen = Vec::with_capacity(rows);
+        #[allow(clippy::needless_range_loop)] // q is proposal-major: r indexes each one's rows
         for r in 0..rows {
             let epsilon = if exploring {
                 self.explored += 1;
