@@ -1,11 +1,12 @@
 //! Learning curves: one SVG per env, one line per method (and setting), mean over seeds with a
 //! band of one standard deviation (the paper's "seed variance shown with shading").
 
+use crate::config::TrainConfig;
 use crate::store::CurvePoint;
 use crate::train::mean_std;
 use anyhow::Result;
 use plotters::prelude::*;
-use serde_json::Value;
+use serde_json::{Map, Value};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -22,6 +23,7 @@ pub struct Curve {
 pub struct Group<'a> {
     pub label: String,
     pub method: String,
+    pub config: Value,
     pub jobs: BTreeMap<&'a str, BTreeMap<u64, f64>>,
 }
 
@@ -40,13 +42,14 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     }
     let configs: Vec<&Value> = points.iter().map(|p| &p.config).collect();
     let varying = varying_keys(&configs);
+    let defaults = TrainConfig::default_map();
     groups
         .into_iter()
         .map(|((method, config), jobs)| {
             let config: Value = serde_json::from_str(&config).unwrap_or(Value::Null);
             let setting: Vec<String> = varying
                 .iter()
-                .map(|k| format!("{k}={}", config[k.as_str()]))
+                .map(|k| format!("{k}={}", setting(&config, k, &defaults)))
                 .collect();
             let label = if setting.is_empty() {
                 method.clone()
@@ -56,6 +59,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
             Group {
                 label,
                 method,
+                config,
                 jobs,
             }
         })
@@ -88,14 +92,33 @@ pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
         .collect()
 }
 
-/// Hyperparameters whose value differs between the given configs.
-fn varying_keys(configs: &[&Value]) -> Vec<String> {
-    let Some(Value::Object(first)) = configs.first() else {
+/// The value of `key` in a stored `config`; a key missing from it was added since, and the
+/// job ran at its default.
+pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Value {
+    config
+        .get(key)
+        .or_else(|| defaults.get(key))
+        .cloned()
+        .unwrap_or(Value::Null)
+}
+
+/// Hyperparameters whose value differs between the given configs (a missing key counting as
+/// its default).
+pub fn varying_keys(configs: &[&Value]) -> Vec<String> {
+    let defaults = TrainConfig::default_map();
+    let value = |c: &Value, k: &str| setting(c, k, &defaults);
+    let Some(first) = configs.first() else {
         return Vec::new();
     };
-    first
-        .keys()
-        .filter(|k| configs.iter().any(|c| c[k.as_str()] != first[k.as_str()]))
+    let mut keys: Vec<&String> = configs
+        .iter()
+        .filter_map(|c| c.as_object())
+        .flat_map(|c| c.keys())
+        .collect();
+    keys.sort_by_key(|k| defaults.keys().position(|d| d == *k).unwrap_or(usize::MAX));
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| configs.iter().any(|c| value(c, k) != value(first, k)))
         .cloned()
         .collect()
 }

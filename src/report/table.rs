@@ -2,10 +2,12 @@
 //! over seeds with a 95% bootstrap interval, the difference to TD3 with its interval, SAVO's
 //! diagnostics (actor 0 alone, Q improvement) and the wall time per job. Markdown and CSV.
 
-use super::curves::{Group, by_env, groups_of};
+use super::curves::{Group, by_env, groups_of, setting, varying_keys};
 use super::stats::{Estimate, difference_ci, mean_ci};
+use crate::config::TrainConfig;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::{Context, Result};
+use serde_json::Value;
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -19,7 +21,8 @@ pub struct Row {
     /// The step of the last evaluation (the largest among the group's jobs).
     pub step: u64,
     pub final_return: Estimate,
-    /// mean(this) - mean(td3) in the same env, when the env has exactly one `td3` group.
+    /// mean(this) - mean(td3) in the same env, against the `td3` group with the same values of
+    /// the keys the `td3` groups differ in (when there is exactly one).
     pub vs_td3: Option<Estimate>,
     /// Actor 0 alone (`return_actor0`), for methods that record it.
     pub actor0: Option<Estimate>,
@@ -53,8 +56,18 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
     for (env, points) in by_env(points) {
         let groups = groups_of(&points);
         let td3: Vec<&Group> = groups.iter().filter(|g| g.method == "td3").collect();
-        let baseline = (td3.len() == 1).then(|| final_returns(td3[0]));
+        // Each group is compared with the TD3 group that shares the settings TD3 is swept over.
+        let td3_configs: Vec<&Value> = td3.iter().map(|g| &g.config).collect();
+        let td3_axes = varying_keys(&td3_configs);
+        let defaults = TrainConfig::default_map();
+        let baseline_of = |group: &Group| -> Option<Vec<f64>> {
+            let value = |g: &Group, k: &str| setting(&g.config, k, &defaults);
+            let same = |t: &&&Group| td3_axes.iter().all(|k| value(t, k) == value(group, k));
+            let matching: Vec<&&Group> = td3.iter().filter(same).collect();
+            (matching.len() == 1).then(|| final_returns(matching[0]))
+        };
         for group in &groups {
+            let baseline = baseline_of(group);
             let values = final_returns(group);
             let wall: Vec<f64> = group
                 .jobs
