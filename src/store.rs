@@ -442,20 +442,44 @@ impl Store {
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
 
+    /// Every evaluation's metric `name` of finished jobs, as curve points (the value in
+    /// `return_mean`), ordered by env, job and step.
+    pub fn metric_curves(
+        &self,
+        sweep: Option<&str>,
+        name: &str,
+    ) -> Result<Vec<CurvePoint>, StoreError> {
+        self.points(
+            "SELECT j.job_key, j.method, j.env, j.seed, j.config, m.step, m.value
+             FROM jobs j JOIN eval_metrics m ON m.job_key = j.job_key AND m.name = ?2
+             WHERE j.status = 'done'
+               AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+             ORDER BY j.env, j.method, j.job_key, m.step",
+            rusqlite::params![sweep, name],
+        )
+    }
+
     /// Every evaluation of finished jobs, ordered by env, job and step.
     pub fn curves(&self, sweep: Option<&str>) -> Result<Vec<CurvePoint>, StoreError> {
-        let mut stmt = self
-            .conn
-            .prepare(
-                "SELECT j.job_key, j.method, j.env, j.seed, j.config, e.step, e.return_mean
-                 FROM jobs j JOIN evals e ON e.job_key = j.job_key
-                 WHERE j.status = 'done'
-                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
-                 ORDER BY j.env, j.method, j.job_key, e.step",
-            )
-            .map_err(|e| self.err(e))?;
+        self.points(
+            "SELECT j.job_key, j.method, j.env, j.seed, j.config, e.step, e.return_mean
+             FROM jobs j JOIN evals e ON e.job_key = j.job_key
+             WHERE j.status = 'done'
+               AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+             ORDER BY j.env, j.method, j.job_key, e.step",
+            rusqlite::params![sweep],
+        )
+    }
+
+    /// Curve points from `sql` (selecting key, method, env, seed, config, step, value).
+    fn points(
+        &self,
+        sql: &str,
+        params: &[&dyn rusqlite::ToSql],
+    ) -> Result<Vec<CurvePoint>, StoreError> {
+        let mut stmt = self.conn.prepare(sql).map_err(|e| self.err(e))?;
         let rows = stmt
-            .query_map([sweep], |r| {
+            .query_map(params, |r| {
                 let config: String = r.get(4)?;
                 Ok(CurvePoint {
                     job_key: r.get(0)?,

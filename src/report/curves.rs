@@ -137,13 +137,65 @@ pub fn render(points: &[CurvePoint], out: &Path) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     for (env, points) in by_env(points) {
         let path = out.join(format!("learning_curves_{env}.svg"));
-        plot(env, &curves_of(&points), &path)?;
+        plot(
+            &format!("{env}: evaluation return"),
+            "return",
+            &curves_of(&points),
+            &path,
+        )?;
         written.push(path);
     }
     Ok(written)
 }
 
-fn plot(env: &str, curves: &[Curve], path: &Path) -> Result<()> {
+/// The paper's Fig. 4a and 4b, per env where the jobs recorded them: `q_improvement_{env}.svg`
+/// (the mean Q1 gain of the executed action over a_0, from `q_improvement` points) and
+/// `actor0_{env}.svg` (each group's evaluation return beside that of its actor 0 alone, from
+/// `returns` and `actor0` points).
+pub fn render_diagnostics(
+    returns: &[CurvePoint],
+    improvement: &[CurvePoint],
+    actor0: &[CurvePoint],
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    for (env, points) in by_env(improvement) {
+        let path = out.join(format!("q_improvement_{env}.svg"));
+        let title = format!("{env}: Q1(chosen) - Q1(a_0)");
+        plot(&title, "Q improvement", &curves_of(&points), &path)?;
+        written.push(path);
+    }
+    let returns = by_env(returns);
+    for (env, alone) in by_env(actor0) {
+        let keys: std::collections::HashSet<&str> =
+            alone.iter().map(|p| p.job_key.as_str()).collect();
+        let full: Vec<&CurvePoint> = returns
+            .get(env)
+            .into_iter()
+            .flatten()
+            .copied()
+            .filter(|p| keys.contains(p.job_key.as_str()))
+            .collect();
+        let mut curves = Vec::new();
+        for (suffix, points) in [("all K", &full), ("actor 0 alone", &alone)] {
+            curves.extend(curves_of(points).into_iter().map(|mut c| {
+                c.label = format!("{} ({suffix})", c.label);
+                c
+            }));
+        }
+        let path = out.join(format!("actor0_{env}.svg"));
+        plot(
+            &format!("{env}: the list against actor 0 alone"),
+            "return",
+            &curves,
+            &path,
+        )?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn plot(title: &str, quantity: &str, curves: &[Curve], path: &Path) -> Result<()> {
     let all = curves.iter().flat_map(|c| c.points.iter());
     let (mut x_max, mut y_min, mut y_max) = (1u64, f64::INFINITY, f64::NEG_INFINITY);
     for (step, mean, std, _) in all {
@@ -158,7 +210,7 @@ fn plot(env: &str, curves: &[Curve], path: &Path) -> Result<()> {
     let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{env}: evaluation return"), ("sans-serif", 22))
+        .caption(title, ("sans-serif", 22))
         .margin(16)
         .x_label_area_size(42)
         .y_label_area_size(70)
@@ -166,7 +218,7 @@ fn plot(env: &str, curves: &[Curve], path: &Path) -> Result<()> {
     chart
         .configure_mesh()
         .x_desc("environment steps")
-        .y_desc("return (mean ± std over seeds)")
+        .y_desc(format!("{quantity} (mean ± std over seeds)"))
         .draw()?;
     for (i, curve) in curves.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
@@ -228,6 +280,37 @@ mod tests {
         assert_eq!(curves[0].label, "td3 list_len=1");
         assert_eq!(curves[0].points, vec![(0, 2.0, 1.0, 2), (10, 5.0, 0.0, 1)]);
         assert_eq!(curves[1].label, "td3 list_len=3");
+    }
+
+    #[test]
+    fn diagnostics_are_drawn_only_where_recorded() {
+        let dir = tempfile::tempdir().unwrap();
+        let returns = [point("a", "savo", 3, 0, 1.0), point("b", "td3", 1, 0, 2.0)];
+        let improvement = [
+            point("a", "savo", 3, 0, 0.1),
+            point("a", "savo", 3, 10, 0.2),
+        ];
+        let alone = [point("a", "savo", 3, 0, 0.5)];
+        let written = render_diagnostics(&returns, &improvement, &alone, dir.path()).unwrap();
+        let names: Vec<String> = written
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            ["q_improvement_landscape.svg", "actor0_landscape.svg"]
+        );
+        let svg = std::fs::read_to_string(&written[1]).unwrap();
+        assert!(
+            svg.contains("(all K)") && svg.contains("(actor 0 alone)"),
+            "{svg}"
+        );
+        assert!(!svg.contains("td3"), "td3 records no actor 0 alone");
+        assert!(
+            render_diagnostics(&returns, &[], &[], dir.path())
+                .unwrap()
+                .is_empty()
+        );
     }
 
     #[test]

@@ -29,6 +29,12 @@ pub fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<Vec<PathBuf>
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut written = curves::render(&points, out)?;
+    written.extend(curves::render_diagnostics(
+        &points,
+        &store.metric_curves(sweep, "q_improvement")?,
+        &store.metric_curves(sweep, "return_actor0")?,
+        out,
+    )?);
     written.extend(table::render(&points, &store.final_metrics(sweep)?, out)?);
     Ok(written)
 }
