@@ -171,8 +171,9 @@ pub struct Savo {
 
 /// SAVO's replay extras per transition: the K proposals as proposed (K x d; noise included,
 /// before any 1-NN mapping), on discrete tasks the index of each one's nearest item (so that
-/// updates need no search), and the index of the executed proposal. In f32, which holds item
-/// indices exactly up to 2^24.
+/// updates need no search), and the index of the executed proposal (kept for analysis and for
+/// the tests; updates read the executed action itself). In f32, which holds item indices
+/// exactly up to 2^24.
 #[derive(Debug, Clone, Copy)]
 struct StoredLayout {
     k: usize,
@@ -183,8 +184,8 @@ struct StoredLayout {
 /// Stored proposals of a minibatch, proposal by proposal, each [n, d] (plain device).
 struct StoredBatch {
     proposals: Vec<Tensor<2>>,
-    /// What the primary critic scores: the proposals' items (discrete) or the proposals.
-    scored: Vec<Tensor<2>>,
+    /// Discrete tasks: the proposals' items, which the primary critic scores instead.
+    items: Option<Vec<Tensor<2>>>,
 }
 
 impl StoredLayout {
@@ -224,24 +225,24 @@ impl StoredLayout {
                 .flat_map(|row| row[i * d..(i + 1) * d].iter().copied())
                 .collect()
         };
-        let raw: Vec<Vec<f32>> = (0..k).map(column).collect();
-        let scored = match set {
-            Some(set) => (0..k)
-                .map(|i| {
-                    extras
-                        .chunks(w)
-                        .flat_map(|row| set.rep(row[k * d + i] as usize).iter().copied())
-                        .collect()
-                })
-                .collect(),
-            None => raw.clone(),
-        };
         let tensors = |rows: Vec<Vec<f32>>| -> Vec<Tensor<2>> {
             rows.into_iter().map(|a| matrix(a, n, d, plain)).collect()
         };
+        let items = set.map(|set| {
+            tensors(
+                (0..k)
+                    .map(|i| {
+                        extras
+                            .chunks(w)
+                            .flat_map(|row| set.rep(row[k * d + i] as usize).iter().copied())
+                            .collect()
+                    })
+                    .collect(),
+            )
+        });
         StoredBatch {
-            proposals: tensors(raw),
-            scored: tensors(scored),
+            proposals: tensors((0..k).map(column).collect()),
+            items,
         }
     }
 }
@@ -394,7 +395,8 @@ impl Savo {
         let (proposals, scored, current) = match self.stored {
             Some(layout) => {
                 let stored = layout.unpack(&batch.extras, n, set.as_deref(), plain);
-                (stored.proposals, stored.scored, false)
+                let scored = stored.items.unwrap_or_else(|| stored.proposals.clone());
+                (stored.proposals, scored, false)
             }
             None => {
                 let proposals = self.acting_copies().actors.propose(&obs_plain);
