@@ -9,6 +9,7 @@ pub mod agent;
 pub mod bench;
 pub mod config;
 pub mod env;
+pub mod memory;
 pub mod nn;
 pub mod replay;
 pub mod report;

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use thiserror::Error;
 
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
@@ -58,6 +58,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     steps_per_second REAL,
     param_count      INTEGER,
     peak_rss_mb      REAL,
+    peak_job_mb      REAL,
     device           TEXT,
     git_commit       TEXT
 );
@@ -91,6 +92,7 @@ CREATE TABLE IF NOT EXISTS q_probes (
     baseline  REAL,
     obs       TEXT NOT NULL,
     q_values  TEXT NOT NULL,
+    proposals TEXT,
     PRIMARY KEY (job_key, step, critic)
 );
 CREATE VIEW IF NOT EXISTS final_evals AS
@@ -99,6 +101,23 @@ CREATE VIEW IF NOT EXISTS final_evals AS
     WHERE j.status = 'done'
       AND e.step = (SELECT MAX(step) FROM evals WHERE job_key = j.job_key);
 ";
+
+/// What upgrades a database of version `i + 1` to `i + 2`, in order; [`SCHEMA`] itself is
+/// always the newest version, for new databases.
+const MIGRATIONS: [&str; 1] = [
+    // 1 -> 2: the job's own peak heap (Fig. 4d) and the proposals a_i of each Q-landscape probe.
+    "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
+     ALTER TABLE q_probes ADD COLUMN proposals TEXT;",
+];
+
+/// A finished job's peak memory.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PeakMemory {
+    /// The whole process's resident peak (every job in it), where the OS reports it.
+    pub process_mb: Option<f64>,
+    /// The job's own peak heap, counted on its thread ([`crate::memory`]).
+    pub job_mb: Option<f64>,
+}
 
 /// Status of a job row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -197,6 +216,18 @@ impl Store {
                     path: path.to_path_buf(),
                     found: v,
                 });
+            }
+            Some(v) if v < SCHEMA_VERSION => {
+                let tx = conn.unchecked_transaction().map_err(sql)?;
+                for migration in &MIGRATIONS[(v - 1) as usize..] {
+                    tx.execute_batch(migration).map_err(sql)?;
+                }
+                tx.execute(
+                    "UPDATE meta SET value = ?1 WHERE key = 'schema_version'",
+                    [SCHEMA_VERSION.to_string()],
+                )
+                .map_err(sql)?;
+                tx.commit().map_err(sql)?;
             }
             Some(_) => {}
             None => {
@@ -352,8 +383,9 @@ impl Store {
         let json = |v: &[f32]| serde_json::to_string(v).expect("floats serialize");
         self.conn
             .prepare_cached(
-                "INSERT OR REPLACE INTO q_probes (job_key, step, critic, grid, dims, baseline, obs, q_values)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                "INSERT OR REPLACE INTO q_probes
+                 (job_key, step, critic, grid, dims, baseline, obs, q_values, proposals)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
             )
             .map_err(e)?
             .execute(params![
@@ -364,7 +396,8 @@ impl Store {
                 probe.dims as i64,
                 probe.baseline.map(f64::from),
                 json(obs),
-                json(&probe.values)
+                json(&probe.values),
+                serde_json::to_string(&probe.proposals).expect("floats serialize")
             ])
             .map_err(e)?;
         Ok(())
@@ -374,14 +407,15 @@ impl Store {
         &self,
         key: &str,
         outcome: &Outcome,
-        peak_rss_mb: Option<f64>,
+        memory: &PeakMemory,
     ) -> Result<(), StoreError> {
         let e = |e| self.err(e);
         match outcome {
             Outcome::Done(s) => self.conn.execute(
                 "UPDATE jobs SET status = 'done', error = NULL,
                  finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), wall_seconds = ?2,
-                 env_steps = ?3, steps_per_second = ?4, param_count = ?5, peak_rss_mb = ?6
+                 env_steps = ?3, steps_per_second = ?4, param_count = ?5, peak_rss_mb = ?6,
+                 peak_job_mb = ?7
                  WHERE job_key = ?1",
                 params![
                     key,
@@ -389,7 +423,8 @@ impl Store {
                     s.env_steps as i64,
                     s.steps_per_second,
                     s.param_count as i64,
-                    peak_rss_mb
+                    memory.process_mb,
+                    memory.job_mb
                 ],
             ),
             Outcome::Failed(message) => self.conn.execute(
@@ -583,11 +618,22 @@ mod tests {
             final_return: -5.5,
         };
         store
-            .finish(&keys[0], &Outcome::Done(summary), Some(12.0))
+            .finish(
+                &keys[0],
+                &Outcome::Done(summary),
+                &PeakMemory {
+                    process_mb: Some(12.0),
+                    job_mb: Some(3.0),
+                },
+            )
             .unwrap();
         store.start(&keys[1], "flex", "abc").unwrap();
         store
-            .finish(&keys[1], &Outcome::Failed("boom".into()), None)
+            .finish(
+                &keys[1],
+                &Outcome::Failed("boom".into()),
+                &PeakMemory::default(),
+            )
             .unwrap();
         drop(store);
 

@@ -98,6 +98,8 @@ pub struct QProbe {
     pub values: Vec<f32>,
     /// For successive critic i: max_{j<i} Qbar(s, a_j), the baseline its pruned target keeps.
     pub baseline: Option<f32>,
+    /// The list's proposals a_0..a_{K-1} at this state (whole actions, noise-free).
+    pub proposals: Vec<Vec<f32>>,
 }
 
 /// What each of a job's agent generators draws, one ChaCha stream each, so that a change in

@@ -785,6 +785,7 @@ impl Agent for Savo {
             dims,
             values: values(acting.critic.q1(obs_rows.clone(), sweep.clone())),
             baseline: None,
+            proposals: proposals.clone(),
         }];
         let critics = self.critics.valid();
         for i in 1..=critics.successive.len() {
@@ -795,6 +796,7 @@ impl Agent for Savo {
                 dims,
                 values: values(critics.q(i, obs_rows.clone(), &previous, sweep.clone())),
                 baseline: qbar[..i].iter().copied().reduce(f32::max),
+                proposals: proposals.clone(),
             });
         }
         probes

@@ -5,8 +5,9 @@
 //! locked". A job that panics or diverges is stored as failed with its message; the rest go on.
 
 use crate::agent::QProbe;
+use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
-use crate::store::{Outcome, Status, Store, StoreError};
+use crate::store::{Outcome, PeakMemory, Status, Store, StoreError};
 use crate::train::{EvalRecord, JobSpec, Recorder, TrainSummary, train};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -56,7 +57,7 @@ enum Msg {
     Finish {
         key: String,
         outcome: Outcome,
-        peak_rss_mb: Option<f64>,
+        memory: PeakMemory,
     },
 }
 
@@ -165,11 +166,15 @@ where
                     device: options.device.to_string(),
                     git: git.clone(),
                 });
+                let job_memory = JobMemory::start();
                 let outcome = run_one(job, key, &tx, &execute);
                 let _ = tx.send(Msg::Finish {
                     key: key.to_string(),
                     outcome: outcome.clone(),
-                    peak_rss_mb: peak_rss_mb(),
+                    memory: PeakMemory {
+                        process_mb: peak_rss_mb(),
+                        job_mb: Some(job_memory.peak_mb()),
+                    },
                 });
                 let label = format!("{} {} seed {}", job.method, job.env, job.seed);
                 match &outcome {
@@ -246,8 +251,8 @@ fn write_all(mut store: Store, rx: Receiver<Msg>) -> Result<(), StoreError> {
                     Msg::Finish {
                         key,
                         outcome,
-                        peak_rss_mb,
-                    } => s.finish(key, outcome, *peak_rss_mb)?,
+                        memory,
+                    } => s.finish(key, outcome, memory)?,
                 }
             }
             Ok(())
