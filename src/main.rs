@@ -5,10 +5,12 @@ use clap::{Parser, Subcommand};
 use savo::bench::{self, BenchOptions};
 use savo::config::parse_cli_value;
 use savo::nn::DeviceKind;
+use savo::report::{Band, ReportOptions, export};
 use savo::store::{DEFAULT_DB, Status, Store};
 use savo::sweep::{self, RunOptions, RunReport};
 use savo::train::JobSpec;
 use serde_json::Map;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -43,6 +45,26 @@ struct Exec {
     quiet: bool,
 }
 
+#[derive(clap::Args, Clone, Copy)]
+struct Look {
+    /// The band around mean curves.
+    #[arg(long, value_enum, default_value_t = Band::Ci)]
+    band: Band,
+    /// Bootstrap the statistics with rliable's own index stream (NumPy's MT19937 seeded 42),
+    /// reproducing its confidence intervals; the default draws from the crate's generator.
+    #[arg(long)]
+    rliable_exact: bool,
+}
+
+impl Look {
+    fn options(self) -> ReportOptions {
+        ReportOptions {
+            band: self.band,
+            rliable_exact: self.rliable_exact,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run every job of a sweep file that is not done yet.
@@ -55,6 +77,8 @@ enum Command {
         /// Render the sweep's figures into this folder afterwards.
         #[arg(long)]
         report: Option<PathBuf>,
+        #[command(flatten)]
+        look: Look,
     },
     /// Print the jobs a sweep file expands to, with key and status.
     List {
@@ -70,7 +94,7 @@ enum Command {
         #[arg(long)]
         sweep: Option<String>,
     },
-    /// Render figures (SVG) from the database.
+    /// Render the paper's figures (SVG) and statistics tables from the database.
     Report {
         #[command(flatten)]
         db: Db,
@@ -79,6 +103,23 @@ enum Command {
         /// Only this sweep's jobs.
         #[arg(long)]
         sweep: Option<String>,
+        #[command(flatten)]
+        look: Look,
+    },
+    /// Write results in tidy long form (CSV or JSON) for pandas, duckdb or a spreadsheet.
+    Export {
+        #[command(flatten)]
+        db: Db,
+        /// Only this sweep's jobs.
+        #[arg(long)]
+        sweep: Option<String>,
+        #[arg(long, value_enum, default_value_t = export::Table::Evals)]
+        table: export::Table,
+        #[arg(long, value_enum, default_value_t = export::Format::Csv)]
+        format: export::Format,
+        /// Write here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Train one job without a sweep file (stored under the sweep name `train`).
     Train {
@@ -139,6 +180,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             db,
             exec,
             report,
+            look,
         } => {
             let sweep = sweep::load(&spec)?;
             for w in &sweep.warnings {
@@ -147,7 +189,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let outcome = sweep::run_sweep(&sweep, &run_options(&db, &exec)?)?;
             print_report(&sweep.name, &outcome);
             if let Some(out) = report {
-                render(&db.db, Some(&sweep.name), &out)?;
+                render(&db.db, Some(&sweep.name), &out, look)?;
             }
             Ok(exit_code(&outcome))
         }
@@ -160,8 +202,37 @@ fn run(cli: Cli) -> Result<ExitCode> {
             status(&db.db, sweep.as_deref())?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Report { db, out, sweep } => {
-            render(&db.db, sweep.as_deref(), &out)?;
+        Command::Report {
+            db,
+            out,
+            sweep,
+            look,
+        } => {
+            render(&db.db, sweep.as_deref(), &out, look)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Export {
+            db,
+            sweep,
+            table,
+            format,
+            out,
+        } => {
+            if !db.db.exists() {
+                bail!("no database at {}", db.db.display());
+            }
+            let store = Store::open(&db.db)?;
+            match out {
+                Some(path) => {
+                    let mut file = std::io::BufWriter::new(std::fs::File::create(&path)?);
+                    export::export(&store, sweep.as_deref(), table, format, &mut file)?;
+                    file.flush()?;
+                }
+                None => {
+                    let mut stdout = std::io::stdout().lock();
+                    export::export(&store, sweep.as_deref(), table, format, &mut stdout)?;
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Train {
@@ -255,9 +326,13 @@ fn print_report(sweep: &str, report: &RunReport) {
     }
 }
 
-fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<()> {
-    for path in savo::report::render(db, sweep, out)? {
+fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> {
+    let figures = savo::report::render(db, sweep, out, &look.options())?;
+    for path in &figures.written {
         println!("wrote {}", path.display());
+    }
+    for skipped in &figures.skipped {
+        println!("skipped {skipped}");
     }
     Ok(())
 }

@@ -116,9 +116,11 @@ mod tests {
         let peak = memory.peak_mb();
         assert!((8.0..8.5).contains(&peak), "peak {peak} MiB");
         // Another thread's allocations do not count here.
-        std::thread::spawn(|| std::hint::black_box(vec![0u8; 32 << 20]))
-            .join()
-            .unwrap();
+        std::thread::spawn(|| {
+            std::hint::black_box(vec![0u8; 32 << 20]);
+        })
+        .join()
+        .unwrap();
         assert_eq!(memory.peak_mb(), peak);
         // A nested scope counts its own bytes, and folds them into the outer one's at its end.
         {

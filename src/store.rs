@@ -168,11 +168,33 @@ pub struct CurvePoint {
 }
 
 /// What a done job ended with, beside its last return.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct JobFinal {
     pub wall_seconds: f64,
+    pub env_steps: Option<u64>,
+    pub param_count: Option<u64>,
+    /// The job's own peak heap (`peak_job_mb`), where it was recorded (schema 2 on).
+    pub peak_job_mb: Option<f64>,
     /// The metrics of its last evaluation.
     pub metrics: Vec<(String, f64)>,
+}
+
+/// One stored Q-landscape probe with its job.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProbeRow {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config: Value,
+    pub step: u64,
+    pub critic: String,
+    pub grid: usize,
+    pub dims: usize,
+    pub baseline: Option<f64>,
+    pub values: Vec<f64>,
+    /// The list's proposals at the probe state (empty in databases from before schema 2).
+    pub proposals: Vec<Vec<f64>>,
 }
 
 pub struct Store {
@@ -538,7 +560,8 @@ impl Store {
         let mut stmt = self
             .conn
             .prepare(
-                "SELECT j.job_key, j.wall_seconds, m.name, m.value
+                "SELECT j.job_key, j.wall_seconds, j.env_steps, j.param_count, j.peak_job_mb,
+                        m.name, m.value
                  FROM jobs j LEFT JOIN eval_metrics m ON m.job_key = j.job_key
                    AND m.step = (SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key)
                  WHERE j.status = 'done'
@@ -548,25 +571,69 @@ impl Store {
         let mut finals: HashMap<String, JobFinal> = HashMap::new();
         let rows = stmt
             .query_map([sweep], |r| {
+                let key: String = r.get(0)?;
+                let job = JobFinal {
+                    wall_seconds: r.get::<_, Option<f64>>(1)?.unwrap_or(f64::NAN),
+                    env_steps: r.get::<_, Option<i64>>(2)?.map(|v| v as u64),
+                    param_count: r.get::<_, Option<i64>>(3)?.map(|v| v as u64),
+                    peak_job_mb: r.get(4)?,
+                    metrics: Vec::new(),
+                };
                 Ok((
-                    r.get::<_, String>(0)?,
-                    r.get::<_, Option<f64>>(1)?,
-                    r.get::<_, Option<String>>(2)?,
-                    r.get::<_, Option<f64>>(3)?,
+                    key,
+                    job,
+                    r.get::<_, Option<String>>(5)?,
+                    r.get::<_, Option<f64>>(6)?,
                 ))
             })
             .map_err(|e| self.err(e))?;
         for row in rows {
-            let (key, wall, name, value) = row.map_err(|e| self.err(e))?;
-            let entry = finals.entry(key).or_insert_with(|| JobFinal {
-                wall_seconds: wall.unwrap_or(f64::NAN),
-                metrics: Vec::new(),
-            });
+            let (key, job, name, value) = row.map_err(|e| self.err(e))?;
+            let entry = finals.entry(key).or_insert(job);
             if let (Some(name), Some(value)) = (name, value) {
                 entry.metrics.push((name, value));
             }
         }
         Ok(finals)
+    }
+
+    /// Every Q-landscape probe of finished jobs, ordered by env, job, step and critic.
+    pub fn probes(&self, sweep: Option<&str>) -> Result<Vec<ProbeRow>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, j.seed, j.config, p.step, p.critic, p.grid,
+                        p.dims, p.baseline, p.q_values, p.proposals
+                 FROM jobs j JOIN q_probes p ON p.job_key = j.job_key
+                 WHERE j.status = 'done'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.env, j.method, j.job_key, p.step, p.critic",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                let json = |i: usize| -> rusqlite::Result<Option<String>> { r.get(i) };
+                Ok(ProbeRow {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    seed: r.get::<_, i64>(3)? as u64,
+                    config: serde_json::from_str(&r.get::<_, String>(4)?).unwrap_or(Value::Null),
+                    step: r.get::<_, i64>(5)? as u64,
+                    critic: r.get(6)?,
+                    grid: r.get::<_, i64>(7)? as usize,
+                    dims: r.get::<_, i64>(8)? as usize,
+                    baseline: r.get(9)?,
+                    values: json(10)?
+                        .and_then(|s| serde_json::from_str(&s).ok())
+                        .unwrap_or_default(),
+                    proposals: json(11)?
+                        .and_then(|s| serde_json::from_str(&s).ok())
+                        .unwrap_or_default(),
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
 
     /// Raw access for queries the API does not cover (tests, ad-hoc reports).

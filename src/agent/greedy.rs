@@ -23,11 +23,15 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::Arc;
 
+/// The keys of both greedy methods.
+pub(super) const GREEDY_KEYS: &[&str] = &["greedy_samples", "greedy_rho", "greedy_entropy"];
+
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-ac",
     summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
     discrete: false,
     authors_init: false,
+    own_keys: GREEDY_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, false)),
 };

@@ -161,9 +161,27 @@ pub struct AgentEntry {
     /// Whether the method builds its networks with the authors' options (`init`,
     /// `actor_final_norm`), as the methods on `savo.rs` do.
     pub authors_init: bool,
+    /// The method's own keys beyond the TD3 base, which every method reads: the report labels
+    /// a job by the keys its method and task read.
+    pub own_keys: &'static [&'static str],
     /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
     pub validate: fn(&TrainConfig, bool) -> Result<(), String>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
+}
+
+/// Whether a job of `method` on `env` reads `key`: the TD3 base and run keys are read by
+/// every job, a method's or a task's own keys only by it.
+pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
+    let methods = || REGISTRY.iter().map(|m| (m.name, m.own_keys));
+    let envs = || crate::env::registry().map(|e| (e.name, e.own_keys));
+    let owners: Vec<(&str, &[&str])> = methods()
+        .chain(envs())
+        .filter(|(_, keys)| keys.contains(&key))
+        .collect();
+    owners.is_empty()
+        || owners
+            .iter()
+            .any(|(name, _)| *name == method || *name == env)
 }
 
 /// Every method of the crate: a new method is one file plus one line here.

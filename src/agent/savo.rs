@@ -40,11 +40,40 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::Arc;
 
+/// SAVO's own keys (the ablations on this file read a subset).
+const SAVO_KEYS: &[&str] = &[
+    "list_len",
+    "summarizer",
+    "summary_hidden",
+    "summary_dim",
+    "summary_pool",
+    "conditioning",
+    "shared_summarizer",
+    "selection_epsilon",
+    "selection_eps_end",
+    "selection_eps_decay_steps",
+    "successive_data",
+    "noise_placement",
+    "init_add",
+];
+
+/// The keys of the ablations without summaries (`savo-no-link`, `ensemble`).
+pub(super) const ABLATION_KEYS: &[&str] = &[
+    "list_len",
+    "selection_epsilon",
+    "selection_eps_end",
+    "selection_eps_decay_steps",
+    "successive_data",
+    "noise_placement",
+    "init_add",
+];
+
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
     discrete: true,
     authors_init: true,
+    own_keys: SAVO_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };

@@ -16,6 +16,12 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "SAVO ablation: one joint actor of K actions, a joint critic of the best one's value",
     discrete: false,
     authors_init: false,
+    own_keys: &[
+        "list_len",
+        "selection_epsilon",
+        "selection_eps_end",
+        "selection_eps_decay_steps",
+    ],
     validate: |_, _| Ok(()),
     make: |context| Box::new(SavoJoint::new(context)),
 };

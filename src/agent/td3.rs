@@ -11,6 +11,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
     discrete: true,
     authors_init: true,
+    own_keys: &[],
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())

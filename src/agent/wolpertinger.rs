@@ -20,11 +20,22 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::Arc;
 
+/// The keys of both candidate methods: how many candidates, and how they are drawn and chosen.
+pub(super) const CANDIDATE_KEYS: &[&str] = &[
+    "list_len",
+    "k_frac",
+    "sample_sigma",
+    "selection_epsilon",
+    "selection_eps_end",
+    "selection_eps_decay_steps",
+];
+
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "wolpertinger",
     summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
     discrete: true,
     authors_init: false,
+    own_keys: CANDIDATE_KEYS,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, false)),
 };

@@ -133,6 +133,9 @@ pub struct EnvEntry {
     pub summary: &'static str,
     /// Hyperparameter defaults of this task, over the global ones (e.g. a shorter warm-up).
     pub defaults: fn() -> Vec<(&'static str, Value)>,
+    /// The task's own keys: read by this task only (the report labels a job by the keys its
+    /// method and task read).
+    pub own_keys: &'static [&'static str],
     pub make: MakeEnv,
 }
 

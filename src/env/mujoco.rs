@@ -536,6 +536,7 @@ macro_rules! entries {
                 discrete: false,
                 summary: $summary,
                 defaults: || defaults_of($task),
+                own_keys: &[],
                 make: |_, n| make($task, n),
             },
         )*];

@@ -52,12 +52,34 @@ fn defaults(items: usize) -> Vec<(&'static str, Value)> {
     ]
 }
 
+const SYNTHETIC_KEYS: &[&str] = &[
+    "task_seed",
+    "task_variant",
+    "items",
+    "item_noise",
+    "extra_dims",
+    "click_model",
+    "score_skip",
+    "interest_step",
+    "episode_len",
+];
+const DATA_KEYS: &[&str] = &[
+    "task_seed",
+    "click_model",
+    "score_skip",
+    "interest_step",
+    "episode_len",
+    "data_dir",
+    "factor_rank",
+];
+
 pub(super) const ENTRIES: &[EnvEntry] = &[
     EnvEntry {
         name: "recsim",
         discrete: true,
         summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
         defaults: || defaults(10_000),
+        own_keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
     EnvEntry {
@@ -65,6 +87,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim with 100K items",
         defaults: || defaults(100_000),
+        own_keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
     EnvEntry {
@@ -72,6 +95,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim with 500K items",
         defaults: || defaults(500_000),
+        own_keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
     EnvEntry {
@@ -79,6 +103,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
         defaults: || defaults(10_000),
+        own_keys: DATA_KEYS,
         make: make_data,
     },
 ];

@@ -1,95 +1,246 @@
-//! Learning curves: one SVG per env, one line per method (and setting), mean over seeds with a
-//! band of one standard deviation (the paper's "seed variance shown with shading").
+//! Learning curves: groups of jobs (one method with one setting in one env), their mean over
+//! seeds with a band, and the figures made of them: Fig. 2 (a panel per task), Figs. 7, 8, 9
+//! (action-set size, summarizers, conditioning), Figs. 4a, 4b (SAVO's diagnostics) and one
+//! figure per env with every group.
 
+use super::stats::mean_ci;
+use super::style::LineStyle;
+use super::{Figures, band_label};
+use crate::agent::reads_key;
 use crate::config::TrainConfig;
 use crate::store::CurvePoint;
-use crate::train::mean_std;
 use anyhow::Result;
+use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use serde_json::{Map, Value};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// One line of a figure: a method with one setting, aggregated over seeds.
+/// What the shaded band around a mean curve shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Band {
+    /// 95% percentile-bootstrap interval of the mean over seeds.
+    #[default]
+    Ci,
+    /// Standard error of the mean (n-1 standard deviation over sqrt n).
+    Se,
+    /// The n-1 standard deviation over seeds.
+    Std,
+}
+
+/// One point of a curve: the mean over seeds at `step` and its band.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BandPoint {
+    pub step: u64,
+    pub mean: f64,
+    pub low: f64,
+    pub high: f64,
+    pub seeds: usize,
+}
+
+/// One line of a figure.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Curve {
     pub label: String,
-    /// (step, mean, std, seeds) in step order.
-    pub points: Vec<(u64, f64, f64, usize)>,
+    pub style: LineStyle,
+    pub points: Vec<BandPoint>,
 }
 
-/// One method with one setting in one env: its jobs' curves (job key -> step -> return).
+/// One method with one setting in one env: its jobs' curves (job key -> step -> value).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Group<'a> {
     pub label: String,
     pub method: String,
+    pub env: String,
     pub config: Value,
     pub jobs: BTreeMap<&'a str, BTreeMap<u64, f64>>,
 }
 
-/// Groups one env's points by method and configuration; labels name what differs.
+impl Group<'_> {
+    /// The value of `key` this group ran with.
+    pub fn setting(&self, key: &str) -> Value {
+        setting(&self.config, key, &TrainConfig::default_map())
+    }
+
+    /// The last value of each job.
+    pub fn finals(&self) -> Vec<f64> {
+        self.jobs
+            .values()
+            .filter_map(|curve| curve.values().next_back().copied())
+            .collect()
+    }
+
+    /// Mean over seeds at every step, with `band`.
+    pub fn curve(&self, band: Band, style: LineStyle) -> Curve {
+        let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        for curve in self.jobs.values() {
+            for (step, r) in curve {
+                by_step.entry(*step).or_default().push(*r);
+            }
+        }
+        let points = by_step
+            .into_iter()
+            .map(|(step, values)| band_point(step, &values, band))
+            .collect();
+        Curve {
+            label: self.label.clone(),
+            style,
+            points,
+        }
+    }
+}
+
+fn band_point(step: u64, values: &[f64], band: Band) -> BandPoint {
+    let n = values.len();
+    let mean = values.iter().sum::<f64>() / n as f64;
+    let sd = if n > 1 {
+        (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+    } else {
+        0.0
+    };
+    let (low, high) = match band {
+        Band::Ci => {
+            let e = mean_ci(values, step);
+            (e.low, e.high)
+        }
+        Band::Se => (mean - sd / (n as f64).sqrt(), mean + sd / (n as f64).sqrt()),
+        Band::Std => (mean - sd, mean + sd),
+    };
+    BandPoint {
+        step,
+        mean,
+        low,
+        high,
+        seeds: n,
+    }
+}
+
+/// Groups one env's points by method and configuration. A label names the method and the
+/// keys that differ between that method's groups, among those the method and task read.
 pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     type Jobs<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
-    let mut groups: BTreeMap<(String, String), Jobs> = BTreeMap::new();
+    let mut groups: BTreeMap<(String, String, String), Jobs> = BTreeMap::new();
     for p in points {
         let config = serde_json::to_string(&p.config).unwrap_or_default();
         groups
-            .entry((p.method.clone(), config))
+            .entry((p.env.clone(), p.method.clone(), config))
             .or_default()
             .entry(p.job_key.as_str())
             .or_default()
             .insert(p.step, p.return_mean);
     }
-    let configs: Vec<&Value> = points.iter().map(|p| &p.config).collect();
-    let varying = varying_keys(&configs);
-    let defaults = TrainConfig::default_map();
-    groups
+    let mut groups: Vec<Group> = groups
         .into_iter()
-        .map(|((method, config), jobs)| {
-            let config: Value = serde_json::from_str(&config).unwrap_or(Value::Null);
-            let setting: Vec<String> = varying
+        .map(|((env, method, config), jobs)| Group {
+            label: String::new(),
+            method,
+            env,
+            config: serde_json::from_str(&config).unwrap_or(Value::Null),
+            jobs,
+        })
+        .collect();
+    let defaults = TrainConfig::default_map();
+    let labels: Vec<String> = groups
+        .iter()
+        .map(|g| {
+            let siblings: Vec<&Value> = groups
                 .iter()
-                .map(|k| format!("{k}={}", setting(&config, k, &defaults)))
+                .filter(|s| s.method == g.method && s.env == g.env)
+                .map(|s| &s.config)
                 .collect();
-            let label = if setting.is_empty() {
-                method.clone()
+            let setting: Vec<String> = varying_keys(&siblings)
+                .into_iter()
+                .filter(|k| reads_key(&g.method, &g.env, k))
+                .map(|k| format!("{k}={}", setting(&g.config, &k, &defaults)))
+                .collect();
+            if setting.is_empty() {
+                g.method.clone()
             } else {
-                format!("{method} {}", setting.join(" "))
-            };
-            Group {
-                label,
-                method,
-                config,
-                jobs,
+                format!("{} {}", g.method, setting.join(" "))
             }
         })
-        .collect()
+        .collect();
+    for (g, label) in groups.iter_mut().zip(labels) {
+        g.label = label;
+    }
+    groups
 }
 
-/// One env's curves: each group's mean and std over seeds at every step.
-pub fn curves_of(points: &[&CurvePoint]) -> Vec<Curve> {
-    groups_of(points)
-        .into_iter()
-        .map(|group| {
-            let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-            for curve in group.jobs.values() {
-                for (step, r) in curve {
-                    by_step.entry(*step).or_default().push(*r);
+/// Fig. 2's group of each method in one env: the one that differs from the other groups'
+/// most common values in the fewest keys the method reads (a sweep's [[include]] variants
+/// such as other K lose to the grid's own job). Methods in registry order.
+pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
+    let defaults = TrainConfig::default_map();
+    let keys = varying_keys(&groups.iter().map(|g| &g.config).collect::<Vec<_>>());
+    let mode = |key: &str| {
+        let mut counts: Vec<(Value, usize)> = Vec::new();
+        for g in groups {
+            let v = setting(&g.config, key, &defaults);
+            match counts.iter_mut().find(|(c, _)| *c == v) {
+                Some((_, n)) => *n += 1,
+                None => counts.push((v, 1)),
+            }
+        }
+        counts.into_iter().max_by_key(|(_, n)| *n).map(|(v, _)| v)
+    };
+    let modes: Vec<(String, Option<Value>)> = keys.iter().map(|k| (k.clone(), mode(k))).collect();
+    let distance = |g: &Group| {
+        modes
+            .iter()
+            .filter(|(k, m)| {
+                reads_key(&g.method, &g.env, k)
+                    && m.as_ref() != Some(&setting(&g.config, k, &defaults))
+            })
+            .count()
+    };
+    let mut chosen: Vec<&Group> = Vec::new();
+    for g in groups {
+        match chosen.iter_mut().find(|c| c.method == g.method) {
+            Some(c) => {
+                if (distance(g), std::cmp::Reverse(g.jobs.len()))
+                    < (distance(c), std::cmp::Reverse(c.jobs.len()))
+                {
+                    *c = g;
                 }
             }
-            let points = by_step
-                .into_iter()
-                .map(|(step, rs)| {
-                    let (mean, std) = mean_std(&rs);
-                    (step, mean, std, rs.len())
-                })
-                .collect();
-            Curve {
-                label: group.label,
-                points,
-            }
-        })
-        .collect()
+            None => chosen.push(g),
+        }
+    }
+    chosen.sort_by_key(|g| method_rank(&g.method));
+    chosen
+}
+
+/// Position of `method` in the registry (unknown names last).
+pub fn method_rank(method: &str) -> usize {
+    crate::agent::REGISTRY
+        .iter()
+        .position(|m| m.name == method)
+        .unwrap_or(usize::MAX)
+}
+
+/// For each method's primary group, the groups of the same method that differ from it in
+/// `key` alone, the primary included, ordered by the key's value. Only where there are two
+/// or more.
+pub fn variants<'g, 'a>(groups: &'g [Group<'a>], key: &str) -> Vec<Vec<&'g Group<'a>>> {
+    let defaults = TrainConfig::default_map();
+    let mut out = Vec::new();
+    for base in primary(groups) {
+        let mut same: Vec<&Group> = groups
+            .iter()
+            .filter(|g| g.method == base.method)
+            .filter(|g| {
+                let mut configs = [&base.config, &g.config];
+                configs.sort_by_key(|c| c.to_string());
+                varying_keys(&configs).iter().all(|k| k == key)
+            })
+            .collect();
+        if same.len() > 1 {
+            same.sort_by_key(|g| setting(&g.config, key, &defaults).to_string());
+            out.push(same);
+        }
+    }
+    out
 }
 
 /// The value of `key` in a stored `config`; a key missing from it was added since, and the
@@ -103,7 +254,7 @@ pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Valu
 }
 
 /// Hyperparameters whose value differs between the given configs (a missing key counting as
-/// its default).
+/// its default), in the order of the defaults.
 pub fn varying_keys(configs: &[&Value]) -> Vec<String> {
     let defaults = TrainConfig::default_map();
     let value = |c: &Value, k: &str| setting(c, k, &defaults);
@@ -132,38 +283,158 @@ pub fn by_env(points: &[CurvePoint]) -> BTreeMap<&str, Vec<&CurvePoint>> {
     by_env
 }
 
-/// Writes `learning_curves_{env}.svg` into `out` for every env among `points`.
-pub fn render(points: &[CurvePoint], out: &Path) -> Result<Vec<PathBuf>> {
-    let mut written = Vec::new();
-    for (env, points) in by_env(points) {
-        let path = out.join(format!("learning_curves_{env}.svg"));
-        plot(
-            &format!("{env}: evaluation return"),
-            "return",
-            &curves_of(&points),
-            &path,
-        )?;
-        written.push(path);
+/// The minor grid lines of every chart: faint, so that curves stand out.
+pub const LIGHT_MESH: RGBColor = RGBColor(242, 242, 242);
+
+/// Curves of `groups`: in their methods' styles where each method has one group, told apart
+/// by position where a method has several.
+fn styled_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
+    let several = groups
+        .iter()
+        .any(|g| groups.iter().filter(|o| o.method == g.method).count() > 1);
+    if several {
+        variant_curves(groups, band)
+    } else {
+        method_curves(groups, band)
     }
-    Ok(written)
 }
 
-/// The paper's Fig. 4a and 4b, per env where the jobs recorded them: `q_improvement_{env}.svg`
-/// (the mean Q1 gain of the executed action over a_0, from `q_improvement` points) and
-/// `actor0_{env}.svg` (each group's evaluation return beside that of its actor 0 alone, from
-/// `returns` and `actor0` points).
+/// Curves of `groups`, each in its method's style.
+fn method_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
+    groups
+        .iter()
+        .map(|g| g.curve(band, LineStyle::of_method(&g.method)))
+        .collect()
+}
+
+/// Curves of `groups` told apart by position (variants of one method).
+fn variant_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
+    groups
+        .iter()
+        .enumerate()
+        .map(|(i, g)| g.curve(band, LineStyle::nth(i)))
+        .collect()
+}
+
+/// Writes the learning-curve figures: `fig2_learning_curves.svg`, `fig7_action_set_size.svg`,
+/// `fig8_summarizers.svg`, `fig9_conditioning.svg` and `learning_curves_{env}.svg`.
+pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figures) -> Result<()> {
+    let envs = by_env(points);
+    let groups: BTreeMap<&str, Vec<Group>> = envs
+        .iter()
+        .map(|(env, points)| (*env, groups_of(points)))
+        .collect();
+    let panels: Vec<Panel> = groups
+        .iter()
+        .map(|(env, groups)| Panel::new(env, method_curves(&primary(groups), band)))
+        .collect();
+    let path = out.join("fig2_learning_curves.svg");
+    grid(
+        &path,
+        "Fig. 2: evaluation return, each method's main setting",
+        "return",
+        band,
+        &panels,
+    )?;
+    figures.written(path);
+
+    let recsim: Vec<Panel> = groups
+        .iter()
+        .filter(|(env, _)| env.starts_with("recsim") && **env != "recsim-data")
+        .map(|(env, groups)| Panel::new(env, method_curves(&primary(groups), band)))
+        .collect();
+    if recsim.len() >= 2 {
+        let path = out.join("fig7_action_set_size.svg");
+        grid(
+            &path,
+            "Fig. 7: RecSim action-set size",
+            "return",
+            band,
+            &recsim,
+        )?;
+        figures.written(path);
+    } else {
+        figures.skipped(
+            "fig7_action_set_size.svg",
+            "needs jobs on two or more of recsim, recsim-100k, recsim-500k",
+        );
+    }
+
+    for (file, title, key) in [
+        ("fig8_summarizers.svg", "Fig. 8: summarizers", "summarizer"),
+        (
+            "fig9_conditioning.svg",
+            "Fig. 9: conditioning",
+            "conditioning",
+        ),
+    ] {
+        let panels: Vec<Panel> = groups
+            .iter()
+            .flat_map(|(env, groups)| {
+                variants(groups, key).into_iter().map(move |set| {
+                    Panel::new(
+                        &format!("{env}: {}", set[0].method),
+                        variant_curves(&set, band),
+                    )
+                })
+            })
+            .collect();
+        if panels.is_empty() {
+            figures.skipped(
+                file,
+                &format!("needs groups of a method that differ in `{key}` alone"),
+            );
+        } else {
+            let path = out.join(file);
+            grid(&path, title, "return", band, &panels)?;
+            figures.written(path);
+        }
+    }
+
+    for (env, groups) in &groups {
+        let curves = styled_curves(&groups.iter().collect::<Vec<_>>(), band);
+        let path = out.join(format!("learning_curves_{env}.svg"));
+        grid(
+            &path,
+            &format!("{env}: evaluation return, every group"),
+            "return",
+            band,
+            &[Panel::new(env, curves)],
+        )?;
+        figures.written(path);
+    }
+    Ok(())
+}
+
+/// Figs. 4a and 4b, per env where the jobs recorded them: `q_improvement_{env}.svg` (the
+/// mean Q1 gain of the executed action over a_0) and `actor0_{env}.svg` (each group's return
+/// beside that of its actor 0 alone).
 pub fn render_diagnostics(
     returns: &[CurvePoint],
     improvement: &[CurvePoint],
     actor0: &[CurvePoint],
+    band: Band,
     out: &Path,
-) -> Result<Vec<PathBuf>> {
-    let mut written = Vec::new();
+    figures: &mut Figures,
+) -> Result<()> {
+    if improvement.is_empty() {
+        figures.skipped("q_improvement_{env}.svg", "no job recorded `q_improvement`");
+    }
     for (env, points) in by_env(improvement) {
+        let groups = groups_of(&points);
         let path = out.join(format!("q_improvement_{env}.svg"));
-        let title = format!("{env}: Q1(chosen) - Q1(a_0)");
-        plot(&title, "Q improvement", &curves_of(&points), &path)?;
-        written.push(path);
+        let curves = styled_curves(&groups.iter().collect::<Vec<_>>(), band);
+        grid(
+            &path,
+            &format!("Fig. 4a, {env}: Q1(executed) - Q1(a_0)"),
+            "Q improvement",
+            band,
+            &[Panel::new(env, curves)],
+        )?;
+        figures.written(path);
+    }
+    if actor0.is_empty() {
+        figures.skipped("actor0_{env}.svg", "no job recorded `return_actor0`");
     }
     let returns = by_env(returns);
     for (env, alone) in by_env(actor0) {
@@ -176,76 +447,150 @@ pub fn render_diagnostics(
             .copied()
             .filter(|p| keys.contains(p.job_key.as_str()))
             .collect();
+        let (full, alone) = (groups_of(&full), groups_of(&alone));
         let mut curves = Vec::new();
-        for (suffix, points) in [("all K", &full), ("actor 0 alone", &alone)] {
-            curves.extend(curves_of(points).into_iter().map(|mut c| {
-                c.label = format!("{} ({suffix})", c.label);
-                c
-            }));
+        for (i, (all, one)) in full.iter().zip(&alone).enumerate() {
+            let style = LineStyle::nth(i);
+            let mut c = all.curve(band, style);
+            c.label = format!("{} (all K)", all.label);
+            curves.push(c);
+            let mut c = one.curve(
+                band,
+                LineStyle {
+                    dash: Some((4, 4)),
+                    ..style
+                },
+            );
+            c.label = format!("{} (actor 0 alone)", one.label);
+            curves.push(c);
         }
         let path = out.join(format!("actor0_{env}.svg"));
-        plot(
-            &format!("{env}: the list against actor 0 alone"),
-            "return",
-            &curves,
+        grid(
             &path,
+            &format!("Fig. 4b, {env}: the list against actor 0 alone"),
+            "return",
+            band,
+            &[Panel::new(env, curves)],
         )?;
-        written.push(path);
+        figures.written(path);
     }
-    Ok(written)
+    Ok(())
 }
 
-fn plot(title: &str, quantity: &str, curves: &[Curve], path: &Path) -> Result<()> {
+/// One panel of a grid: a title and its curves.
+pub struct Panel {
+    pub title: String,
+    pub curves: Vec<Curve>,
+}
+
+impl Panel {
+    pub fn new(title: &str, curves: Vec<Curve>) -> Self {
+        Self {
+            title: title.to_string(),
+            curves,
+        }
+    }
+}
+
+/// Columns and rows for `n` panels: at most four columns.
+pub fn layout(n: usize) -> (usize, usize) {
+    let cols = (n as f64).sqrt().ceil().clamp(1.0, 4.0) as usize;
+    (cols, n.div_ceil(cols).max(1))
+}
+
+/// A grid of learning-curve panels with one legend under them naming every curve once.
+pub fn grid(path: &Path, title: &str, quantity: &str, band: Band, panels: &[Panel]) -> Result<()> {
+    let (cols, rows) = layout(panels.len());
+    let mut legend: Vec<(String, LineStyle)> = Vec::new();
+    for c in panels.iter().flat_map(|p| &p.curves) {
+        if !legend.iter().any(|(l, _)| *l == c.label) {
+            legend.push((c.label.clone(), c.style));
+        }
+    }
+    let legend_rows = legend.len().div_ceil(3);
+    let (w, h) = (
+        460 * cols as u32,
+        340 * rows as u32 + 50 + 22 * legend_rows as u32,
+    );
+    let root = SVGBackend::new(path, (w, h)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 22))?;
+    let (body, key) = root.split_vertically(340 * rows as u32);
+    for (area, panel) in body.split_evenly((rows, cols)).iter().zip(panels) {
+        draw_panel(area, &panel.title, quantity, band, &panel.curves)?;
+    }
+    draw_legend(&key, &legend)?;
+    root.present()?;
+    Ok(())
+}
+
+fn draw_panel(
+    area: &DrawingArea<SVGBackend, Shift>,
+    title: &str,
+    quantity: &str,
+    band: Band,
+    curves: &[Curve],
+) -> Result<()> {
     let all = curves.iter().flat_map(|c| c.points.iter());
     let (mut x_max, mut y_min, mut y_max) = (1u64, f64::INFINITY, f64::NEG_INFINITY);
-    for (step, mean, std, _) in all {
-        x_max = x_max.max(*step);
-        y_min = y_min.min(mean - std);
-        y_max = y_max.max(mean + std);
+    for p in all {
+        x_max = x_max.max(p.step);
+        y_min = y_min.min(p.low);
+        y_max = y_max.max(p.high);
     }
     if !y_min.is_finite() {
         (y_min, y_max) = (0.0, 1.0);
     }
     let pad = ((y_max - y_min) * 0.05).max(1e-6);
-    let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(16)
-        .x_label_area_size(42)
-        .y_label_area_size(70)
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
         .build_cartesian_2d(0u64..x_max, (y_min - pad)..(y_max + pad))?;
     chart
         .configure_mesh()
         .x_desc("environment steps")
-        .y_desc(format!("{quantity} (mean ± std over seeds)"))
+        .y_desc(format!("{quantity} ({})", band_label(band)))
+        .x_labels(5)
+        .light_line_style(LIGHT_MESH)
         .draw()?;
-    for (i, curve) in curves.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
-        let upper = curve.points.iter().map(|(s, m, sd, _)| (*s, m + sd));
-        let lower = curve.points.iter().rev().map(|(s, m, sd, _)| (*s, m - sd));
+    for curve in curves {
+        let upper = curve.points.iter().map(|p| (p.step, p.high));
+        let lower = curve.points.iter().rev().map(|p| (p.step, p.low));
         chart.draw_series(std::iter::once(Polygon::new(
             upper.chain(lower).collect::<Vec<_>>(),
-            color.mix(0.2).filled(),
+            curve.style.color.mix(0.15).filled(),
         )))?;
-        let seeds = curve.points.iter().map(|p| p.3).max().unwrap_or(0);
-        chart
-            .draw_series(LineSeries::new(
-                curve.points.iter().map(|(s, m, _, _)| (*s, *m)),
-                color.stroke_width(2),
-            ))?
-            .label(format!("{} (n={seeds})", curve.label))
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-            });
+        curve.style.path(
+            &mut chart,
+            curve.points.iter().map(|p| (p.step, p.mean)).collect(),
+        )?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()?;
-    root.present()?;
+    Ok(())
+}
+
+/// A legend strip: three entries per row, each a line sample in its style and its label.
+pub fn draw_legend(
+    area: &DrawingArea<SVGBackend, Shift>,
+    entries: &[(String, LineStyle)],
+) -> Result<()> {
+    let (w, _) = area.dim_in_pixel();
+    let col = (w as i32 - 20) / 3;
+    for (i, (label, style)) in entries.iter().enumerate() {
+        let (x, y) = (10 + col * (i % 3) as i32, 12 + 22 * (i / 3) as i32);
+        let line = vec![(x, y), (x + 30, y)];
+        let stroke = style.color.stroke_width(3);
+        match style.dash {
+            Some((d, g)) => area.draw(&DashedPathElement::new(line, d, g, stroke))?,
+            None => area.draw(&PathElement::new(line, stroke))?,
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (x + 38, y - 7),
+            ("sans-serif", 14).into_font(),
+        ))?;
+    }
     Ok(())
 }
 
@@ -254,72 +599,105 @@ mod tests {
     use super::*;
     use serde_json::json;
 
-    fn point(key: &str, method: &str, k: u64, step: u64, r: f64) -> CurvePoint {
+    fn point(key: &str, method: &str, config: Value, step: u64, r: f64) -> CurvePoint {
         CurvePoint {
             job_key: key.into(),
             method: method.into(),
             env: "landscape".into(),
             seed: 0,
-            config: json!({"list_len": k, "gamma": 0.99}),
+            config,
             step,
             return_mean: r,
         }
     }
 
     #[test]
-    fn groups_seeds_and_labels_what_differs() {
+    fn groups_seeds_and_labels_only_what_a_method_reads() {
+        let k = |k: u64| json!({"list_len": k, "gamma": 0.99});
         let points = [
-            point("a", "td3", 1, 0, 1.0),
-            point("b", "td3", 1, 0, 3.0),
-            point("a", "td3", 1, 10, 5.0),
-            point("c", "td3", 3, 0, 0.0),
+            point("a", "savo", k(3), 0, 1.0),
+            point("b", "savo", k(3), 0, 3.0),
+            point("a", "savo", k(3), 10, 5.0),
+            point("c", "savo", k(5), 0, 0.0),
+            point("d", "cem", k(3), 0, 0.0),
+            point("e", "td3", k(1), 0, 0.0),
         ];
         let refs: Vec<&CurvePoint> = points.iter().collect();
-        let curves = curves_of(&refs);
-        assert_eq!(curves.len(), 2);
-        assert_eq!(curves[0].label, "td3 list_len=1");
-        assert_eq!(curves[0].points, vec![(0, 2.0, 1.0, 2), (10, 5.0, 0.0, 1)]);
-        assert_eq!(curves[1].label, "td3 list_len=3");
+        let groups = groups_of(&refs);
+        let labels: Vec<&str> = groups.iter().map(|g| g.label.as_str()).collect();
+        assert_eq!(labels, ["cem", "savo list_len=3", "savo list_len=5", "td3"]);
+        let curve = groups[1].curve(Band::Std, LineStyle::nth(0));
+        let first = curve.points[0];
+        assert_eq!((first.step, first.mean, first.seeds), (0, 2.0, 2));
+        // n-1 standard deviation of [1, 3].
+        assert!((first.high - first.mean - 2f64.sqrt()).abs() < 1e-12);
+        let se = groups[1].curve(Band::Se, LineStyle::nth(0)).points[0];
+        assert!((se.high - se.mean - 1.0).abs() < 1e-12);
+        let ci = groups[1].curve(Band::Ci, LineStyle::nth(0)).points[0];
+        assert!(ci.low >= 1.0 && ci.high <= 3.0 && ci.low < ci.high);
+        // Fig. 2 takes K = 3 (the common value) for savo; list_len varies for savo alone.
+        let main: Vec<&str> = primary(&groups).iter().map(|g| g.label.as_str()).collect();
+        assert_eq!(main, ["td3", "savo list_len=3", "cem"]);
+        let ks = variants(&groups, "list_len");
+        assert_eq!(ks.len(), 1);
+        assert_eq!(ks[0].len(), 2);
+        assert!(variants(&groups, "summarizer").is_empty());
+    }
+
+    #[test]
+    fn renders_the_figures_and_names_what_it_skips() {
+        let dir = tempfile::tempdir().unwrap();
+        let points = [
+            point("a", "td3", json!({}), 0, 1.0),
+            point("a", "td3", json!({}), 10, 2.0),
+        ];
+        let mut figures = Figures::default();
+        render(&points, Band::Ci, dir.path(), &mut figures).unwrap();
+        let names = figures.names();
+        assert_eq!(
+            names,
+            ["fig2_learning_curves.svg", "learning_curves_landscape.svg"]
+        );
+        assert!(figures.skipped.iter().any(|s| s.starts_with("fig7")));
+        let svg = std::fs::read_to_string(dir.path().join("fig2_learning_curves.svg")).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("landscape") && svg.contains("td3"));
     }
 
     #[test]
     fn diagnostics_are_drawn_only_where_recorded() {
         let dir = tempfile::tempdir().unwrap();
-        let returns = [point("a", "savo", 3, 0, 1.0), point("b", "td3", 1, 0, 2.0)];
-        let improvement = [
-            point("a", "savo", 3, 0, 0.1),
-            point("a", "savo", 3, 10, 0.2),
+        let k = |k: u64| json!({ "list_len": k });
+        let returns = [
+            point("a", "savo", k(3), 0, 1.0),
+            point("b", "td3", k(1), 0, 2.0),
         ];
-        let alone = [point("a", "savo", 3, 0, 0.5)];
-        let written = render_diagnostics(&returns, &improvement, &alone, dir.path()).unwrap();
-        let names: Vec<String> = written
-            .iter()
-            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
-            .collect();
+        let improvement = [
+            point("a", "savo", k(3), 0, 0.1),
+            point("a", "savo", k(3), 10, 0.2),
+        ];
+        let alone = [point("a", "savo", k(3), 0, 0.5)];
+        let mut figures = Figures::default();
+        render_diagnostics(
+            &returns,
+            &improvement,
+            &alone,
+            Band::Ci,
+            dir.path(),
+            &mut figures,
+        )
+        .unwrap();
         assert_eq!(
-            names,
+            figures.names(),
             ["q_improvement_landscape.svg", "actor0_landscape.svg"]
         );
-        let svg = std::fs::read_to_string(&written[1]).unwrap();
+        let svg = std::fs::read_to_string(&figures.written[1]).unwrap();
         assert!(
             svg.contains("(all K)") && svg.contains("(actor 0 alone)"),
             "{svg}"
         );
         assert!(!svg.contains("td3"), "td3 records no actor 0 alone");
-        assert!(
-            render_diagnostics(&returns, &[], &[], dir.path())
-                .unwrap()
-                .is_empty()
-        );
-    }
-
-    #[test]
-    fn renders_an_svg_per_env() {
-        let dir = tempfile::tempdir().unwrap();
-        let points = [point("a", "td3", 1, 0, 1.0), point("a", "td3", 1, 10, 2.0)];
-        let written = render(&points, dir.path()).unwrap();
-        assert_eq!(written.len(), 1);
-        let svg = std::fs::read_to_string(&written[0]).unwrap();
-        assert!(svg.contains("<svg") && svg.contains("landscape") && svg.contains("td3"));
+        let mut none = Figures::default();
+        render_diagnostics(&returns, &[], &[], Band::Ci, dir.path(), &mut none).unwrap();
+        assert!(none.written.is_empty() && none.skipped.len() == 2);
     }
 }

@@ -1,15 +1,75 @@
 //! Figures (SVG) and tables (Markdown, CSV) from the result database.
+//!
+//! Every figure is drawn from the jobs it needs; one whose data is missing is skipped with a
+//! line naming what is missing. A method has one colour and line style in every figure.
 
+pub mod compute;
 pub mod curves;
+pub mod export;
+pub mod landscape;
+pub mod rliable;
 pub mod stats;
+pub mod style;
 pub mod table;
+
+pub use curves::Band;
 
 use crate::store::Store;
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
-/// Renders every figure for `sweep` (or all jobs) from the database at `db` into `out`.
-pub fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<Vec<PathBuf>> {
+/// How `report` draws and computes.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReportOptions {
+    /// The band around mean curves.
+    pub band: Band,
+    /// Bootstrap the aggregate statistics with rliable's own index stream (NumPy's legacy
+    /// MT19937 `RandomState`), giving its confidence intervals to the last digit.
+    pub rliable_exact: bool,
+}
+
+/// What a report wrote and what it skipped (with why).
+#[derive(Debug, Default)]
+pub struct Figures {
+    pub written: Vec<PathBuf>,
+    pub skipped: Vec<String>,
+}
+
+impl Figures {
+    pub fn written(&mut self, path: PathBuf) {
+        self.written.push(path);
+    }
+
+    pub fn skipped(&mut self, name: &str, missing: &str) {
+        self.skipped.push(format!("{name}: {missing}"));
+    }
+
+    /// File names of what was written, in order.
+    pub fn names(&self) -> Vec<String> {
+        self.written
+            .iter()
+            .filter_map(|p| p.file_name())
+            .map(|n| n.to_string_lossy().into_owned())
+            .collect()
+    }
+}
+
+/// How a band is named on an axis.
+pub fn band_label(band: Band) -> &'static str {
+    match band {
+        Band::Ci => "mean, 95% bootstrap CI over seeds",
+        Band::Se => "mean ± standard error over seeds",
+        Band::Std => "mean ± std over seeds",
+    }
+}
+
+/// Renders every figure and table for `sweep` (or all jobs) from the database at `db`.
+pub fn render(
+    db: &Path,
+    sweep: Option<&str>,
+    out: &Path,
+    options: &ReportOptions,
+) -> Result<Figures> {
     if !db.exists() {
         bail!(
             "no database at {}: run a sweep first (savo-sweep run SPEC)",
@@ -28,13 +88,22 @@ pub fn render(db: &Path, sweep: Option<&str>, out: &Path) -> Result<Vec<PathBuf>
         );
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut written = curves::render(&points, out)?;
-    written.extend(curves::render_diagnostics(
+    let finals = store.final_metrics(sweep)?;
+    let mut figures = Figures::default();
+    curves::render(&points, options.band, out, &mut figures)?;
+    curves::render_diagnostics(
         &points,
         &store.metric_curves(sweep, "q_improvement")?,
         &store.metric_curves(sweep, "return_actor0")?,
+        options.band,
         out,
-    )?);
-    written.extend(table::render(&points, &store.final_metrics(sweep)?, out)?);
-    Ok(written)
+        &mut figures,
+    )?;
+    landscape::render(&store.probes(sweep)?, out, &mut figures)?;
+    compute::render(&points, &finals, out, &mut figures)?;
+    rliable::render(&points, options.rliable_exact, out, &mut figures)?;
+    for path in table::render(&points, &finals, out)? {
+        figures.written(path);
+    }
+    Ok(figures)
 }

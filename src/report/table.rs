@@ -30,15 +30,6 @@ pub struct Row {
     pub wall_seconds: f64,
 }
 
-/// The final return of each job of `group`.
-fn final_returns(group: &Group) -> Vec<f64> {
-    group
-        .jobs
-        .values()
-        .filter_map(|curve| curve.values().next_back().copied())
-        .collect()
-}
-
 /// Every job of `group` that recorded `name` at its last evaluation: the values.
 fn metric(group: &Group, finals: &HashMap<String, JobFinal>, name: &str) -> Option<Estimate> {
     let values: Vec<f64> = group
@@ -64,11 +55,11 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
             let value = |g: &Group, k: &str| setting(&g.config, k, &defaults);
             let same = |t: &&&Group| td3_axes.iter().all(|k| value(t, k) == value(group, k));
             let matching: Vec<&&Group> = td3.iter().filter(same).collect();
-            (matching.len() == 1).then(|| final_returns(matching[0]))
+            (matching.len() == 1).then(|| matching[0].finals())
         };
         for group in &groups {
             let baseline = baseline_of(group);
-            let values = final_returns(group);
+            let values = group.finals();
             let wall: Vec<f64> = group
                 .jobs
                 .keys()
@@ -193,11 +184,12 @@ mod tests {
             .flat_map(|i| {
                 let td3 = JobFinal {
                     wall_seconds: 2.0,
-                    metrics: Vec::new(),
+                    ..JobFinal::default()
                 };
                 let savo = JobFinal {
                     wall_seconds: 6.0,
                     metrics: vec![("return_actor0".into(), 5.0), ("q_improvement".into(), 0.5)],
+                    ..JobFinal::default()
                 };
                 [(format!("t{i}"), td3), (format!("s{i}"), savo)]
             })
@@ -205,10 +197,7 @@ mod tests {
         let rows = rows(&points, &finals);
         assert_eq!(rows.len(), 2);
         let (savo, td3) = (&rows[0], &rows[1]);
-        assert_eq!(
-            (savo.label.as_str(), td3.label.as_str()),
-            ("savo list_len=3", "td3 list_len=1")
-        );
+        assert_eq!((savo.label.as_str(), td3.label.as_str()), ("savo", "td3"));
         assert_eq!((td3.seeds, td3.step, td3.final_return.mean), (3, 10, 2.0));
         assert!(td3.vs_td3.is_none() && td3.actor0.is_none());
         let diff = savo.vs_td3.unwrap();
@@ -221,7 +210,7 @@ mod tests {
         let written = render(&points, &finals, dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(
-            md.contains("| landscape | savo list_len=3 | 3 | 10 | 12.000 ["),
+            md.contains("| landscape | savo | 3 | 10 | 12.000 ["),
             "{md}"
         );
     }
