@@ -85,6 +85,10 @@ enum Command {
         spec: PathBuf,
         #[command(flatten)]
         db: Db,
+        /// Also estimate the sweep's cost in core-hours: each distinct job shape is timed on
+        /// this machine for this many seconds (one shape per core at a time).
+        #[arg(long, value_name = "SECONDS")]
+        cost: Option<f64>,
     },
     /// Count jobs by status and show the failures.
     Status {
@@ -193,9 +197,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(exit_code(&outcome))
         }
-        Command::List { spec, db } => {
+        Command::List { spec, db, cost } => {
             let sweep = sweep::load(&spec)?;
-            list(&sweep, &db.db)?;
+            if let Err(e) = list(&sweep, &db.db) {
+                return quiet_on_broken_pipe(e);
+            }
+            if let Some(seconds) = cost {
+                print_cost(&sweep, seconds)?;
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Status { db, sweep } => {
@@ -337,7 +346,51 @@ fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> 
     Ok(())
 }
 
+/// A closed pipe (`list | head`) ends the listing quietly; other errors are errors.
+fn quiet_on_broken_pipe(e: anyhow::Error) -> Result<ExitCode> {
+    match e.downcast_ref::<std::io::Error>() {
+        Some(io) if io.kind() == std::io::ErrorKind::BrokenPipe => Ok(ExitCode::SUCCESS),
+        _ => Err(e),
+    }
+}
+
+fn print_cost(sweep: &savo::sweep::Sweep, seconds: f64) -> Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let estimate = savo::sweep::cost::estimate(&sweep.jobs, seconds, cores)?;
+    let mut by_method: Vec<(&str, f64)> = Vec::new();
+    for (job, s) in sweep.jobs.iter().zip(&estimate.job_seconds) {
+        match by_method.iter_mut().find(|(m, _)| *m == job.method) {
+            Some((_, total)) => *total += s,
+            None => by_method.push((&job.method, *s)),
+        }
+    }
+    let hours = estimate.core_hours();
+    println!(
+        "{}: {} job(s), estimated {} ({} on this machine's {cores} cores; {} job shapes timed \
+         for {seconds} s each, evaluations priced at full-length episodes)",
+        sweep.name,
+        sweep.jobs.len(),
+        duration(hours, "core-"),
+        duration(hours / cores as f64, ""),
+        estimate.shapes
+    );
+    for (method, s) in by_method {
+        println!("  {method:<14} {:>12}", duration(s / 3600.0, "core-"));
+    }
+    Ok(())
+}
+
+/// Hours as "N.N {unit}hours", or minutes below one hour.
+fn duration(hours: f64, unit: &str) -> String {
+    if hours >= 1.0 {
+        format!("{hours:.1} {unit}hours")
+    } else {
+        format!("{:.1} {unit}minutes", hours * 60.0)
+    }
+}
+
 fn list(sweep: &savo::sweep::Sweep, db: &Path) -> Result<()> {
+    let mut out = std::io::stdout().lock();
     let keys: Vec<String> = sweep.jobs.iter().map(JobSpec::key).collect();
     let statuses = if db.exists() {
         Store::open(db)?.statuses(&keys)?
@@ -354,11 +407,12 @@ fn list(sweep: &savo::sweep::Sweep, db: &Path) -> Result<()> {
                 .any(|m| m[k.as_str()] != defaults[0][k.as_str()])
         })
         .collect();
-    println!("{}: {} job(s)", sweep.name, sweep.jobs.len());
-    println!(
+    writeln!(out, "{}: {} job(s)", sweep.name, sweep.jobs.len())?;
+    writeln!(
+        out,
         "{:<16}  {:<8}  {:<12}  {:<12}  {:>4}  settings",
         "job_key", "status", "method", "env", "seed"
-    );
+    )?;
     for (job, key) in sweep.jobs.iter().zip(&keys) {
         let status = statuses.get(key).map_or("new", |s: &Status| s.as_str());
         let config = job.config.to_map();
@@ -366,13 +420,14 @@ fn list(sweep: &savo::sweep::Sweep, db: &Path) -> Result<()> {
             .iter()
             .map(|k| format!("{k}={}", config[k.as_str()]))
             .collect();
-        println!(
+        writeln!(
+            out,
             "{key:<16}  {status:<8}  {:<12}  {:<12}  {:>4}  {}",
             job.method,
             job.env,
             job.seed,
             settings.join(" ")
-        );
+        )?;
     }
     Ok(())
 }

@@ -749,6 +749,54 @@ mod tests {
     }
 
     #[test]
+    fn upgrades_a_version_1_database_in_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.sqlite");
+        {
+            // Version 1's tables, as release 1 wrote them, with one job.
+            let conn = Connection::open(&path).unwrap();
+            let v1 = SCHEMA
+                .replace("    peak_job_mb      REAL,\n", "")
+                .replace("    proposals TEXT,\n", "");
+            conn.execute_batch(&v1).unwrap();
+            conn.execute(
+                "INSERT INTO meta (key, value) VALUES ('schema_version', '1')",
+                [],
+            )
+            .unwrap();
+            conn.execute(
+                "INSERT INTO jobs (job_key, sweep, method, env, seed, config) \
+                 VALUES ('k', 's', 'td3', 'pendulum', 0, '{}')",
+                [],
+            )
+            .unwrap();
+        }
+        let store = Store::open(&path).unwrap();
+        let version: String = store
+            .connection()
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'schema_version'",
+                [],
+                |r| r.get(0),
+            )
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION.to_string());
+        let kept: (String, Option<f64>) = store
+            .connection()
+            .query_row("SELECT job_key, peak_job_mb FROM jobs", [], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })
+            .unwrap();
+        assert_eq!(kept, ("k".to_string(), None));
+        store
+            .connection()
+            .execute_batch("SELECT proposals FROM q_probes")
+            .unwrap();
+        drop(store);
+        Store::open(&path).expect("an upgraded database opens again");
+    }
+
+    #[test]
     fn refuses_a_newer_schema_without_touching_it() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("r.sqlite");

@@ -337,3 +337,26 @@ fn unreadable_file_is_an_error_naming_it() {
         "{e}"
     );
 }
+
+#[test]
+fn env_and_method_tables_reach_envs_only_an_include_names() {
+    let sweep = ok(&format!(
+        "{HEADER}[env.recsim-100k]\nbatch_size = 8\n\
+         [[include]]\nmethod = \"td3\"\nenv = \"recsim-100k\"\nseed = [0]\n"
+    ));
+    let extra: Vec<usize> = sweep
+        .jobs
+        .iter()
+        .filter(|j| j.env == "recsim-100k")
+        .map(|j| j.config.batch_size)
+        .collect();
+    assert_eq!(extra, [8]);
+    assert_err(
+        &format!("{HEADER}[env.recsim-500k]\nbatch_size = 8\n"),
+        Some(6),
+        &[
+            "[env.recsim-500k] is not in [sweep] envs nor in an [[include]]",
+            "landscape",
+        ],
+    );
+}

@@ -164,6 +164,7 @@ macro_rules! entries {
                 discrete: false,
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
                 defaults: || defaults_of($name),
+                episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,
                 own_keys: &["invalid_reward"],
                 make: |config, n| make($name, n, config.invalid_reward),
             },

@@ -17,6 +17,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     discrete: false,
     summary: "one-step multimodal reward with a known optimum; records normalized regret",
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
+    episode_limit: |_| 1,
     own_keys: &["landscape_seed", "landscape_dim", "landscape_bumps"],
     make: |config, n| Ok(Box::new(Landscape::new(params_of(config)?, n))),
 };

@@ -44,6 +44,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
             ("critic_hidden", json!([128, 128])),
         ]
     },
+    episode_limit: |_| TIME_LIMIT,
     own_keys: &["task_seed", "fixed_layout", "task_variant"],
     make: |config, n| {
         let variant = config.task_variant;

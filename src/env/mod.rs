@@ -133,6 +133,8 @@ pub struct EnvEntry {
     pub summary: &'static str,
     /// Hyperparameter defaults of this task, over the global ones (e.g. a shorter warm-up).
     pub defaults: fn() -> Vec<(&'static str, Value)>,
+    /// The most steps an episode of this task can last under `config` (cost estimates).
+    pub episode_limit: fn(&TrainConfig) -> usize,
     /// The task's own keys: read by this task only (the report labels a job by the keys its
     /// method and task read).
     pub own_keys: &'static [&'static str],

@@ -536,6 +536,7 @@ macro_rules! entries {
                 discrete: false,
                 summary: $summary,
                 defaults: || defaults_of($task),
+                episode_limit: |_| MAX_EPISODE_STEPS as usize,
                 own_keys: &[],
                 make: |_, n| make($task, n),
             },

@@ -17,6 +17,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     discrete: false,
     summary: "Gymnasium Pendulum-v1 (swing-up, 200 steps, 1-D torque)",
     defaults: || vec![("warmup_steps", json!(1000))],
+    episode_limit: |_| MAX_EPISODE_STEPS as usize,
     own_keys: &[],
     make: |_, n| Ok(Box::new(Pendulum::new(n))),
 };

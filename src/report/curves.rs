@@ -152,7 +152,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
             let setting: Vec<String> = varying_keys(&siblings)
                 .into_iter()
                 .filter(|k| reads_key(&g.method, &g.env, k))
-                .map(|k| format!("{k}={}", setting(&g.config, &k, &defaults)))
+                .map(|k| format!("{k}={}", shown(&setting(&g.config, &k, &defaults))))
                 .collect();
             if setting.is_empty() {
                 g.method.clone()
@@ -243,6 +243,14 @@ pub fn variants<'g, 'a>(groups: &'g [Group<'a>], key: &str) -> Vec<Vec<&'g Group
     out
 }
 
+/// A value as a label shows it: strings without their quotes.
+pub fn shown(value: &Value) -> String {
+    match value {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
 /// The value of `key` in a stored `config`; a key missing from it was added since, and the
 /// job ran at its default.
 pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Value {
@@ -299,6 +307,18 @@ fn styled_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
     }
 }
 
+/// Fig. 2's curves of one env: each method's main group, named by the method alone.
+fn main_curves(groups: &[Group], band: Band) -> Vec<Curve> {
+    primary(groups)
+        .into_iter()
+        .map(|g| {
+            let mut curve = g.curve(band, LineStyle::of_method(&g.method));
+            curve.label = g.method.clone();
+            curve
+        })
+        .collect()
+}
+
 /// Curves of `groups`, each in its method's style.
 fn method_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
     groups
@@ -326,7 +346,7 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
         .collect();
     let panels: Vec<Panel> = groups
         .iter()
-        .map(|(env, groups)| Panel::new(env, method_curves(&primary(groups), band)))
+        .map(|(env, groups)| Panel::new(env, main_curves(groups, band)))
         .collect();
     let path = out.join("fig2_learning_curves.svg");
     grid(
@@ -341,7 +361,7 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
     let recsim: Vec<Panel> = groups
         .iter()
         .filter(|(env, _)| env.starts_with("recsim") && **env != "recsim-data")
-        .map(|(env, groups)| Panel::new(env, method_curves(&primary(groups), band)))
+        .map(|(env, groups)| Panel::new(env, main_curves(groups, band)))
         .collect();
     if recsim.len() >= 2 {
         let path = out.join("fig7_action_set_size.svg");

@@ -185,13 +185,13 @@ pub enum Indices {
     /// The crate's ChaCha8 generator (the default).
     Own(ChaCha8Rng),
     /// NumPy's legacy `RandomState` (MT19937), drawn as `randint(0, n)` draws: rliable's.
-    Numpy(Mt),
+    Numpy(Box<Mt>),
 }
 
 impl Indices {
     pub fn new(exact: bool, seed: u32) -> Self {
         if exact {
-            Self::Numpy(Mt::new(seed))
+            Self::Numpy(Box::new(Mt::new(seed)))
         } else {
             Self::Own(ChaCha8Rng::seed_from_u64(u64::from(seed)))
         }

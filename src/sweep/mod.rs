@@ -1,6 +1,7 @@
 //! Sweeps: TOML grids expanded to jobs ([`spec`]) and run in a rayon pool into the store
-//! ([`runner`]).
+//! ([`runner`]); [`cost`] prices them on this machine beforehand.
 
+pub mod cost;
 pub mod runner;
 pub mod spec;
 

@@ -334,8 +334,20 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
     let seeds = p.seeds(&header.seeds, "seeds")?;
 
     let defaults = p.axes(&raw.defaults, "defaults", false)?;
-    let method_axes = overrides(&p, &raw.method, "method", &methods)?;
-    let env_axes = overrides(&p, &raw.env, "env", &envs)?;
+    // [method.X] and [env.X] tables apply wherever X runs: the grid's lists and the includes.
+    let mut method_names: Vec<String> = methods.iter().map(|m| m.get_ref().clone()).collect();
+    let mut env_names: Vec<String> = envs.iter().map(|e| e.get_ref().clone()).collect();
+    for entry in &raw.include {
+        for (key, value) in entry {
+            match key.get_ref().as_str() {
+                "method" => method_names.extend(p.strings(value, "method", &agent::names())?),
+                "env" => env_names.extend(p.strings(value, "env", &env::names())?),
+                _ => {}
+            }
+        }
+    }
+    let method_axes = overrides(&p, &raw.method, "method", &method_names)?;
+    let env_axes = overrides(&p, &raw.env, "env", &env_names)?;
 
     let mut blocks: Vec<Block> = Vec::new();
     for m in &methods {
@@ -469,16 +481,18 @@ fn overrides(
     p: &Parser,
     tables: &BTreeMap<Spanned<String>, Params>,
     kind: &str,
-    listed: &[Spanned<String>],
+    listed: &[String],
 ) -> Result<BTreeMap<String, Axes>, SpecError> {
     let mut out = BTreeMap::new();
     for (name, params) in tables {
-        if !listed.iter().any(|l| l.get_ref() == name.get_ref()) {
-            let names: Vec<&str> = listed.iter().map(|l| l.get_ref().as_str()).collect();
+        if !listed.contains(name.get_ref()) {
+            let mut names: Vec<&str> = listed.iter().map(String::as_str).collect();
+            names.sort_unstable();
+            names.dedup();
             return Err(p.error(
                 Some(name.span()),
                 format!(
-                    "[{kind}.{}] is not in [sweep] {kind}s ({})",
+                    "[{kind}.{}] is not in [sweep] {kind}s nor in an [[include]] ({})",
                     name.get_ref(),
                     names.join(", ")
                 ),

@@ -1,0 +1,245 @@
+//! What a sweep will cost on this machine, before running it: each distinct job shape
+//! (method, env, networks, K, batch, copies) is timed for a moment on one thread (acting and
+//! stepping, gradient updates, single-copy evaluation steps), and each job's budget is priced
+//! at those rates. Evaluation is priced at full-length episodes, an upper bound.
+
+use crate::agent::{self, AgentContext};
+use crate::env;
+use crate::nn::{Compute, DeviceKind};
+use crate::replay::ReplayBuffer;
+use crate::train::JobSpec;
+use anyhow::Result;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// Seconds per unit of work of one job shape, measured on one thread.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rates {
+    /// One transition while learning: acting on every copy and stepping them, per copy.
+    pub transition: f64,
+    /// One gradient update.
+    pub update: f64,
+    /// One evaluation step (a single copy, noise-free).
+    pub eval_step: f64,
+}
+
+/// A job's work: transitions, updates and (upper-bound) evaluation steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Work {
+    pub transitions: u64,
+    pub updates: u64,
+    pub eval_steps: u64,
+}
+
+impl Work {
+    pub fn of(job: &JobSpec) -> Result<Self> {
+        let c = &job.config;
+        let learning = c.total_steps.saturating_sub(c.warmup_steps);
+        let evaluations = c.total_steps / c.eval_every + 2;
+        let agent = agent::lookup(&job.method)?;
+        // SAVO-style methods evaluate their actor 0 alone beside the list.
+        let rules = if agent.own_keys.contains(&"successive_data") {
+            2
+        } else {
+            1
+        };
+        let limit = (env::lookup(&job.env)?.episode_limit)(c) as u64;
+        Ok(Self {
+            transitions: c.total_steps,
+            updates: learning / c.update_every * c.updates_per_phase as u64,
+            eval_steps: evaluations * rules * c.eval_episodes as u64 * limit,
+        })
+    }
+
+    pub fn seconds(&self, rates: &Rates) -> f64 {
+        self.transitions as f64 * rates.transition
+            + self.updates as f64 * rates.update
+            + self.eval_steps as f64 * rates.eval_step
+    }
+}
+
+/// The keys that set a job's cost per unit of work: everything but budgets, schedules, seeds
+/// and the replay capacity.
+fn shape(job: &JobSpec) -> String {
+    let mut map = job.config.to_map();
+    for budget in [
+        "total_steps",
+        "eval_every",
+        "eval_episodes",
+        "warmup_steps",
+        "update_every",
+        "updates_per_phase",
+        "buffer_size",
+        "probe_steps",
+        "eps_start",
+        "eps_end",
+        "eps_decay_steps",
+        "selection_epsilon",
+        "selection_eps_end",
+        "selection_eps_decay_steps",
+        "task_seed",
+    ] {
+        map.remove(budget);
+    }
+    format!(
+        "{} {} {}",
+        job.method,
+        job.env,
+        serde_json::Value::Object(map)
+    )
+}
+
+/// Times `job`'s shape for about `seconds` in all.
+pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
+    let mut config = job.config.clone();
+    config.buffer_size = 4 * config.batch_size.max(1024);
+    let compute = Compute::new(DeviceKind::Flex).map_err(anyhow::Error::msg)?;
+    let mut env = env::make(&job.env, &config, config.num_envs)?;
+    let (obs_dim, act_dim) = (env.observation_space().dim(), env.action_space().dim());
+    let context = |compute: Compute| AgentContext {
+        config: &config,
+        obs_dim,
+        act_dim,
+        compute,
+        seed: 0,
+        action_set: env.action_set(),
+    };
+    let mut agent = agent::make(&job.method, context(compute))?;
+    let extras = agent.replay_extras();
+    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, extras);
+    let n = config.num_envs;
+    let budget = Duration::from_secs_f64(seconds / 3.0);
+
+    let mut obs = env.reset(0);
+    let mut env_actions = vec![0.0f32; n * act_dim];
+    let (started, mut transitions) = (Instant::now(), 0usize);
+    while transitions < config.batch_size || started.elapsed() < budget {
+        let actions = agent.act(&obs, 1.0);
+        let taken = agent.take_extras();
+        env.env_actions(&actions, &mut env_actions);
+        let out = env.step(&env_actions);
+        for i in 0..n {
+            let row = i * obs_dim..(i + 1) * obs_dim;
+            replay.push(
+                &obs[row.clone()],
+                &actions[i * act_dim..(i + 1) * act_dim],
+                out.reward[i] as f32,
+                &out.final_obs[row],
+                out.terminated[i],
+                &taken[i * extras..(i + 1) * extras],
+            );
+        }
+        let done: Vec<bool> = (0..n).map(|i| out.done(i)).collect();
+        agent.observe(&done);
+        obs = out.obs;
+        transitions += n;
+    }
+    let transition = started.elapsed().as_secs_f64() / transitions as f64;
+
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    agent.update(&replay.sample(config.batch_size, &mut rng));
+    let (started, mut updates) = (Instant::now(), 0usize);
+    while updates < 2 || started.elapsed() < budget {
+        agent.update(&replay.sample(config.batch_size, &mut rng));
+        updates += 1;
+    }
+    let update = started.elapsed().as_secs_f64() / updates as f64;
+
+    let mut single = env::make(&job.env, &config, 1)?;
+    let mut obs = single.reset(1);
+    let mut one_action = vec![0.0f32; act_dim];
+    let (started, mut steps) = (Instant::now(), 0usize);
+    while steps < 10 || started.elapsed() < budget {
+        let action = agent.act(&obs, 0.0);
+        single.env_actions(&action, &mut one_action);
+        obs = single.step(&one_action).obs;
+        steps += 1;
+    }
+    Ok(Rates {
+        transition,
+        update,
+        eval_step: started.elapsed().as_secs_f64() / steps as f64,
+    })
+}
+
+/// A sweep's estimated cost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// Seconds per job, in the sweep's order.
+    pub job_seconds: Vec<f64>,
+    /// Distinct job shapes timed.
+    pub shapes: usize,
+}
+
+impl Estimate {
+    pub fn core_hours(&self) -> f64 {
+        self.job_seconds.iter().sum::<f64>() / 3600.0
+    }
+}
+
+/// Times every distinct shape among `jobs` (on `threads` threads, one shape each) and prices
+/// every job.
+pub fn estimate(jobs: &[JobSpec], seconds_per_shape: f64, threads: usize) -> Result<Estimate> {
+    let mut shapes: BTreeMap<String, &JobSpec> = BTreeMap::new();
+    for job in jobs {
+        shapes.entry(shape(job)).or_insert(job);
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()?;
+    let shapes: Vec<(String, &JobSpec)> = shapes.into_iter().collect();
+    let rates: BTreeMap<String, Rates> = pool.install(|| {
+        shapes
+            .par_iter()
+            .with_max_len(1)
+            .map(|(key, job)| Ok((key.clone(), measure(job, seconds_per_shape)?)))
+            .collect::<Result<_>>()
+    })?;
+    let job_seconds = jobs
+        .iter()
+        .map(|job| Ok(Work::of(job)?.seconds(&rates[&shape(job)])))
+        .collect::<Result<_>>()?;
+    Ok(Estimate {
+        job_seconds,
+        shapes: shapes.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::{Map, json};
+
+    #[test]
+    fn prices_work_at_measured_rates() {
+        let mut overrides = Map::new();
+        for (k, v) in [
+            ("total_steps", json!(2000)),
+            ("warmup_steps", json!(1000)),
+            ("eval_every", json!(1000)),
+            ("eval_episodes", json!(2)),
+            ("update_every", json!(10)),
+            ("updates_per_phase", json!(5)),
+            ("actor_hidden", json!([16])),
+            ("critic_hidden", json!([16])),
+            ("batch_size", json!(16)),
+        ] {
+            overrides.insert(k.into(), v);
+        }
+        let job = JobSpec::resolve("savo", "pendulum", 0, &overrides).unwrap();
+        let work = Work::of(&job).unwrap();
+        // 1000 learning transitions, a phase of 5 every 10; evaluations at 0, 1000, 2000 (+1
+        // slack), each of the list and of actor 0 alone, 2 episodes of 200 steps.
+        assert_eq!(work.updates, 500);
+        assert_eq!(work.eval_steps, 4 * 2 * 2 * 200);
+        let rates = measure(&job, 0.15).unwrap();
+        assert!(rates.transition > 0.0 && rates.update > rates.transition);
+        let other_seed = JobSpec::resolve("savo", "pendulum", 7, &overrides).unwrap();
+        let estimate = estimate(&[job, other_seed], 0.15, 1).unwrap();
+        assert_eq!(estimate.shapes, 1, "seeds share a shape");
+        assert!(estimate.core_hours() > 0.0);
+    }
+}

@@ -1,0 +1,209 @@
+//! The report from a small database with the paper sweep's structure: every figure is written
+//! (none skipped), the statistics tables hold every method, and export gives tidy rows.
+
+use savo::nn::DeviceKind;
+use savo::report::export::{Format, Table, export};
+use savo::report::{Band, ReportOptions, render};
+use savo::store::Store;
+use savo::sweep::{self, RunOptions, run_sweep};
+use serde_json::Value;
+use std::path::Path;
+
+/// Fig. 2 on two tasks, K variants (Fig. 4d), summarizers (8), conditioning (9), two RecSim
+/// sizes (7) and Q-landscape probes (3), at budgets of a second or so per job.
+const PAPER_TINY: &str = r#"
+[sweep]
+name = "paper-tiny"
+methods = ["td3", "savo", "wolpertinger"]
+envs = ["landscape", "pendulum"]
+seeds = 2
+
+[defaults]
+total_steps = 400
+eval_every = 200
+warmup_steps = 100
+batch_size = 16
+eval_episodes = 2
+actor_hidden = [8]
+critic_hidden = [8]
+summary_hidden = 8
+summary_dim = 4
+list_len = 2
+probe_steps = [400]
+probe_grid = 5
+
+[env.recsim]
+items = 500
+[env.recsim-100k]
+items = 1000
+
+[method.td3]
+list_len = 1
+
+[[include]]
+method = "savo"
+env = "landscape"
+list_len = 3
+
+[[include]]
+method = "savo"
+env = "landscape"
+summarizer = "lstm"
+
+[[include]]
+method = "savo"
+env = "landscape"
+conditioning = "concat"
+
+[[include]]
+method = ["td3", "savo"]
+env = ["recsim", "recsim-100k"]
+total_steps = 120
+eval_every = 60
+warmup_steps = 40
+probe_steps = []
+"#;
+
+#[test]
+fn every_figure_and_table_from_a_small_database() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    let sweep = sweep::parse(PAPER_TINY, Path::new("paper-tiny.toml")).unwrap();
+    let report = run_sweep(
+        &sweep,
+        &RunOptions {
+            db: db.clone(),
+            jobs: 2,
+            device: DeviceKind::Flex,
+            progress: false,
+        },
+    )
+    .unwrap();
+    assert!(report.failed.is_empty(), "{report:?}");
+    let out = dir.path().join("figs");
+    let figures = render(&db, Some("paper-tiny"), &out, &ReportOptions::default()).unwrap();
+    assert!(figures.skipped.is_empty(), "{:?}", figures.skipped);
+    let names = figures.names();
+    for expected in [
+        "fig2_learning_curves.svg",
+        "fig7_action_set_size.svg",
+        "fig8_summarizers.svg",
+        "fig9_conditioning.svg",
+        "fig4d_compute_vs_k_landscape.svg",
+        "fig4c_performance_profiles.svg",
+        "q_improvement_landscape.svg",
+        "actor0_landscape.svg",
+        "q_landscape_landscape_savo.svg",
+        "q_landscape_pendulum_savo.svg",
+        "aggregates.md",
+        "aggregates.csv",
+        "final_returns.md",
+    ] {
+        assert!(
+            names.iter().any(|n| n == expected),
+            "{expected} not in {names:?}"
+        );
+    }
+    let read = |name: &str| std::fs::read_to_string(out.join(name)).unwrap();
+    // Fig. 2 shows each method's main setting only; its legend names no key cem-like methods
+    // do not read.
+    let fig2 = read("fig2_learning_curves.svg");
+    assert!(
+        fig2.contains("\nsavo\n") && fig2.contains("\nwolpertinger\n"),
+        "plain method names"
+    );
+    assert!(!fig2.contains("lstm") && !fig2.contains("list_len=3"));
+    let fig4d = read("fig4d_compute_vs_k_landscape.svg");
+    assert!(fig4d.contains("job peak heap (MiB)"));
+    assert!(read("fig8_summarizers.svg").contains("summarizer=lstm"));
+    // The landscape probes mark the proposals, and Q_1 has its baseline.
+    let landscape = read("q_landscape_landscape_savo.svg");
+    assert!(landscape.contains("a1") && landscape.contains("baseline"));
+    let aggregates = read("aggregates.md");
+    for method in [
+        "| td3 |",
+        "| savo |",
+        "| wolpertinger |",
+        "P(savo > method)",
+    ] {
+        assert!(aggregates.contains(method), "{method}: {aggregates}");
+    }
+    // The exact mode is a different draw of the same statistics.
+    let exact_out = dir.path().join("exact");
+    let options = ReportOptions {
+        band: Band::Std,
+        rliable_exact: true,
+    };
+    render(&db, Some("paper-tiny"), &exact_out, &options).unwrap();
+    let exact = std::fs::read_to_string(exact_out.join("aggregates.md")).unwrap();
+    assert!(exact.contains("NumPy MT19937"));
+
+    // Export: tidy rows with the varying keys as columns.
+    let store = Store::open(&db).unwrap();
+    let mut csv = Vec::new();
+    export(
+        &store,
+        Some("paper-tiny"),
+        Table::Evals,
+        Format::Csv,
+        &mut csv,
+    )
+    .unwrap();
+    let csv = String::from_utf8(csv).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for column in [
+        "job_key",
+        "method",
+        "env",
+        "seed",
+        "list_len",
+        "summarizer",
+        "step",
+        "return_mean",
+    ] {
+        assert!(header.contains(&column), "{column} not in {header:?}");
+    }
+    let evals: i64 = store
+        .connection()
+        .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(
+        csv.lines().count() as i64,
+        evals + 1,
+        "one row per job x step"
+    );
+    let mut json = Vec::new();
+    export(
+        &store,
+        Some("paper-tiny"),
+        Table::Final,
+        Format::Json,
+        &mut json,
+    )
+    .unwrap();
+    let rows: Vec<Value> = serde_json::from_slice(&json).unwrap();
+    assert_eq!(rows.len(), sweep.jobs.len(), "one row per done job");
+    assert!(
+        rows.iter()
+            .all(|r| r["peak_job_mb"].as_f64().unwrap() > 0.0)
+    );
+    let mut metrics = Vec::new();
+    export(&store, None, Table::Metrics, Format::Csv, &mut metrics).unwrap();
+    assert!(
+        String::from_utf8(metrics)
+            .unwrap()
+            .contains(",q_improvement,")
+    );
+    let mut aggregates = Vec::new();
+    export(
+        &store,
+        None,
+        Table::Aggregates,
+        Format::Csv,
+        &mut aggregates,
+    )
+    .unwrap();
+    let aggregates = String::from_utf8(aggregates).unwrap();
+    assert!(aggregates.starts_with("tasks,method,runs,statistic,point,low,high"));
+    assert!(aggregates.contains(",IQM,") && aggregates.contains("P(savo > method)"));
+}
