@@ -43,6 +43,10 @@ struct Exec {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Seconds after which a running job whose run stopped renewing its heartbeat is taken
+    /// over by another run (several runs may work on one database).
+    #[arg(long, value_name = "SECONDS", default_value_t = sweep::runner::DEFAULT_LEASE_SECONDS)]
+    lease: f64,
 }
 
 #[derive(clap::Args, Clone, Copy)]
@@ -311,6 +315,7 @@ fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         device: exec.device,
         progress: !exec.quiet,
+        lease_seconds: exec.lease,
     })
 }
 
@@ -330,6 +335,12 @@ fn print_report(sweep: &str, report: &RunReport) {
         report.done,
         report.failed.len()
     );
+    if report.elsewhere > 0 {
+        println!(
+            "  {} job(s) were running in another live run and are left to it",
+            report.elsewhere
+        );
+    }
     for (key, error) in &report.failed {
         println!("  failed {key}: {error}");
     }

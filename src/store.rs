@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use thiserror::Error;
 
-pub const SCHEMA_VERSION: i64 = 2;
+pub const SCHEMA_VERSION: i64 = 3;
 pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
@@ -60,13 +60,25 @@ CREATE TABLE IF NOT EXISTS jobs (
     peak_rss_mb      REAL,
     peak_job_mb      REAL,
     device           TEXT,
-    git_commit       TEXT
+    git_commit       TEXT,
+    worker           TEXT,
+    heartbeat_at     TEXT,
+    attempts         INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS jobs_by_method_env ON jobs (method, env);
 CREATE TABLE IF NOT EXISTS sweep_jobs (
     sweep   TEXT NOT NULL,
     job_key TEXT NOT NULL REFERENCES jobs (job_key),
     PRIMARY KEY (sweep, job_key)
+);
+CREATE TABLE IF NOT EXISTS attempts (
+    job_key     TEXT NOT NULL REFERENCES jobs (job_key),
+    attempt     INTEGER NOT NULL,
+    worker      TEXT NOT NULL,
+    started_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    finished_at TEXT,
+    outcome     TEXT CHECK (outcome IN ('done', 'failed')),
+    PRIMARY KEY (job_key, attempt)
 );
 CREATE TABLE IF NOT EXISTS evals (
     job_key      TEXT NOT NULL REFERENCES jobs (job_key),
@@ -104,11 +116,24 @@ CREATE VIEW IF NOT EXISTS final_evals AS
 
 /// What upgrades a database of version `i + 1` to `i + 2`, in order; [`SCHEMA`] itself is
 /// always the newest version, for new databases.
-const MIGRATIONS: [&str; 1] = [
+const MIGRATIONS: [&str; 2] = [
     // 1 -> 2: the job's own peak heap (Fig. 4d) and the proposals a_i of each Q-landscape probe.
     "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
      ALTER TABLE q_probes ADD COLUMN proposals TEXT;",
+    // 2 -> 3: claims by workers with heartbeats, and every attempt (the table is in SCHEMA).
+    "ALTER TABLE jobs ADD COLUMN worker TEXT;
+     ALTER TABLE jobs ADD COLUMN heartbeat_at TEXT;
+     ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0;",
 ];
+
+/// Who claims a job: a worker (one `run` process) and what it runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Claim {
+    /// Unique per process: host, pid and start time.
+    pub worker: String,
+    pub device: String,
+    pub git_commit: String,
+}
 
 /// A finished job's peak memory.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -344,24 +369,84 @@ impl Store {
     }
 
     /// Marks a job running and clears what an interrupted or failed earlier attempt left.
-    pub fn start(&self, key: &str, device: &str, git_commit: &str) -> Result<(), StoreError> {
-        let e = |e| self.err(e);
-        for table in ["eval_metrics", "q_probes"] {
-            self.conn
-                .execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])
+    /// Claims `key` for `worker` if it is pending, or running with a heartbeat older than
+    /// `lease_seconds` (its worker died): atomically, clearing what an earlier attempt stored.
+    /// Returns the attempt number, or `None` when the job is done, failed or alive elsewhere.
+    pub fn claim(
+        &mut self,
+        key: &str,
+        claim: &Claim,
+        lease_seconds: f64,
+    ) -> Result<Option<i64>, StoreError> {
+        self.transaction(|s| {
+            let e = |e| s.err(e);
+            let attempt: Option<i64> = s
+                .conn
+                .query_row(
+                    "UPDATE jobs SET status = 'running', error = NULL, finished_at = NULL,
+                     started_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
+                     heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
+                     worker = ?2, device = ?3, git_commit = ?4, attempts = attempts + 1
+                     WHERE job_key = ?1
+                       AND (status = 'pending'
+                            OR (status = 'running'
+                                AND (heartbeat_at IS NULL
+                                     OR julianday(heartbeat_at) < julianday('now') - ?5 / 86400.0)))
+                     RETURNING attempts",
+                    params![
+                        key,
+                        claim.worker,
+                        claim.device,
+                        claim.git_commit,
+                        lease_seconds
+                    ],
+                    |r| r.get(0),
+                )
+                .optional()
                 .map_err(e)?;
-        }
-        self.conn
-            .execute("DELETE FROM evals WHERE job_key = ?1", [key])
-            .map_err(e)?;
+            if let Some(attempt) = attempt {
+                for table in ["eval_metrics", "q_probes", "evals"] {
+                    s.conn
+                        .execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])
+                        .map_err(e)?;
+                }
+                s.conn
+                    .execute(
+                        "INSERT INTO attempts (job_key, attempt, worker) VALUES (?1, ?2, ?3)",
+                        params![key, attempt, claim.worker],
+                    )
+                    .map_err(e)?;
+            }
+            Ok(attempt)
+        })
+    }
+
+    /// Marks `keys`' failed jobs pending again (a new run retries them).
+    pub fn retry_failed(&mut self, keys: &[String]) -> Result<usize, StoreError> {
+        self.transaction(|s| {
+            let mut stmt = s
+                .conn
+                .prepare_cached(
+                    "UPDATE jobs SET status = 'pending' WHERE job_key = ?1 AND status = 'failed'",
+                )
+                .map_err(|e| s.err(e))?;
+            let mut n = 0;
+            for key in keys {
+                n += stmt.execute([key]).map_err(|e| s.err(e))?;
+            }
+            Ok(n)
+        })
+    }
+
+    /// Renews the heartbeat of every job `worker` is running.
+    pub fn heartbeat(&self, worker: &str) -> Result<(), StoreError> {
         self.conn
             .execute(
-                "UPDATE jobs SET status = 'running', error = NULL, finished_at = NULL,
-                 started_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), device = ?2, git_commit = ?3
-                 WHERE job_key = ?1",
-                params![key, device, git_commit],
+                "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+                 WHERE worker = ?1 AND status = 'running'",
+                [worker],
             )
-            .map_err(e)?;
+            .map_err(|e| self.err(e))?;
         Ok(())
     }
 
@@ -425,20 +510,34 @@ impl Store {
         Ok(())
     }
 
+    /// Ends `worker`'s attempt at `key` (a job reclaimed by another worker meanwhile is left
+    /// to it).
     pub fn finish(
         &self,
         key: &str,
+        worker: &str,
         outcome: &Outcome,
         memory: &PeakMemory,
     ) -> Result<(), StoreError> {
         let e = |e| self.err(e);
+        let name = match outcome {
+            Outcome::Done(_) => "done",
+            Outcome::Failed(_) => "failed",
+        };
+        self.conn
+            .execute(
+                "UPDATE attempts SET finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), outcome = ?3
+                 WHERE job_key = ?1 AND worker = ?2 AND finished_at IS NULL",
+                params![key, worker, name],
+            )
+            .map_err(e)?;
         match outcome {
             Outcome::Done(s) => self.conn.execute(
                 "UPDATE jobs SET status = 'done', error = NULL,
                  finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), wall_seconds = ?2,
                  env_steps = ?3, steps_per_second = ?4, param_count = ?5, peak_rss_mb = ?6,
                  peak_job_mb = ?7
-                 WHERE job_key = ?1",
+                 WHERE job_key = ?1 AND worker = ?8",
                 params![
                     key,
                     s.wall_seconds,
@@ -446,15 +545,16 @@ impl Store {
                     s.steps_per_second,
                     s.param_count as i64,
                     memory.process_mb,
-                    memory.job_mb
+                    memory.job_mb,
+                    worker
                 ],
             ),
             Outcome::Failed(message) => self.conn.execute(
                 "UPDATE jobs SET status = 'failed', error = ?2,
                  finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
                  wall_seconds = (julianday('now') - julianday(started_at)) * 86400.0
-                 WHERE job_key = ?1",
-                params![key, message],
+                 WHERE job_key = ?1 AND worker = ?3",
+                params![key, message, worker],
             ),
         }
         .map_err(e)?;
@@ -647,6 +747,14 @@ mod tests {
     use super::*;
     use serde_json::Map;
 
+    fn claim(worker: &str) -> Claim {
+        Claim {
+            worker: worker.into(),
+            device: "flex".into(),
+            git_commit: "abc".into(),
+        }
+    }
+
     fn job(seed: u64) -> JobSpec {
         JobSpec::resolve("td3", "pendulum", seed, &Map::new()).unwrap()
     }
@@ -668,7 +776,7 @@ mod tests {
                 .all(|s| *s == Status::Pending)
         );
 
-        store.start(&keys[0], "flex", "abc").unwrap();
+        assert_eq!(store.claim(&keys[0], &claim("w"), 60.0).unwrap(), Some(1));
         let record = EvalRecord {
             step: 10,
             return_mean: -5.5,
@@ -687,6 +795,7 @@ mod tests {
         store
             .finish(
                 &keys[0],
+                "w",
                 &Outcome::Done(summary),
                 &PeakMemory {
                     process_mb: Some(12.0),
@@ -694,10 +803,11 @@ mod tests {
                 },
             )
             .unwrap();
-        store.start(&keys[1], "flex", "abc").unwrap();
+        assert_eq!(store.claim(&keys[1], &claim("w"), 60.0).unwrap(), Some(1));
         store
             .finish(
                 &keys[1],
+                "w",
                 &Outcome::Failed("boom".into()),
                 &PeakMemory::default(),
             )
@@ -726,12 +836,12 @@ mod tests {
     }
 
     #[test]
-    fn restart_clears_partial_results() {
+    fn claims_are_exclusive_until_the_lease_runs_out() {
         let dir = tempfile::tempdir().unwrap();
         let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
         let j = job(0);
         store.register("s", std::slice::from_ref(&j)).unwrap();
-        store.start(&j.key(), "flex", "x").unwrap();
+        assert_eq!(store.claim(&j.key(), &claim("a"), 60.0).unwrap(), Some(1));
         let record = EvalRecord {
             step: 0,
             return_mean: 1.0,
@@ -740,12 +850,42 @@ mod tests {
             metrics: vec![],
         };
         store.add_eval(&j.key(), &record).unwrap();
-        store.start(&j.key(), "flex", "x").unwrap();
-        let n: i64 = store
-            .connection()
-            .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
+        // A live claim is not taken, and its rows stay.
+        assert_eq!(store.claim(&j.key(), &claim("b"), 60.0).unwrap(), None);
+        store.heartbeat("a").unwrap();
+        let evals = |store: &Store| -> i64 {
+            store
+                .connection()
+                .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
+                .unwrap()
+        };
+        assert_eq!(evals(&store), 1);
+        // Past the lease (here: a lease of zero), the job is reclaimed and restarted clean.
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        assert_eq!(store.claim(&j.key(), &claim("b"), 0.0).unwrap(), Some(2));
+        assert_eq!(evals(&store), 0);
+        // The first worker's late finish does not overwrite the second's attempt.
+        store
+            .finish(
+                &j.key(),
+                "a",
+                &Outcome::Failed("late".into()),
+                &PeakMemory::default(),
+            )
             .unwrap();
-        assert_eq!(n, 0);
+        assert_eq!(
+            store.statuses(&[j.key()]).unwrap()[&j.key()],
+            Status::Running
+        );
+        let attempts: Vec<(i64, String)> = store
+            .connection()
+            .prepare("SELECT attempt, worker FROM attempts ORDER BY attempt")
+            .unwrap()
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(attempts, [(1, "a".to_string()), (2, "b".to_string())]);
     }
 
     #[test]
@@ -757,7 +897,11 @@ mod tests {
             let conn = Connection::open(&path).unwrap();
             let v1 = SCHEMA
                 .replace("    peak_job_mb      REAL,\n", "")
-                .replace("    proposals TEXT,\n", "");
+                .replace("    proposals TEXT,\n", "")
+                .replace(
+                    "    git_commit       TEXT,\n    worker           TEXT,\n    heartbeat_at     TEXT,\n    attempts         INTEGER NOT NULL DEFAULT 0\n",
+                    "    git_commit       TEXT\n",
+                );
             conn.execute_batch(&v1).unwrap();
             conn.execute(
                 "INSERT INTO meta (key, value) VALUES ('schema_version', '1')",

@@ -76,6 +76,7 @@ fn every_figure_and_table_from_a_small_database() {
             jobs: 2,
             device: DeviceKind::Flex,
             progress: false,
+            lease_seconds: 300.0,
         },
     )
     .unwrap();

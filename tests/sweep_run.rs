@@ -33,6 +33,7 @@ fn options(db: &Path, jobs: usize) -> RunOptions {
         jobs,
         device: DeviceKind::Flex,
         progress: false,
+        lease_seconds: 300.0,
     }
 }
 

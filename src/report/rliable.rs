@@ -183,7 +183,7 @@ pub fn profile(x: &Scores, taus: &[f64]) -> Vec<f64> {
 /// Where bootstrap indices come from.
 pub enum Indices {
     /// The crate's ChaCha8 generator (the default).
-    Own(ChaCha8Rng),
+    Own(Box<ChaCha8Rng>),
     /// NumPy's legacy `RandomState` (MT19937), drawn as `randint(0, n)` draws: rliable's.
     Numpy(Box<Mt>),
 }
@@ -193,7 +193,7 @@ impl Indices {
         if exact {
             Self::Numpy(Box::new(Mt::new(seed)))
         } else {
-            Self::Own(ChaCha8Rng::seed_from_u64(u64::from(seed)))
+            Self::Own(Box::new(ChaCha8Rng::seed_from_u64(u64::from(seed))))
         }
     }
 

@@ -3,18 +3,25 @@
 //! Jobs never touch the database: they send records over a channel to a single writer thread
 //! that commits them in batched transactions, so parallel jobs cannot meet "database is
 //! locked". A job that panics or diverges is stored as failed with its message; the rest go on.
+//!
+//! Several runs (processes, machines on one file system's database) may work on one sweep:
+//! each job is claimed atomically before it starts, the writer renews the heartbeat of this
+//! run's jobs, and a job whose heartbeat is older than the lease (its run died) is claimed
+//! again by the next run that reaches it. A live job is never taken, nor its rows deleted.
 
 use crate::agent::QProbe;
 use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
-use crate::store::{Outcome, PeakMemory, Status, Store, StoreError};
+use crate::store::{Claim, Outcome, PeakMemory, Status, Store, StoreError};
 use crate::train::{EvalRecord, JobSpec, Recorder, TrainSummary, train};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::Mutex;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
+use std::time::{Duration, Instant};
 
 use super::Sweep;
 
@@ -25,7 +32,13 @@ pub struct RunOptions {
     pub jobs: usize,
     pub device: DeviceKind,
     pub progress: bool,
+    /// A running job whose heartbeat is older than this (seconds) belongs to a dead run and is
+    /// claimed again.
+    pub lease_seconds: f64,
 }
+
+/// The default lease: heartbeats come every lease / 4.
+pub const DEFAULT_LEASE_SECONDS: f64 = 300.0;
 
 /// What a run did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -36,14 +49,11 @@ pub struct RunReport {
     pub done: usize,
     /// (job key, error) of the jobs that failed in this run.
     pub failed: Vec<(String, String)>,
+    /// Jobs another live run was running: left to it.
+    pub elsewhere: usize,
 }
 
 enum Msg {
-    Start {
-        key: String,
-        device: String,
-        git: String,
-    },
     Eval {
         key: String,
         record: EvalRecord,
@@ -112,13 +122,22 @@ where
         .zip(&keys)
         .filter(|(_, k)| statuses.get(*k) != Some(&Status::Done))
         .collect();
-    let interrupted = todo
+    // Failed jobs run again; each run gives them one attempt.
+    let failed: Vec<String> = todo
+        .iter()
+        .filter(|(_, k)| statuses.get(*k) == Some(&Status::Failed))
+        .map(|(_, k)| k.to_string())
+        .collect();
+    store.retry_failed(&failed)?;
+    let running = todo
         .iter()
         .filter(|(_, k)| statuses.get(*k) == Some(&Status::Running))
         .count();
-    if interrupted > 0 {
-        tracing::warn!(
-            "{interrupted} job(s) were left running by an earlier run; running them again"
+    if running > 0 {
+        tracing::info!(
+            "{running} job(s) are marked running: those whose heartbeat is older than the \
+             {}s lease are run again, the others are left to their run",
+            options.lease_seconds
         );
     }
     let mut report = RunReport {
@@ -138,8 +157,18 @@ where
         options.device
     );
 
+    let claim = Claim {
+        worker: worker_id(),
+        device: options.device.to_string(),
+        git_commit: git_commit(),
+    };
+    let claims = Mutex::new(Store::open(&options.db)?);
     let (tx, rx) = channel::<Msg>();
-    let writer = std::thread::spawn(move || write_all(store, rx));
+    let (worker, beat) = (
+        claim.worker.clone(),
+        Duration::from_secs_f64(options.lease_seconds / 4.0),
+    );
+    let writer = std::thread::spawn(move || write_all(store, rx, &worker, beat));
     let progress = if options.progress {
         ProgressBar::new(todo.len() as u64)
     } else {
@@ -151,21 +180,23 @@ where
         )
         .expect("valid template"),
     );
-    let git = git_commit();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.jobs.max(1))
         .thread_name(|i| format!("savo-job-{i}"))
         .build()?;
-    let outcomes: Vec<(String, Outcome)> = pool.install(|| {
+    let outcomes: Vec<Option<(String, Outcome)>> = pool.install(|| {
         todo.par_iter()
             .with_max_len(1)
-            .map(|(job, key)| {
+            .map(|(job, key)| -> Result<Option<(String, Outcome)>> {
+                let attempt = claims
+                    .lock()
+                    .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?
+                    .claim(key, &claim, options.lease_seconds)?;
+                if attempt.is_none() {
+                    progress.inc(1);
+                    return Ok(None);
+                }
                 let tx = tx.clone();
-                let _ = tx.send(Msg::Start {
-                    key: key.to_string(),
-                    device: options.device.to_string(),
-                    git: git.clone(),
-                });
                 let job_memory = JobMemory::start();
                 let outcome = run_one(job, key, &tx, &execute);
                 let _ = tx.send(Msg::Finish {
@@ -186,17 +217,21 @@ where
                     }
                 }
                 progress.inc(1);
-                (key.to_string(), outcome)
+                Ok(Some((key.to_string(), outcome)))
             })
-            .collect()
-    });
+            .collect::<Result<_>>()
+    })?;
     drop(tx);
     progress.finish_and_clear();
     writer
         .join()
         .map_err(|_| anyhow::anyhow!("the database writer panicked"))?
         .context("writing results")?;
-    for (key, outcome) in outcomes {
+    for outcome in outcomes {
+        let Some((key, outcome)) = outcome else {
+            report.elsewhere += 1;
+            continue;
+        };
         match outcome {
             Outcome::Done(_) => report.done += 1,
             Outcome::Failed(e) => report.failed.push((key, e)),
@@ -227,9 +262,25 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "(no message)".into())
 }
 
-/// The writer: commits whatever has arrived as one transaction, then waits for more.
-fn write_all(mut store: Store, rx: Receiver<Msg>) -> Result<(), StoreError> {
-    while let Ok(first) = rx.recv() {
+/// The writer: commits whatever has arrived as one transaction, then waits for more; renews
+/// `worker`'s heartbeats every `beat`.
+fn write_all(
+    mut store: Store,
+    rx: Receiver<Msg>,
+    worker: &str,
+    beat: Duration,
+) -> Result<(), StoreError> {
+    let mut last_beat = Instant::now();
+    loop {
+        if last_beat.elapsed() >= beat {
+            store.heartbeat(worker)?;
+            last_beat = Instant::now();
+        }
+        let first = match rx.recv_timeout(beat) {
+            Ok(msg) => msg,
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => return Ok(()),
+        };
         let mut batch = vec![first];
         while batch.len() < 1024 {
             match rx.try_recv() {
@@ -240,7 +291,6 @@ fn write_all(mut store: Store, rx: Receiver<Msg>) -> Result<(), StoreError> {
         store.transaction(|s| {
             for msg in &batch {
                 match msg {
-                    Msg::Start { key, device, git } => s.start(key, device, git)?,
                     Msg::Eval { key, record } => s.add_eval(key, record)?,
                     Msg::Probe {
                         key,
@@ -252,13 +302,24 @@ fn write_all(mut store: Store, rx: Receiver<Msg>) -> Result<(), StoreError> {
                         key,
                         outcome,
                         memory,
-                    } => s.finish(key, outcome, memory)?,
+                    } => s.finish(key, worker, outcome, memory)?,
                 }
             }
             Ok(())
         })?;
     }
-    Ok(())
+}
+
+/// This run's name in claims: host, process and start time, unique across machines.
+fn worker_id() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_else(|_| "host".into());
+    let started = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    format!("{host}:{}:{started}", std::process::id())
 }
 
 /// Peak resident memory of this process (all jobs in it), from /proc on Linux.

@@ -1,0 +1,193 @@
+//! Several `savo-sweep run` processes on one database: every job runs exactly once, a killed
+//! run's jobs are taken over after the lease and give the curves of an uninterrupted run, and
+//! a live run's jobs are never taken.
+
+use rusqlite::Connection;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const EIGHT_JOBS: &str = r#"
+[sweep]
+name = "shared"
+methods = ["td3"]
+envs = ["pendulum", "landscape"]
+seeds = 4
+
+[defaults]
+total_steps = 600
+eval_every = 200
+warmup_steps = 100
+batch_size = 32
+eval_episodes = 2
+actor_hidden = [16]
+critic_hidden = [16]
+"#;
+
+/// Two jobs of a few seconds each, long enough to be killed in the middle.
+const TWO_LONG_JOBS: &str = r#"
+[sweep]
+name = "long"
+methods = ["td3"]
+envs = ["pendulum"]
+seeds = 2
+
+[defaults]
+total_steps = 6000
+eval_every = 500
+warmup_steps = 200
+batch_size = 64
+eval_episodes = 2
+actor_hidden = [64, 64]
+critic_hidden = [64, 64]
+"#;
+
+fn spawn(cwd: &Path, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_savo-sweep"))
+        .args(args)
+        .current_dir(cwd)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn finish(child: Child) -> String {
+    let out = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{text}");
+    text
+}
+
+fn query<T: rusqlite::types::FromSql>(db: &Path, sql: &str) -> T {
+    Connection::open(db)
+        .unwrap()
+        .query_row(sql, [], |r| r.get(0))
+        .unwrap()
+}
+
+/// Every job's evaluations, in key and step order.
+fn curves(db: &Path) -> Vec<(String, i64, f64)> {
+    let conn = Connection::open(db).unwrap();
+    let mut stmt = conn
+        .prepare("SELECT job_key, step, return_mean FROM evals ORDER BY job_key, step")
+        .unwrap();
+    stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap()
+}
+
+#[test]
+fn four_runs_on_one_database_run_each_job_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("shared.toml"), EIGHT_JOBS).unwrap();
+    let args = [
+        "run",
+        "shared.toml",
+        "--db",
+        "same.sqlite",
+        "--jobs",
+        "1",
+        "--quiet",
+    ];
+    let runs: Vec<Child> = (0..4).map(|_| spawn(cwd, &args)).collect();
+    for run in runs {
+        finish(run);
+    }
+    let db = cwd.join("same.sqlite");
+    assert_eq!(
+        query::<i64>(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'done'"),
+        8
+    );
+    assert_eq!(
+        query::<i64>(&db, "SELECT MAX(attempts) FROM jobs"),
+        1,
+        "a job ran twice"
+    );
+    assert_eq!(query::<i64>(&db, "SELECT COUNT(*) FROM attempts"), 8);
+    assert_eq!(
+        query::<i64>(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'done'"),
+        8
+    );
+}
+
+#[test]
+fn a_killed_runs_jobs_are_taken_over_after_the_lease_with_the_same_curves() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("long.toml"), TWO_LONG_JOBS).unwrap();
+    let db = cwd.join("shared.sqlite");
+    let lease = ["--lease", "2", "--quiet", "--jobs", "2"];
+    let with = |db: &str| -> Vec<String> {
+        ["run", "long.toml", "--db", db]
+            .into_iter()
+            .chain(lease)
+            .map(String::from)
+            .collect()
+    };
+    let args = with("shared.sqlite");
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+
+    // The first run is killed once both jobs have stored an evaluation beyond step 0.
+    let mut first = spawn(cwd, &args);
+    let started = Instant::now();
+    loop {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the jobs never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        if !db.exists() {
+            continue;
+        }
+        let conn = Connection::open(&db).unwrap();
+        let progressed: rusqlite::Result<i64> = conn.query_row(
+            "SELECT COUNT(DISTINCT job_key) FROM evals WHERE step > 0",
+            [],
+            |r| r.get(0),
+        );
+        if progressed.unwrap_or(0) == 2 {
+            break;
+        }
+    }
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let stored_before = curves(&db);
+    assert!(
+        query::<i64>(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'done'") < 2,
+        "the jobs finished before the kill: make them longer"
+    );
+
+    // Within the lease, another run leaves them alone: nothing is claimed or deleted.
+    let text = finish(spawn(cwd, &args));
+    assert!(text.contains("running in another live run"), "{text}");
+    assert_eq!(query::<i64>(&db, "SELECT MAX(attempts) FROM jobs"), 1);
+    assert!(
+        curves(&db).len() >= stored_before.len(),
+        "rows of live jobs were deleted"
+    );
+
+    // After the lease, the next run takes them over and finishes them.
+    std::thread::sleep(Duration::from_millis(2500));
+    let text = finish(spawn(cwd, &args));
+    assert!(text.contains("done now"), "{text}");
+    assert_eq!(
+        query::<i64>(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'done'"),
+        2
+    );
+    assert_eq!(query::<i64>(&db, "SELECT MIN(attempts) FROM jobs"), 2);
+
+    // Their curves are those of a run that was never interrupted.
+    let clean = with("clean.sqlite");
+    finish(spawn(
+        cwd,
+        &clean.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    assert_eq!(curves(&db), curves(&cwd.join("clean.sqlite")));
+}
