@@ -21,15 +21,55 @@ use std::process::ExitCode;
     about = "Run SAVO experiment sweeps into SQLite and plot them"
 )]
 struct Cli {
+    #[command(flatten)]
+    db: Db,
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(clap::Args, Clone)]
 struct Db {
-    /// Result database (SQLite).
-    #[arg(long, default_value = DEFAULT_DB)]
+    /// Result database (SQLite), for every command.
+    #[arg(long, global = true, env = "SAVO_DB", default_value = DEFAULT_DB)]
     db: PathBuf,
+}
+
+/// Which jobs of a sweep file, and with what over them.
+#[derive(clap::Args, Clone)]
+struct Select {
+    /// Only jobs matching every KEY=VALUE (method, env, seed or any hyperparameter), e.g.
+    /// --filter method=savo,env=mine.
+    #[arg(long, value_name = "KEY=VALUE,..")]
+    filter: Option<String>,
+    /// A hyperparameter over every job, repeatable: --set total_steps=1000.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+}
+
+impl Select {
+    fn load(&self, spec: &Path) -> Result<sweep::Sweep> {
+        let sweep = sweep::load(spec)?.with_overrides(&pairs(&self.set)?)?;
+        match &self.filter {
+            Some(filter) => {
+                let items: Vec<String> = filter.split(',').map(str::to_string).collect();
+                let filter: Vec<(String, serde_json::Value)> = pairs(&items)?.into_iter().collect();
+                sweep.filtered(&filter)
+            }
+            None => Ok(sweep),
+        }
+    }
+}
+
+/// KEY=VALUE items as a map, values parsed as JSON where they parse.
+fn pairs(items: &[String]) -> Result<Map<String, serde_json::Value>> {
+    let mut map = Map::new();
+    for item in items {
+        let Some((key, value)) = item.split_once('=') else {
+            bail!("`{item}`: expected KEY=VALUE");
+        };
+        map.insert(key.trim().to_string(), parse_cli_value(value.trim()));
+    }
+    Ok(map)
 }
 
 #[derive(clap::Args, Clone)]
@@ -75,7 +115,10 @@ enum Command {
     Run {
         spec: PathBuf,
         #[command(flatten)]
-        db: Db,
+        select: Select,
+        /// Print the jobs that would run, and run nothing.
+        #[arg(long)]
+        dry_run: bool,
         #[command(flatten)]
         exec: Exec,
         /// Render the sweep's figures into this folder afterwards.
@@ -88,24 +131,26 @@ enum Command {
     List {
         spec: PathBuf,
         #[command(flatten)]
-        db: Db,
+        select: Select,
+        /// One JSON object per job (key, status, method, env, seed, config).
+        #[arg(long)]
+        json: bool,
         /// Also estimate the sweep's cost in core-hours: each distinct job shape is timed on
         /// this machine for this many seconds (one shape per core at a time).
         #[arg(long, value_name = "SECONDS")]
         cost: Option<f64>,
     },
-    /// Count jobs by status and show the failures.
+    /// Count jobs by status and show the failures (exit code 1 when some failed).
     Status {
-        #[command(flatten)]
-        db: Db,
+        /// Counts and failures as one JSON object.
+        #[arg(long)]
+        json: bool,
         /// Only this sweep's jobs.
         #[arg(long)]
         sweep: Option<String>,
     },
     /// Render the paper's figures (SVG) and statistics tables from the database.
     Report {
-        #[command(flatten)]
-        db: Db,
         #[arg(long, default_value = "figures")]
         out: PathBuf,
         /// Only this sweep's jobs.
@@ -116,8 +161,6 @@ enum Command {
     },
     /// Write results in tidy long form (CSV or JSON) for pandas, duckdb or a spreadsheet.
     Export {
-        #[command(flatten)]
-        db: Db,
         /// Only this sweep's jobs.
         #[arg(long)]
         sweep: Option<String>,
@@ -144,10 +187,18 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
         #[command(flatten)]
-        db: Db,
-        #[command(flatten)]
         exec: Exec,
     },
+    /// One job: its config, status, attempts and curve.
+    Show { key: String },
+    /// The methods, with their own keys.
+    Methods,
+    /// The environments, with their own keys.
+    Envs,
+    /// Every hyperparameter with its default and who reads it.
+    Params,
+    /// Shell completions for bash, zsh, fish, elvish or powershell.
+    Completions { shell: clap_complete::Shell },
     /// Measure training throughput (single thread) against the targets.
     Bench {
         /// Seconds per measurement.
@@ -165,6 +216,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Output piped into `head` ends quietly, as other command-line tools do.
+    // SAFETY: restoring a signal's default disposition before any thread starts.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -182,15 +239,41 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> Result<ExitCode> {
+    let db = cli.db;
     match cli.command {
         Command::Run {
             spec,
-            db,
+            select,
+            dry_run,
             exec,
             report,
             look,
         } => {
-            let sweep = sweep::load(&spec)?;
+            let sweep = select.load(&spec)?;
+            if dry_run {
+                let statuses = statuses(&sweep, &db.db)?;
+                let todo: Vec<&JobSpec> = sweep
+                    .jobs
+                    .iter()
+                    .filter(|j| statuses.get(&j.key()) != Some(&Status::Done))
+                    .collect();
+                println!(
+                    "{}: {} of {} job(s) would run (dry run: nothing runs, nothing is written)",
+                    sweep.name,
+                    todo.len(),
+                    sweep.jobs.len()
+                );
+                for job in todo {
+                    println!(
+                        "  {}  {} {} seed {}",
+                        job.key(),
+                        job.method,
+                        job.env,
+                        job.seed
+                    );
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             for w in &sweep.warnings {
                 tracing::warn!("{w}");
             }
@@ -201,31 +284,81 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(exit_code(&outcome))
         }
-        Command::List { spec, db, cost } => {
-            let sweep = sweep::load(&spec)?;
-            if let Err(e) = list(&sweep, &db.db) {
-                return quiet_on_broken_pipe(e);
-            }
+        Command::List {
+            spec,
+            select,
+            json,
+            cost,
+        } => {
+            let sweep = select.load(&spec)?;
+            list(&sweep, &db.db, json)?;
             if let Some(seconds) = cost {
                 print_cost(&sweep, seconds)?;
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Status { db, sweep } => {
-            status(&db.db, sweep.as_deref())?;
+        Command::Status { json, sweep } => status(&db.db, sweep.as_deref(), json),
+        Command::Show { key } => show(&db.db, &key),
+        Command::Methods => {
+            for m in savo::agent::REGISTRY {
+                let tasks = if m.discrete {
+                    "all tasks"
+                } else {
+                    "continuous tasks"
+                };
+                println!("{:<14} {} ({tasks})", m.name, m.summary);
+                if !m.own_keys.is_empty() {
+                    println!("{:<14}   keys: {}", "", m.own_keys.join(", "));
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Report {
-            db,
-            out,
-            sweep,
-            look,
-        } => {
+        Command::Envs => {
+            for e in savo::env::registry() {
+                let kind = if e.discrete { "discrete" } else { "continuous" };
+                println!("{:<28} {kind:<10} {}", e.name, e.summary);
+                if !e.own_keys.is_empty() {
+                    println!("{:<28}   keys: {}", "", e.own_keys.join(", "));
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Params => {
+            for (key, default) in savo::config::TrainConfig::default_map() {
+                let owners: Vec<&str> = savo::agent::REGISTRY
+                    .iter()
+                    .filter(|m| m.own_keys.contains(&key.as_str()))
+                    .map(|m| m.name)
+                    .chain(
+                        savo::env::registry()
+                            .filter(|e| e.own_keys.contains(&key.as_str()))
+                            .map(|e| e.name),
+                    )
+                    .collect();
+                let read_by = if owners.is_empty() {
+                    "every job".to_string()
+                } else {
+                    owners.join(", ")
+                };
+                println!("{key:<26} {:<22} read by: {read_by}", default.to_string());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "savo-sweep",
+                &mut std::io::stdout(),
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { out, sweep, look } => {
             render(&db.db, sweep.as_deref(), &out, look)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Export {
-            db,
             sweep,
             table,
             format,
@@ -254,18 +387,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seed,
             steps,
             set,
-            db,
             exec,
         } => {
-            let mut overrides = Map::new();
+            let mut overrides = pairs(&set)?;
             if let Some(steps) = steps {
                 overrides.insert("total_steps".into(), steps.into());
-            }
-            for item in &set {
-                let Some((key, value)) = item.split_once('=') else {
-                    bail!("--set {item}: expected KEY=VALUE");
-                };
-                overrides.insert(key.trim().to_string(), parse_cli_value(value.trim()));
             }
             let job = JobSpec::resolve(&method, &env, seed, &overrides)?;
             let outcome = sweep::run_jobs(
@@ -357,14 +483,6 @@ fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> 
     Ok(())
 }
 
-/// A closed pipe (`list | head`) ends the listing quietly; other errors are errors.
-fn quiet_on_broken_pipe(e: anyhow::Error) -> Result<ExitCode> {
-    match e.downcast_ref::<std::io::Error>() {
-        Some(io) if io.kind() == std::io::ErrorKind::BrokenPipe => Ok(ExitCode::SUCCESS),
-        _ => Err(e),
-    }
-}
-
 fn print_cost(sweep: &savo::sweep::Sweep, seconds: f64) -> Result<()> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let estimate = savo::sweep::cost::estimate(&sweep.jobs, seconds, cores)?;
@@ -400,14 +518,34 @@ fn duration(hours: f64, unit: &str) -> String {
     }
 }
 
-fn list(sweep: &savo::sweep::Sweep, db: &Path) -> Result<()> {
-    let mut out = std::io::stdout().lock();
+/// The stored status of `sweep`'s jobs (none when there is no database yet).
+fn statuses(
+    sweep: &savo::sweep::Sweep,
+    db: &Path,
+) -> Result<std::collections::HashMap<String, Status>> {
     let keys: Vec<String> = sweep.jobs.iter().map(JobSpec::key).collect();
-    let statuses = if db.exists() {
+    Ok(if db.exists() {
         Store::open(db)?.statuses(&keys)?
     } else {
         Default::default()
-    };
+    })
+}
+
+fn list(sweep: &savo::sweep::Sweep, db: &Path, json: bool) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    let keys: Vec<String> = sweep.jobs.iter().map(JobSpec::key).collect();
+    let statuses = statuses(sweep, db)?;
+    if json {
+        for (job, key) in sweep.jobs.iter().zip(&keys) {
+            let status = statuses.get(key).map_or("new", |s: &Status| s.as_str());
+            let row = serde_json::json!({
+                "job_key": key, "status": status, "method": job.method, "env": job.env,
+                "seed": job.seed, "config": job.config.to_map(),
+            });
+            writeln!(out, "{row}")?;
+        }
+        return Ok(());
+    }
     let defaults: Vec<Map<String, serde_json::Value>> =
         sweep.jobs.iter().map(|j| j.config.to_map()).collect();
     let varying: Vec<&String> = defaults[0]
@@ -443,21 +581,89 @@ fn list(sweep: &savo::sweep::Sweep, db: &Path) -> Result<()> {
     Ok(())
 }
 
-fn status(db: &Path, sweep: Option<&str>) -> Result<()> {
+fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
     if !db.exists() {
         bail!("no database at {}", db.display());
     }
     let store = Store::open(db)?;
     let counts = store.summary(sweep)?;
+    let failures = store.failures(sweep)?;
     let total: i64 = counts.iter().map(|(_, n)| n).sum();
-    println!("{}: {total} job(s)", db.display());
-    for (status, n) in &counts {
-        println!("  {status:<8} {n}");
+    if json {
+        let row = serde_json::json!({
+            "database": db.display().to_string(),
+            "sweep": sweep,
+            "total": total,
+            "counts": counts.iter().cloned().collect::<std::collections::BTreeMap<String, i64>>(),
+            "failed": failures.iter().map(|(key, method, env, error)| serde_json::json!({
+                "job_key": key, "method": method, "env": env, "error": error,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{row}");
+    } else {
+        println!("{}: {total} job(s)", db.display());
+        for (status, n) in &counts {
+            println!("  {status:<8} {n}");
+        }
+        for (key, method, env, error) in &failures {
+            println!("  failed {key} ({method} on {env}): {error}");
+        }
     }
-    for (key, method, env, error) in store.failures(sweep)? {
-        println!("  failed {key} ({method} on {env}): {error}");
+    Ok(if failures.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn show(db: &Path, key: &str) -> Result<ExitCode> {
+    if !db.exists() {
+        bail!("no database at {}", db.display());
     }
-    Ok(())
+    let store = Store::open(db)?;
+    let conn = store.connection();
+    let row = conn.query_row(
+        "SELECT method, env, seed, status, config, COALESCE(error, ''), attempts,
+                COALESCE(wall_seconds, 0), COALESCE(worker, '')
+         FROM jobs WHERE job_key = ?1",
+        [key],
+        |r| {
+            Ok((
+                r.get::<_, String>(0)?,
+                r.get::<_, String>(1)?,
+                r.get::<_, i64>(2)?,
+                r.get::<_, String>(3)?,
+                r.get::<_, String>(4)?,
+                r.get::<_, String>(5)?,
+                r.get::<_, i64>(6)?,
+                r.get::<_, f64>(7)?,
+                r.get::<_, String>(8)?,
+            ))
+        },
+    );
+    let (method, env, seed, status, config, error, attempts, wall, worker) = match row {
+        Ok(row) => row,
+        Err(rusqlite::Error::QueryReturnedNoRows) => {
+            bail!(
+                "no job `{key}` in {} (savo-sweep list SPEC shows keys)",
+                db.display()
+            )
+        }
+        Err(e) => return Err(e.into()),
+    };
+    println!(
+        "job {key}: {method} on {env}, seed {seed}, {status} (attempts: {attempts}, {wall:.1} s)"
+    );
+    if !worker.is_empty() {
+        println!("worker: {worker}");
+    }
+    if !error.is_empty() {
+        println!("error: {error}");
+    }
+    let config: serde_json::Value = serde_json::from_str(&config)?;
+    println!("config: {config}");
+    print_curve(db, key)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn print_curve(db: &Path, key: &str) -> Result<()> {

@@ -376,3 +376,117 @@ fn cli_errors_are_clear_and_lose_nothing() {
         );
     }
 }
+
+#[test]
+fn cli_selects_overrides_lists_and_explains() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("tiny.toml"), TINY).unwrap();
+    // A dry run writes nothing; --filter and --set pick and change jobs.
+    let (ok, out) = savo(
+        &[
+            "run",
+            "tiny.toml",
+            "--dry-run",
+            "--filter",
+            "env=pendulum,seed=1",
+            "--set",
+            "gamma=0.9",
+        ],
+        cwd,
+    );
+    assert!(ok && out.contains("1 of 1 job(s) would run"), "{out}");
+    assert!(!cwd.join("results").exists(), "a dry run writes nothing");
+    let (ok, out) = savo(&["run", "tiny.toml", "--filter", "gama=1"], cwd);
+    assert!(
+        !ok && out.contains("--filter: unknown hyperparameter `gama`"),
+        "{out}"
+    );
+
+    // SAVO_DB names the database for every command; --json gives one object per job.
+    let db = cwd.join("env.sqlite");
+    let run = Command::new(env!("CARGO_BIN_EXE_savo-sweep"))
+        .args([
+            "run",
+            "tiny.toml",
+            "--quiet",
+            "--filter",
+            "env=pendulum",
+            "--set",
+            "gamma=0.9",
+        ])
+        .current_dir(cwd)
+        .env("SAVO_DB", &db)
+        .output()
+        .unwrap();
+    assert!(run.status.success());
+    let (ok, out) = savo(
+        &[
+            "list",
+            "tiny.toml",
+            "--json",
+            "--db",
+            "env.sqlite",
+            "--filter",
+            "env=pendulum",
+            "--set",
+            "gamma=0.9",
+        ],
+        cwd,
+    );
+    assert!(ok, "{out}");
+    let rows: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    assert!(
+        rows.iter()
+            .all(|r| r["status"] == "done" && r["config"]["gamma"] == 0.9)
+    );
+    let key = rows[0]["job_key"].as_str().unwrap();
+    let (ok, out) = savo(&["show", key, "--db", "env.sqlite"], cwd);
+    assert!(
+        ok && out.contains("td3 on pendulum") && out.contains("attempts: 1"),
+        "{out}"
+    );
+    let (ok, out) = savo(&["status", "--json", "--db", "env.sqlite"], cwd);
+    assert!(ok, "{out}");
+    let status: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(status["counts"]["done"], 2);
+
+    // Listings from the registries, and completions.
+    let (ok, out) = savo(&["methods"], cwd);
+    assert!(
+        ok && out.contains("savo ") && out.contains("keys: list_len"),
+        "{out}"
+    );
+    let (ok, out) = savo(&["envs"], cwd);
+    assert!(
+        ok && out.contains("recsim-500k") && out.contains("keys: landscape_seed"),
+        "{out}"
+    );
+    let (ok, out) = savo(&["params"], cwd);
+    assert!(
+        ok && out.contains("cem_population") && out.contains("read by: cem"),
+        "{out}"
+    );
+    let (ok, out) = savo(&["completions", "bash"], cwd);
+    assert!(ok && out.contains("savo-sweep"), "{out}");
+}
+
+#[test]
+fn status_exits_non_zero_when_jobs_failed() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("r.sqlite");
+    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    run_jobs(&sweep.name, &sweep.jobs[..1], &options(&db, 1), |_, _| {
+        bail!("boom")
+    })
+    .unwrap();
+    let (ok, out) = savo(&["status", "--db", db.to_str().unwrap()], dir.path());
+    assert!(
+        !ok && out.contains("failed") && out.contains("boom"),
+        "{out}"
+    );
+}

@@ -294,6 +294,47 @@ impl Parser<'_> {
 }
 
 /// Reads and expands the sweep file at `path`.
+impl Sweep {
+    /// The same sweep with `set` over every job (`run --set key=value`); the jobs it changes
+    /// get new keys, as any other setting would give them.
+    pub fn with_overrides(mut self, set: &Map<String, Value>) -> anyhow::Result<Self> {
+        if set.is_empty() {
+            return Ok(self);
+        }
+        for job in &mut self.jobs {
+            let mut overrides = job.config.to_map();
+            overrides.extend(set.clone());
+            *job = JobSpec::resolve(&job.method, &job.env, job.seed, &overrides)
+                .map_err(|e| anyhow::anyhow!("--set: {e}"))?;
+        }
+        Ok(self)
+    }
+
+    /// Only the jobs matching every `key=value` of `filter`: `method`, `env`, `seed` or any
+    /// hyperparameter (`run --filter method=savo,env=mine`).
+    pub fn filtered(mut self, filter: &[(String, Value)]) -> anyhow::Result<Self> {
+        for (key, _) in filter {
+            if !JOB_FIELDS.contains(&key.as_str()) {
+                TrainConfig::list_valued(key).map_err(|e| anyhow::anyhow!("--filter: {e}"))?;
+            }
+        }
+        let same = |a: &Value, b: &Value| match (a.as_f64(), b.as_f64()) {
+            (Some(x), Some(y)) => x == y,
+            _ => a == b,
+        };
+        self.jobs.retain(|job| {
+            let config = job.config.to_map();
+            filter.iter().all(|(key, want)| match key.as_str() {
+                "method" => want.as_str() == Some(job.method.as_str()),
+                "env" => want.as_str() == Some(job.env.as_str()),
+                "seed" => want.as_u64() == Some(job.seed),
+                _ => config.get(key).is_some_and(|v| same(v, want)),
+            })
+        });
+        Ok(self)
+    }
+}
+
 pub fn load(path: &Path) -> Result<Sweep, SpecError> {
     let text = std::fs::read_to_string(path).map_err(|e| SpecError {
         file: path.to_path_buf(),
