@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use thiserror::Error;
 
-pub const SCHEMA_VERSION: i64 = 3;
+pub const SCHEMA_VERSION: i64 = 4;
 pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
@@ -35,7 +35,22 @@ pub enum StoreError {
     NewerSchema { path: PathBuf, found: i64 },
 }
 
-const SCHEMA: &str = "
+/// One row per sweep a done job belongs to, with its last evaluation.
+macro_rules! final_evals_view {
+    () => {
+        "CREATE VIEW IF NOT EXISTS final_evals AS
+    SELECT sj.sweep, j.job_key, j.method, j.env, j.seed, j.config, e.step, e.return_mean,
+           e.return_std
+    FROM sweep_jobs sj JOIN jobs j ON j.job_key = sj.job_key
+    JOIN evals e ON e.job_key = j.job_key
+    WHERE j.status = 'done'
+      AND e.step = (SELECT MAX(step) FROM evals WHERE job_key = j.job_key);
+"
+    };
+}
+
+const SCHEMA: &str = concat!(
+    "
 CREATE TABLE IF NOT EXISTS meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -66,11 +81,21 @@ CREATE TABLE IF NOT EXISTS jobs (
     attempts         INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS jobs_by_method_env ON jobs (method, env);
+CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status);
+CREATE TABLE IF NOT EXISTS sweeps (
+    name        TEXT PRIMARY KEY,
+    description TEXT,
+    file        TEXT,
+    spec        TEXT,
+    created_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    updated_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
 CREATE TABLE IF NOT EXISTS sweep_jobs (
     sweep   TEXT NOT NULL,
     job_key TEXT NOT NULL REFERENCES jobs (job_key),
     PRIMARY KEY (sweep, job_key)
 );
+CREATE INDEX IF NOT EXISTS sweep_jobs_by_job ON sweep_jobs (job_key);
 CREATE TABLE IF NOT EXISTS attempts (
     job_key     TEXT NOT NULL REFERENCES jobs (job_key),
     attempt     INTEGER NOT NULL,
@@ -95,6 +120,7 @@ CREATE TABLE IF NOT EXISTS eval_metrics (
     value   REAL NOT NULL,
     PRIMARY KEY (job_key, step, name)
 );
+CREATE INDEX IF NOT EXISTS eval_metrics_by_name ON eval_metrics (name, job_key);
 CREATE TABLE IF NOT EXISTS q_probes (
     job_key   TEXT NOT NULL REFERENCES jobs (job_key),
     step      INTEGER NOT NULL,
@@ -107,16 +133,13 @@ CREATE TABLE IF NOT EXISTS q_probes (
     proposals TEXT,
     PRIMARY KEY (job_key, step, critic)
 );
-CREATE VIEW IF NOT EXISTS final_evals AS
-    SELECT j.job_key, j.sweep, j.method, j.env, j.seed, j.config, e.step, e.return_mean, e.return_std
-    FROM jobs j JOIN evals e ON e.job_key = j.job_key
-    WHERE j.status = 'done'
-      AND e.step = (SELECT MAX(step) FROM evals WHERE job_key = j.job_key);
-";
+",
+    final_evals_view!()
+);
 
 /// What upgrades a database of version `i + 1` to `i + 2`, in order; [`SCHEMA`] itself is
 /// always the newest version, for new databases.
-const MIGRATIONS: [&str; 2] = [
+const MIGRATIONS: [&str; 3] = [
     // 1 -> 2: the job's own peak heap (Fig. 4d) and the proposals a_i of each Q-landscape probe.
     "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
      ALTER TABLE q_probes ADD COLUMN proposals TEXT;",
@@ -124,6 +147,9 @@ const MIGRATIONS: [&str; 2] = [
     "ALTER TABLE jobs ADD COLUMN worker TEXT;
      ALTER TABLE jobs ADD COLUMN heartbeat_at TEXT;
      ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0;",
+    // 3 -> 4: final_evals gets a row per sweep a job belongs to (the sweeps table and the new
+    // indexes are in SCHEMA).
+    concat!("DROP VIEW IF EXISTS final_evals;", final_evals_view!()),
 ];
 
 /// Who claims a job: a worker (one `run` process) and what it runs with.
@@ -248,22 +274,23 @@ impl Store {
             .map_err(sql)?;
         conn.pragma_update(None, "foreign_keys", "ON")
             .map_err(sql)?;
-        conn.execute_batch(SCHEMA).map_err(sql)?;
-        let found: Option<String> = conn
+        // The version first: a newer database is refused before anything is written to it.
+        let found: Option<i64> = conn
             .query_row(
                 "SELECT value FROM meta WHERE key = 'schema_version'",
                 [],
-                |r| r.get(0),
+                |r| r.get::<_, String>(0),
             )
-            .optional()
-            .map_err(sql)?;
-        match found.and_then(|v| v.parse::<i64>().ok()) {
-            Some(v) if v > SCHEMA_VERSION => {
-                return Err(StoreError::NewerSchema {
-                    path: path.to_path_buf(),
-                    found: v,
-                });
-            }
+            .ok()
+            .and_then(|v| v.parse().ok());
+        if let Some(v) = found.filter(|v| *v > SCHEMA_VERSION) {
+            return Err(StoreError::NewerSchema {
+                path: path.to_path_buf(),
+                found: v,
+            });
+        }
+        conn.execute_batch(SCHEMA).map_err(sql)?;
+        match found {
             Some(v) if v < SCHEMA_VERSION => {
                 let tx = conn.unchecked_transaction().map_err(sql)?;
                 for migration in &MIGRATIONS[(v - 1) as usize..] {
@@ -285,10 +312,33 @@ impl Store {
                 .map_err(sql)?;
             }
         }
+        // Mirrored where SQLite tools look for it.
+        conn.pragma_update(None, "user_version", SCHEMA_VERSION)
+            .map_err(sql)?;
         Ok(Self {
             conn,
             path: path.to_path_buf(),
         })
+    }
+
+    /// Records a sweep file as run: its name, description, path and text (the latest run's).
+    pub fn record_sweep(
+        &self,
+        name: &str,
+        description: Option<&str>,
+        file: &Path,
+        spec: &str,
+    ) -> Result<(), StoreError> {
+        self.conn
+            .execute(
+                "INSERT INTO sweeps (name, description, file, spec) VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT (name) DO UPDATE SET description = excluded.description,
+                   file = excluded.file, spec = excluded.spec,
+                   updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",
+                params![name, description, file.display().to_string(), spec],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
     }
 
     pub fn path(&self) -> &Path {
@@ -830,6 +880,36 @@ mod tests {
             .unwrap();
         assert_eq!((name.as_str(), value), ("regret", 0.25));
         assert_eq!(store.failures(None).unwrap()[0].3, "boom");
+        // A job shared by two sweeps has a final_evals row in each.
+        let mut store = store;
+        store.register("t", &jobs[..1]).unwrap();
+        let sweeps: Vec<String> = store
+            .connection()
+            .prepare("SELECT sweep FROM final_evals ORDER BY sweep")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(sweeps, ["s", "t"]);
+        store
+            .record_sweep("s", Some("d"), Path::new("s.toml"), "[sweep]")
+            .unwrap();
+        store
+            .record_sweep("s", Some("d2"), Path::new("s.toml"), "[sweep]\n")
+            .unwrap();
+        let (description, spec): (String, String) = store
+            .connection()
+            .query_row("SELECT description, spec FROM sweeps", [], |r| {
+                Ok((r.get(0)?, r.get(1)?))
+            })
+            .unwrap();
+        assert_eq!((description.as_str(), spec.as_str()), ("d2", "[sweep]\n"));
+        let version: i64 = store
+            .connection()
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
         let mut summary = store.summary(Some("s")).unwrap();
         summary.sort();
         assert_eq!(summary, vec![("done".into(), 1), ("failed".into(), 1)]);

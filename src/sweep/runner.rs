@@ -96,6 +96,12 @@ impl Recorder for ChannelRecorder<'_> {
 
 /// Runs every job of `sweep` not already done.
 pub fn run_sweep(sweep: &Sweep, options: &RunOptions) -> Result<RunReport> {
+    Store::open(&options.db)?.record_sweep(
+        &sweep.name,
+        sweep.description.as_deref(),
+        &sweep.file,
+        &sweep.text,
+    )?;
     let device = options.device;
     run_jobs(&sweep.name, &sweep.jobs, options, move |job, recorder| {
         train(job, device, recorder)

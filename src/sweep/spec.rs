@@ -62,6 +62,8 @@ pub struct Sweep {
     pub name: String,
     pub description: Option<String>,
     pub file: PathBuf,
+    /// The file's text, as stored in the database's `sweeps` table.
+    pub text: String,
     pub jobs: Vec<JobSpec>,
     /// Things that are allowed but probably unintended (an exclude rule that matches nothing).
     pub warnings: Vec<String>,
@@ -512,6 +514,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
         name,
         description: header.description.clone(),
         file: file.to_path_buf(),
+        text: text.to_string(),
         jobs,
         warnings,
     })
