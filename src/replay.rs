@@ -1,5 +1,6 @@
 //! Uniform experience replay: a ring buffer of flat f32 rows.
 
+use crate::env::Step;
 use rand::Rng;
 
 /// A sampled minibatch, row-major. `terminated` is 1.0 where the episode truly ended; time-limit
@@ -59,6 +60,22 @@ impl ReplayBuffer {
 
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// Every copy's transition of one vectorized step: `obs`, `actions` and `extras` are the
+    /// copies' rows (row-major), `out` what the step returned (its true final observations).
+    pub fn push_step(&mut self, obs: &[f32], actions: &[f32], out: &Step, extras: &[f32]) {
+        let (od, ad, xd) = (self.obs_dim, self.act_dim, self.extras_dim);
+        for i in 0..out.reward.len() {
+            self.push(
+                &obs[i * od..(i + 1) * od],
+                &actions[i * ad..(i + 1) * ad],
+                out.reward[i] as f32,
+                &out.final_obs[i * od..(i + 1) * od],
+                out.terminated[i],
+                &extras[i * xd..(i + 1) * xd],
+            );
+        }
     }
 
     pub fn push(

@@ -220,17 +220,9 @@ pub fn train(
         };
         env.env_actions(&actions, &mut env_actions);
         let out = env.step(&env_actions);
+        replay.push_step(&obs, &actions, &out, &extras);
         let mut done = vec![false; n];
         for i in 0..n {
-            let row = i * obs_dim..(i + 1) * obs_dim;
-            replay.push(
-                &obs[row.clone()],
-                &actions[i * act_dim..(i + 1) * act_dim],
-                out.reward[i] as f32,
-                &out.final_obs[row],
-                out.terminated[i],
-                &extras[i * extras_dim..(i + 1) * extras_dim],
-            );
             episode_return[i] += out.reward[i];
             if out.done(i) {
                 done[i] = true;

@@ -28,6 +28,16 @@ fn scores(v: &Value) -> Scores {
     Scores::from_rows(&rows)
 }
 
+/// A case's methods, in the order rliable saw them.
+fn methods(case: &Value) -> Vec<&str> {
+    case["methods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_str().unwrap())
+        .collect()
+}
+
 fn close(label: &str, got: &[f64], want: &[f64], tolerance: f64) {
     assert_eq!(got.len(), want.len(), "{label}: length");
     for (i, (g, w)) in got.iter().zip(want).enumerate() {
@@ -43,12 +53,7 @@ fn point_estimates_equal_rliables() {
     let fixtures = fixtures();
     let taus = floats(&fixtures["meta"]["tau"]);
     for (name, case) in fixtures["cases"].as_object().unwrap() {
-        let methods: Vec<&str> = case["methods"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|m| m.as_str().unwrap())
-            .collect();
+        let methods = methods(case);
         for m in &methods {
             let x = scores(&case["scores"][m]);
             let want = floats(&case["aggregates"]["point"][m]);
@@ -100,12 +105,7 @@ fn the_exact_mode_draws_rliables_indices_and_intervals() {
         }
     }
     for (name, case) in fixtures["cases"].as_object().unwrap() {
-        let methods: Vec<&str> = case["methods"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|m| m.as_str().unwrap())
-            .collect();
+        let methods = methods(case);
         // One stream per call over the methods in order, as after np.random.seed(seed).
         let mut aggregate_indices = Indices::new(true, seed);
         let mut profile_indices = Indices::new(true, seed);

@@ -57,14 +57,14 @@ const SAVO_KEYS: &[&str] = &[
     "init_add",
 ];
 
-/// The keys of the ablations without summaries (`savo-no-link`, `ensemble`).
+/// The keys of the ablations without summaries (`savo-no-link`, `ensemble`): no actor reads
+/// the earlier proposals, so `noise_placement` changes nothing for them.
 pub(super) const ABLATION_KEYS: &[&str] = &[
     "list_len",
     "selection_epsilon",
     "selection_eps_end",
     "selection_eps_decay_steps",
     "successive_data",
-    "noise_placement",
     "init_add",
 ];
 

@@ -11,7 +11,8 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
     discrete: true,
     authors_init: true,
-    own_keys: &[],
+    // On discrete tasks TD3's surrogate critic is fitted where `successive_data` says.
+    own_keys: &["successive_data"],
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())

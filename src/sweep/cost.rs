@@ -24,9 +24,12 @@ pub struct Rates {
     pub update: f64,
     /// One evaluation step (a single copy, noise-free).
     pub eval_step: f64,
+    /// Acting rules evaluated at each evaluation: the agent's own and its variants (SAVO's
+    /// actor 0 alone).
+    pub eval_rules: usize,
 }
 
-/// A job's work: transitions, updates and (upper-bound) evaluation steps.
+/// A job's work: transitions, updates and (upper-bound) evaluation steps per acting rule.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Work {
     pub transitions: u64,
@@ -39,25 +42,18 @@ impl Work {
         let c = &job.config;
         let learning = c.total_steps.saturating_sub(c.warmup_steps);
         let evaluations = c.total_steps / c.eval_every + 2;
-        let agent = agent::lookup(&job.method)?;
-        // SAVO-style methods evaluate their actor 0 alone beside the list.
-        let rules = if agent.own_keys.contains(&"successive_data") {
-            2
-        } else {
-            1
-        };
         let limit = (env::lookup(&job.env)?.episode_limit)(c) as u64;
         Ok(Self {
             transitions: c.total_steps,
             updates: learning / c.update_every * c.updates_per_phase as u64,
-            eval_steps: evaluations * rules * c.eval_episodes as u64 * limit,
+            eval_steps: evaluations * c.eval_episodes as u64 * limit,
         })
     }
 
     pub fn seconds(&self, rates: &Rates) -> f64 {
         self.transitions as f64 * rates.transition
             + self.updates as f64 * rates.update
-            + self.eval_steps as f64 * rates.eval_step
+            + (self.eval_steps * rates.eval_rules as u64) as f64 * rates.eval_step
     }
 }
 
@@ -121,17 +117,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
         let taken = agent.take_extras();
         env.env_actions(&actions, &mut env_actions);
         let out = env.step(&env_actions);
-        for i in 0..n {
-            let row = i * obs_dim..(i + 1) * obs_dim;
-            replay.push(
-                &obs[row.clone()],
-                &actions[i * act_dim..(i + 1) * act_dim],
-                out.reward[i] as f32,
-                &out.final_obs[row],
-                out.terminated[i],
-                &taken[i * extras..(i + 1) * extras],
-            );
-        }
+        replay.push_step(&obs, &actions, &out, &taken);
         let done: Vec<bool> = (0..n).map(|i| out.done(i)).collect();
         agent.observe(&done);
         obs = out.obs;
@@ -162,6 +148,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
         transition,
         update,
         eval_step: started.elapsed().as_secs_f64() / steps as f64,
+        eval_rules: 1 + agent.eval_variants().len(),
     })
 }
 
@@ -232,11 +219,12 @@ mod tests {
         let job = JobSpec::resolve("savo", "pendulum", 0, &overrides).unwrap();
         let work = Work::of(&job).unwrap();
         // 1000 learning transitions, a phase of 5 every 10; evaluations at 0, 1000, 2000 (+1
-        // slack), each of the list and of actor 0 alone, 2 episodes of 200 steps.
+        // slack), 2 episodes of 200 steps, each of the list and of actor 0 alone.
         assert_eq!(work.updates, 500);
-        assert_eq!(work.eval_steps, 4 * 2 * 2 * 200);
+        assert_eq!(work.eval_steps, 4 * 2 * 200);
         let rates = measure(&job, 0.15).unwrap();
         assert!(rates.transition > 0.0 && rates.update > rates.transition);
+        assert_eq!(rates.eval_rules, 2);
         let other_seed = JobSpec::resolve("savo", "pendulum", 7, &overrides).unwrap();
         let estimate = estimate(&[job, other_seed], 0.15, 1).unwrap();
         assert_eq!(estimate.shapes, 1, "seeds share a shape");
