@@ -5,7 +5,7 @@
 
 use crate::agent::QProbe;
 use crate::train::{EvalRecord, JobSpec, TrainSummary};
-use rusqlite::{Connection, OptionalExtension, params};
+use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -274,8 +274,12 @@ impl Store {
             .map_err(sql)?;
         conn.pragma_update(None, "foreign_keys", "ON")
             .map_err(sql)?;
-        // The version first: a newer database is refused before anything is written to it.
-        let found: Option<i64> = conn
+        // One transaction, so that runs opening a new or old database at once create or
+        // upgrade it once. The version first: a newer database is refused before anything is
+        // written to it.
+        let tx = rusqlite::Transaction::new_unchecked(&conn, TransactionBehavior::Immediate)
+            .map_err(sql)?;
+        let found: Option<i64> = tx
             .query_row(
                 "SELECT value FROM meta WHERE key = 'schema_version'",
                 [],
@@ -289,32 +293,24 @@ impl Store {
                 found: v,
             });
         }
-        conn.execute_batch(SCHEMA).map_err(sql)?;
-        match found {
-            Some(v) if v < SCHEMA_VERSION => {
-                let tx = conn.unchecked_transaction().map_err(sql)?;
+        if found != Some(SCHEMA_VERSION) {
+            tx.execute_batch(SCHEMA).map_err(sql)?;
+            if let Some(v) = found {
                 for migration in &MIGRATIONS[(v - 1) as usize..] {
                     tx.execute_batch(migration).map_err(sql)?;
                 }
-                tx.execute(
-                    "UPDATE meta SET value = ?1 WHERE key = 'schema_version'",
-                    [SCHEMA_VERSION.to_string()],
-                )
-                .map_err(sql)?;
-                tx.commit().map_err(sql)?;
             }
-            Some(_) => {}
-            None => {
-                conn.execute(
-                    "INSERT INTO meta (key, value) VALUES ('schema_version', ?1)",
-                    [SCHEMA_VERSION.to_string()],
-                )
-                .map_err(sql)?;
-            }
-        }
-        // Mirrored where SQLite tools look for it.
-        conn.pragma_update(None, "user_version", SCHEMA_VERSION)
+            tx.execute(
+                "INSERT INTO meta (key, value) VALUES ('schema_version', ?1)
+                 ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                [SCHEMA_VERSION.to_string()],
+            )
             .map_err(sql)?;
+            // Mirrored where SQLite tools look for it.
+            tx.pragma_update(None, "user_version", SCHEMA_VERSION)
+                .map_err(sql)?;
+        }
+        tx.commit().map_err(sql)?;
         Ok(Self {
             conn,
             path: path.to_path_buf(),

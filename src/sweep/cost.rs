@@ -213,6 +213,7 @@ mod tests {
             ("actor_hidden", json!([16])),
             ("critic_hidden", json!([16])),
             ("batch_size", json!(16)),
+            ("list_len", json!(2)),
         ] {
             overrides.insert(k.into(), v);
         }

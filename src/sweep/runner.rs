@@ -15,7 +15,7 @@ use crate::nn::DeviceKind;
 use crate::store::{Claim, Outcome, PeakMemory, Status, Store, StoreError};
 use crate::train::{EvalRecord, JobSpec, Recorder, TrainSummary, train};
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
@@ -74,10 +74,15 @@ enum Msg {
 struct ChannelRecorder<'a> {
     key: &'a str,
     tx: &'a Sender<Msg>,
+    /// The job's own bar: env steps done at each evaluation, its rate and ETA.
+    bar: &'a ProgressBar,
 }
 
 impl Recorder for ChannelRecorder<'_> {
     fn eval(&mut self, record: EvalRecord) {
+        self.bar.set_position(record.step);
+        self.bar
+            .set_message(format!("return {:.1}", record.return_mean));
         let _ = self.tx.send(Msg::Eval {
             key: self.key.to_string(),
             record,
@@ -175,17 +180,23 @@ where
         Duration::from_secs_f64(options.lease_seconds / 4.0),
     );
     let writer = std::thread::spawn(move || write_all(store, rx, &worker, beat));
-    let progress = if options.progress {
-        ProgressBar::new(todo.len() as u64)
+    // A sweep total, and under it one bar per running job.
+    let bars = MultiProgress::with_draw_target(if options.progress {
+        ProgressDrawTarget::stderr()
     } else {
-        ProgressBar::hidden()
-    };
+        ProgressDrawTarget::hidden()
+    });
+    let progress = bars.add(ProgressBar::new(todo.len() as u64));
     progress.set_style(
         ProgressStyle::with_template(
             "{bar:30} {pos}/{len} jobs  {elapsed_precise} (eta {eta})  {msg}",
         )
         .expect("valid template"),
     );
+    let job_style = ProgressStyle::with_template(
+        "  {prefix:40} {bar:20} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}",
+    )
+    .expect("valid template");
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.jobs.max(1))
         .thread_name(|i| format!("savo-job-{i}"))
@@ -203,8 +214,14 @@ where
                     return Ok(None);
                 }
                 let tx = tx.clone();
+                let label = format!("{} {} seed {}", job.method, job.env, job.seed);
+                let bar = bars.add(ProgressBar::new(job.config.total_steps));
+                bar.set_style(job_style.clone());
+                bar.set_prefix(label.clone());
                 let job_memory = JobMemory::start();
-                let outcome = run_one(job, key, &tx, &execute);
+                let outcome = run_one(job, key, &tx, &bar, &execute);
+                bar.finish_and_clear();
+                bars.remove(&bar);
                 let _ = tx.send(Msg::Finish {
                     key: key.to_string(),
                     outcome: outcome.clone(),
@@ -213,13 +230,12 @@ where
                         job_mb: Some(job_memory.peak_mb()),
                     },
                 });
-                let label = format!("{} {} seed {}", job.method, job.env, job.seed);
                 match &outcome {
                     Outcome::Done(s) => {
                         progress.set_message(format!("{label}: {:.1}", s.final_return))
                     }
                     Outcome::Failed(e) => {
-                        progress.println(format!("job {key} ({label}) failed: {e}"))
+                        bars.println(format!("job {key} ({label}) failed: {e}"))?
                     }
                 }
                 progress.inc(1);
@@ -247,12 +263,12 @@ where
 }
 
 /// Runs one job, turning an error or a panic into a failed outcome with its message.
-fn run_one<F>(job: &JobSpec, key: &str, tx: &Sender<Msg>, execute: &F) -> Outcome
+fn run_one<F>(job: &JobSpec, key: &str, tx: &Sender<Msg>, bar: &ProgressBar, execute: &F) -> Outcome
 where
     F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
 {
     match catch_unwind(AssertUnwindSafe(|| {
-        execute(job, &mut ChannelRecorder { key, tx })
+        execute(job, &mut ChannelRecorder { key, tx, bar })
     })) {
         Ok(Ok(summary)) => Outcome::Done(summary),
         Ok(Err(e)) => Outcome::Failed(format!("{e:#}")),
