@@ -388,9 +388,20 @@ pub struct TaskSet {
     pub taus: Vec<f64>,
 }
 
-/// The statistics over every task, and over the tasks every method ran where that is fewer.
+/// Fig. 7's larger action sets: the paper's Fig. 4c normalizes over Fig. 2's tasks only.
+const ACTION_SET_SIZES_ONLY: [&str; 2] = ["recsim-100k", "recsim-500k"];
+
+/// The statistics over every task (Fig. 7's larger RecSims aside, where other tasks exist),
+/// and over the tasks every method ran where that is fewer.
 pub fn task_sets(points: &[CurvePoint], exact: bool) -> Vec<TaskSet> {
-    let scores = normalized(points);
+    let mut scores = normalized(points);
+    let fig2 = |t: &String| !ACTION_SET_SIZES_ONLY.contains(&t.as_str());
+    if scores.values().any(|m| m.keys().any(fig2)) {
+        for by_task in scores.values_mut() {
+            by_task.retain(|t, _| fig2(t));
+        }
+        scores.retain(|_, by_task| !by_task.is_empty());
+    }
     let mut methods: Vec<&String> = scores.keys().collect();
     methods.sort_by_key(|m| method_rank(m));
     let all: Vec<String> = {
