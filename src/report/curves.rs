@@ -413,15 +413,15 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
 
     for (env, groups) in &groups {
         let curves = styled_curves(&groups.iter().collect::<Vec<_>>(), band);
-        let path = out.join(format!("learning_curves_{env}.svg"));
-        grid(
-            &path,
+        one_panel(
+            out,
+            format!("learning_curves_{env}.svg"),
             &format!("{env}: evaluation return, every group"),
             "return",
             band,
-            &[Panel::new(env, curves)],
+            (env, curves),
+            figures,
         )?;
-        figures.written(path);
     }
     Ok(())
 }
@@ -442,16 +442,16 @@ pub fn render_diagnostics(
     }
     for (env, points) in by_env(improvement) {
         let groups = groups_of(&points);
-        let path = out.join(format!("q_improvement_{env}.svg"));
         let curves = styled_curves(&groups.iter().collect::<Vec<_>>(), band);
-        grid(
-            &path,
+        one_panel(
+            out,
+            format!("q_improvement_{env}.svg"),
             &format!("Fig. 4a, {env}: Q1(executed) - Q1(a_0)"),
             "Q improvement",
             band,
-            &[Panel::new(env, curves)],
+            (env, curves),
+            figures,
         )?;
-        figures.written(path);
     }
     if actor0.is_empty() {
         figures.skipped("actor0_{env}.svg", "no job recorded `return_actor0`");
@@ -484,16 +484,32 @@ pub fn render_diagnostics(
             c.label = format!("{} (actor 0 alone)", one.label);
             curves.push(c);
         }
-        let path = out.join(format!("actor0_{env}.svg"));
-        grid(
-            &path,
+        one_panel(
+            out,
+            format!("actor0_{env}.svg"),
             &format!("Fig. 4b, {env}: the list against actor 0 alone"),
             "return",
             band,
-            &[Panel::new(env, curves)],
+            (env, curves),
+            figures,
         )?;
-        figures.written(path);
     }
+    Ok(())
+}
+
+/// Writes `file` in `out`: one panel of `curves` for `env`.
+fn one_panel(
+    out: &Path,
+    file: String,
+    title: &str,
+    quantity: &str,
+    band: Band,
+    (env, curves): (&str, Vec<Curve>),
+    figures: &mut Figures,
+) -> Result<()> {
+    let path = out.join(file);
+    grid(&path, title, quantity, band, &[Panel::new(env, curves)])?;
+    figures.written(path);
     Ok(())
 }
 

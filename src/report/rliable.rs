@@ -11,6 +11,7 @@
 
 use super::Figures;
 use super::curves::{Group, by_env, groups_of, method_rank, primary};
+use super::stats::percentile;
 use super::style::LineStyle;
 use crate::store::CurvePoint;
 use anyhow::{Context, Result};
@@ -237,24 +238,6 @@ pub struct Interval {
     pub point: f64,
     pub low: f64,
     pub high: f64,
-}
-
-/// NumPy's linear percentile of ascending `sorted` at `q` in [0, 100].
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    let n = sorted.len();
-    let vi = (n - 1) as f64 * (q / 100.0);
-    if vi >= (n - 1) as f64 {
-        return sorted[n - 1];
-    }
-    let lo = vi.floor();
-    let (g, i) = (vi - lo, lo as usize);
-    let (a, b) = (sorted[i], sorted[i + 1]);
-    let d = b - a;
-    if g >= 0.5 {
-        b - d * (1.0 - g)
-    } else {
-        a + d * g
-    }
 }
 
 /// `func` on `x` and on `reps` stratified resamples drawn from `indices`, as intervals (as

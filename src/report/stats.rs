@@ -36,13 +36,26 @@ fn resampled_mean(values: &[f64], rng: &mut impl Rng) -> f64 {
 /// The (2.5%, 97.5%) percentiles of `stats`, linearly interpolated as NumPy's default.
 fn percentile_interval(mut stats: Vec<f64>) -> (f64, f64) {
     stats.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        let x = q * (stats.len() - 1) as f64;
-        let (i, frac) = (x.floor() as usize, x - x.floor());
-        let next = stats[(i + 1).min(stats.len() - 1)];
-        stats[i] + frac * (next - stats[i])
-    };
-    (at(0.025), at(0.975))
+    (percentile(&stats, 2.5), percentile(&stats, 97.5))
+}
+
+/// NumPy's linear percentile of ascending `sorted` at `q` in [0, 100] (its `_lerp`, both
+/// branches, so that values agree to the bit).
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    let n = sorted.len();
+    let vi = (n - 1) as f64 * (q / 100.0);
+    if vi >= (n - 1) as f64 {
+        return sorted[n - 1];
+    }
+    let lo = vi.floor();
+    let (g, i) = (vi - lo, lo as usize);
+    let (a, b) = (sorted[i], sorted[i + 1]);
+    let d = b - a;
+    if g >= 0.5 {
+        b - d * (1.0 - g)
+    } else {
+        a + d * g
+    }
 }
 
 /// The mean of `values` with a 95% bootstrap interval (resampling seeds).
