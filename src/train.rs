@@ -3,7 +3,7 @@
 //! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
 //! share one code path.
 
-use crate::agent::{self, AgentContext, EpsilonSchedule, QProbe};
+use crate::agent::{self, Acting, AgentContext, EpsilonSchedule, QProbe};
 use crate::config::TrainConfig;
 use crate::env::{self, VecEnv};
 use crate::nn::{Compute, DeviceKind};
@@ -171,7 +171,7 @@ pub fn train(
     loop {
         // Evaluate on schedule, and always at the end (the final return is the last point).
         if step >= next_eval || step >= config.total_steps {
-            let mut record = evaluator.run(&mut |obs| agent.act(obs, 0.0), step);
+            let mut record = evaluator.run(&mut |obs| agent.act(obs, Acting::Greedy), step);
             for variant in agent.eval_variants() {
                 let other = evaluator.run(&mut |obs| agent.act_variant(obs, variant), step);
                 record
@@ -215,7 +215,7 @@ pub fn train(
             (actions, extras)
         } else {
             let scale = noise_scale.at(step.saturating_sub(config.warmup_steps));
-            let actions = agent.act(&obs, scale);
+            let actions = agent.act(&obs, Acting::Explore(scale));
             (actions, agent.take_extras())
         };
         env.env_actions(&actions, &mut env_actions);

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{curve, small_overrides};
-use savo::agent::{self, Agent, AgentContext};
+use savo::agent::{self, Acting, Agent, AgentContext};
 use savo::config::TrainConfig;
 use savo::env::ActionSet;
 use savo::nn::{Compute, DeviceKind};
@@ -78,12 +78,12 @@ fn acting_stores_the_noisy_proposals_and_the_executed_index() {
     let width = savo.replay_extras();
     assert_eq!(width, 3 * ACT + 1, "K x d proposals and the executed index");
     let obs = observations();
-    let noisy = savo.act(&obs, 1.0);
+    let noisy = savo.act(&obs, Acting::Explore(1.0));
     let extras = savo.take_extras();
     assert_eq!(extras.len(), 5 * width);
     assert!(savo.take_extras().is_empty(), "taken once");
     let clean = {
-        savo.act(&obs, 0.0);
+        savo.act(&obs, Acting::Greedy);
         savo.take_extras()
     };
     for r in 0..5 {
@@ -124,7 +124,7 @@ fn discrete_tasks_store_each_proposal_with_its_nearest_item() {
     let width = savo.replay_extras();
     assert_eq!(width, 3 * ACT + 3 + 1);
     let obs = observations();
-    let actions = savo.act(&obs, 1.0);
+    let actions = savo.act(&obs, Acting::Explore(1.0));
     let extras = savo.take_extras();
     for r in 0..5 {
         let row = &extras[r * width..(r + 1) * width];
@@ -182,7 +182,7 @@ fn noise_after_the_chain_moves_only_the_later_proposals() {
             ("noise_placement", json!(placement)),
         ]);
         let mut savo = make("savo", &config, None);
-        savo.act(&obs, scale);
+        savo.act(&obs, Acting::Explore(scale));
         savo.take_extras()
     };
     let width = 3 * ACT + 1;

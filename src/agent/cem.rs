@@ -5,7 +5,7 @@
 
 use super::candidates::nearest_item_reps;
 use super::savo::{Primary, losses};
-use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
 use crate::nn::{Compute, TwinCritic, matrix, values};
 use crate::replay::Batch;
@@ -151,7 +151,8 @@ fn maximize(
 }
 
 impl Agent for Cem {
-    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+    fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
+        let noise_scale = acting.noise_scale();
         let rows = obs.len() / self.obs_dim;
         let plain = self.compute.plain.clone();
         let critic = &self.primary.critic;

@@ -12,7 +12,7 @@
 
 use super::candidates::{items_of, nearest_item_reps};
 use super::savo::{Primary, losses};
-use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
 use crate::nn::{Actor, Compute, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
@@ -203,10 +203,10 @@ fn gaussian_sample(mean: &[f32], log_std: &[f32], spread: f64, rng: &mut ChaCha8
 }
 
 impl Agent for Greedy {
-    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+    fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let rows = obs.len() / self.obs_dim;
         let obs = matrix(obs.to_vec(), rows, self.obs_dim, &self.compute.plain);
-        self.actor_action(obs, noise_scale)
+        self.actor_action(obs, acting.noise_scale())
     }
 
     fn observe(&mut self, done: &[bool]) {

@@ -46,10 +46,35 @@ pub struct AgentContext<'a> {
     pub action_set: Option<Arc<ActionSet>>,
 }
 
+/// How `Agent::act` chooses: the rows of training explore and feed its metrics; evaluation's do
+/// neither.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Acting {
+    /// Training: exploration noise at this scale (the actor-noise schedule's value, which may
+    /// reach 0) and every other exploration rule, such as SAVO's selection epsilon.
+    Explore(f64),
+    /// Evaluation: no noise, no epsilon, no metrics.
+    Greedy,
+}
+
+impl Acting {
+    /// The factor on the exploration noise: 0 for `Greedy`.
+    pub fn noise_scale(self) -> f64 {
+        match self {
+            Self::Explore(scale) => scale,
+            Self::Greedy => 0.0,
+        }
+    }
+
+    pub fn exploring(self) -> bool {
+        matches!(self, Self::Explore(_))
+    }
+}
+
 pub trait Agent: Send {
-    /// Actions for a row-major batch of observations; `noise_scale` multiplies the exploration
-    /// noise (0 for evaluation).
-    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32>;
+    /// Actions for a row-major batch of observations, exploring while training or greedy for
+    /// evaluation.
+    fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32>;
     /// Floats per transition the agent keeps in replay beside it (SAVO: its proposals as made
     /// while acting, `Batch::extras` at update time); 0 for none.
     fn replay_extras(&self) -> usize {
@@ -78,7 +103,7 @@ pub trait Agent: Send {
     }
     /// A noise-free action by variant `name` of `eval_variants`.
     fn act_variant(&mut self, obs: &[f32], _name: &str) -> Vec<f32> {
-        self.act(obs, 0.0)
+        self.act(obs, Acting::Greedy)
     }
     /// Q-landscape probes at one observation: each critic over a grid of the first two action
     /// dimensions (the first one alone for 1-D actions), the other dimensions held at a_0.

@@ -24,7 +24,8 @@
 
 use super::candidates::items_of_each;
 use super::{
-    Agent, AgentContext, AgentEntry, Delay, EpsilonSchedule, Exploration, QProbe, Stream, stream,
+    Acting, Agent, AgentContext, AgentEntry, Delay, EpsilonSchedule, Exploration, QProbe, Stream,
+    stream,
 };
 use crate::config::{InitScheme, NoisePlacement, Pool, SuccessiveData, Summarizer, TrainConfig};
 use crate::env::ActionSet;
@@ -157,7 +158,7 @@ impl Optims {
 }
 
 /// The plain (no-autodiff) copies used to act: actors and the primary critic that selects.
-struct Acting {
+struct ActingCopies {
     actors: Actors,
     critic: TwinCritic,
 }
@@ -175,7 +176,7 @@ pub struct Savo {
     actors_target: Actors,
     primary: Primary,
     critics: Critics,
-    acting: Option<Acting>,
+    acting: Option<ActingCopies>,
     /// Actor 0 first, then actors 1..K-1.
     actor_opts: Optims,
     critic_opts: Optims,
@@ -482,9 +483,9 @@ impl Savo {
         current.then_some(proposals)
     }
 
-    fn acting_copies(&mut self) -> &Acting {
+    fn acting_copies(&mut self) -> &ActingCopies {
         let (actors, critic) = (&self.actors, &self.primary.critic);
-        self.acting.get_or_insert_with(|| Acting {
+        self.acting.get_or_insert_with(|| ActingCopies {
             actors: actors.valid(),
             critic: critic.valid(),
         })
@@ -546,7 +547,8 @@ pub(super) fn best_by_q1(
 }
 
 impl Agent for Savo {
-    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+    fn act(&mut self, obs: &[f32], mode: Acting) -> Vec<f32> {
+        let noise_scale = mode.noise_scale();
         let rows = obs.len() / self.obs_dim;
         let (obs_dim, act_dim, k) = (self.obs_dim, self.act_dim, self.k());
         let plain = self.compute.plain.clone();
@@ -598,7 +600,7 @@ impl Agent for Savo {
             vec![0; rows]
         } else {
             self.selection
-                .choose(&acting.critic, &obs, &proposals, noise_scale > 0.0)
+                .choose(&acting.critic, &obs, &proposals, mode.exploring())
         };
         if let (Some(layout), Some(as_proposed)) = (self.stored, as_proposed) {
             self.extras = layout.pack(&as_proposed, items.as_deref(), &chosen);
@@ -950,7 +952,8 @@ impl Selection {
         gather_rows(proposals, &chosen)
     }
 
-    /// As `choose_by_q1`, but the index of the chosen proposal of each row.
+    /// As `choose_by_q1`, but the index of the chosen proposal of each row. Only rows chosen
+    /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`.
     pub fn choose(
         &mut self,
         critic: &TwinCritic,
@@ -982,11 +985,15 @@ impl Selection {
                     .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
                     .expect("at least one proposal")
             };
-            self.q_improvement += f64::from(q[best][r] - q[0][r]);
-            self.chosen[best] += 1;
+            if exploring {
+                self.q_improvement += f64::from(q[best][r] - q[0][r]);
+                self.chosen[best] += 1;
+            }
             chosen.push(best);
         }
-        self.rows += rows as u64;
+        if exploring {
+            self.rows += rows as u64;
+        }
         chosen
     }
 
@@ -1062,6 +1069,41 @@ mod tests {
         assert!(
             chosen[100..].iter().all(|c| *c == greedy),
             "epsilon 0 after 100 rows"
+        );
+    }
+
+    #[test]
+    fn only_training_rows_feed_the_selection_metrics() {
+        let device = Device::flex();
+        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(1), &device);
+        let obs = matrix(vec![0.3, -0.2, 0.5, 0.1], 2, 2, &device);
+        let proposals = vec![vec![-0.9, 0.4], vec![0.1, -0.6], vec![0.8, 0.0]];
+        let config = TrainConfig {
+            selection_epsilon: 0.0,
+            selection_eps_end: 0.0,
+            ..TrainConfig::default()
+        };
+        let drained = |selection: &mut Selection| {
+            let mut out = Vec::new();
+            selection.drain(&mut out);
+            out
+        };
+        let mut selection = Selection::new(3, &config, 0);
+        selection.choose(&critic, &obs, &proposals, false);
+        assert!(drained(&mut selection).is_empty(), "evaluation rows only");
+        selection.choose(&critic, &obs, &proposals, true);
+        let training = drained(&mut selection);
+        selection.choose(&critic, &obs, &proposals, true);
+        selection.choose(&critic, &obs, &proposals, false);
+        assert_eq!(drained(&mut selection), training, "an evaluation between");
+        let share: f64 = training
+            .iter()
+            .filter(|(name, _)| name.starts_with("chosen_share_"))
+            .map(|(_, v)| v)
+            .sum();
+        assert!(
+            (share - 1.0).abs() < 1e-12,
+            "shares of training rows: {share}"
         );
     }
 }

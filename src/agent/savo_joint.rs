@@ -4,7 +4,7 @@
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
 use super::savo::{Primary, Selection, losses};
-use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::nn::{Actor, Compute, Mlp, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -107,13 +107,13 @@ impl SavoJoint {
 }
 
 impl Agent for SavoJoint {
-    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+    fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let (rows, ad, k) = (obs.len() / self.obs_dim, self.act_dim, self.k);
         let plain = self.compute.plain.clone();
         let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
         let mut joint = values(self.acting_copies().0.forward(obs.clone()));
         self.exploration
-            .perturb(&mut joint, noise_scale, &mut self.rng);
+            .perturb(&mut joint, acting.noise_scale(), &mut self.rng);
         // Row r of proposal i is columns i*ad..(i+1)*ad of row r of the joint output.
         let proposals: Vec<Vec<f32>> = (0..k)
             .map(|i| {
@@ -125,7 +125,7 @@ impl Agent for SavoJoint {
             .collect();
         let critic = &self.acting.as_ref().expect("made above").1;
         self.selection
-            .choose_by_q1(critic, &obs, &proposals, noise_scale > 0.0)
+            .choose_by_q1(critic, &obs, &proposals, acting.exploring())
     }
 
     fn observe(&mut self, done: &[bool]) {

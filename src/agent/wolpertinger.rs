@@ -9,7 +9,7 @@
 
 use super::candidates::{around, count};
 use super::savo::{Primary, Selection, losses};
-use super::{Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
 use crate::env::ActionSet;
 use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
@@ -146,7 +146,7 @@ impl Wolpertinger {
 }
 
 impl Agent for Wolpertinger {
-    fn act(&mut self, obs: &[f32], noise_scale: f64) -> Vec<f32> {
+    fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let rows = obs.len() / self.obs_dim;
         let plain = self.compute.plain.clone();
         let (actor, critic) = (&self.actor, &self.primary.critic);
@@ -156,7 +156,7 @@ impl Agent for Wolpertinger {
         let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
         let mut proto = values(actor.forward(obs.clone()));
         self.exploration
-            .perturb(&mut proto, noise_scale, &mut self.rng);
+            .perturb(&mut proto, acting.noise_scale(), &mut self.rng);
         let candidates = around(
             self.set.as_deref(),
             &proto,
@@ -166,7 +166,7 @@ impl Agent for Wolpertinger {
         );
         let critic = &self.acting.as_ref().expect("made above").1;
         self.selection
-            .choose_by_q1(critic, &obs, &candidates, noise_scale > 0.0)
+            .choose_by_q1(critic, &obs, &candidates, acting.exploring())
     }
 
     fn observe(&mut self, done: &[bool]) {

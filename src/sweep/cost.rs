@@ -3,7 +3,7 @@
 //! stepping, gradient updates, single-copy evaluation steps), and each job's budget is priced
 //! at those rates. Evaluation is priced at full-length episodes, an upper bound.
 
-use crate::agent::{self, AgentContext};
+use crate::agent::{self, Acting, AgentContext};
 use crate::env;
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
@@ -113,7 +113,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
     let mut env_actions = vec![0.0f32; n * act_dim];
     let (started, mut transitions) = (Instant::now(), 0usize);
     while transitions < config.batch_size || started.elapsed() < budget {
-        let actions = agent.act(&obs, 1.0);
+        let actions = agent.act(&obs, Acting::Explore(1.0));
         let taken = agent.take_extras();
         env.env_actions(&actions, &mut env_actions);
         let out = env.step(&env_actions);
@@ -139,7 +139,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
     let mut one_action = vec![0.0f32; act_dim];
     let (started, mut steps) = (Instant::now(), 0usize);
     while steps < 10 || started.elapsed() < budget {
-        let action = agent.act(&obs, 0.0);
+        let action = agent.act(&obs, Acting::Greedy);
         single.env_actions(&action, &mut one_action);
         obs = single.step(&one_action).obs;
         steps += 1;
