@@ -7,7 +7,8 @@ use savo::config::parse_cli_value;
 use savo::nn::DeviceKind;
 use savo::report::{Band, ReportOptions, export};
 use savo::store::{DEFAULT_DB, Status, Store};
-use savo::sweep::{self, RunOptions, RunReport};
+use savo::sweep::slurm::{self, SlurmOptions};
+use savo::sweep::{self, RunOptions, RunReport, Shard};
 use savo::train::JobSpec;
 use serde_json::Map;
 use std::io::Write;
@@ -44,19 +45,36 @@ struct Select {
     /// A hyperparameter over every job, repeatable: --set total_steps=1000.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Only shard I of N (every N-th job from the I-th, after --filter), as a Slurm array
+    /// task runs it: --shard 0/4.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<Shard>,
 }
 
 impl Select {
     fn load(&self, spec: &Path) -> Result<sweep::Sweep> {
-        let sweep = sweep::load(spec)?.with_overrides(&pairs(&self.set)?)?;
-        match &self.filter {
-            Some(filter) => {
-                let items: Vec<String> = filter.split(',').map(str::to_string).collect();
-                let filter: Vec<(String, serde_json::Value)> = pairs(&items)?.into_iter().collect();
-                sweep.filtered(&filter)
-            }
-            None => Ok(sweep),
+        let mut sweep = sweep::load(spec)?.with_overrides(&pairs(&self.set)?)?;
+        if let Some(filter) = &self.filter {
+            let items: Vec<String> = filter.split(',').map(str::to_string).collect();
+            let filter: Vec<(String, serde_json::Value)> = pairs(&items)?.into_iter().collect();
+            sweep = sweep.filtered(&filter)?;
         }
+        Ok(match self.shard {
+            Some(shard) => sweep.sharded(shard),
+            None => sweep,
+        })
+    }
+
+    /// The same selection as `run` arguments, shard aside (for the Slurm tasks).
+    fn run_args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if let Some(filter) = &self.filter {
+            args.extend(["--filter".to_string(), filter.clone()]);
+        }
+        for set in &self.set {
+            args.extend(["--set".to_string(), set.clone()]);
+        }
+        args
     }
 }
 
@@ -139,6 +157,51 @@ enum Command {
         /// this machine for this many seconds (one shape per core at a time).
         #[arg(long, value_name = "SECONDS")]
         cost: Option<f64>,
+    },
+    /// Write a Slurm job array for a sweep (one shard and database per task) and the job that
+    /// merges the shards and renders the figures after it; submit both with --submit.
+    Slurm {
+        spec: PathBuf,
+        #[command(flatten)]
+        select: Select,
+        /// Array tasks (shards) [default: one per job, at most 64].
+        #[arg(long)]
+        array: Option<usize>,
+        #[arg(long)]
+        partition: Option<String>,
+        /// Time limit per task (Slurm's format, e.g. 12:00:00); jobs stop cleanly 2 minutes
+        /// before it and resume when the array is submitted again.
+        #[arg(long)]
+        time: Option<String>,
+        /// Cores per task: each task runs this many jobs at once.
+        #[arg(long, default_value_t = 1)]
+        cpus_per_task: usize,
+        /// Memory per task (Slurm's format, e.g. 8G).
+        #[arg(long)]
+        mem: Option<String>,
+        /// Folder of the shards' databases and the tasks' logs.
+        #[arg(long, default_value = "results/shards")]
+        shards: PathBuf,
+        /// Where the merge job renders the figures.
+        #[arg(long, default_value = "figures")]
+        report: PathBuf,
+        /// Where the scripts go [default: the shards folder].
+        #[arg(long)]
+        scripts: Option<PathBuf>,
+        /// Submit the array and the merge job with sbatch.
+        #[arg(long)]
+        submit: bool,
+        /// With --submit: return only once the merge job has run.
+        #[arg(long, requires = "submit")]
+        wait: bool,
+    },
+    /// Merge shard databases into one (idempotent; refuses job keys whose configs differ).
+    Merge {
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// The database merged into [default: --db].
+        #[arg(long)]
+        into: Option<PathBuf>,
     },
     /// Count jobs by status and show the failures (exit code 1 when some failed).
     Status {
@@ -297,6 +360,91 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Slurm {
+            spec,
+            select,
+            array,
+            partition,
+            time,
+            cpus_per_task,
+            mem,
+            shards,
+            report,
+            scripts,
+            submit,
+            wait,
+        } => {
+            let sweep = select.load(&spec)?;
+            if select.shard.is_some() {
+                bail!("--shard is for `run`: each array task gets its own");
+            }
+            let array = array.unwrap_or(sweep.jobs.len().clamp(1, 64));
+            if array == 0 || cpus_per_task == 0 {
+                bail!("--array and --cpus-per-task must be at least 1");
+            }
+            let workdir = std::env::current_dir()?;
+            let options = SlurmOptions {
+                array,
+                partition,
+                time,
+                cpus_per_task,
+                mem,
+                shards: shards.clone(),
+                into: db.db.clone(),
+                report: Some(report),
+                run_args: select.run_args(),
+            };
+            let text = slurm::scripts(
+                &spec,
+                &sweep.name,
+                &options,
+                &std::env::current_exe()?,
+                &workdir,
+            );
+            let folder = scripts.unwrap_or_else(|| shards.clone());
+            std::fs::create_dir_all(folder.join("logs"))?;
+            std::fs::create_dir_all(shards.join("logs"))?;
+            let array_script = folder.join(format!("{}.sbatch", sweep.name));
+            let merge_script = folder.join(format!("{}-merge.sbatch", sweep.name));
+            std::fs::write(&array_script, &text.array)?;
+            std::fs::write(&merge_script, &text.merge)?;
+            println!(
+                "{}: {} job(s) in {array} array task(s); wrote {} and {}",
+                sweep.name,
+                sweep.jobs.len(),
+                array_script.display(),
+                merge_script.display()
+            );
+            if submit {
+                let (array_id, merge_id) = slurm::submit(&array_script, &merge_script, wait)?;
+                println!("submitted array {array_id} and merge {merge_id} (after the array)");
+            } else {
+                println!(
+                    "submit: sbatch {} && sbatch --dependency=afterany:<array id> {}",
+                    array_script.display(),
+                    merge_script.display()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Merge { shards, into } => {
+            let into = into.unwrap_or(db.db);
+            let mut store = Store::open(&into)?;
+            for shard in &shards {
+                let r = store.merge(shard)?;
+                println!(
+                    "{}: {} job(s): {} done, {} failed, {} pending copied; {} unchanged",
+                    shard.display(),
+                    r.jobs,
+                    r.done,
+                    r.failed,
+                    r.pending,
+                    r.unchanged
+                );
+            }
+            println!("merged {} shard(s) into {}", shards.len(), into.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Status { json, sweep } => status(&db.db, sweep.as_deref(), json),
         Command::Show { key } => show(&db.db, &key),
         Command::Methods => {
@@ -431,22 +579,32 @@ fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
-/// Run options, after checking that the device can be used at all.
+/// Run options, after checking that the device can be used at all. Ctrl-C or SIGTERM (as
+/// Slurm sends before a time limit) stops the run cleanly; a second Ctrl-C quits at once.
 fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
     savo::nn::Compute::new(exec.device).map_err(anyhow::Error::msg)?;
-    Ok(RunOptions {
-        db: db.db.clone(),
+    let options = RunOptions {
         jobs: exec
             .jobs
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         device: exec.device,
         progress: !exec.quiet,
         lease_seconds: exec.lease,
-    })
+        ..RunOptions::new(&db.db)
+    };
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Registered first, so it sees the flag as the previous signal left it.
+        signal_hook::flag::register_conditional_shutdown(signal, 130, options.stop.clone())?;
+        signal_hook::flag::register(signal, options.stop.clone())?;
+    }
+    Ok(options)
 }
 
+/// 0 when every job ran to its end, 1 when some failed, 130 when the run was stopped.
 fn exit_code(report: &RunReport) -> ExitCode {
-    if report.failed.is_empty() {
+    if report.interrupted + report.not_started > 0 {
+        ExitCode::from(130)
+    } else if report.failed.is_empty() {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE
@@ -469,6 +627,13 @@ fn print_report(sweep: &str, report: &RunReport) {
     }
     for (key, error) in &report.failed {
         println!("  failed {key}: {error}");
+    }
+    if report.interrupted + report.not_started > 0 {
+        println!(
+            "  stopped on request: {} job(s) interrupted, {} not started; they are pending, \
+             and the next run takes them up",
+            report.interrupted, report.not_started
+        );
     }
 }
 

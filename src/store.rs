@@ -12,7 +12,10 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use thiserror::Error;
 
-pub const SCHEMA_VERSION: i64 = 4;
+mod merge;
+pub use merge::MergeReport;
+
+pub const SCHEMA_VERSION: i64 = 5;
 pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
@@ -33,6 +36,16 @@ pub enum StoreError {
         "database {path} has schema version {found}, newer than this savo's {SCHEMA_VERSION}: upgrade savo"
     )]
     NewerSchema { path: PathBuf, found: i64 },
+    #[error("no database at {path}")]
+    Missing { path: PathBuf },
+    #[error("cannot merge {path} into itself")]
+    MergeIntoItself { path: PathBuf },
+    #[error(
+        "{path}: {} job key(s) stored with a different configuration here (nothing was merged): {}",
+        keys.len(),
+        keys.join(", ")
+    )]
+    ConfigConflict { path: PathBuf, keys: Vec<String> },
 }
 
 /// One row per sweep a done job belongs to, with its last evaluation.
@@ -49,8 +62,11 @@ macro_rules! final_evals_view {
     };
 }
 
-const SCHEMA: &str = concat!(
-    "
+/// The newest schema, created where missing.
+macro_rules! schema {
+    () => {
+        concat!(
+            "
 CREATE TABLE IF NOT EXISTS meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -92,21 +108,21 @@ CREATE TABLE IF NOT EXISTS sweeps (
 );
 CREATE TABLE IF NOT EXISTS sweep_jobs (
     sweep   TEXT NOT NULL,
-    job_key TEXT NOT NULL REFERENCES jobs (job_key),
+    job_key TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     PRIMARY KEY (sweep, job_key)
 );
 CREATE INDEX IF NOT EXISTS sweep_jobs_by_job ON sweep_jobs (job_key);
 CREATE TABLE IF NOT EXISTS attempts (
-    job_key     TEXT NOT NULL REFERENCES jobs (job_key),
+    job_key     TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     attempt     INTEGER NOT NULL,
     worker      TEXT NOT NULL,
     started_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
     finished_at TEXT,
-    outcome     TEXT CHECK (outcome IN ('done', 'failed')),
+    outcome     TEXT CHECK (outcome IN ('done', 'failed', 'interrupted')),
     PRIMARY KEY (job_key, attempt)
 );
 CREATE TABLE IF NOT EXISTS evals (
-    job_key      TEXT NOT NULL REFERENCES jobs (job_key),
+    job_key      TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     step         INTEGER NOT NULL,
     return_mean  REAL NOT NULL,
     return_std   REAL NOT NULL,
@@ -114,7 +130,7 @@ CREATE TABLE IF NOT EXISTS evals (
     PRIMARY KEY (job_key, step)
 );
 CREATE TABLE IF NOT EXISTS eval_metrics (
-    job_key TEXT NOT NULL REFERENCES jobs (job_key),
+    job_key TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     step    INTEGER NOT NULL,
     name    TEXT NOT NULL,
     value   REAL NOT NULL,
@@ -122,7 +138,7 @@ CREATE TABLE IF NOT EXISTS eval_metrics (
 );
 CREATE INDEX IF NOT EXISTS eval_metrics_by_name ON eval_metrics (name, job_key);
 CREATE TABLE IF NOT EXISTS q_probes (
-    job_key   TEXT NOT NULL REFERENCES jobs (job_key),
+    job_key   TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     step      INTEGER NOT NULL,
     critic    TEXT NOT NULL,
     grid      INTEGER NOT NULL,
@@ -134,12 +150,16 @@ CREATE TABLE IF NOT EXISTS q_probes (
     PRIMARY KEY (job_key, step, critic)
 );
 ",
-    final_evals_view!()
-);
+            final_evals_view!()
+        )
+    };
+}
+
+const SCHEMA: &str = schema!();
 
 /// What upgrades a database of version `i + 1` to `i + 2`, in order; [`SCHEMA`] itself is
 /// always the newest version, for new databases.
-const MIGRATIONS: [&str; 3] = [
+const MIGRATIONS: [&str; 4] = [
     // 1 -> 2: the job's own peak heap (Fig. 4d) and the proposals a_i of each Q-landscape probe.
     "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
      ALTER TABLE q_probes ADD COLUMN proposals TEXT;",
@@ -150,6 +170,36 @@ const MIGRATIONS: [&str; 3] = [
     // 3 -> 4: final_evals gets a row per sweep a job belongs to (the sweeps table and the new
     // indexes are in SCHEMA).
     concat!("DROP VIEW IF EXISTS final_evals;", final_evals_view!()),
+    // 4 -> 5: deleting a job deletes its rows (ON DELETE CASCADE), and attempts may end
+    // 'interrupted'. SQLite cannot alter a constraint: the tables that reference jobs are
+    // rebuilt from the newest schema, their rows copied.
+    concat!(
+        "DROP VIEW IF EXISTS final_evals;
+         DROP INDEX IF EXISTS sweep_jobs_by_job;
+         DROP INDEX IF EXISTS eval_metrics_by_name;
+         ALTER TABLE sweep_jobs RENAME TO v4_sweep_jobs;
+         ALTER TABLE attempts RENAME TO v4_attempts;
+         ALTER TABLE evals RENAME TO v4_evals;
+         ALTER TABLE eval_metrics RENAME TO v4_eval_metrics;
+         ALTER TABLE q_probes RENAME TO v4_q_probes;",
+        schema!(),
+        "INSERT INTO sweep_jobs (sweep, job_key) SELECT sweep, job_key FROM v4_sweep_jobs;
+         INSERT INTO attempts (job_key, attempt, worker, started_at, finished_at, outcome)
+           SELECT job_key, attempt, worker, started_at, finished_at, outcome FROM v4_attempts;
+         INSERT INTO evals (job_key, step, return_mean, return_std, wall_seconds)
+           SELECT job_key, step, return_mean, return_std, wall_seconds FROM v4_evals;
+         INSERT INTO eval_metrics (job_key, step, name, value)
+           SELECT job_key, step, name, value FROM v4_eval_metrics;
+         INSERT INTO q_probes (job_key, step, critic, grid, dims, baseline, obs, q_values,
+                               proposals)
+           SELECT job_key, step, critic, grid, dims, baseline, obs, q_values, proposals
+           FROM v4_q_probes;
+         DROP TABLE v4_sweep_jobs;
+         DROP TABLE v4_attempts;
+         DROP TABLE v4_evals;
+         DROP TABLE v4_eval_metrics;
+         DROP TABLE v4_q_probes;"
+    ),
 ];
 
 /// Who claims a job: a worker (one `run` process) and what it runs with.
@@ -199,11 +249,13 @@ impl Status {
     }
 }
 
-/// How a job ended.
+/// How a job's attempt ended.
 #[derive(Debug, Clone)]
 pub enum Outcome {
     Done(TrainSummary),
     Failed(String),
+    /// Stopped on request (Ctrl-C, SIGTERM): pending again, for any run to take up.
+    Interrupted,
 }
 
 /// One point of a stored learning curve, with its job's identity (for reports).
@@ -569,6 +621,7 @@ impl Store {
         let name = match outcome {
             Outcome::Done(_) => "done",
             Outcome::Failed(_) => "failed",
+            Outcome::Interrupted => "interrupted",
         };
         self.conn
             .execute(
@@ -601,6 +654,11 @@ impl Store {
                  wall_seconds = (julianday('now') - julianday(started_at)) * 86400.0
                  WHERE job_key = ?1 AND worker = ?3",
                 params![key, message, worker],
+            ),
+            Outcome::Interrupted => self.conn.execute(
+                "UPDATE jobs SET status = 'pending', worker = NULL, heartbeat_at = NULL
+                 WHERE job_key = ?1 AND worker = ?2",
+                params![key, worker],
             ),
         }
         .map_err(e)?;
@@ -972,6 +1030,8 @@ mod tests {
             // Version 1's tables, as release 1 wrote them, with one job.
             let conn = Connection::open(&path).unwrap();
             let v1 = SCHEMA
+                .replace(" ON DELETE CASCADE", "")
+                .replace(", 'interrupted'", "")
                 .replace("    peak_job_mb      REAL,\n", "")
                 .replace("    proposals TEXT,\n", "")
                 .replace(
@@ -984,10 +1044,12 @@ mod tests {
                 [],
             )
             .unwrap();
-            conn.execute(
+            conn.execute_batch(
                 "INSERT INTO jobs (job_key, sweep, method, env, seed, config) \
-                 VALUES ('k', 's', 'td3', 'pendulum', 0, '{}')",
-                [],
+                 VALUES ('k', 's', 'td3', 'pendulum', 0, '{}');
+                 INSERT INTO sweep_jobs VALUES ('s', 'k');
+                 INSERT INTO evals VALUES ('k', 0, -1.5, 0.1, 2.0);
+                 INSERT INTO eval_metrics VALUES ('k', 0, 'updates', 0);",
             )
             .unwrap();
         }
@@ -1012,8 +1074,39 @@ mod tests {
             .connection()
             .execute_batch("SELECT proposals FROM q_probes")
             .unwrap();
+        let count = |store: &Store, table: &str| -> i64 {
+            store
+                .connection()
+                .query_row(&format!("SELECT COUNT(*) FROM {table}"), [], |r| r.get(0))
+                .unwrap()
+        };
+        assert_eq!(
+            ["sweep_jobs", "evals", "eval_metrics"].map(|t| count(&store, t)),
+            [1, 1, 1],
+            "rows kept through the rebuild of version 5"
+        );
+        assert_eq!(
+            count(&store, "final_evals"),
+            0,
+            "the view is back (the job is pending)"
+        );
         drop(store);
-        Store::open(&path).expect("an upgraded database opens again");
+        let store = Store::open(&path).expect("an upgraded database opens again");
+        store
+            .connection()
+            .execute_batch(
+                "INSERT INTO attempts (job_key, attempt, worker, outcome)
+                   VALUES ('k', 1, 'w', 'interrupted');
+                 DELETE FROM jobs WHERE job_key = 'k';",
+            )
+            .unwrap();
+        for table in ["sweep_jobs", "evals", "eval_metrics", "attempts"] {
+            assert_eq!(
+                count(&store, table),
+                0,
+                "{table}: a deleted job's rows go with it"
+            );
+        }
     }
 
     #[test]

@@ -112,6 +112,18 @@ pub trait Recorder {
     fn eval(&mut self, record: EvalRecord);
     /// A Q-landscape probe taken at `step` in state `obs`.
     fn probe(&mut self, _step: u64, _obs: &[f32], _probe: QProbe) {}
+    /// Whether the job should stop now (Ctrl-C, Slurm's SIGTERM): `train` then returns
+    /// [`Interrupted`].
+    fn stop_requested(&self) -> bool {
+        false
+    }
+}
+
+/// A job stopped on request before its end: not a failure, it runs again later.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted at env step {step}")]
+pub struct Interrupted {
+    pub step: u64,
 }
 
 impl Recorder for Vec<EvalRecord> {
@@ -200,6 +212,9 @@ pub fn train(
         }
         if step >= config.total_steps {
             break;
+        }
+        if recorder.stop_requested() {
+            return Err(Interrupted { step }.into());
         }
         let (actions, extras) = if step < config.warmup_steps {
             let actions: Vec<f32> = match &action_set {

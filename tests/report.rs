@@ -1,7 +1,6 @@
 //! The report from a small database with the paper sweep's structure: every figure is written
 //! (none skipped), the statistics tables hold every method, and export gives tidy rows.
 
-use savo::nn::DeviceKind;
 use savo::report::export::{Format, Table, export};
 use savo::report::{Band, ReportOptions, render};
 use savo::store::Store;
@@ -72,11 +71,8 @@ fn every_figure_and_table_from_a_small_database() {
     let report = run_sweep(
         &sweep,
         &RunOptions {
-            db: db.clone(),
             jobs: 2,
-            device: DeviceKind::Flex,
-            progress: false,
-            lease_seconds: 300.0,
+            ..RunOptions::new(&db)
         },
     )
     .unwrap();

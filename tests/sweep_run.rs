@@ -29,11 +29,8 @@ critic_hidden = [16]
 
 fn options(db: &Path, jobs: usize) -> RunOptions {
     RunOptions {
-        db: db.to_path_buf(),
         jobs,
-        device: DeviceKind::Flex,
-        progress: false,
-        lease_seconds: 300.0,
+        ..RunOptions::new(db)
     }
 }
 

@@ -2,9 +2,12 @@
 //! run's jobs are taken over after the lease and give the curves of an uninterrupted run, and
 //! a live run's jobs are never taken.
 
+mod common;
+
+use common::{curves, finish, query, spawn, wait};
 use rusqlite::Connection;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 const EIGHT_JOBS: &str = r#"
@@ -41,46 +44,6 @@ eval_episodes = 2
 actor_hidden = [64, 64]
 critic_hidden = [64, 64]
 "#;
-
-fn spawn(cwd: &Path, args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_savo-sweep"))
-        .args(args)
-        .current_dir(cwd)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-fn finish(child: Child) -> String {
-    let out = child.wait_with_output().unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "{text}");
-    text
-}
-
-fn query<T: rusqlite::types::FromSql>(db: &Path, sql: &str) -> T {
-    Connection::open(db)
-        .unwrap()
-        .query_row(sql, [], |r| r.get(0))
-        .unwrap()
-}
-
-/// Every job's evaluations, in key and step order.
-fn curves(db: &Path) -> Vec<(String, i64, f64)> {
-    let conn = Connection::open(db).unwrap();
-    let mut stmt = conn
-        .prepare("SELECT job_key, step, return_mean FROM evals ORDER BY job_key, step")
-        .unwrap();
-    stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
-        .unwrap()
-        .collect::<Result<_, _>>()
-        .unwrap()
-}
 
 #[test]
 fn four_runs_on_one_database_run_each_job_once() {
@@ -136,26 +99,7 @@ fn a_killed_runs_jobs_are_taken_over_after_the_lease_with_the_same_curves() {
 
     // The first run is killed once both jobs have stored an evaluation beyond step 0.
     let mut first = spawn(cwd, &args);
-    let started = Instant::now();
-    loop {
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "the jobs never started"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-        if !db.exists() {
-            continue;
-        }
-        let conn = Connection::open(&db).unwrap();
-        let progressed: rusqlite::Result<i64> = conn.query_row(
-            "SELECT COUNT(DISTINCT job_key) FROM evals WHERE step > 0",
-            [],
-            |r| r.get(0),
-        );
-        if progressed.unwrap_or(0) == 2 {
-            break;
-        }
-    }
+    wait_for_progress(&db, 2);
     first.kill().unwrap();
     first.wait().unwrap();
     let stored_before = curves(&db);
@@ -188,6 +132,73 @@ fn a_killed_runs_jobs_are_taken_over_after_the_lease_with_the_same_curves() {
     finish(spawn(
         cwd,
         &clean.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    assert_eq!(curves(&db), curves(&cwd.join("clean.sqlite")));
+}
+
+/// Returns once `jobs` jobs of `db` have stored an evaluation beyond step 0.
+fn wait_for_progress(db: &Path, jobs: i64) {
+    let started = Instant::now();
+    loop {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "the jobs never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        if !db.exists() {
+            continue;
+        }
+        let conn = Connection::open(db).unwrap();
+        let progressed: rusqlite::Result<i64> = conn.query_row(
+            "SELECT COUNT(DISTINCT job_key) FROM evals WHERE step > 0",
+            [],
+            |r| r.get(0),
+        );
+        if progressed.unwrap_or(0) >= jobs {
+            return;
+        }
+    }
+}
+
+#[test]
+fn ctrl_c_stops_a_run_cleanly_and_the_next_run_finishes_it_with_the_same_curves() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("long.toml"), TWO_LONG_JOBS).unwrap();
+    let db = cwd.join("r.sqlite");
+    let args = [
+        "run",
+        "long.toml",
+        "--db",
+        "r.sqlite",
+        "--quiet",
+        "--jobs",
+        "1",
+    ];
+    let run = spawn(cwd, &args);
+    wait_for_progress(&db, 1);
+    // SAFETY: signalling a child process this test started and still owns.
+    assert_eq!(unsafe { libc::kill(run.id() as i32, libc::SIGINT) }, 0);
+    let (status, text) = wait(run);
+    assert_eq!(status.code(), Some(130), "{text}");
+    assert!(
+        text.contains("1 job(s) interrupted, 1 not started"),
+        "{text}"
+    );
+    assert_eq!(
+        query::<i64>(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'pending'"),
+        2,
+        "both jobs are pending again"
+    );
+    assert_eq!(
+        query::<String>(&db, "SELECT group_concat(outcome) FROM attempts"),
+        "interrupted"
+    );
+    let text = finish(spawn(cwd, &args));
+    assert!(text.contains("2 done now"), "{text}");
+    finish(spawn(
+        cwd,
+        &["run", "long.toml", "--db", "clean.sqlite", "--quiet"],
     ));
     assert_eq!(curves(&db), curves(&cwd.join("clean.sqlite")));
 }

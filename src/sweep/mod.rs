@@ -1,9 +1,11 @@
 //! Sweeps: TOML grids expanded to jobs ([`spec`]) and run in a rayon pool into the store
-//! ([`runner`]); [`cost`] prices them on this machine beforehand.
+//! ([`runner`]); [`cost`] prices them on this machine beforehand; [`slurm`] runs them as
+//! Slurm job arrays, one shard per task.
 
 pub mod cost;
 pub mod runner;
+pub mod slurm;
 pub mod spec;
 
 pub use runner::{RunOptions, RunReport, run_jobs, run_sweep};
-pub use spec::{SpecError, Sweep, load, parse};
+pub use spec::{Shard, SpecError, Sweep, load, parse};

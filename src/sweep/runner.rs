@@ -13,14 +13,15 @@ use crate::agent::QProbe;
 use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
 use crate::store::{Claim, Outcome, PeakMemory, Status, Store, StoreError};
-use crate::train::{EvalRecord, JobSpec, Recorder, TrainSummary, train};
+use crate::train::{EvalRecord, Interrupted, JobSpec, Recorder, TrainSummary, train};
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::path::PathBuf;
-use std::sync::Mutex;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::Sweep;
@@ -35,6 +36,23 @@ pub struct RunOptions {
     /// A running job whose heartbeat is older than this (seconds) belongs to a dead run and is
     /// claimed again.
     pub lease_seconds: f64,
+    /// Set (by a signal handler, say) to stop: no job starts any more, running jobs end
+    /// `interrupted` and go back to pending.
+    pub stop: Arc<AtomicBool>,
+}
+
+impl RunOptions {
+    /// One job at a time on the CPU into `db`, no progress bars, the default lease.
+    pub fn new(db: &Path) -> Self {
+        Self {
+            db: db.to_path_buf(),
+            jobs: 1,
+            device: DeviceKind::Flex,
+            progress: false,
+            lease_seconds: DEFAULT_LEASE_SECONDS,
+            stop: Arc::default(),
+        }
+    }
 }
 
 /// The default lease: heartbeats come every lease / 4.
@@ -51,6 +69,9 @@ pub struct RunReport {
     pub failed: Vec<(String, String)>,
     /// Jobs another live run was running: left to it.
     pub elsewhere: usize,
+    /// Jobs stopped on request while running, and jobs not started because of it.
+    pub interrupted: usize,
+    pub not_started: usize,
 }
 
 enum Msg {
@@ -76,6 +97,7 @@ struct ChannelRecorder<'a> {
     tx: &'a Sender<Msg>,
     /// The job's own bar: env steps done at each evaluation, its rate and ETA.
     bar: &'a ProgressBar,
+    stop: &'a AtomicBool,
 }
 
 impl Recorder for ChannelRecorder<'_> {
@@ -96,6 +118,10 @@ impl Recorder for ChannelRecorder<'_> {
             obs: obs.to_vec(),
             probe,
         });
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
     }
 }
 
@@ -201,17 +227,20 @@ where
         .num_threads(options.jobs.max(1))
         .thread_name(|i| format!("savo-job-{i}"))
         .build()?;
-    let outcomes: Vec<Option<(String, Outcome)>> = pool.install(|| {
+    let outcomes: Vec<(String, Ended)> = pool.install(|| {
         todo.par_iter()
             .with_max_len(1)
-            .map(|(job, key)| -> Result<Option<(String, Outcome)>> {
+            .map(|(job, key)| -> Result<(String, Ended)> {
+                if options.stop.load(Ordering::Relaxed) {
+                    return Ok((key.to_string(), Ended::NotStarted));
+                }
                 let attempt = claims
                     .lock()
                     .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?
                     .claim(key, &claim, options.lease_seconds)?;
                 if attempt.is_none() {
                     progress.inc(1);
-                    return Ok(None);
+                    return Ok((key.to_string(), Ended::Elsewhere));
                 }
                 let tx = tx.clone();
                 let label = format!("{} {} seed {}", job.method, job.env, job.seed);
@@ -219,7 +248,7 @@ where
                 bar.set_style(job_style.clone());
                 bar.set_prefix(label.clone());
                 let job_memory = JobMemory::start();
-                let outcome = run_one(job, key, &tx, &bar, &execute);
+                let outcome = run_one(job, key, &tx, &bar, &options.stop, &execute);
                 bar.finish_and_clear();
                 bars.remove(&bar);
                 let _ = tx.send(Msg::Finish {
@@ -237,9 +266,12 @@ where
                     Outcome::Failed(e) => {
                         bars.println(format!("job {key} ({label}) failed: {e}"))?
                     }
+                    Outcome::Interrupted => {
+                        bars.println(format!("job {key} ({label}) interrupted"))?
+                    }
                 }
                 progress.inc(1);
-                Ok(Some((key.to_string(), outcome)))
+                Ok((key.to_string(), Ended::Ran(outcome)))
             })
             .collect::<Result<_>>()
     })?;
@@ -249,28 +281,44 @@ where
         .join()
         .map_err(|_| anyhow::anyhow!("the database writer panicked"))?
         .context("writing results")?;
-    for outcome in outcomes {
-        let Some((key, outcome)) = outcome else {
-            report.elsewhere += 1;
-            continue;
-        };
-        match outcome {
-            Outcome::Done(_) => report.done += 1,
-            Outcome::Failed(e) => report.failed.push((key, e)),
+    for (key, ended) in outcomes {
+        match ended {
+            Ended::Elsewhere => report.elsewhere += 1,
+            Ended::NotStarted => report.not_started += 1,
+            Ended::Ran(Outcome::Done(_)) => report.done += 1,
+            Ended::Ran(Outcome::Failed(e)) => report.failed.push((key, e)),
+            Ended::Ran(Outcome::Interrupted) => report.interrupted += 1,
         }
     }
     Ok(report)
 }
 
+/// What became of a job this run meant to run.
+enum Ended {
+    /// Another live run holds it.
+    Elsewhere,
+    /// A stop was requested before it started.
+    NotStarted,
+    Ran(Outcome),
+}
+
 /// Runs one job, turning an error or a panic into a failed outcome with its message.
-fn run_one<F>(job: &JobSpec, key: &str, tx: &Sender<Msg>, bar: &ProgressBar, execute: &F) -> Outcome
+fn run_one<F>(
+    job: &JobSpec,
+    key: &str,
+    tx: &Sender<Msg>,
+    bar: &ProgressBar,
+    stop: &AtomicBool,
+    execute: &F,
+) -> Outcome
 where
     F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
 {
     match catch_unwind(AssertUnwindSafe(|| {
-        execute(job, &mut ChannelRecorder { key, tx, bar })
+        execute(job, &mut ChannelRecorder { key, tx, bar, stop })
     })) {
         Ok(Ok(summary)) => Outcome::Done(summary),
+        Ok(Err(e)) if e.is::<Interrupted>() => Outcome::Interrupted,
         Ok(Err(e)) => Outcome::Failed(format!("{e:#}")),
         Err(panic) => Outcome::Failed(format!("panicked: {}", panic_message(panic.as_ref()))),
     }

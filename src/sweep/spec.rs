@@ -337,6 +337,48 @@ impl Sweep {
     }
 }
 
+/// One of `count` disjoint parts of a sweep's jobs (`--shard index/count`), as a Slurm array
+/// task runs it: every `count`-th job from the `index`-th, in the file's order, so that each
+/// shard gets a like mix of methods and tasks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let bad = || format!("`{text}`: expected INDEX/COUNT with 0 <= INDEX < COUNT, e.g. 0/4");
+        let (index, count) = text.split_once('/').ok_or_else(bad)?;
+        let index: usize = index.trim().parse().map_err(|_| bad())?;
+        let count: usize = count.trim().parse().map_err(|_| bad())?;
+        if index >= count {
+            return Err(bad());
+        }
+        Ok(Self { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl Sweep {
+    /// Only `shard`'s jobs.
+    pub fn sharded(mut self, shard: Shard) -> Self {
+        let mut i = 0;
+        self.jobs.retain(|_| {
+            i += 1;
+            (i - 1) % shard.count == shard.index
+        });
+        self
+    }
+}
+
 pub fn load(path: &Path) -> Result<Sweep, SpecError> {
     let text = std::fs::read_to_string(path).map_err(|e| SpecError {
         file: path.to_path_buf(),

@@ -2,9 +2,12 @@
 
 #![allow(dead_code)] // each test binary uses its own share of them
 
+use rusqlite::Connection;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
 use serde_json::{Map, Value, json};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 
 /// A job small enough for a test: 600 steps, evaluations at 0, 300 and 600 (4 episodes), a
 /// 200-step warm-up, batch 32, 16-16 nets; `pairs` override any of it.
@@ -32,4 +35,53 @@ pub fn curve(job: &JobSpec) -> Vec<EvalRecord> {
     let mut records = Vec::new();
     train(job, DeviceKind::Flex, &mut records).unwrap();
     records
+}
+
+/// `savo-sweep ARGS` started in `cwd`, its output captured.
+pub fn spawn(cwd: &Path, args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_savo-sweep"))
+        .args(args)
+        .current_dir(cwd)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for `child`: its exit status, stdout and stderr.
+pub fn wait(child: Child) -> (std::process::ExitStatus, String) {
+    let out = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status, text)
+}
+
+/// Waits for `child`, asserting success; its stdout and stderr.
+pub fn finish(child: Child) -> String {
+    let (status, text) = wait(child);
+    assert!(status.success(), "{text}");
+    text
+}
+
+/// The one value `sql` selects from `db`.
+pub fn query<T: rusqlite::types::FromSql>(db: &Path, sql: &str) -> T {
+    Connection::open(db)
+        .unwrap()
+        .query_row(sql, [], |r| r.get(0))
+        .unwrap()
+}
+
+/// Every job's evaluations, in key and step order.
+pub fn curves(db: &Path) -> Vec<(String, i64, f64)> {
+    let conn = Connection::open(db).unwrap();
+    let mut stmt = conn
+        .prepare("SELECT job_key, step, return_mean FROM evals ORDER BY job_key, step")
+        .unwrap();
+    stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap()
 }
