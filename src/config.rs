@@ -528,6 +528,153 @@ pub fn parse_cli_value(text: &str) -> Value {
     serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
 }
 
+/// Every hyperparameter's one-line meaning, by groups of keys documented together: the
+/// `params` listing and the README's table (`savo-sweep params --markdown`) come from here.
+pub const KEY_DOCS: &[(&[&str], &str)] = &[
+    (&["total_steps"], "env transitions (summed over copies)"),
+    (
+        &["eval_every"],
+        "evaluate every this many transitions, and at step 0",
+    ),
+    (
+        &["eval_episodes"],
+        "noise-free episodes on an env seeded seed + 100",
+    ),
+    (&["num_envs"], "copies of the env stepped together"),
+    (&["warmup_steps"], "uniform random actions before learning"),
+    (
+        &["update_every", "updates_per_phase"],
+        "after warm-up, a phase of `updates_per_phase` gradient updates every `update_every` transitions (summed over copies): 1 and 1 is one update per transition; the paper's epochs are 2000 and 20 (Mine World), 1250 and 50 (MuJoCo), 1000 and 20 (RecSim). `updates_per_step` of earlier releases is `updates_per_phase` at `update_every = 1`",
+    ),
+    (&["batch_size", "buffer_size"], "replay"),
+    (&["gamma", "tau"], "discount, Polyak rate"),
+    (&["actor_lr", "critic_lr"], "Adam (epsilon 1e-8)"),
+    (&["grad_clip"], "global gradient-norm clip, 0 disables"),
+    (
+        &["policy_delay", "policy_noise", "noise_clip"],
+        "TD3's delay and target smoothing",
+    ),
+    (
+        &["noise", "expl_noise", "ou_theta", "ou_sigma"],
+        "exploration: `\"gaussian\"` (std `expl_noise`) or `\"ou\"` (Ornstein-Uhlenbeck, `ou_theta` and `ou_sigma`)",
+    ),
+    (
+        &["eps_start", "eps_end", "eps_decay_steps"],
+        "linear scale of the exploration noise after warm-up",
+    ),
+    (&["actor_hidden", "critic_hidden"], "hidden layer sizes"),
+    (
+        &["list_len"],
+        "K, the number of successive actors (1 for `td3`)",
+    ),
+    (
+        &["summarizer"],
+        "SAVO's summary of the previous actions: `\"deepset\"`, `\"lstm\"` (bidirectional, outputs averaged) or `\"transformer\"` (one self-attention layer, residual, mean over elements); one per module",
+    ),
+    (
+        &[
+            "summary_hidden",
+            "summary_dim",
+            "summary_pool",
+            "conditioning",
+        ],
+        "the summarizer's width and output size, the deep set's pooling (`\"max\"`), and how modules are conditioned (`\"concat\"`)",
+    ),
+    (
+        &["shared_summarizer"],
+        "SAVO: one summarizer read by all successive actors and one by all successive critics, instead of one per module",
+    ),
+    (
+        &[
+            "selection_epsilon",
+            "selection_eps_end",
+            "selection_eps_decay_steps",
+        ],
+        "SAVO and the methods that pick among proposals by Q1 (`savo-joint`, `wolpertinger`, `td3-sampling`): while exploring, the probability of executing a uniformly random proposal instead (the paper's \"epsilon critic\"), decaying linearly to `selection_eps_end` over that many acting transitions after warm-up (0: constant)",
+    ),
+    (
+        &["successive_data"],
+        "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
+    ),
+    (
+        &["noise_placement"],
+        "SAVO: exploration noise on each a_i before the next actor sees it (Algorithm 1 line 10), or `\"after_chain\"`: a noise-free chain, then noise on all K (the authors' code on continuous tasks); the noise draws are the same either way",
+    ),
+    (
+        &["init"],
+        "weight init of the SAVO family (`td3`, `savo`, `savo-no-link`, `ensemble`; the others refuse other values): PyTorch's `nn.Linear` default, or `\"orthogonal\"` as the authors' code (`init_layer.py`, `mlp.py`): orthogonal hidden and FiLM weights with the ReLU gain and zero biases, output layers orthogonal with gain 0.001 (bias left at the default); summarizers keep the default, as the authors' list encoders do",
+    ),
+    (
+        &["actor_final_norm"],
+        "the SAVO family: a LayerNorm (gain 1, bias 0) on each actor's last hidden layer before its output layer, the one normalization the authors' actors apply (their gain starts at U(0, 1) and their std is unbiased; ours is burn's)",
+    ),
+    (
+        &["init_add"],
+        "SAVO: successive modules' weights perturbed by 0.5 N(0, 1) after init (paper table \"add\"); as the authors' `init_layer_add_noise`, the weights of the conditioned networks only: biases and summarizers are left as drawn",
+    ),
+    (
+        &["probe_steps", "probe_grid"],
+        "when to store Q-landscape probes, and their grid points per axis",
+    ),
+    (
+        &["landscape_seed", "landscape_dim", "landscape_bumps"],
+        "the landscape task's reward function",
+    ),
+    (
+        &["invalid_reward"],
+        "`*-hard` tasks: the reward of a step whose action was invalid",
+    ),
+    (
+        &["task_seed"],
+        "discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the representations' noise), independent of the run seed",
+    ),
+    (
+        &["fixed_layout"],
+        "`mine`: one layout (drawn from `task_seed`) for every episode",
+    ),
+    (
+        &["task_variant"],
+        "`mine` and the synthetic `recsim*` tasks: the paper's text (SPEC section 3), or `\"authors\"`, the authors' code (below)",
+    ),
+    (&["items"], "RecSim's number of items"),
+    (
+        &["item_noise", "extra_dims"],
+        "RecSim: std of the per-item noise on the true embedding in the representation, and the random dimensions appended to it",
+    ),
+    (
+        &["click_model", "score_skip"],
+        "RecSim: softmax over [<e_u, e_i>, score_skip], or `\"proportional\"` (softplus(s) / (softplus(s) + 2))",
+    ),
+    (
+        &["interest_step", "episode_len"],
+        "RecSim: the interest dynamics' step y, and steps per episode",
+    ),
+    (
+        &["data_dir", "factor_rank"],
+        "`recsim-data`: the MovieLens directory, and the rank of the ratings factorization",
+    ),
+    (
+        &["k_frac", "sample_sigma"],
+        "`wolpertinger`, `td3-sampling`: candidates as a fraction of the items (discrete only; 0 = `list_len` candidates), and the std of the Gaussian candidates on continuous tasks",
+    ),
+    (
+        &["cem_population", "cem_elites", "cem_iterations"],
+        "`cem`'s search",
+    ),
+    (
+        &["greedy_samples", "greedy_rho", "greedy_entropy"],
+        "`greedy-ac`, `greedy-td3`: proposal samples per state (N), the top fraction kept, the proposal's entropy bonus",
+    ),
+];
+
+/// The meaning of `key`: its group's line in [`KEY_DOCS`].
+pub fn meaning(key: &str) -> Option<&'static str> {
+    KEY_DOCS
+        .iter()
+        .find(|(keys, _)| keys.contains(&key))
+        .map(|(_, meaning)| *meaning)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -566,5 +713,19 @@ mod tests {
         assert_eq!(parse_cli_value("3"), json!(3));
         assert_eq!(parse_cli_value("[64, 32]"), json!([64, 32]));
         assert_eq!(parse_cli_value("ou"), json!("ou"));
+    }
+
+    #[test]
+    fn every_key_has_one_meaning() {
+        let documented: Vec<&str> = KEY_DOCS
+            .iter()
+            .flat_map(|(keys, _)| keys.iter().copied())
+            .collect();
+        let mut keys = TrainConfig::known_keys();
+        keys.sort();
+        let mut sorted: Vec<String> = documented.iter().map(|k| k.to_string()).collect();
+        sorted.sort();
+        assert_eq!(sorted, keys, "KEY_DOCS lists each key once, and only keys");
+        assert!(KEY_DOCS.iter().all(|(_, meaning)| !meaning.is_empty()));
     }
 }

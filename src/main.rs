@@ -258,8 +258,12 @@ enum Command {
     Methods,
     /// The environments, with their own keys.
     Envs,
-    /// Every hyperparameter with its default and who reads it.
-    Params,
+    /// Every hyperparameter with its default, who reads it and what it means.
+    Params {
+        /// As the README's Markdown table (defaults with each task's own).
+        #[arg(long)]
+        markdown: bool,
+    },
     /// Shell completions for bash, zsh, fish, elvish or powershell.
     Completions { shell: clap_complete::Shell },
     /// Measure training throughput (single thread) against the targets.
@@ -471,7 +475,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Params => {
+        Command::Params { markdown } => {
+            if markdown {
+                print!("{}", params_markdown());
+                return Ok(ExitCode::SUCCESS);
+            }
             for (key, default) in savo::config::TrainConfig::default_map() {
                 let owners: Vec<&str> = savo::agent::REGISTRY
                     .iter()
@@ -489,6 +497,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     owners.join(", ")
                 };
                 println!("{key:<26} {:<22} read by: {read_by}", default.to_string());
+                if let Some(meaning) = savo::config::meaning(&key) {
+                    println!("{:<26} {meaning}", "");
+                }
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -753,6 +764,7 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
     let store = Store::open(db)?;
     let counts = store.summary(sweep)?;
     let failures = store.failures(sweep)?;
+    let running = store.running(sweep)?;
     let total: i64 = counts.iter().map(|(_, n)| n).sum();
     if json {
         let row = serde_json::json!({
@@ -760,6 +772,11 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             "sweep": sweep,
             "total": total,
             "counts": counts.iter().cloned().collect::<std::collections::BTreeMap<String, i64>>(),
+            "running": running.iter().map(|job| {
+                let mut row = serde_json::to_value(job).expect("serializes");
+                row["eta_seconds"] = serde_json::json!(job.eta_seconds());
+                row
+            }).collect::<Vec<_>>(),
             "failed": failures.iter().map(|(key, method, env, error)| serde_json::json!({
                 "job_key": key, "method": method, "env": env, "error": error,
             })).collect::<Vec<_>>(),
@@ -769,6 +786,26 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
         println!("{}: {total} job(s)", db.display());
         for (status, n) in &counts {
             println!("  {status:<8} {n}");
+        }
+        for job in &running {
+            let eta = job
+                .eta_seconds()
+                .map_or("eta -".into(), |s| format!("eta {}", clock(s)));
+            let beat = job
+                .heartbeat_age_seconds
+                .map_or(String::new(), |s| format!(", heartbeat {s:.0}s ago"));
+            println!(
+                "  running {} {} {} seed {}: step {}/{} ({:.0}%), {} elapsed, {eta}{beat} ({})",
+                job.job_key,
+                job.method,
+                job.env,
+                job.seed,
+                job.step,
+                job.total_steps,
+                100.0 * job.step as f64 / job.total_steps.max(1) as f64,
+                clock(job.elapsed_seconds),
+                job.worker
+            );
         }
         for (key, method, env, error) in &failures {
             println!("  failed {key} ({method} on {env}): {error}");
@@ -849,4 +886,65 @@ fn print_curve(db: &Path, key: &str) -> Result<()> {
         println!("{step:>10}  {mean:>12.2}  {std:>10.2}");
     }
     Ok(())
+}
+
+/// Seconds as h:mm:ss.
+fn clock(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// The README's hyperparameter table: each group of keys of `KEY_DOCS`, its defaults (and the
+/// tasks whose own defaults differ) and its meaning.
+fn params_markdown() -> String {
+    let defaults = savo::config::TrainConfig::default_map();
+    let show = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => format!("`\"{s}\"`"),
+        serde_json::Value::Array(items) => format!(
+            "[{}]",
+            items
+                .iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        other => other.to_string(),
+    };
+    let mut out = String::from("| key | default | meaning |\n|---|---|---|\n");
+    for (keys, meaning) in savo::config::KEY_DOCS {
+        let names: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
+        let values: Vec<String> = keys
+            .iter()
+            .map(|key| {
+                // Tasks with their own default, grouped by value in registry order.
+                let mut own: Vec<(String, Vec<&str>)> = Vec::new();
+                for env in savo::env::registry() {
+                    let own_default = (env.defaults)().into_iter().find(|(k, _)| k == key);
+                    if let Some((_, v)) = own_default.filter(|(_, v)| *v != defaults[*key]) {
+                        let v = show(&v);
+                        match own.iter_mut().find(|(value, _)| *value == v) {
+                            Some((_, envs)) => envs.push(env.name),
+                            None => own.push((v, vec![env.name])),
+                        }
+                    }
+                }
+                let own: Vec<String> = own
+                    .into_iter()
+                    .map(|(v, envs)| format!("{} {v}", envs.join(", ")))
+                    .collect();
+                let default = show(&defaults[*key]);
+                if own.is_empty() {
+                    default
+                } else {
+                    format!("{default} ({})", own.join("; "))
+                }
+            })
+            .collect();
+        out.push_str(&format!(
+            "| {} | {} | {meaning} |\n",
+            names.join(", "),
+            values.join(", ")
+        ));
+    }
+    out
 }

@@ -282,6 +282,33 @@ pub struct JobFinal {
     pub metrics: Vec<(String, f64)>,
 }
 
+/// A running job's progress, as its stored evaluations and heartbeat tell it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RunningJob {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub worker: String,
+    /// The step of its latest stored evaluation.
+    pub step: u64,
+    pub total_steps: u64,
+    /// Since the attempt started.
+    pub elapsed_seconds: f64,
+    /// Since the worker last renewed its claim: past the lease, the worker is gone.
+    pub heartbeat_age_seconds: Option<f64>,
+}
+
+impl RunningJob {
+    /// Seconds left at the pace so far, once an evaluation past step 0 is stored.
+    pub fn eta_seconds(&self) -> Option<f64> {
+        (self.step > 0).then(|| {
+            self.elapsed_seconds * (self.total_steps.saturating_sub(self.step)) as f64
+                / self.step as f64
+        })
+    }
+}
+
 /// One stored Q-landscape probe with its job.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProbeRow {
@@ -681,6 +708,40 @@ impl Store {
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
 
+    /// Running jobs with their progress, oldest first, for one sweep or all.
+    pub fn running(&self, sweep: Option<&str>) -> Result<Vec<RunningJob>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, j.seed, COALESCE(j.worker, ''),
+                        json_extract(j.config, '$.total_steps'),
+                        (SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key),
+                        (julianday('now') - julianday(j.started_at)) * 86400.0,
+                        (julianday('now') - julianday(j.heartbeat_at)) * 86400.0
+                 FROM jobs j
+                 WHERE j.status = 'running'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.started_at",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                Ok(RunningJob {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    seed: r.get::<_, i64>(3)? as u64,
+                    worker: r.get(4)?,
+                    total_steps: r.get::<_, Option<i64>>(5)?.unwrap_or(0) as u64,
+                    step: r.get::<_, Option<i64>>(6)?.unwrap_or(0) as u64,
+                    elapsed_seconds: r.get::<_, Option<f64>>(7)?.unwrap_or(0.0),
+                    heartbeat_age_seconds: r.get(8)?,
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
     /// Failed jobs with their errors, for one sweep or all.
     pub fn failures(
         &self,
@@ -984,6 +1045,35 @@ mod tests {
             metrics: vec![],
         };
         store.add_eval(&j.key(), &record).unwrap();
+        let progress = |store: &Store| store.running(Some("s")).unwrap();
+        assert_eq!(
+            progress(&store)[0].eta_seconds(),
+            None,
+            "no step past 0 yet"
+        );
+        store
+            .add_eval(
+                &j.key(),
+                &EvalRecord {
+                    step: j.config.total_steps / 4,
+                    ..record.clone()
+                },
+            )
+            .unwrap();
+        let running = progress(&store);
+        assert_eq!(
+            (running.len(), running[0].worker.as_str(), running[0].step),
+            (1, "a", j.config.total_steps / 4)
+        );
+        let eta = running[0].eta_seconds().unwrap();
+        assert!(
+            (eta - 3.0 * running[0].elapsed_seconds).abs() < 1e-9,
+            "{eta}"
+        );
+        store
+            .connection()
+            .execute("DELETE FROM evals WHERE step > 0", [])
+            .unwrap();
         // A live claim is not taken, and its rows stay.
         assert_eq!(store.claim(&j.key(), &claim("b"), 60.0).unwrap(), None);
         store.heartbeat("a").unwrap();

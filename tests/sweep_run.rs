@@ -487,3 +487,22 @@ fn status_exits_non_zero_when_jobs_failed() {
         "{out}"
     );
 }
+
+#[test]
+fn params_explains_every_key_and_the_readme_table_is_its_markdown() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, listing) = savo(&["params"], dir.path());
+    assert!(ok, "{listing}");
+    assert!(
+        listing.contains("K, the number of successive actors"),
+        "{listing}"
+    );
+    let (ok, table) = savo(&["params", "--markdown"], dir.path());
+    assert!(ok, "{table}");
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    assert!(
+        readme.contains(&table),
+        "README.md's hyperparameter table is stale: paste `savo-sweep params --markdown`"
+    );
+}
