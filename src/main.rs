@@ -153,8 +153,9 @@ enum Command {
         /// One JSON object per job (key, status, method, env, seed, config).
         #[arg(long)]
         json: bool,
-        /// Also estimate the sweep's cost in core-hours: each distinct job shape is timed on
-        /// this machine for this many seconds (one shape per core at a time).
+        /// Time each distinct job shape on this machine for this many seconds (one shape per
+        /// core at a time) and store the rates in the database; `list` prices the sweep at the
+        /// stored rates.
         #[arg(long, value_name = "SECONDS")]
         cost: Option<f64>,
     },
@@ -359,8 +360,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let sweep = select.load(&spec)?;
             list(&sweep, &db.db, json)?;
-            if let Some(seconds) = cost {
-                print_cost(&sweep, seconds)?;
+            if !json {
+                print_cost(&sweep, &db.db, cost)?;
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -659,9 +660,38 @@ fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> 
     Ok(())
 }
 
-fn print_cost(sweep: &savo::sweep::Sweep, seconds: f64) -> Result<()> {
+/// The sweep's estimated cost at this machine's rates: timed now for `seconds` per shape (and
+/// stored), or read from the database's earlier timings.
+fn print_cost(sweep: &savo::sweep::Sweep, db: &Path, seconds: Option<f64>) -> Result<()> {
+    use savo::sweep::cost;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let estimate = savo::sweep::cost::estimate(&sweep.jobs, seconds, cores)?;
+    let host = savo::sweep::runner::host_name();
+    let (rates, timed) = match seconds {
+        Some(seconds) => {
+            let rates = cost::measure_all(&sweep.jobs, seconds, cores)?;
+            Store::open(db)?.save_cost_rates(&host, &rates)?;
+            (rates, format!("timed now for {seconds} s each"))
+        }
+        None if db.exists() => {
+            let (rates, oldest) = Store::open(db)?.cost_rates(&host)?;
+            let when = oldest.map_or(String::new(), |t| format!(" since {}", &t[..10]));
+            (rates, format!("rates timed on {host}{when}"))
+        }
+        None => (Default::default(), String::new()),
+    };
+    let estimate = match cost::estimate(&sweep.jobs, &rates) {
+        Ok(estimate) => estimate,
+        Err(missing) => {
+            println!(
+                "{}: {} job(s); {missing} job shape(s) not timed on this machine yet: \
+                 `list {} --cost 1` times them and prints the cost",
+                sweep.name,
+                sweep.jobs.len(),
+                sweep.file.display()
+            );
+            return Ok(());
+        }
+    };
     let mut by_method: Vec<(&str, f64)> = Vec::new();
     for (job, s) in sweep.jobs.iter().zip(&estimate.job_seconds) {
         match by_method.iter_mut().find(|(m, _)| *m == job.method) {
@@ -671,8 +701,8 @@ fn print_cost(sweep: &savo::sweep::Sweep, seconds: f64) -> Result<()> {
     }
     let hours = estimate.core_hours();
     println!(
-        "{}: {} job(s), estimated {} ({} on this machine's {cores} cores; {} job shapes timed \
-         for {seconds} s each, evaluations priced at full-length episodes)",
+        "{}: {} job(s), estimated {} ({} on this machine's {cores} cores; {} job shapes, {timed}; \
+         evaluations priced at full-length episodes)",
         sweep.name,
         sweep.jobs.len(),
         duration(hours, "core-"),

@@ -4,10 +4,11 @@
 //! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.
 
 use crate::agent::QProbe;
+use crate::sweep::cost::Rates;
 use crate::train::{EvalRecord, JobSpec, TrainSummary};
 use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
 use serde_json::Value;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use thiserror::Error;
@@ -137,6 +138,16 @@ CREATE TABLE IF NOT EXISTS eval_metrics (
     PRIMARY KEY (job_key, step, name)
 );
 CREATE INDEX IF NOT EXISTS eval_metrics_by_name ON eval_metrics (name, job_key);
+CREATE TABLE IF NOT EXISTS cost_rates (
+    host        TEXT NOT NULL,
+    shape       TEXT NOT NULL,
+    transition  REAL NOT NULL,
+    update_step REAL NOT NULL,
+    eval_step   REAL NOT NULL,
+    eval_rules  INTEGER NOT NULL,
+    measured_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
+    PRIMARY KEY (host, shape)
+);
 CREATE TABLE IF NOT EXISTS q_probes (
     job_key   TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     step      INTEGER NOT NULL,
@@ -706,6 +717,73 @@ impl Store {
             .query_map([sweep], |r| Ok((r.get(0)?, r.get(1)?)))
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// The cost rates timed on `host` (`list --cost`), by job shape, with the oldest
+    /// measurement's time.
+    pub fn cost_rates(
+        &self,
+        host: &str,
+    ) -> Result<(BTreeMap<String, Rates>, Option<String>), StoreError> {
+        let e = |e| self.err(e);
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT shape, transition, update_step, eval_step, eval_rules FROM cost_rates
+                 WHERE host = ?1",
+            )
+            .map_err(e)?;
+        let rows = stmt
+            .query_map([host], |r| {
+                Ok((
+                    r.get(0)?,
+                    Rates {
+                        transition: r.get(1)?,
+                        update: r.get(2)?,
+                        eval_step: r.get(3)?,
+                        eval_rules: r.get::<_, i64>(4)? as usize,
+                    },
+                ))
+            })
+            .map_err(e)?;
+        let rates = rows.collect::<Result<_, _>>().map_err(e)?;
+        let oldest = self
+            .conn
+            .query_row(
+                "SELECT MIN(measured_at) FROM cost_rates WHERE host = ?1",
+                [host],
+                |r| r.get(0),
+            )
+            .map_err(e)?;
+        Ok((rates, oldest))
+    }
+
+    /// Stores rates timed on `host`, replacing earlier ones of the same shapes.
+    pub fn save_cost_rates(
+        &mut self,
+        host: &str,
+        rates: &BTreeMap<String, Rates>,
+    ) -> Result<(), StoreError> {
+        self.transaction(|s| {
+            for (shape, r) in rates {
+                s.conn
+                    .execute(
+                        "INSERT OR REPLACE INTO cost_rates
+                         (host, shape, transition, update_step, eval_step, eval_rules)
+                         VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                        params![
+                            host,
+                            shape,
+                            r.transition,
+                            r.update,
+                            r.eval_step,
+                            r.eval_rules as i64
+                        ],
+                    )
+                    .map_err(|e| s.err(e))?;
+            }
+            Ok(())
+        })
     }
 
     /// Running jobs with their progress, oldest first, for one sweep or all.

@@ -506,3 +506,24 @@ fn params_explains_every_key_and_the_readme_table_is_its_markdown() {
         "README.md's hyperparameter table is stale: paste `savo-sweep params --markdown`"
     );
 }
+
+#[test]
+fn list_prices_a_sweep_at_the_rates_stored_by_list_cost() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("tiny.toml"), TINY).unwrap();
+    let (ok, out) = savo(&["list", "tiny.toml"], cwd);
+    assert!(ok && out.contains("not timed on this machine yet"), "{out}");
+    let (ok, timed) = savo(&["list", "tiny.toml", "--cost", "0.1"], cwd);
+    assert!(ok && timed.contains("timed now for 0.1 s each"), "{timed}");
+    let (ok, stored) = savo(&["list", "tiny.toml"], cwd);
+    assert!(ok && stored.contains("rates timed on"), "{stored}");
+    let estimate = |text: &str| {
+        text.lines()
+            .find(|l| l.contains("estimated"))
+            .and_then(|l| l.split("estimated ").nth(1))
+            .map(|l| l.split(" (").next().unwrap().to_string())
+            .unwrap()
+    };
+    assert_eq!(estimate(&timed), estimate(&stored), "the same rates");
+}

@@ -58,8 +58,9 @@ impl Work {
 }
 
 /// The keys that set a job's cost per unit of work: everything but budgets, schedules, seeds
-/// and the replay capacity.
-fn shape(job: &JobSpec) -> String {
+/// and the replay capacity. Stored with its rates (`cost_rates`), so that `list` prices a
+/// sweep without timing it again.
+pub fn shape(job: &JobSpec) -> String {
     let mut map = job.config.to_map();
     for budget in [
         "total_steps",
@@ -157,7 +158,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
 pub struct Estimate {
     /// Seconds per job, in the sweep's order.
     pub job_seconds: Vec<f64>,
-    /// Distinct job shapes timed.
+    /// Distinct job shapes.
     pub shapes: usize,
 }
 
@@ -167,28 +168,49 @@ impl Estimate {
     }
 }
 
-/// Times every distinct shape among `jobs` (on `threads` threads, one shape each) and prices
-/// every job.
-pub fn estimate(jobs: &[JobSpec], seconds_per_shape: f64, threads: usize) -> Result<Estimate> {
-    let mut shapes: BTreeMap<String, &JobSpec> = BTreeMap::new();
+/// The distinct shapes among `jobs`, each with its first job.
+fn shapes_of(jobs: &[JobSpec]) -> BTreeMap<String, &JobSpec> {
+    let mut shapes = BTreeMap::new();
     for job in jobs {
         shapes.entry(shape(job)).or_insert(job);
     }
+    shapes
+}
+
+/// Times every distinct shape among `jobs` (on `threads` threads, one shape each): the rates
+/// by shape.
+pub fn measure_all(
+    jobs: &[JobSpec],
+    seconds_per_shape: f64,
+    threads: usize,
+) -> Result<BTreeMap<String, Rates>> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
         .build()?;
-    let shapes: Vec<(String, &JobSpec)> = shapes.into_iter().collect();
-    let rates: BTreeMap<String, Rates> = pool.install(|| {
+    let shapes: Vec<(String, &JobSpec)> = shapes_of(jobs).into_iter().collect();
+    pool.install(|| {
         shapes
             .par_iter()
             .with_max_len(1)
             .map(|(key, job)| Ok((key.clone(), measure(job, seconds_per_shape)?)))
-            .collect::<Result<_>>()
-    })?;
+            .collect()
+    })
+}
+
+/// Prices every job at `rates`, or names how many shapes have none.
+pub fn estimate(jobs: &[JobSpec], rates: &BTreeMap<String, Rates>) -> Result<Estimate, usize> {
+    let shapes = shapes_of(jobs);
+    let missing = shapes.keys().filter(|s| !rates.contains_key(*s)).count();
+    if missing > 0 {
+        return Err(missing);
+    }
     let job_seconds = jobs
         .iter()
-        .map(|job| Ok(Work::of(job)?.seconds(&rates[&shape(job)])))
-        .collect::<Result<_>>()?;
+        .map(|job| {
+            let work = Work::of(job).expect("a resolved job's env is registered");
+            work.seconds(&rates[&shape(job)])
+        })
+        .collect();
     Ok(Estimate {
         job_seconds,
         shapes: shapes.len(),
@@ -227,8 +249,17 @@ mod tests {
         assert!(rates.transition > 0.0 && rates.update > rates.transition);
         assert_eq!(rates.eval_rules, 2);
         let other_seed = JobSpec::resolve("savo", "pendulum", 7, &overrides).unwrap();
-        let estimate = estimate(&[job, other_seed], 0.15, 1).unwrap();
-        assert_eq!(estimate.shapes, 1, "seeds share a shape");
+        let jobs = [job, other_seed];
+        assert_eq!(
+            estimate(&jobs, &BTreeMap::new()),
+            Err(1),
+            "one shape untimed"
+        );
+        let rates = measure_all(&jobs, 0.15, 1).unwrap();
+        assert_eq!(rates.len(), 1, "seeds share a shape");
+        let estimate = estimate(&jobs, &rates).unwrap();
+        assert_eq!(estimate.shapes, 1);
+        assert_eq!(estimate.job_seconds[0], estimate.job_seconds[1]);
         assert!(estimate.core_hours() > 0.0);
     }
 }

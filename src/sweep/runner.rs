@@ -382,14 +382,19 @@ fn write_all(
 
 /// This run's name in claims: host, process and start time, unique across machines.
 fn worker_id() -> String {
-    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .or_else(|_| std::env::var("HOSTNAME"))
-        .unwrap_or_else(|_| "host".into());
+    let host = host_name();
     let started = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
     format!("{host}:{}:{started}", std::process::id())
+}
+
+/// This machine's name (cost rates are per machine).
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_else(|_| "host".into())
 }
 
 /// Peak resident memory of this process (all jobs in it), from /proc on Linux.
