@@ -8,29 +8,16 @@ use common::{curves, finish, query, spawn, wait};
 use savo::sweep;
 use std::path::Path;
 
-const SIX_JOBS: &str = r#"
-[sweep]
-name = "sharded"
-methods = ["td3"]
-envs = ["pendulum", "landscape"]
-seeds = 3
-
-[defaults]
-total_steps = 400
-eval_every = 200
-warmup_steps = 100
-batch_size = 32
-eval_episodes = 2
-actor_hidden = [16]
-critic_hidden = [16]
-"#;
+fn six_jobs() -> String {
+    common::td3_sweep("sharded", 3, 400)
+}
 
 fn run(cwd: &Path, args: &[&str]) -> String {
     finish(spawn(cwd, args))
 }
 
 fn shard_dbs(cwd: &Path) -> [String; 2] {
-    std::fs::write(cwd.join("s.toml"), SIX_JOBS).unwrap();
+    std::fs::write(cwd.join("s.toml"), six_jobs()).unwrap();
     for i in 0..2 {
         let db = format!("shards/{i}.sqlite");
         let shard = format!("{i}/2");
@@ -44,7 +31,7 @@ fn shard_dbs(cwd: &Path) -> [String; 2] {
 
 #[test]
 fn shards_split_the_jobs_into_disjoint_parts_that_cover_them() {
-    let sweep = sweep::parse(SIX_JOBS, Path::new("s.toml")).unwrap();
+    let sweep = sweep::parse(&six_jobs(), Path::new("s.toml")).unwrap();
     let keys = |s: &sweep::Sweep| -> Vec<String> { s.jobs.iter().map(|j| j.key()).collect() };
     let all = keys(&sweep);
     let parts: Vec<Vec<String>> = (0..4)
@@ -81,36 +68,29 @@ fn merged_shards_equal_one_run_and_merging_again_changes_nothing() {
     );
     run(cwd, &["--db", "one.sqlite", "run", "s.toml", "--quiet"]);
     assert_eq!(curves(&db("merged.sqlite")), curves(&db("one.sqlite")));
-    let count = |table: &str| {
-        query::<i64>(
-            &db("merged.sqlite"),
-            &format!("SELECT COUNT(*) FROM {table}"),
-        )
+    // Rows per table: jobs, evals, eval_metrics, attempts, sweep_jobs, sweeps.
+    let rows = || {
+        [
+            "jobs",
+            "evals",
+            "eval_metrics",
+            "attempts",
+            "sweep_jobs",
+            "sweeps",
+        ]
+        .map(|table| {
+            query::<i64>(
+                &db("merged.sqlite"),
+                &format!("SELECT COUNT(*) FROM {table}"),
+            )
+        })
     };
-    let before: Vec<i64> = [
-        "jobs",
-        "evals",
-        "eval_metrics",
-        "attempts",
-        "sweep_jobs",
-        "sweeps",
-    ]
-    .map(count)
-    .to_vec();
+    let before = rows();
     assert_eq!(before[0], 6);
     assert_eq!(before[3], 6, "one attempt per job");
     let text = run(cwd, &merge);
     assert!(text.contains("3 unchanged"), "{text}");
-    let after: Vec<i64> = [
-        "jobs",
-        "evals",
-        "eval_metrics",
-        "attempts",
-        "sweep_jobs",
-        "sweeps",
-    ]
-    .map(count)
-    .to_vec();
+    let after = rows();
     assert_eq!(before, after, "a second merge changed rows");
     // The merged database is a whole one: rerunning the sweep on it runs nothing.
     let text = run(cwd, &["--db", "merged.sqlite", "run", "s.toml", "--quiet"]);

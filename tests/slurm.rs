@@ -9,23 +9,6 @@ use common::{curves, finish, query, spawn};
 use std::path::Path;
 use std::process::Command;
 
-const FOUR_JOBS: &str = r#"
-[sweep]
-name = "on-slurm"
-methods = ["td3"]
-envs = ["pendulum", "landscape"]
-seeds = 2
-
-[defaults]
-total_steps = 400
-eval_every = 200
-warmup_steps = 100
-batch_size = 32
-eval_episodes = 2
-actor_hidden = [16]
-critic_hidden = [16]
-"#;
-
 #[test]
 fn a_job_array_runs_the_shards_and_its_merge_job_joins_them() {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/slurm-local.sh");
@@ -39,7 +22,7 @@ fn a_job_array_runs_the_shards_and_its_merge_job_joins_them() {
     );
     let dir = tempfile::tempdir().unwrap();
     let cwd = dir.path();
-    std::fs::write(cwd.join("s.toml"), FOUR_JOBS).unwrap();
+    std::fs::write(cwd.join("s.toml"), common::td3_sweep("on-slurm", 2, 400)).unwrap();
     let text = finish(spawn(
         cwd,
         &[

@@ -1,5 +1,7 @@
 //! Running sweeps: resume, failures, parallel writes, determinism, and the CLI end to end.
 
+mod common;
+
 use anyhow::bail;
 use rusqlite::Connection;
 use savo::nn::DeviceKind;
@@ -10,22 +12,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// Tiny budgets: each job takes well under a second.
-const TINY: &str = r#"
-[sweep]
-name = "tiny"
-methods = ["td3"]
-envs = ["pendulum", "landscape"]
-seeds = 2
-
-[defaults]
-total_steps = 400
-eval_every = 200
-warmup_steps = 100
-batch_size = 32
-eval_episodes = 2
-actor_hidden = [16]
-critic_hidden = [16]
-"#;
+fn tiny() -> String {
+    common::td3_sweep("tiny", 2, 400)
+}
 
 fn options(db: &Path, jobs: usize) -> RunOptions {
     RunOptions {
@@ -45,7 +34,7 @@ fn count(db: &Path, table: &str) -> i64 {
 fn second_run_does_no_work_and_adds_no_rows() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
     let first = run_sweep(&sweep, &options(&db, 2)).unwrap();
     assert_eq!(
         (first.total, first.skipped, first.done),
@@ -74,7 +63,7 @@ fn second_run_does_no_work_and_adds_no_rows() {
 
     // A grown grid runs only the new jobs.
     let grown = sweep::parse(
-        &TINY.replace("seeds = 2", "seeds = 3"),
+        &tiny().replace("seeds = 2", "seeds = 3"),
         Path::new("tiny.toml"),
     )
     .unwrap();
@@ -86,7 +75,7 @@ fn second_run_does_no_work_and_adds_no_rows() {
 fn failing_jobs_are_recorded_and_the_sweep_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
     let jobs = sweep.jobs.clone();
     let (panics, errs) = (jobs[0].key(), jobs[1].key());
     let report = run_jobs(&sweep.name, &jobs, &options(&db, 2), |job, rec| {
@@ -142,7 +131,7 @@ fn failing_jobs_are_recorded_and_the_sweep_goes_on() {
 fn a_diverging_learning_rate_is_caught_as_failed() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let text = TINY.replace(
+    let text = tiny().replace(
         "critic_hidden = [16]",
         "critic_hidden = [16]\ncritic_lr = 1e30\nactor_lr = 1e30\ngrad_clip = 0.0",
     );
@@ -160,7 +149,7 @@ fn a_diverging_learning_rate_is_caught_as_failed() {
 
 #[test]
 fn same_config_and_seed_give_the_same_curve_alone_or_in_parallel() {
-    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
     let job = &sweep.jobs[0];
     let run = || {
         let mut curve: Vec<EvalRecord> = Vec::new();
@@ -201,7 +190,7 @@ fn same_config_and_seed_give_the_same_curve_alone_or_in_parallel() {
 fn the_readme_query_answers_mean_final_return_per_method_and_env() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
     run_sweep(&sweep, &options(&db, 2)).unwrap();
     let readme =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
@@ -240,7 +229,7 @@ fn savo(args: &[&str], cwd: &Path) -> (bool, String) {
 fn cli_list_run_status_report_train() {
     let dir = tempfile::tempdir().unwrap();
     let cwd = dir.path();
-    std::fs::write(cwd.join("tiny.toml"), TINY).unwrap();
+    std::fs::write(cwd.join("tiny.toml"), tiny()).unwrap();
 
     let (ok, out) = savo(&["list", "tiny.toml"], cwd);
     assert!(ok, "{out}");
@@ -346,7 +335,7 @@ fn cli_errors_are_clear_and_lose_nothing() {
     );
     assert!(!ok && out.contains("expected KEY=VALUE"), "{out}");
     std::fs::write(cwd.join("notes.txt"), "not a database").unwrap();
-    std::fs::write(cwd.join("good.toml"), TINY).unwrap();
+    std::fs::write(cwd.join("good.toml"), tiny()).unwrap();
     let (ok, out) = savo(&["run", "good.toml", "--db", "notes.txt", "--quiet"], cwd);
     assert!(
         !ok && out.contains("database notes.txt: file is not a database"),
@@ -378,7 +367,7 @@ fn cli_errors_are_clear_and_lose_nothing() {
 fn cli_selects_overrides_lists_and_explains() {
     let dir = tempfile::tempdir().unwrap();
     let cwd = dir.path();
-    std::fs::write(cwd.join("tiny.toml"), TINY).unwrap();
+    std::fs::write(cwd.join("tiny.toml"), tiny()).unwrap();
     // A dry run writes nothing; --filter and --set pick and change jobs.
     let (ok, out) = savo(
         &[
@@ -476,7 +465,7 @@ fn cli_selects_overrides_lists_and_explains() {
 fn status_exits_non_zero_when_jobs_failed() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(TINY, Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
     run_jobs(&sweep.name, &sweep.jobs[..1], &options(&db, 1), |_, _| {
         bail!("boom")
     })
@@ -511,7 +500,7 @@ fn params_explains_every_key_and_the_readme_table_is_its_markdown() {
 fn list_prices_a_sweep_at_the_rates_stored_by_list_cost() {
     let dir = tempfile::tempdir().unwrap();
     let cwd = dir.path();
-    std::fs::write(cwd.join("tiny.toml"), TINY).unwrap();
+    std::fs::write(cwd.join("tiny.toml"), tiny()).unwrap();
     let (ok, out) = savo(&["list", "tiny.toml"], cwd);
     assert!(ok && out.contains("not timed on this machine yet"), "{out}");
     let (ok, timed) = savo(&["list", "tiny.toml", "--cost", "0.1"], cwd);

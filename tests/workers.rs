@@ -10,23 +10,6 @@ use std::path::Path;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
-const EIGHT_JOBS: &str = r#"
-[sweep]
-name = "shared"
-methods = ["td3"]
-envs = ["pendulum", "landscape"]
-seeds = 4
-
-[defaults]
-total_steps = 600
-eval_every = 200
-warmup_steps = 100
-batch_size = 32
-eval_episodes = 2
-actor_hidden = [16]
-critic_hidden = [16]
-"#;
-
 /// Two jobs of a few seconds each, long enough to be killed in the middle.
 const TWO_LONG_JOBS: &str = r#"
 [sweep]
@@ -49,7 +32,7 @@ critic_hidden = [64, 64]
 fn four_runs_on_one_database_run_each_job_once() {
     let dir = tempfile::tempdir().unwrap();
     let cwd = dir.path();
-    std::fs::write(cwd.join("shared.toml"), EIGHT_JOBS).unwrap();
+    std::fs::write(cwd.join("shared.toml"), common::td3_sweep("shared", 4, 600)).unwrap();
     let args = [
         "run",
         "shared.toml",

@@ -30,6 +30,29 @@ pub fn small_overrides(pairs: &[(&str, Value)]) -> Map<String, Value> {
     map
 }
 
+/// A sweep file of TD3 jobs that take well under a second each: `seeds` seeds on `pendulum`
+/// and `landscape`, `total_steps` steps evaluated every 200 (2 episodes), 16-unit nets.
+pub fn td3_sweep(name: &str, seeds: usize, total_steps: u64) -> String {
+    format!(
+        r#"
+[sweep]
+name = "{name}"
+methods = ["td3"]
+envs = ["pendulum", "landscape"]
+seeds = {seeds}
+
+[defaults]
+total_steps = {total_steps}
+eval_every = 200
+warmup_steps = 100
+batch_size = 32
+eval_episodes = 2
+actor_hidden = [16]
+critic_hidden = [16]
+"#
+    )
+}
+
 /// Every evaluation of `job`.
 pub fn curve(job: &JobSpec) -> Vec<EvalRecord> {
     let mut records = Vec::new();
