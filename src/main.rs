@@ -54,6 +54,9 @@ struct Select {
 impl Select {
     fn load(&self, spec: &Path) -> Result<sweep::Sweep> {
         let mut sweep = sweep::load(spec)?.with_overrides(&pairs(&self.set)?)?;
+        for w in &sweep.warnings {
+            tracing::warn!("{w}");
+        }
         if let Some(filter) = &self.filter {
             let items: Vec<String> = filter.split(',').map(str::to_string).collect();
             let filter: Vec<(String, serde_json::Value)> = pairs(&items)?.into_iter().collect();
@@ -341,9 +344,6 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     );
                 }
                 return Ok(ExitCode::SUCCESS);
-            }
-            for w in &sweep.warnings {
-                tracing::warn!("{w}");
             }
             let outcome = sweep::run_sweep(&sweep, &run_options(&db, &exec)?)?;
             print_report(&sweep.name, &outcome);

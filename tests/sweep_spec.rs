@@ -360,3 +360,24 @@ fn env_and_method_tables_reach_envs_only_an_include_names() {
         ],
     );
 }
+
+#[test]
+fn a_list_method_left_at_one_element_is_warned_about() {
+    let unset = ok(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\", \"savo\", \"cem\"]\nenvs = [\"pendulum\"]\nseeds = 1\n",
+    );
+    assert_eq!(unset.warnings.len(), 1, "{:?}", unset.warnings);
+    assert!(
+        unset.warnings[0].contains("savo runs with list_len = 1"),
+        "{:?}",
+        unset.warnings
+    );
+    let set = ok(
+        "[sweep]\nname = \"t\"\nmethods = [\"savo\"]\nenvs = [\"pendulum\"]\nseeds = 1\n[method.savo]\nlist_len = 1\n",
+    );
+    assert!(
+        set.warnings.is_empty(),
+        "K = 1 on purpose: {:?}",
+        set.warnings
+    );
+}

@@ -491,6 +491,8 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
 
     let mut jobs = Vec::new();
     let mut keys = HashSet::new();
+    // Methods whose list length (K, or the candidate count) the file leaves at its default 1.
+    let mut list_len_unset: Vec<String> = Vec::new();
     for (method, env_name, block_seeds, axes, span) in blocks {
         for combo in cartesian(&axes) {
             for &seed in &block_seeds {
@@ -532,6 +534,13 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
                     rule_hits[*i] += 1;
                 }
                 if matched.is_empty() && keys.insert(job.key()) {
+                    let unset = job.method != "td3"
+                        && job.config.list_len == 1
+                        && !overrides.contains_key("list_len")
+                        && crate::agent::reads_key(&job.method, &job.env, "list_len");
+                    if unset && !list_len_unset.contains(&job.method) {
+                        list_len_unset.push(job.method.clone());
+                    }
                     jobs.push(job);
                 }
             }
@@ -540,7 +549,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
     if jobs.is_empty() {
         return Err(p.error(None, "the grid is empty: every job is excluded"));
     }
-    let warnings = rule_hits
+    let mut warnings: Vec<String> = rule_hits
         .iter()
         .enumerate()
         .filter(|(_, hits)| **hits == 0)
@@ -552,6 +561,13 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
             )
         })
         .collect();
+    for method in list_len_unset {
+        warnings.push(format!(
+            "{}: {method} runs with list_len = 1, the default, which for it is a list of one \
+             (TD3's action alone): set list_len in [defaults] or [method.{method}]",
+            file.display()
+        ));
+    }
     Ok(Sweep {
         name,
         description: header.description.clone(),
