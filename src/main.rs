@@ -435,7 +435,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Merge { shards, into } => {
             let into = into.unwrap_or(db.db);
             let mut store = Store::open(&into)?;
-            for shard in &shards {
+            // A shard whose task never started is named at the end; the others still merge.
+            let (present, missing): (Vec<&PathBuf>, Vec<&PathBuf>) =
+                shards.iter().partition(|s| s.exists());
+            for shard in present {
                 let r = store.merge(shard)?;
                 println!(
                     "{}: {} job(s): {} done, {} failed, {} pending copied; {} unchanged",
@@ -447,7 +450,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     r.unchanged
                 );
             }
-            println!("merged {} shard(s) into {}", shards.len(), into.display());
+            println!(
+                "merged {} shard(s) into {}",
+                shards.len() - missing.len(),
+                into.display()
+            );
+            if !missing.is_empty() {
+                let names: Vec<String> = missing.iter().map(|m| m.display().to_string()).collect();
+                bail!("no database at {}", names.join(", "));
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Status { json, sweep } => status(&db.db, sweep.as_deref(), json),

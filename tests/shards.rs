@@ -152,12 +152,21 @@ fn a_done_job_replaces_a_failed_one_and_a_changed_config_is_refused() {
         "{text}"
     );
     assert_eq!(rows(), before);
+    // A shard that is not there is named, after the others are merged.
+    std::fs::remove_file(&merged).unwrap();
     let (status, text) = wait(spawn(
         cwd,
-        &["merge", "absent.sqlite", "--into", "merged.sqlite"],
+        &[
+            "merge",
+            "absent.sqlite",
+            &shards[0],
+            "--into",
+            "merged.sqlite",
+        ],
     ));
     assert!(
         !status.success() && text.contains("no database at absent.sqlite"),
         "{text}"
     );
+    assert_eq!(curves(&merged), curves(&cwd.join(&shards[0])));
 }

@@ -100,8 +100,9 @@ pub fn scripts(
     let shard_files: String = (0..options.array)
         .map(|i| format!(" {}", quoted(&options.shards.join(format!("{i}.sqlite")))))
         .collect();
+    // A missing shard fails the job, after the others are merged and the figures drawn.
     merge.push(format!(
-        "{exe} merge{shard_files} --into {into}",
+        "{exe} merge{shard_files} --into {into} || status=$?",
         exe = quoted(exe),
         into = quoted(&options.into),
     ));
@@ -114,6 +115,7 @@ pub fn scripts(
             out = quoted(out),
         ));
     }
+    merge.push("exit ${status:-0}".into());
     Scripts {
         array: array.join("\n") + "\n",
         merge: merge.join("\n") + "\n",
@@ -212,8 +214,9 @@ mod tests {
         }
         assert!(s.merge.contains(
             "merge results/shards/0.sqlite results/shards/1.sqlite results/shards/2.sqlite \
-             results/shards/3.sqlite --into results/results.sqlite"
+             results/shards/3.sqlite --into results/results.sqlite || status=$?"
         ));
+        assert!(s.merge.ends_with("exit ${status:-0}\n"));
         assert!(s.merge.contains("report --sweep paper --out figures"));
         assert!(!s.merge.contains("--array"));
     }
