@@ -16,6 +16,15 @@ pub enum ConfigError {
     BadValue { key: String, message: String },
 }
 
+impl ConfigError {
+    /// The hyperparameter the error is about.
+    pub fn key(&self) -> &str {
+        match self {
+            Self::UnknownKey { key, .. } | Self::BadValue { key, .. } => key,
+        }
+    }
+}
+
 /// Exploration noise process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -258,6 +258,17 @@ fn bad_values_are_errors_naming_the_key() {
         Some(7),
         &["list_len must be 1", "[method.savo]"],
     );
+    let cem = "[sweep]\nname = \"t\"\nmethods = [\"cem\", \"wolpertinger\"]\nenvs = [\"pendulum\"]\nseeds = 1\n";
+    assert_err(
+        &format!("{cem}[defaults]\ngamma = 0.9\n[method.cem]\ninit = \"orthogonal\"\n"),
+        Some(9),
+        &["method `cem`", "implemented for"],
+    );
+    assert_err(
+        &format!("{cem}[defaults]\nk_frac = 0.1\n"),
+        Some(7),
+        &["method `wolpertinger`", "needs a discrete task"],
+    );
     // Invalid together: located at one of the keys.
     assert_err(
         &format!("{HEADER}[defaults]\nbuffer_size = 10\nbatch_size = 64\n"),

@@ -31,8 +31,34 @@ use thiserror::Error;
 pub enum AgentError {
     #[error("unknown method `{name}`; known methods: {known}")]
     Unknown { name: String, known: String },
-    #[error("method `{method}`: {message}")]
-    Invalid { method: String, message: String },
+    #[error("method `{method}`: {}", refusal.message)]
+    Invalid { method: String, refusal: Refusal },
+}
+
+impl AgentError {
+    /// The hyperparameter at fault, where one is (sweep files point at its line).
+    pub fn key(&self) -> Option<&'static str> {
+        match self {
+            Self::Invalid { refusal, .. } => refusal.key,
+            Self::Unknown { .. } => None,
+        }
+    }
+}
+
+/// Why a method refuses a configuration: the key at fault, where one is, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    pub key: Option<&'static str>,
+    pub message: String,
+}
+
+impl Refusal {
+    pub fn of(key: &'static str, message: impl Into<String>) -> Self {
+        Self {
+            key: Some(key),
+            message: message.into(),
+        }
+    }
 }
 
 /// What an agent is built from.
@@ -190,7 +216,7 @@ pub struct AgentEntry {
     /// a job by the keys its method and task read.
     pub own_keys: &'static [&'static str],
     /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
-    pub validate: fn(&TrainConfig, bool) -> Result<(), String>,
+    pub validate: fn(&TrainConfig, bool) -> Result<(), Refusal>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
 }
 
@@ -252,24 +278,36 @@ pub fn validate(
 ) -> Result<(), AgentError> {
     let authors = config.init != InitScheme::Pytorch || config.actor_final_norm;
     let supported = if discrete && !entry.discrete {
-        Err("runs on continuous tasks only, and this task has a discrete action set".to_string())
+        Err(Refusal {
+            key: None,
+            message: "runs on continuous tasks only, and this task has a discrete action set"
+                .into(),
+        })
     } else if authors && !entry.authors_init {
-        Err(format!(
-            "`init = \"orthogonal\"` and `actor_final_norm` are implemented for {} only",
-            REGISTRY
-                .iter()
-                .filter(|e| e.authors_init)
-                .map(|e| e.name)
-                .collect::<Vec<_>>()
-                .join(", ")
+        let key = if config.init != InitScheme::Pytorch {
+            "init"
+        } else {
+            "actor_final_norm"
+        };
+        Err(Refusal::of(
+            key,
+            format!(
+                "`init = \"orthogonal\"` and `actor_final_norm` are implemented for {} only",
+                REGISTRY
+                    .iter()
+                    .filter(|e| e.authors_init)
+                    .map(|e| e.name)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
         ))
     } else {
         Ok(())
     };
     supported
         .and_then(|()| (entry.validate)(config, discrete))
-        .map_err(|message| AgentError::Invalid {
+        .map_err(|refusal| AgentError::Invalid {
             method: entry.name.to_string(),
-            message,
+            refusal,
         })
 }

@@ -17,9 +17,12 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
         if config.list_len == 1 {
             Ok(())
         } else {
-            Err(format!(
-                "td3 is SAVO with K = 1, so list_len must be 1 (got {}); set list_len under [method.savo]",
-                config.list_len
+            Err(super::Refusal::of(
+                "list_len",
+                format!(
+                    "td3 is SAVO with K = 1, so list_len must be 1 (got {}); set list_len under [method.savo]",
+                    config.list_len
+                ),
             ))
         }
     },

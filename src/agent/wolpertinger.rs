@@ -44,13 +44,13 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
 pub(super) fn validate_k(
     config: &crate::config::TrainConfig,
     discrete: bool,
-) -> Result<(), String> {
+) -> Result<(), super::Refusal> {
     if config.k_frac > 0.0 && !discrete {
-        return Err(
-            "k_frac is a fraction of the items: it needs a discrete task (continuous \
-                    tasks take list_len candidates)"
-                .into(),
-        );
+        return Err(super::Refusal::of(
+            "k_frac",
+            "k_frac is a fraction of the items: it needs a discrete task (continuous tasks \
+             take list_len candidates)",
+        ));
     }
     Ok(())
 }

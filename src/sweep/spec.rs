@@ -22,8 +22,8 @@
 //! Keys whose value is itself a list (`actor_hidden = [64, 64]`) form an axis from a list of
 //! lists. Every error names the file, line, column and key.
 
-use crate::agent;
-use crate::config::TrainConfig;
+use crate::agent::{self, AgentError};
+use crate::config::{ConfigError, TrainConfig};
 use crate::env;
 use crate::train::JobSpec;
 use serde::Deserialize;
@@ -510,11 +510,14 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
                 let job =
                     JobSpec::resolve(&method, &env_name, seed, &overrides).map_err(|err| {
                         let text = err.to_string();
+                        // The line of the key at fault, where the error names one.
+                        let key = err
+                            .downcast_ref::<ConfigError>()
+                            .map(ConfigError::key)
+                            .or_else(|| err.downcast_ref::<AgentError>().and_then(AgentError::key));
                         let at = axes
                             .iter()
-                            .find(|(k, _)| {
-                                text.contains(&format!("`{k}`")) || text.contains(&format!(" {k} "))
-                            })
+                            .find(|(k, _)| Some(k.as_str()) == key)
                             .map(|(_, a)| a.span.clone())
                             .unwrap_or(span.clone());
                         let setting: Vec<String> =
