@@ -64,7 +64,10 @@ fn every_baseline_shrinks_its_gap_to_the_landscape_optimum() {
         (
             metric(start, "regret").unwrap(),
             metric(end, "regret").unwrap(),
-            metric(end, "q_evaluations").unwrap(),
+            // Actions scored by Q1 per acting step; the greedy methods score theirs in updates.
+            metric(end, "q_evaluations")
+                .or_else(|| metric(end, "proposal_samples"))
+                .unwrap(),
         )
     });
     for (method, (untrained, trained, q_evaluations)) in METHODS.iter().zip(results) {

@@ -285,10 +285,12 @@ impl Agent for Greedy {
             ("actor_loss", &self.last_actor_loss),
             ("proposal_loss", &self.last_proposal_loss),
         ]);
+        // Not SAVO's `q_improvement` and `q_evaluations` (over acting rows): what the update
+        // sees, under names of their own.
         if let Some(improvement) = self.last_improvement {
-            out.push(("q_improvement".into(), improvement));
+            out.push(("proposal_q_gain".into(), improvement));
         }
-        out.push(("q_evaluations".into(), self.samples as f64));
+        out.push(("proposal_samples".into(), self.samples as f64));
         out
     }
 
