@@ -676,6 +676,15 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
     ),
 ];
 
+/// Whether two hyperparameter values are the same, numbers compared as numbers (1 and 1.0
+/// agree, as TOML integers and floats do in a config).
+pub fn same_value(a: &Value, b: &Value) -> bool {
+    match (a.as_f64(), b.as_f64()) {
+        (Some(x), Some(y)) => x == y,
+        _ => a == b,
+    }
+}
+
 /// The meaning of `key`: its group's line in [`KEY_DOCS`].
 pub fn meaning(key: &str) -> Option<&'static str> {
     KEY_DOCS

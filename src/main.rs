@@ -406,13 +406,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 &std::env::current_exe()?,
                 &workdir,
             );
-            let folder = scripts.unwrap_or_else(|| shards.clone());
-            std::fs::create_dir_all(folder.join("logs"))?;
-            std::fs::create_dir_all(shards.join("logs"))?;
-            let array_script = folder.join(format!("{}.sbatch", sweep.name));
-            let merge_script = folder.join(format!("{}-merge.sbatch", sweep.name));
-            std::fs::write(&array_script, &text.array)?;
-            std::fs::write(&merge_script, &text.merge)?;
+            let folder = scripts.unwrap_or(shards);
+            let (array_script, merge_script) = slurm::write(&text, &sweep.name, &options, &folder)?;
             println!(
                 "{}: {} job(s) in {array} array task(s); wrote {} and {}",
                 sweep.name,
@@ -685,7 +680,9 @@ fn print_cost(sweep: &savo::sweep::Sweep, db: &Path, seconds: Option<f64>) -> Re
         }
         None if db.exists() => {
             let (rates, oldest) = Store::open(db)?.cost_rates(&host)?;
-            let when = oldest.map_or(String::new(), |t| format!(" since {}", &t[..10]));
+            let when = oldest.map_or(String::new(), |t| {
+                format!(" since {}", t.get(..10).unwrap_or(&t))
+            });
             (rates, format!("rates timed on {host}{when}"))
         }
         None => (Default::default(), String::new()),

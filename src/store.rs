@@ -213,6 +213,9 @@ const MIGRATIONS: [&str; 4] = [
     ),
 ];
 
+/// The tables of what a job's attempt produced, cleared when another attempt starts.
+const RESULT_TABLES: [&str; 3] = ["eval_metrics", "q_probes", "evals"];
+
 /// Who claims a job: a worker (one `run` process) and what it runs with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Claim {
@@ -541,7 +544,7 @@ impl Store {
                 .optional()
                 .map_err(e)?;
             if let Some(attempt) = attempt {
-                for table in ["eval_metrics", "q_probes", "evals"] {
+                for table in RESULT_TABLES {
                     s.conn
                         .execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])
                         .map_err(e)?;

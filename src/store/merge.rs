@@ -1,7 +1,8 @@
 //! Merging shard databases (one per Slurm array task) into one: idempotent, and refused
 //! before anything is written when a job key's configuration differs between the two.
 
-use super::{Store, StoreError};
+use super::{RESULT_TABLES, Store, StoreError};
+use crate::config::same_value;
 use rusqlite::params;
 use serde_json::Value;
 use std::path::Path;
@@ -20,12 +21,12 @@ pub struct MergeReport {
     pub unchanged: usize,
 }
 
-/// Tables whose rows belong to a job, copied with it.
-const JOB_TABLES: [&str; 4] = ["evals", "eval_metrics", "q_probes", "attempts"];
-
-/// How far a status is: a job moves into the target only where the shard's is further.
-/// Running counts as pending: a shard's running job belongs to a task that died.
-const RANK: &str = "(CASE status WHEN 'done' THEN 2 WHEN 'failed' THEN 1 ELSE 0 END)";
+/// How far the status in column `status` is: a job moves into the target only where the
+/// shard's is further. Running counts as pending: a shard's running job belongs to a task
+/// that died.
+fn rank(status: &str) -> String {
+    format!("(CASE {status} WHEN 'done' THEN 2 WHEN 'failed' THEN 1 ELSE 0 END)")
+}
 
 impl Store {
     /// Copies `shard`'s sweeps and jobs in: a job absent here, or further along in the shard
@@ -77,8 +78,8 @@ impl Store {
                    LEFT JOIN main.jobs m ON m.job_key = s.job_key
                    WHERE m.job_key IS NULL
                       OR {shard_rank} > {main_rank};",
-                shard_rank = RANK.replace("status", "s.status"),
-                main_rank = RANK.replace("status", "m.status"),
+                shard_rank = rank("s.status"),
+                main_rank = rank("m.status"),
             ))?;
             let count = |sql: &str| -> Result<usize, StoreError> {
                 s.conn
@@ -99,7 +100,10 @@ impl Store {
                 pending: arrived("NOT IN ('done', 'failed')")?,
                 unchanged: jobs - count("SELECT COUNT(*) FROM temp.merge_keys")?,
             };
-            run("INSERT OR IGNORE INTO main.sweeps SELECT * FROM shard.sweeps;")?;
+            let cols = s.columns("sweeps")?.join(", ");
+            run(&format!(
+                "INSERT OR IGNORE INTO main.sweeps ({cols}) SELECT {cols} FROM shard.sweeps;"
+            ))?;
             let columns = s.columns("jobs")?;
             let updates: Vec<String> = columns
                 .iter()
@@ -116,7 +120,8 @@ impl Store {
                 cols = columns.join(", "),
                 updates = updates.join(", "),
             ))?;
-            for table in JOB_TABLES {
+            // The rows that belong to a job, copied with it.
+            for table in RESULT_TABLES.into_iter().chain(["attempts"]) {
                 let cols = s.columns(table)?.join(", ");
                 run(&format!(
                     "DELETE FROM main.{table}
@@ -188,13 +193,5 @@ impl Store {
             .query_map(params![], |r| r.get(0))
             .map_err(|e| self.err(e))?;
         names.collect::<Result<_, _>>().map_err(|e| self.err(e))
-    }
-}
-
-/// JSON values equal, numbers compared as numbers (1 and 1.0 agree).
-fn same_value(a: &Value, b: &Value) -> bool {
-    match (a.as_f64(), b.as_f64()) {
-        (Some(x), Some(y)) => x == y,
-        _ => a == b,
     }
 }

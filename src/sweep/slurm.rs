@@ -122,6 +122,25 @@ pub fn scripts(
     }
 }
 
+/// Writes `scripts`' two files into `folder` as `NAME.sbatch` and `NAME-merge.sbatch`, and
+/// makes the tasks' log folder: the two paths.
+pub fn write(
+    scripts: &Scripts,
+    name: &str,
+    options: &SlurmOptions,
+    folder: &Path,
+) -> Result<(PathBuf, PathBuf)> {
+    std::fs::create_dir_all(options.shards.join("logs"))?;
+    std::fs::create_dir_all(folder)?;
+    let array = folder.join(format!("{name}.sbatch"));
+    let merge = folder.join(format!("{name}-merge.sbatch"));
+    std::fs::write(&array, &scripts.array)
+        .with_context(|| format!("cannot write {}", array.display()))?;
+    std::fs::write(&merge, &scripts.merge)
+        .with_context(|| format!("cannot write {}", merge.display()))?;
+    Ok((array, merge))
+}
+
 /// Submits the array script, then the merge script to start once every task has ended
 /// (`afterany`: a failed task's jobs are in its shard, as failed). `wait` blocks until the
 /// merge has run. Returns the two Slurm job ids.

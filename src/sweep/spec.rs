@@ -23,7 +23,7 @@
 //! lists. Every error names the file, line, column and key.
 
 use crate::agent::{self, AgentError};
-use crate::config::{ConfigError, TrainConfig};
+use crate::config::{ConfigError, TrainConfig, same_value};
 use crate::env;
 use crate::train::JobSpec;
 use serde::Deserialize;
@@ -320,17 +320,13 @@ impl Sweep {
                 TrainConfig::list_valued(key).map_err(|e| anyhow::anyhow!("--filter: {e}"))?;
             }
         }
-        let same = |a: &Value, b: &Value| match (a.as_f64(), b.as_f64()) {
-            (Some(x), Some(y)) => x == y,
-            _ => a == b,
-        };
         self.jobs.retain(|job| {
             let config = job.config.to_map();
             filter.iter().all(|(key, want)| match key.as_str() {
                 "method" => want.as_str() == Some(job.method.as_str()),
                 "env" => want.as_str() == Some(job.env.as_str()),
                 "seed" => want.as_u64() == Some(job.seed),
-                _ => config.get(key).is_some_and(|v| same(v, want)),
+                _ => config.get(key).is_some_and(|v| same_value(v, want)),
             })
         });
         Ok(self)
@@ -361,20 +357,14 @@ impl std::str::FromStr for Shard {
     }
 }
 
-impl std::fmt::Display for Shard {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}/{}", self.index, self.count)
-    }
-}
-
 impl Sweep {
     /// Only `shard`'s jobs.
     pub fn sharded(mut self, shard: Shard) -> Self {
-        let mut i = 0;
-        self.jobs.retain(|_| {
-            i += 1;
-            (i - 1) % shard.count == shard.index
-        });
+        self.jobs = std::mem::take(&mut self.jobs)
+            .into_iter()
+            .skip(shard.index)
+            .step_by(shard.count)
+            .collect();
         self
     }
 }
@@ -540,7 +530,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
                     let unset = job.method != "td3"
                         && job.config.list_len == 1
                         && !overrides.contains_key("list_len")
-                        && crate::agent::reads_key(&job.method, &job.env, "list_len");
+                        && agent::reads_key(&job.method, &job.env, "list_len");
                     if unset && !list_len_unset.contains(&job.method) {
                         list_len_unset.push(job.method.clone());
                     }
