@@ -3,15 +3,17 @@
 //! Each measurement is repeated and the median printed (noise between runs here is ~15%).
 
 use crate::agent::{self, AgentContext};
+use crate::checkpoint::{Checkpoint, CheckpointError};
 use crate::config::TrainConfig;
 use crate::env::{self, ActionSet, Mujoco, Task, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
-use crate::train::{EvalRecord, JobSpec, train};
+use crate::train::{EvalRecord, JobSpec, Recorder, WriteBody, train};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Map, json};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
@@ -26,7 +28,13 @@ pub struct BenchOptions {
 
 /// The groups of rows, by name, for `--only`.
 pub const GROUPS: &[&str] = &[
-    "updates", "pendulum", "mujoco", "knn", "methods", "discrete",
+    "updates",
+    "pendulum",
+    "mujoco",
+    "knn",
+    "methods",
+    "discrete",
+    "checkpoint",
 ];
 
 /// One printed row.
@@ -115,6 +123,11 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
         if wanted("discrete") {
             for row in discrete_rows(options)? {
+                emit(row);
+            }
+        }
+        if wanted("checkpoint") {
+            for row in checkpoint_rows(options)? {
                 emit(row);
             }
         }
@@ -435,4 +448,122 @@ fn discrete_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
     }
     Ok(rows)
+}
+
+/// Saves the job's checkpoint at each of `at` (to `path`, sizes and write times kept), stops
+/// after the last; or hands `resume` over.
+struct Checkpointing {
+    key: String,
+    path: PathBuf,
+    at: Vec<u64>,
+    written: Vec<(u64, f64)>,
+    resume: Option<Checkpoint>,
+}
+
+impl Recorder for Checkpointing {
+    fn eval(&mut self, _record: EvalRecord) {}
+    fn stop_requested(&self) -> bool {
+        self.at.is_empty() && !self.written.is_empty()
+    }
+    fn resume(&mut self) -> Option<Checkpoint> {
+        self.resume.take()
+    }
+    fn checkpoint_due(&mut self, step: u64, _stopping: bool) -> bool {
+        self.at.first().is_some_and(|at| step >= *at)
+    }
+    fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
+        self.at.remove(0);
+        let started = Instant::now();
+        let temporary = Checkpoint::write_temporary(&self.path, &self.key, step, write)?;
+        let io = |source| CheckpointError::Io {
+            path: temporary.clone(),
+            source,
+        };
+        let bytes = std::fs::metadata(&temporary).map_err(io)?.len();
+        std::fs::rename(&temporary, &self.path).map_err(io)?;
+        self.written.push((bytes, started.elapsed().as_secs_f64()));
+        Ok(())
+    }
+}
+
+/// Checkpoints of a Humanoid TD3 job (256-256 nets) through the trainer's own path: bytes per
+/// replay transition (from two checkpoints 10K transitions apart), a 1M-transition replay's
+/// checkpoint (networks, optimizers and envs included), and write and resume throughput.
+fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    const FIRST: u64 = 10_000;
+    const SECOND: u64 = 20_000;
+    let overrides: Map<String, serde_json::Value> = [
+        // Random warm-up actions only: what is timed is the checkpoint, not learning.
+        // Stopped one step after the second checkpoint; resumed, two steps to its end.
+        ("total_steps", json!(SECOND + 2)),
+        ("warmup_steps", json!(SECOND + 2)),
+        ("eval_every", json!(SECOND + 2)),
+        ("eval_episodes", json!(1)),
+        ("buffer_size", json!(1_000_000)),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let job = JobSpec::resolve("td3", "humanoid", 0, &overrides)?;
+    let dir = std::env::temp_dir().join(format!("savo-bench-{}", std::process::id()));
+    let mut recorder = Checkpointing {
+        key: job.key(),
+        path: crate::checkpoint::path_of(&dir, &job.key()),
+        at: vec![FIRST, SECOND],
+        written: Vec::new(),
+        resume: None,
+    };
+    let stopped = train(&job, options.device, &mut recorder);
+    anyhow::ensure!(
+        stopped.is_err(),
+        "the benchmark job was meant to stop at its checkpoint"
+    );
+    // Taken out, so that the resumed run is not asked to stop.
+    let written = std::mem::take(&mut recorder.written);
+    let [(small, _), (large, write_seconds)] = written[..] else {
+        anyhow::bail!(
+            "the benchmark job saved {} checkpoints, not 2",
+            written.len()
+        );
+    };
+    let per_row = (large - small) as f64 / (SECOND - FIRST) as f64;
+    let fixed = small as f64 - FIRST as f64 * per_row;
+    let started = Instant::now();
+    recorder.resume = Checkpoint::read(&recorder.path)?;
+    train(&job, options.device, &mut recorder)?;
+    let resume_seconds = started.elapsed().as_secs_f64();
+    std::fs::remove_dir_all(&dir)?;
+    let mb = large as f64 / 1e6;
+    Ok(vec![
+        BenchRow {
+            name: "checkpoint: bytes per humanoid replay transition".into(),
+            rate: per_row,
+            unit: "B",
+            target: None,
+        },
+        BenchRow {
+            name: "checkpoint without replay: nets, targets, Adam, envs".into(),
+            rate: fixed / 1e6,
+            unit: "MB",
+            target: None,
+        },
+        BenchRow {
+            name: "checkpoint of a 1M-transition humanoid td3 job (256-256)".into(),
+            rate: (fixed + 1e6 * per_row) / 1e9,
+            unit: "GB",
+            target: None,
+        },
+        BenchRow {
+            name: format!("checkpoint write, humanoid, {SECOND} transitions ({mb:.0} MB)"),
+            rate: mb / write_seconds,
+            unit: "MB/s",
+            target: None,
+        },
+        BenchRow {
+            name: format!("checkpoint resume (read, verify, restore), {mb:.0} MB"),
+            rate: mb / resume_seconds,
+            unit: "MB/s",
+            target: None,
+        },
+    ])
 }

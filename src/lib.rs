@@ -7,6 +7,7 @@
 
 pub mod agent;
 pub mod bench;
+pub mod checkpoint;
 pub mod config;
 pub mod env;
 pub mod memory;

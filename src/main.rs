@@ -7,6 +7,7 @@ use savo::config::parse_cli_value;
 use savo::nn::DeviceKind;
 use savo::report::{Band, ReportOptions, export};
 use savo::store::{DEFAULT_DB, Status, Store};
+use savo::sweep::runner::CheckpointPolicy;
 use savo::sweep::slurm::{self, SlurmOptions};
 use savo::sweep::{self, RunOptions, RunReport, Shard};
 use savo::train::JobSpec;
@@ -108,6 +109,17 @@ struct Exec {
     /// over by another run (several runs may work on one database).
     #[arg(long, value_name = "SECONDS", default_value_t = sweep::runner::DEFAULT_LEASE_SECONDS)]
     lease: f64,
+    /// Each running job saves a checkpoint every this many env steps (beside the database, in
+    /// DB.checkpoints/); a job claimed again resumes from it. Jobs also checkpoint when
+    /// stopped by Ctrl-C or SIGTERM.
+    #[arg(long, value_name = "STEPS")]
+    checkpoint_every: Option<u64>,
+    /// ... and every this many minutes of a job's wall time; 0 turns the timed ones off.
+    #[arg(long, value_name = "MINUTES", default_value_t = 10.0)]
+    checkpoint_minutes: f64,
+    /// Keep the checkpoints of done jobs (removed by default).
+    #[arg(long)]
+    keep_checkpoints: bool,
 }
 
 #[derive(clap::Args, Clone, Copy)]
@@ -608,6 +620,11 @@ fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
         device: exec.device,
         progress: !exec.quiet,
         lease_seconds: exec.lease,
+        checkpoints: CheckpointPolicy {
+            every_steps: exec.checkpoint_every.filter(|n| *n > 0),
+            every_minutes: Some(exec.checkpoint_minutes).filter(|m| *m > 0.0),
+            keep: exec.keep_checkpoints,
+        },
         ..RunOptions::new(&db.db)
     };
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -637,6 +654,9 @@ fn print_report(sweep: &str, report: &RunReport) {
         report.done,
         report.failed.len()
     );
+    if report.resumed > 0 {
+        println!("  {} job(s) resumed from their checkpoints", report.resumed);
+    }
     if report.elsewhere > 0 {
         println!(
             "  {} job(s) were running in another live run and are left to it",
@@ -648,8 +668,8 @@ fn print_report(sweep: &str, report: &RunReport) {
     }
     if report.interrupted + report.not_started > 0 {
         println!(
-            "  stopped on request: {} job(s) interrupted, {} not started; they are pending, \
-             and the next run takes them up",
+            "  stopped on request: {} job(s) interrupted (each saved a checkpoint), {} not \
+             started; they are pending, and the next run resumes them",
             report.interrupted, report.not_started
         );
     }

@@ -2,6 +2,7 @@
 
 use crate::env::Step;
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 /// A sampled minibatch, row-major. `terminated` is 1.0 where the episode truly ended; time-limit
 /// truncations are stored as 0.0, so targets bootstrap through them.
@@ -18,6 +19,8 @@ pub struct Batch {
     pub extras: Vec<f32>,
 }
 
+/// Serializes whole (checkpoints): the rows, the ring position and the capacity.
+#[derive(Serialize, Deserialize)]
 pub struct ReplayBuffer {
     capacity: usize,
     obs_dim: usize,
@@ -25,12 +28,46 @@ pub struct ReplayBuffer {
     extras_dim: usize,
     len: usize,
     next: usize,
+    #[serde(with = "floats_as_bytes")]
     obs: Vec<f32>,
+    #[serde(with = "floats_as_bytes")]
     actions: Vec<f32>,
+    #[serde(with = "floats_as_bytes")]
     rewards: Vec<f32>,
+    #[serde(with = "floats_as_bytes")]
     next_obs: Vec<f32>,
+    #[serde(with = "floats_as_bytes")]
     terminated: Vec<f32>,
+    #[serde(with = "floats_as_bytes")]
     extras: Vec<f32>,
+}
+
+/// A float column as one run of little-endian bytes: encoded float by float, a million-row
+/// Humanoid buffer would take several times longer to checkpoint.
+mod floats_as_bytes {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(floats: &[f32], s: S) -> Result<S::Ok, S::Error> {
+        if cfg!(target_endian = "little") {
+            s.serialize_bytes(bytemuck::cast_slice(floats))
+        } else {
+            let bytes: Vec<u8> = floats.iter().flat_map(|f| f.to_le_bytes()).collect();
+            s.serialize_bytes(&bytes)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
+        let bytes: &[u8] = Deserialize::deserialize(d)?;
+        if !bytes.len().is_multiple_of(4) {
+            return Err(serde::de::Error::custom(
+                "a float column of a partial float",
+            ));
+        }
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect())
+    }
 }
 
 impl ReplayBuffer {
@@ -60,6 +97,17 @@ impl ReplayBuffer {
 
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// Whether `other` has this buffer's capacity and row widths (a checkpoint's fits).
+    pub fn same_shape(&self, other: &Self) -> bool {
+        (self.capacity, self.obs_dim, self.act_dim, self.extras_dim)
+            == (
+                other.capacity,
+                other.obs_dim,
+                other.act_dim,
+                other.extras_dim,
+            )
     }
 
     /// Every copy's transition of one vectorized step: `obs`, `actions` and `extras` are the

@@ -16,7 +16,7 @@ use thiserror::Error;
 mod merge;
 pub use merge::MergeReport;
 
-pub const SCHEMA_VERSION: i64 = 5;
+pub const SCHEMA_VERSION: i64 = 6;
 pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
@@ -120,6 +120,7 @@ CREATE TABLE IF NOT EXISTS attempts (
     started_at  TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
     finished_at TEXT,
     outcome     TEXT CHECK (outcome IN ('done', 'failed', 'interrupted')),
+    resumed_from INTEGER,
     PRIMARY KEY (job_key, attempt)
 );
 CREATE TABLE IF NOT EXISTS evals (
@@ -168,23 +169,42 @@ CREATE TABLE IF NOT EXISTS q_probes (
 
 const SCHEMA: &str = schema!();
 
+/// One step of an upgrade.
+enum Migration {
+    Sql(&'static str),
+    /// A column of the newest schema, added unless an earlier step's rebuild of the table
+    /// (from the newest schema) already has it.
+    AddColumn {
+        table: &'static str,
+        column: &'static str,
+        declaration: &'static str,
+    },
+}
+
 /// What upgrades a database of version `i + 1` to `i + 2`, in order; [`SCHEMA`] itself is
 /// always the newest version, for new databases.
-const MIGRATIONS: [&str; 4] = [
+const MIGRATIONS: [Migration; 5] = [
     // 1 -> 2: the job's own peak heap (Fig. 4d) and the proposals a_i of each Q-landscape probe.
-    "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
-     ALTER TABLE q_probes ADD COLUMN proposals TEXT;",
+    Migration::Sql(
+        "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
+         ALTER TABLE q_probes ADD COLUMN proposals TEXT;",
+    ),
     // 2 -> 3: claims by workers with heartbeats, and every attempt (the table is in SCHEMA).
-    "ALTER TABLE jobs ADD COLUMN worker TEXT;
-     ALTER TABLE jobs ADD COLUMN heartbeat_at TEXT;
-     ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0;",
+    Migration::Sql(
+        "ALTER TABLE jobs ADD COLUMN worker TEXT;
+         ALTER TABLE jobs ADD COLUMN heartbeat_at TEXT;
+         ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0;",
+    ),
     // 3 -> 4: final_evals gets a row per sweep a job belongs to (the sweeps table and the new
     // indexes are in SCHEMA).
-    concat!("DROP VIEW IF EXISTS final_evals;", final_evals_view!()),
+    Migration::Sql(concat!(
+        "DROP VIEW IF EXISTS final_evals;",
+        final_evals_view!()
+    )),
     // 4 -> 5: deleting a job deletes its rows (ON DELETE CASCADE), and attempts may end
     // 'interrupted'. SQLite cannot alter a constraint: the tables that reference jobs are
     // rebuilt from the newest schema, their rows copied.
-    concat!(
+    Migration::Sql(concat!(
         "DROP VIEW IF EXISTS final_evals;
          DROP INDEX IF EXISTS sweep_jobs_by_job;
          DROP INDEX IF EXISTS eval_metrics_by_name;
@@ -210,8 +230,42 @@ const MIGRATIONS: [&str; 4] = [
          DROP TABLE v4_evals;
          DROP TABLE v4_eval_metrics;
          DROP TABLE v4_q_probes;"
-    ),
+    )),
+    // 5 -> 6: the env step an attempt resumed from (its checkpoint's), NULL from the start.
+    Migration::AddColumn {
+        table: "attempts",
+        column: "resumed_from",
+        declaration: "INTEGER",
+    },
 ];
+
+impl Migration {
+    fn apply(&self, tx: &rusqlite::Transaction) -> rusqlite::Result<()> {
+        match self {
+            Self::Sql(sql) => tx.execute_batch(sql),
+            Self::AddColumn {
+                table,
+                column,
+                declaration,
+            } => {
+                let exists: bool = tx.query_row(
+                    &format!(
+                        "SELECT COUNT(*) > 0 FROM pragma_table_info('{table}') WHERE name = ?1"
+                    ),
+                    [column],
+                    |r| r.get(0),
+                )?;
+                if exists {
+                    Ok(())
+                } else {
+                    tx.execute_batch(&format!(
+                        "ALTER TABLE {table} ADD COLUMN {column} {declaration}"
+                    ))
+                }
+            }
+        }
+    }
+}
 
 /// The tables of what a job's attempt produced, cleared when another attempt starts.
 const RESULT_TABLES: [&str; 3] = ["eval_metrics", "q_probes", "evals"];
@@ -390,7 +444,7 @@ impl Store {
             tx.execute_batch(SCHEMA).map_err(sql)?;
             if let Some(v) = found {
                 for migration in &MIGRATIONS[(v - 1) as usize..] {
-                    tx.execute_batch(migration).map_err(sql)?;
+                    migration.apply(&tx).map_err(sql)?;
                 }
             }
             tx.execute(
@@ -516,6 +570,7 @@ impl Store {
         key: &str,
         claim: &Claim,
         lease_seconds: f64,
+        resume_from: Option<u64>,
     ) -> Result<Option<i64>, StoreError> {
         self.transaction(|s| {
             let e = |e| s.err(e);
@@ -544,20 +599,32 @@ impl Store {
                 .optional()
                 .map_err(e)?;
             if let Some(attempt) = attempt {
-                for table in RESULT_TABLES {
-                    s.conn
-                        .execute(&format!("DELETE FROM {table} WHERE job_key = ?1"), [key])
-                        .map_err(e)?;
-                }
+                s.clear_results(key, resume_from)?;
                 s.conn
                     .execute(
-                        "INSERT INTO attempts (job_key, attempt, worker) VALUES (?1, ?2, ?3)",
-                        params![key, attempt, claim.worker],
+                        "INSERT INTO attempts (job_key, attempt, worker, resumed_from)
+                         VALUES (?1, ?2, ?3, ?4)",
+                        params![key, attempt, claim.worker, resume_from.map(|s| s as i64)],
                     )
                     .map_err(e)?;
             }
             Ok(attempt)
         })
+    }
+
+    /// Deletes what earlier attempts of job `key` recorded after env step `kept_through`
+    /// (everything, for `None`): an attempt resuming from a checkpoint keeps what came before.
+    pub fn clear_results(&self, key: &str, kept_through: Option<u64>) -> Result<(), StoreError> {
+        let after = kept_through.map_or(-1, |s| s as i64);
+        for table in RESULT_TABLES {
+            self.conn
+                .execute(
+                    &format!("DELETE FROM {table} WHERE job_key = ?1 AND step > ?2"),
+                    params![key, after],
+                )
+                .map_err(|e| self.err(e))?;
+        }
+        Ok(())
     }
 
     /// Marks `keys`' failed jobs pending again (a new run retries them).
@@ -1022,7 +1089,10 @@ mod tests {
                 .all(|s| *s == Status::Pending)
         );
 
-        assert_eq!(store.claim(&keys[0], &claim("w"), 60.0).unwrap(), Some(1));
+        assert_eq!(
+            store.claim(&keys[0], &claim("w"), 60.0, None).unwrap(),
+            Some(1)
+        );
         let record = EvalRecord {
             step: 10,
             return_mean: -5.5,
@@ -1049,7 +1119,10 @@ mod tests {
                 },
             )
             .unwrap();
-        assert_eq!(store.claim(&keys[1], &claim("w"), 60.0).unwrap(), Some(1));
+        assert_eq!(
+            store.claim(&keys[1], &claim("w"), 60.0, None).unwrap(),
+            Some(1)
+        );
         store
             .finish(
                 &keys[1],
@@ -1112,12 +1185,90 @@ mod tests {
     }
 
     #[test]
+    fn a_claim_resuming_from_a_checkpoint_keeps_the_rows_up_to_its_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+        let j = job(0);
+        store.register("s", std::slice::from_ref(&j)).unwrap();
+        store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
+        for step in [0, 100, 200, 300] {
+            let record = EvalRecord {
+                step,
+                return_mean: step as f64,
+                return_std: 0.0,
+                wall_seconds: 0.0,
+                metrics: vec![("updates".into(), 1.0)],
+            };
+            store.add_eval(&j.key(), &record).unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        assert_eq!(
+            store.claim(&j.key(), &claim("b"), 0.0, Some(150)).unwrap(),
+            Some(2)
+        );
+        let steps = |table: &str| -> Vec<i64> {
+            store
+                .connection()
+                .prepare(&format!("SELECT step FROM {table} ORDER BY step"))
+                .unwrap()
+                .query_map([], |r| r.get(0))
+                .unwrap()
+                .collect::<Result<_, _>>()
+                .unwrap()
+        };
+        assert_eq!(steps("evals"), [0, 100]);
+        assert_eq!(steps("eval_metrics"), [0, 100]);
+        let resumed: Vec<Option<i64>> = store
+            .connection()
+            .prepare("SELECT resumed_from FROM attempts ORDER BY attempt")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(resumed, [None, Some(150)]);
+    }
+
+    #[test]
+    fn a_version_5_database_gets_the_resumed_from_column() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.sqlite");
+        let mut store = Store::open(&path).unwrap();
+        let j = job(0);
+        store.register("s", std::slice::from_ref(&j)).unwrap();
+        store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
+        // What a version-5 database looked like.
+        store
+            .connection()
+            .execute_batch(
+                "ALTER TABLE attempts DROP COLUMN resumed_from;
+                 UPDATE meta SET value = '5' WHERE key = 'schema_version';
+                 PRAGMA user_version = 5;",
+            )
+            .unwrap();
+        drop(store);
+        let store = Store::open(&path).unwrap();
+        let (attempts, resumed): (i64, Option<i64>) = store
+            .connection()
+            .query_row(
+                "SELECT COUNT(*), MAX(resumed_from) FROM attempts",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .unwrap();
+        assert_eq!((attempts, resumed), (1, None));
+    }
+
+    #[test]
     fn claims_are_exclusive_until_the_lease_runs_out() {
         let dir = tempfile::tempdir().unwrap();
         let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
         let j = job(0);
         store.register("s", std::slice::from_ref(&j)).unwrap();
-        assert_eq!(store.claim(&j.key(), &claim("a"), 60.0).unwrap(), Some(1));
+        assert_eq!(
+            store.claim(&j.key(), &claim("a"), 60.0, None).unwrap(),
+            Some(1)
+        );
         let record = EvalRecord {
             step: 0,
             return_mean: 1.0,
@@ -1156,7 +1307,10 @@ mod tests {
             .execute("DELETE FROM evals WHERE step > 0", [])
             .unwrap();
         // A live claim is not taken, and its rows stay.
-        assert_eq!(store.claim(&j.key(), &claim("b"), 60.0).unwrap(), None);
+        assert_eq!(
+            store.claim(&j.key(), &claim("b"), 60.0, None).unwrap(),
+            None
+        );
         store.heartbeat("a").unwrap();
         let evals = |store: &Store| -> i64 {
             store
@@ -1167,7 +1321,10 @@ mod tests {
         assert_eq!(evals(&store), 1);
         // Past the lease (here: a lease of zero), the job is reclaimed and restarted clean.
         std::thread::sleep(std::time::Duration::from_millis(20));
-        assert_eq!(store.claim(&j.key(), &claim("b"), 0.0).unwrap(), Some(2));
+        assert_eq!(
+            store.claim(&j.key(), &claim("b"), 0.0, None).unwrap(),
+            Some(2)
+        );
         assert_eq!(evals(&store), 0);
         // The first worker's late finish does not overwrite the second's attempt.
         store

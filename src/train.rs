@@ -3,16 +3,19 @@
 //! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
 //! share one code path.
 
-use crate::agent::{self, Acting, AgentContext, EpsilonSchedule, QProbe};
+use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
+use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use crate::env::{self, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
+use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
+use std::io::Write;
 use std::time::Instant;
 
 /// Version of the crate's hyperparameter defaults, part of every job key: bump it when a
@@ -117,7 +120,27 @@ pub trait Recorder {
     fn stop_requested(&self) -> bool {
         false
     }
+    /// The checkpoint this job resumes from, handed over once, at its start.
+    fn resume(&mut self) -> Option<Checkpoint> {
+        None
+    }
+    /// Whether to save a checkpoint now, at env step `step`; `stopping` when the job is about
+    /// to stop on request.
+    fn checkpoint_due(&mut self, _step: u64, _stopping: bool) -> bool {
+        false
+    }
+    /// Stores the checkpoint of env step `step`, whose body `write` streams out.
+    fn save_checkpoint(
+        &mut self,
+        _step: u64,
+        _write: &mut WriteBody,
+    ) -> Result<(), CheckpointError> {
+        Ok(())
+    }
 }
+
+/// Streams a checkpoint's body into a writer.
+pub type WriteBody<'a> = dyn FnMut(&mut dyn Write) -> Result<(), CheckpointError> + 'a;
 
 /// A job stopped on request before its end: not a failure, it runs again later.
 #[derive(Debug, thiserror::Error)]
@@ -132,8 +155,80 @@ impl Recorder for Vec<EvalRecord> {
     }
 }
 
-/// Trains `job` on `device`, sending each evaluation to `recorder`. Errors (including
-/// divergence to a non-finite value) end the job; the caller records them.
+/// The trainer's own state between two env steps: with the agent's, the envs' and the replay
+/// buffer's, everything a checkpoint holds.
+#[derive(Serialize, Deserialize)]
+struct Progress {
+    step: u64,
+    next_eval: u64,
+    /// Transitions since the last update phase (counted once learning has started).
+    since_update: u64,
+    updates: u64,
+    /// Warm-up actions and minibatch draws.
+    rng: ChaCha8Rng,
+    obs: Vec<f32>,
+    episode_return: Vec<f64>,
+    /// Training episodes ended since the last evaluation.
+    finished_returns: Vec<f64>,
+    last_return: f64,
+    /// Probe steps still to come.
+    probes: Vec<u64>,
+    /// Wall time of the attempts this one resumes.
+    elapsed_before: f64,
+}
+
+/// What a job is made of while it trains: a checkpoint saves and restores all of it.
+struct Run<'a> {
+    progress: &'a mut Progress,
+    agent: &'a mut dyn Agent,
+    env: &'a mut dyn VecEnv,
+    eval_env: &'a mut dyn VecEnv,
+    replay: &'a mut ReplayBuffer,
+}
+
+impl Run<'_> {
+    /// Streams the body of a checkpoint: the progress, then each component's parts, then the
+    /// replay buffer (written straight from its rows, never copied).
+    fn save(&mut self, out: &mut dyn Write) -> Result<(), CheckpointError> {
+        postcard::to_io(&*self.progress, &mut *out)?;
+        for parts in [
+            Snapshot::save(self.agent)?,
+            Snapshot::save(self.env)?,
+            Snapshot::save(self.eval_env)?,
+        ] {
+            postcard::to_io(&parts, &mut *out)?;
+        }
+        postcard::to_io(&self.replay, &mut *out)?;
+        Ok(())
+    }
+
+    /// Puts the run in the state `body` (written by `save` for the same job) holds.
+    fn restore(&mut self, body: &[u8], device: &Device) -> Result<(), CheckpointError> {
+        let (progress, mut rest): (Progress, _) = postcard::take_from_bytes(body)?;
+        for component in [
+            &mut *self.agent as &mut dyn Persist,
+            &mut *self.env,
+            &mut *self.eval_env,
+        ] {
+            let (parts, after): (Vec<Vec<u8>>, _) = postcard::take_from_bytes(rest)?;
+            Snapshot::restore(component, parts, device)?;
+            rest = after;
+        }
+        let (replay, rest): (ReplayBuffer, _) = postcard::take_from_bytes(rest)?;
+        if !rest.is_empty() || !replay.same_shape(self.replay) {
+            return Err(CheckpointError::Invalid(
+                "the checkpoint's replay buffer does not fit this job".into(),
+            ));
+        }
+        *self.progress = progress;
+        *self.replay = replay;
+        Ok(())
+    }
+}
+
+/// Trains `job` on `device`, sending each evaluation to `recorder`, from the checkpoint it
+/// hands over if any, and saving checkpoints when it says. Errors (including divergence to a
+/// non-finite value) end the job; the caller records them.
 pub fn train(
     job: &JobSpec,
     device: DeviceKind,
@@ -156,33 +251,56 @@ pub fn train(
             config,
             obs_dim,
             act_dim,
-            compute,
+            compute: compute.clone(),
             seed: job.seed,
             action_set: action_set.clone(),
         },
     )?;
-    let extras_dim = agent.replay_extras();
-    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, extras_dim);
+    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, agent.replay_extras());
     let mut rng = ChaCha8Rng::seed_from_u64(job.seed);
     rng.set_stream(3);
-
     let n = config.num_envs;
-    let mut obs = env.reset(job.seed);
-    let mut env_actions = vec![0.0f32; n * act_dim];
-    let mut episode_return = vec![0.0f64; n];
-    let mut finished_returns: Vec<f64> = Vec::new();
-    let mut step = 0u64;
-    let mut next_eval = 0u64;
-    let mut last_return = f64::NAN;
     let mut probes = config.probe_steps.clone();
     probes.sort_unstable();
+    let mut progress = Progress {
+        step: 0,
+        next_eval: 0,
+        since_update: 0,
+        updates: 0,
+        rng,
+        obs: env.reset(job.seed),
+        episode_return: vec![0.0; n],
+        finished_returns: Vec::new(),
+        last_return: f64::NAN,
+        probes,
+        elapsed_before: 0.0,
+    };
+    if let Some(checkpoint) = recorder.resume() {
+        if checkpoint.key != job.key() {
+            bail!(
+                "the checkpoint handed over is job {}'s, not {}'s",
+                checkpoint.key,
+                job.key()
+            );
+        }
+        Run {
+            progress: &mut progress,
+            agent: agent.as_mut(),
+            env: env.as_mut(),
+            eval_env: evaluator.env.as_mut(),
+            replay: &mut replay,
+        }
+        .restore(&checkpoint.body, &compute.plain)
+        .with_context(|| format!("resuming from the checkpoint of step {}", checkpoint.step))?;
+    }
+    let p = &mut progress;
+    let elapsed = |p: &Progress| p.elapsed_before + started.elapsed().as_secs_f64();
+    let mut env_actions = vec![0.0f32; n * act_dim];
     let noise_scale = EpsilonSchedule::actor_noise(config);
-    // Transitions since the last update phase (counted once learning has started).
-    let mut since_update = 0u64;
-    let mut updates = 0u64;
     loop {
         // Evaluate on schedule, and always at the end (the final return is the last point).
-        if step >= next_eval || step >= config.total_steps {
+        if p.step >= p.next_eval || p.step >= config.total_steps {
+            let step = p.step;
             let mut record = evaluator.run(&mut |obs| agent.act(obs, Acting::Greedy), step);
             for variant in agent.eval_variants() {
                 let other = evaluator.run(&mut |obs| agent.act_variant(obs, variant), step);
@@ -190,33 +308,54 @@ pub fn train(
                     .metrics
                     .push((format!("return_{variant}"), other.return_mean));
             }
-            if probes.first().is_some_and(|p| *p <= step) {
-                probes.retain(|p| *p > step);
+            if p.probes.first().is_some_and(|probe| *probe <= step) {
+                p.probes.retain(|probe| *probe > step);
                 let obs = evaluator.probe_obs.clone();
                 for probe in agent.q_landscape(&obs, config.probe_grid) {
                     recorder.probe(step, &obs, probe);
                 }
             }
-            record.wall_seconds = started.elapsed().as_secs_f64();
-            if !finished_returns.is_empty() {
-                let mean = finished_returns.iter().sum::<f64>() / finished_returns.len() as f64;
+            record.wall_seconds = elapsed(p);
+            if !p.finished_returns.is_empty() {
+                let returns = &p.finished_returns;
+                let mean = returns.iter().sum::<f64>() / returns.len() as f64;
                 record.metrics.push(("train_return".into(), mean));
-                finished_returns.clear();
+                p.finished_returns.clear();
             }
-            record.metrics.push(("updates".into(), updates as f64));
+            record.metrics.push(("updates".into(), p.updates as f64));
             record.metrics.extend(agent.diagnostics());
             check_finite(&record)?;
-            last_return = record.return_mean;
+            p.last_return = record.return_mean;
             recorder.eval(record);
-            next_eval = (step / config.eval_every + 1) * config.eval_every;
+            p.next_eval = (step / config.eval_every + 1) * config.eval_every;
         }
-        if step >= config.total_steps {
+        if p.step >= config.total_steps {
             break;
         }
-        if recorder.stop_requested() {
-            return Err(Interrupted { step }.into());
+        let stopping = recorder.stop_requested();
+        if recorder.checkpoint_due(p.step, stopping) {
+            // The saved wall time counts this attempt up to now.
+            let live = p.elapsed_before;
+            p.elapsed_before = elapsed(p);
+            let step = p.step;
+            let saved = recorder.save_checkpoint(step, &mut |out| {
+                Run {
+                    progress: &mut *p,
+                    agent: agent.as_mut(),
+                    env: env.as_mut(),
+                    eval_env: evaluator.env.as_mut(),
+                    replay: &mut replay,
+                }
+                .save(out)
+            });
+            p.elapsed_before = live;
+            saved.with_context(|| format!("saving the checkpoint of step {step}"))?;
         }
-        let (actions, extras) = if step < config.warmup_steps {
+        if stopping {
+            return Err(Interrupted { step: p.step }.into());
+        }
+        let (actions, extras) = if p.step < config.warmup_steps {
+            let rng = &mut p.rng;
             let actions: Vec<f32> = match &action_set {
                 // Uniformly random items, as their representations.
                 Some(set) => (0..n)
@@ -229,43 +368,42 @@ pub fn train(
             let extras = agent.warmup_extras(&actions);
             (actions, extras)
         } else {
-            let scale = noise_scale.at(step.saturating_sub(config.warmup_steps));
-            let actions = agent.act(&obs, Acting::Explore(scale));
+            let scale = noise_scale.at(p.step.saturating_sub(config.warmup_steps));
+            let actions = agent.act(&p.obs, Acting::Explore(scale));
             (actions, agent.take_extras())
         };
         env.env_actions(&actions, &mut env_actions);
         let out = env.step(&env_actions);
-        replay.push_step(&obs, &actions, &out, &extras);
-        let mut done = vec![false; n];
-        for i in 0..n {
-            episode_return[i] += out.reward[i];
-            if out.done(i) {
-                done[i] = true;
-                finished_returns.push(episode_return[i]);
-                episode_return[i] = 0.0;
+        replay.push_step(&p.obs, &actions, &out, &extras);
+        let done: Vec<bool> = (0..n).map(|i| out.done(i)).collect();
+        for (i, ret) in p.episode_return.iter_mut().enumerate() {
+            *ret += out.reward[i];
+            if done[i] {
+                p.finished_returns.push(*ret);
+                *ret = 0.0;
             }
         }
         agent.observe(&done);
-        obs = out.obs;
-        step += n as u64;
-        if step >= config.warmup_steps {
-            since_update += n as u64;
-            let phases = since_update / config.update_every;
-            since_update %= config.update_every;
+        p.obs = out.obs;
+        p.step += n as u64;
+        if p.step >= config.warmup_steps {
+            p.since_update += n as u64;
+            let phases = p.since_update / config.update_every;
+            p.since_update %= config.update_every;
             for _ in 0..phases as usize * config.updates_per_phase {
-                let batch = replay.sample(config.batch_size, &mut rng);
+                let batch = replay.sample(config.batch_size, &mut p.rng);
                 agent.update(&batch);
-                updates += 1;
+                p.updates += 1;
             }
         }
     }
-    let wall_seconds = started.elapsed().as_secs_f64();
+    let wall_seconds = elapsed(p);
     Ok(TrainSummary {
-        env_steps: step,
+        env_steps: p.step,
         wall_seconds,
-        steps_per_second: step as f64 / wall_seconds.max(1e-9),
+        steps_per_second: p.step as f64 / wall_seconds.max(1e-9),
         param_count: agent.param_count(),
-        final_return: last_return,
+        final_return: p.last_return,
     })
 }
 

@@ -5,10 +5,10 @@
 mod common;
 
 use common::{curves, finish, query, spawn, wait};
-use rusqlite::Connection;
+use rusqlite::{Connection, OpenFlags};
 use std::path::Path;
 use std::process::Child;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Two jobs of a few seconds each, long enough to be killed in the middle.
 const TWO_LONG_JOBS: &str = r#"
@@ -121,30 +121,31 @@ fn a_killed_runs_jobs_are_taken_over_after_the_lease_with_the_same_curves() {
 
 /// Returns once `jobs` jobs of `db` have stored an evaluation beyond step 0.
 fn wait_for_progress(db: &Path, jobs: i64) {
-    let started = Instant::now();
-    loop {
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "the jobs never started"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-        if !db.exists() {
-            continue;
-        }
-        let conn = Connection::open(db).unwrap();
-        let progressed: rusqlite::Result<i64> = conn.query_row(
-            "SELECT COUNT(DISTINCT job_key) FROM evals WHERE step > 0",
-            [],
-            |r| r.get(0),
-        );
-        if progressed.unwrap_or(0) >= jobs {
-            return;
-        }
-    }
+    common::poll("progress of the jobs", Duration::from_millis(50), || {
+        let conn = Connection::open_with_flags(db, OpenFlags::SQLITE_OPEN_READ_ONLY).ok()?;
+        let progressed: i64 = conn
+            .query_row(
+                "SELECT COUNT(DISTINCT job_key) FROM evals WHERE step > 0",
+                [],
+                |r| r.get(0),
+            )
+            .ok()?;
+        (progressed >= jobs).then_some(())
+    })
 }
 
 #[test]
-fn ctrl_c_stops_a_run_cleanly_and_the_next_run_finishes_it_with_the_same_curves() {
+fn ctrl_c_stops_a_run_cleanly_and_the_next_run_resumes_it_with_the_same_curves() {
+    stops_cleanly_on(libc::SIGINT);
+}
+
+/// What Slurm sends two minutes before a time limit (`--signal=B:TERM@120`).
+#[test]
+fn sigterm_stops_a_run_cleanly_and_the_next_run_resumes_it_with_the_same_curves() {
+    stops_cleanly_on(libc::SIGTERM);
+}
+
+fn stops_cleanly_on(signal: libc::c_int) {
     let dir = tempfile::tempdir().unwrap();
     let cwd = dir.path();
     std::fs::write(cwd.join("long.toml"), TWO_LONG_JOBS).unwrap();
@@ -161,11 +162,11 @@ fn ctrl_c_stops_a_run_cleanly_and_the_next_run_finishes_it_with_the_same_curves(
     let run = spawn(cwd, &args);
     wait_for_progress(&db, 1);
     // SAFETY: signalling a child process this test started and still owns.
-    assert_eq!(unsafe { libc::kill(run.id() as i32, libc::SIGINT) }, 0);
+    assert_eq!(unsafe { libc::kill(run.id() as i32, signal) }, 0);
     let (status, text) = wait(run);
     assert_eq!(status.code(), Some(130), "{text}");
     assert!(
-        text.contains("1 job(s) interrupted, 1 not started"),
+        text.contains("1 job(s) interrupted (each saved a checkpoint), 1 not started"),
         "{text}"
     );
     assert_eq!(
@@ -177,8 +178,16 @@ fn ctrl_c_stops_a_run_cleanly_and_the_next_run_finishes_it_with_the_same_curves(
         query::<String>(&db, "SELECT group_concat(outcome) FROM attempts"),
         "interrupted"
     );
+    // The interrupted job saved a checkpoint as it stopped, and the next run resumes from it.
+    let stopped_at: i64 = query(&db, "SELECT MAX(step) FROM evals");
     let text = finish(spawn(cwd, &args));
     assert!(text.contains("2 done now"), "{text}");
+    assert!(text.contains("1 job(s) resumed"), "{text}");
+    let resumed: i64 = query(&db, "SELECT resumed_from FROM attempts WHERE attempt = 2");
+    assert!(
+        resumed >= stopped_at && resumed > 0,
+        "{resumed} {stopped_at}"
+    );
     finish(spawn(
         cwd,
         &["run", "long.toml", "--db", "clean.sqlite", "--quiet"],

@@ -6,6 +6,7 @@
 use super::candidates::nearest_item_reps;
 use super::savo::{Primary, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
 use crate::nn::{Compute, TwinCritic, matrix, values};
 use crate::replay::Batch;
@@ -148,6 +149,17 @@ fn maximize(
         }
     }
     best
+}
+
+impl Persist for Cem {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.acting = None;
+        self.primary.persist(snapshot)?;
+        self.exploration.persist(snapshot)?;
+        snapshot.value(&mut self.rng)?;
+        snapshot.value(&mut self.sampling)?;
+        self.delay.persist(snapshot)
+    }
 }
 
 impl Agent for Cem {

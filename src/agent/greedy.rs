@@ -13,6 +13,7 @@
 use super::candidates::{items_of, nearest_item_reps};
 use super::savo::{Primary, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
 use crate::nn::{Actor, Compute, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
@@ -200,6 +201,39 @@ fn gaussian_sample(mean: &[f32], log_std: &[f32], spread: f64, rng: &mut ChaCha8
             (m + spread as f32 * s.exp() * z).clamp(-1.0, 1.0)
         })
         .collect()
+}
+
+impl Persist for Policy {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        match self {
+            Self::Gaussian(policy) => snapshot.module(policy),
+            Self::Deterministic {
+                actor,
+                target,
+                exploration,
+            } => {
+                snapshot.module(actor)?;
+                snapshot.module(target)?;
+                exploration.persist(snapshot)
+            }
+        }
+    }
+}
+
+impl Persist for Greedy {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.policy.persist(snapshot)?;
+        self.actor_opt.persist(snapshot)?;
+        snapshot.module(&mut self.proposal)?;
+        self.proposal_opt.persist(snapshot)?;
+        self.primary.persist(snapshot)?;
+        snapshot.value(&mut self.rng)?;
+        snapshot.value(&mut self.sampling)?;
+        self.delay.persist(snapshot)?;
+        snapshot.tensor(&mut self.last_actor_loss)?;
+        snapshot.tensor(&mut self.last_proposal_loss)?;
+        snapshot.value(&mut self.last_improvement)
+    }
 }
 
 impl Agent for Greedy {

@@ -18,6 +18,7 @@ mod wolpertinger;
 pub use noise::{EpsilonSchedule, Exploration};
 pub use savo::Savo;
 
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{InitScheme, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::Compute;
@@ -97,7 +98,10 @@ impl Acting {
     }
 }
 
-pub trait Agent: Send {
+/// `Persist` saves everything later acting and updates depend on: networks, targets, optimizer
+/// states, generators, noise processes, counters and the metrics gathered since the last
+/// evaluation (a checkpoint resumes bit for bit).
+pub trait Agent: Send + Persist {
     /// Actions for a row-major batch of observations, exploring while training or greedy for
     /// evaluation.
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32>;
@@ -201,6 +205,12 @@ impl Delay {
     pub fn tick(&mut self) -> bool {
         self.updates += 1;
         self.updates.is_multiple_of(self.every)
+    }
+}
+
+impl Persist for Delay {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.updates)
     }
 }
 

@@ -1,5 +1,6 @@
 //! Exploration noise: Gaussian (TD3's default) or Ornstein-Uhlenbeck (the paper's Algorithm 1).
 
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{NoiseKind, TrainConfig};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -51,6 +52,12 @@ pub struct Exploration {
     /// OU state, one row per env copy (grown on first use).
     state: Vec<f64>,
     act_dim: usize,
+}
+
+impl Persist for Exploration {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.state)
+    }
 }
 
 impl Exploration {

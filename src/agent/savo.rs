@@ -27,6 +27,7 @@ use super::{
     Acting, Agent, AgentContext, AgentEntry, Delay, EpsilonSchedule, Exploration, QProbe, Stream,
     stream,
 };
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{InitScheme, NoisePlacement, Pool, SuccessiveData, Summarizer, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::{
@@ -157,6 +158,13 @@ impl Optims {
     }
 }
 
+impl Persist for Optims {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.modules.persist(snapshot)?;
+        self.summary.persist(snapshot)
+    }
+}
+
 /// The plain (no-autodiff) copies used to act: actors and the primary critic that selects.
 struct ActingCopies {
     actors: Actors,
@@ -168,6 +176,13 @@ struct Discrete {
     set: Arc<ActionSet>,
     surrogate: SuccessiveCritic,
     opt: Optim,
+}
+
+impl Persist for Discrete {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.module(&mut self.surrogate)?;
+        self.opt.persist(snapshot)
+    }
 }
 
 pub struct Savo {
@@ -546,6 +561,28 @@ pub(super) fn best_by_q1(
     stacked.gather(1, index).reshape([n, d])
 }
 
+impl Persist for Savo {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        // Rebuilt from the networks at the next `act`, the same copies.
+        self.acting = None;
+        snapshot.module(&mut self.actors)?;
+        snapshot.module(&mut self.actors_target)?;
+        self.primary.persist(snapshot)?;
+        snapshot.module(&mut self.critics)?;
+        self.actor_opts.persist(snapshot)?;
+        self.critic_opts.persist(snapshot)?;
+        self.exploration.persist(snapshot)?;
+        snapshot.value(&mut self.rng)?;
+        self.delay.persist(snapshot)?;
+        snapshot.tensor(&mut self.last_actor_loss)?;
+        snapshot.tensor(&mut self.last_successive_loss)?;
+        self.selection.persist(snapshot)?;
+        snapshot.value(&mut self.extras)?;
+        snapshot.value(&mut self.warmup)?;
+        self.discrete.persist(snapshot)
+    }
+}
+
 impl Agent for Savo {
     fn act(&mut self, obs: &[f32], mode: Acting) -> Vec<f32> {
         let noise_scale = mode.noise_scale();
@@ -858,6 +895,15 @@ pub(super) struct Primary {
     pub last_loss: Option<Tensor<1>>,
 }
 
+impl Persist for Primary {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.module(&mut self.critic)?;
+        snapshot.module(&mut self.target)?;
+        self.opt.persist(snapshot)?;
+        snapshot.tensor(&mut self.last_loss)
+    }
+}
+
 impl Primary {
     pub fn new(critic: TwinCritic, config: &TrainConfig, smooth: bool) -> Self {
         Self {
@@ -924,6 +970,17 @@ pub(super) struct Selection {
     /// Rows chosen while exploring: the epsilon schedule's clock (transitions after warm-up).
     explored: u64,
     rng: ChaCha8Rng,
+}
+
+/// The epsilon clock, the choice generator and the metrics gathered since the last drain.
+impl Persist for Selection {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.q_improvement)?;
+        snapshot.value(&mut self.rows)?;
+        snapshot.value(&mut self.chosen)?;
+        snapshot.value(&mut self.explored)?;
+        snapshot.value(&mut self.rng)
+    }
 }
 
 impl Selection {

@@ -5,6 +5,7 @@
 
 use super::savo::{Primary, Selection, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::nn::{Actor, Compute, Mlp, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -103,6 +104,24 @@ impl SavoJoint {
         let (actor, critic) = (&self.actor, &self.primary.critic);
         self.acting
             .get_or_insert_with(|| (actor.valid(), critic.valid()))
+    }
+}
+
+impl Persist for SavoJoint {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.acting = None;
+        snapshot.module(&mut self.actor)?;
+        snapshot.module(&mut self.actor_target)?;
+        self.primary.persist(snapshot)?;
+        snapshot.module(&mut self.joint)?;
+        self.actor_opt.persist(snapshot)?;
+        self.joint_opt.persist(snapshot)?;
+        self.exploration.persist(snapshot)?;
+        self.selection.persist(snapshot)?;
+        snapshot.value(&mut self.rng)?;
+        self.delay.persist(snapshot)?;
+        snapshot.tensor(&mut self.last_joint_loss)?;
+        snapshot.tensor(&mut self.last_actor_loss)
     }
 }
 

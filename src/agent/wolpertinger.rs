@@ -10,6 +10,7 @@
 use super::candidates::{around, count};
 use super::savo::{Primary, Selection, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
 use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
@@ -142,6 +143,27 @@ impl Wolpertinger {
         .into_iter()
         .map(|c| matrix(c, n, d, &device))
         .collect()
+    }
+}
+
+impl Persist for Wolpertinger {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.acting = None;
+        snapshot.module(&mut self.actor)?;
+        snapshot.module(&mut self.actor_target)?;
+        self.actor_opt.persist(snapshot)?;
+        self.primary.persist(snapshot)?;
+        if let Some((critic, opt)) = &mut self.imitation {
+            snapshot.module(critic)?;
+            opt.persist(snapshot)?;
+        }
+        self.exploration.persist(snapshot)?;
+        self.selection.persist(snapshot)?;
+        snapshot.value(&mut self.rng)?;
+        snapshot.value(&mut self.sampling)?;
+        self.delay.persist(snapshot)?;
+        snapshot.tensor(&mut self.last_actor_loss)?;
+        snapshot.tensor(&mut self.last_imitation_loss)
     }
 }
 

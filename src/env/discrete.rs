@@ -2,6 +2,7 @@
 //! copies share the action set, and every row an agent sends stands for one item.
 
 use super::{ActionSet, BoxSpace, Step, VecEnv, copy_seed};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -14,8 +15,8 @@ pub struct Outcome {
     pub truncated: bool,
 }
 
-/// One copy of a discrete-action task.
-pub trait DiscreteTask: Send {
+/// One copy of a discrete-action task; `Persist` saves its episode's state.
+pub trait DiscreteTask: Send + Persist {
     /// Names of the per-step metrics `step` writes, in order.
     const METRICS: &'static [&'static str] = &[];
     /// Those of `METRICS` summed over an episode instead of averaged.
@@ -57,6 +58,14 @@ impl<T: DiscreteTask> DiscreteEnv<T> {
             copies,
             set,
         }
+    }
+}
+
+impl<T: DiscreteTask> Persist for DiscreteEnv<T> {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.rngs)?;
+        snapshot.value(&mut self.obs)?;
+        self.copies.persist(snapshot)
     }
 }
 

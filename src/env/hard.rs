@@ -8,6 +8,7 @@
 
 use super::mujoco::{Mujoco, Task, defaults_of, step_all};
 use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use rand_mt::Mt;
 use std::f64::consts::PI;
 
@@ -108,6 +109,13 @@ impl Hard {
             .map(|(j, a)| f64::from(a - space.low[j]) / f64::from(space.high[j] - space.low[j]))
             .collect();
         self.regions.contains(&unit)
+    }
+}
+
+/// The valid-action flags are recomputed at every step: only the simulator holds state.
+impl Persist for Hard {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.inner.persist(snapshot)
     }
 }
 

@@ -6,6 +6,7 @@
 //! box, so the best reward of a state is exactly max_k h_k(s), for any action dimension.
 
 use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv, copy_seed};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -177,6 +178,13 @@ impl Landscape {
         for x in state {
             *x = rng.random_range(-1.0..1.0);
         }
+    }
+}
+
+impl Persist for Landscape {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.states)?;
+        snapshot.value(&mut self.rngs)
     }
 }
 

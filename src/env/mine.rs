@@ -19,11 +19,13 @@
 
 use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
 use super::{ActionSet, EnvEntry, copy_seed};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TaskVariant;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::sync::Arc;
 
@@ -213,7 +215,7 @@ impl Rules {
 }
 
 /// Mine types per cell (`None`: empty); the start and the goal are always empty.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Layout(pub [[Option<usize>; SIZE]; SIZE]);
 
 impl Layout {
@@ -316,6 +318,17 @@ impl MineWorld {
 
 fn manhattan((x, y): (usize, usize)) -> f64 {
     ((GOAL.0 - x) + (GOAL.1 - y)) as f64
+}
+
+/// The rules are shared and fixed; the episode is the layout, the agent and the time.
+impl Persist for MineWorld {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.own_map)?;
+        snapshot.value(&mut self.layout)?;
+        snapshot.value(&mut self.pos)?;
+        snapshot.value(&mut self.dir)?;
+        snapshot.value(&mut self.t)
+    }
 }
 
 impl DiscreteTask for MineWorld {

@@ -22,6 +22,7 @@ pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
 pub use recsim::{Catalog, MovieLens, RecSim, UserModel};
 
+use crate::checkpoint::Persist;
 use crate::config::TrainConfig;
 use serde_json::Value;
 use std::sync::Arc;
@@ -96,7 +97,9 @@ impl Step {
 }
 
 /// N copies of one task, stepped together, each seeded from the seed given to `reset`.
-pub trait VecEnv: Send {
+///
+/// `Persist` saves every copy's state and generator (a checkpoint resumes mid-episode).
+pub trait VecEnv: Send + Persist {
     fn num_envs(&self) -> usize;
     fn observation_space(&self) -> &BoxSpace;
     /// Continuous action space; agents act in [-1, 1]^dim and the trainer maps onto it.

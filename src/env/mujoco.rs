@@ -7,10 +7,12 @@
 //! Reset noise is drawn from the crate's generator, not NumPy's PCG64.
 
 use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv, copy_seed};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use mujoco_rs::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 pub const MAX_EPISODE_STEPS: u32 = 1000;
@@ -446,6 +448,57 @@ impl Mujoco {
     /// Steps taken so far in copy `index`'s current episode.
     pub fn episode_steps(&self, index: usize) -> u32 {
         self.sims[index].steps
+    }
+}
+
+impl Persist for Mujoco {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        for sim in &mut self.sims {
+            snapshot.value(&mut sim.steps)?;
+            snapshot.value(&mut sim.rng)?;
+            snapshot.part(
+                &mut sim.data,
+                |data| Ok(postcard::to_stdvec(&Physics::of(data))?),
+                |data, bytes| postcard::from_bytes::<Physics>(&bytes)?.apply(data),
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// What a copy's next steps depend on: MuJoCo's integration state (all that `mj_step` reads),
+/// and the body positions the last step left, which the next reward reads as "before"
+/// (Gymnasium reads them without a fresh `mj_forward`, so they are not recomputed here either).
+#[derive(Serialize, Deserialize)]
+struct Physics {
+    integration: Vec<f64>,
+    xpos: Vec<[f64; 3]>,
+    xipos: Vec<[f64; 3]>,
+}
+
+impl Physics {
+    const SPEC: u32 = MjtState::mjSTATE_INTEGRATION as u32;
+
+    fn of(data: &MjData<Box<MjModel>>) -> Self {
+        Self {
+            integration: data.state(Self::SPEC).to_vec(),
+            xpos: data.xpos().to_vec(),
+            xipos: data.xipos().to_vec(),
+        }
+    }
+
+    fn apply(self, data: &mut MjData<Box<MjModel>>) -> Result<(), CheckpointError> {
+        let mismatch = |what: &str| {
+            CheckpointError::Invalid(format!("the checkpoint's MuJoCo {what} has another size"))
+        };
+        if self.xpos.len() != data.xpos().len() || self.xipos.len() != data.xipos().len() {
+            return Err(mismatch("model"));
+        }
+        data.set_state(&self.integration, Self::SPEC)
+            .map_err(|_| mismatch("state"))?;
+        data.xpos_mut().copy_from_slice(&self.xpos);
+        data.xipos_mut().copy_from_slice(&self.xipos);
+        Ok(())
     }
 }
 

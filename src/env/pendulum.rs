@@ -7,8 +7,10 @@
 //! Gymnasium uses NumPy's PCG64, this uses the crate's own seeded generator.
 
 use super::{BoxSpace, EnvEntry, Step, VecEnv, copy_seed};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::f64::consts::PI;
 
@@ -30,6 +32,7 @@ const M: f64 = 1.0;
 const L: f64 = 1.0;
 pub const MAX_EPISODE_STEPS: u32 = 200;
 
+#[derive(Serialize, Deserialize)]
 struct Copy {
     theta: f64,
     theta_dot: f64,
@@ -109,6 +112,12 @@ impl Pendulum {
             copy.observe(out);
         }
         obs
+    }
+}
+
+impl Persist for Pendulum {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.copies)
     }
 }
 

@@ -27,12 +27,14 @@
 use super::action_set::min_max_columns;
 use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
 use super::{ActionSet, EnvEntry, EnvError, copy_seed};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{ClickModel, TaskVariant, TrainConfig};
 use nalgebra::{DMatrix, SymmetricEigen};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -276,7 +278,7 @@ pub struct RecSim {
 
 /// The authors' user: one initial interest per copy, an update rate drawn at each reset, and a
 /// time budget that ends the session.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BudgetedUser {
     pub initial: Vec<f32>,
     pub alpha: f64,
@@ -323,6 +325,16 @@ fn dot(a: &[f32], b: &[f32]) -> f64 {
         .zip(b)
         .map(|(x, y)| f64::from(*x) * f64::from(*y))
         .sum()
+}
+
+/// The catalog is shared and fixed; the session is the user's interest, the time and the
+/// authors' budgeted user.
+impl Persist for RecSim {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.interest)?;
+        snapshot.value(&mut self.t)?;
+        snapshot.value(&mut self.budgeted)
+    }
 }
 
 impl DiscreteTask for RecSim {

@@ -5,7 +5,9 @@
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Gradients, Tensor};
+use burn::tensor::{Bytes, Gradients, Tensor};
+
+use crate::checkpoint::{CheckpointError, Persist, Snapshot, record};
 
 pub struct Optim {
     inner: ModuleOptimizer,
@@ -35,6 +37,24 @@ impl Optim {
             clip_global_norm(&mut grads, &module, self.max_grad_norm);
         }
         self.inner.step(self.lr, module, grads)
+    }
+}
+
+/// Adam's moments and step counts, keyed by the ids of the parameters they belong to (which
+/// module records keep).
+impl Persist for Optim {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.part(
+            &mut self.inner,
+            |inner| Ok(inner.into_bytes().map_err(record)?.to_vec()),
+            |inner, bytes| {
+                *inner = inner
+                    .clone()
+                    .from_bytes(Bytes::from_bytes_vec(bytes))
+                    .map_err(record)?;
+                Ok(())
+            },
+        )
     }
 }
 

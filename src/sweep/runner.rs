@@ -8,12 +8,18 @@
 //! each job is claimed atomically before it starts, the writer renews the heartbeat of this
 //! run's jobs, and a job whose heartbeat is older than the lease (its run died) is claimed
 //! again by the next run that reaches it. A live job is never taken, nor its rows deleted.
+//!
+//! Jobs save checkpoints beside the database (`checkpoint::dir_of`) on the schedule of
+//! [`CheckpointPolicy`] and when they stop on request. The writer moves a checkpoint into place
+//! only after the results it covers are committed, so a job claimed again resumes from its
+//! checkpoint and keeps the rows up to its step: the claim deletes only those after it.
 
 use crate::agent::QProbe;
+use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
 use crate::store::{Claim, Outcome, PeakMemory, Status, Store, StoreError};
-use crate::train::{EvalRecord, Interrupted, JobSpec, Recorder, TrainSummary, train};
+use crate::train::{EvalRecord, Interrupted, JobSpec, Recorder, TrainSummary, WriteBody, train};
 use anyhow::{Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
@@ -36,9 +42,33 @@ pub struct RunOptions {
     /// A running job whose heartbeat is older than this (seconds) belongs to a dead run and is
     /// claimed again.
     pub lease_seconds: f64,
-    /// Set (by a signal handler, say) to stop: no job starts any more, running jobs end
-    /// `interrupted` and go back to pending.
+    /// Set (by a signal handler, say) to stop: no job starts any more, running jobs save a
+    /// checkpoint, end `interrupted` and go back to pending.
     pub stop: Arc<AtomicBool>,
+    pub checkpoints: CheckpointPolicy,
+}
+
+/// When running jobs save checkpoints, besides when they stop on request.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointPolicy {
+    /// Every this many env steps.
+    pub every_steps: Option<u64>,
+    /// Every this many minutes of a job's wall time.
+    pub every_minutes: Option<f64>,
+    /// Keep the checkpoints of done jobs (removed by default; failed jobs' always are, so that
+    /// their next attempt starts afresh).
+    pub keep: bool,
+}
+
+impl Default for CheckpointPolicy {
+    /// Every 10 minutes: a paper job loses at most that much to a kill.
+    fn default() -> Self {
+        Self {
+            every_steps: None,
+            every_minutes: Some(10.0),
+            keep: false,
+        }
+    }
 }
 
 impl RunOptions {
@@ -51,6 +81,7 @@ impl RunOptions {
             progress: false,
             lease_seconds: DEFAULT_LEASE_SECONDS,
             stop: Arc::default(),
+            checkpoints: CheckpointPolicy::default(),
         }
     }
 }
@@ -72,6 +103,8 @@ pub struct RunReport {
     /// Jobs stopped on request while running, and jobs not started because of it.
     pub interrupted: usize,
     pub not_started: usize,
+    /// Jobs that resumed from a checkpoint.
+    pub resumed: usize,
 }
 
 enum Msg {
@@ -84,6 +117,12 @@ enum Msg {
         step: u64,
         obs: Vec<f32>,
         probe: QProbe,
+    },
+    /// A checkpoint written to `temporary`, to be renamed onto `path` once the results sent
+    /// before it are committed.
+    Checkpoint {
+        temporary: PathBuf,
+        path: PathBuf,
     },
     Finish {
         key: String,
@@ -98,6 +137,12 @@ struct ChannelRecorder<'a> {
     /// The job's own bar: env steps done at each evaluation, its rate and ETA.
     bar: &'a ProgressBar,
     stop: &'a AtomicBool,
+    policy: &'a CheckpointPolicy,
+    /// The job's checkpoint file.
+    path: PathBuf,
+    resume: Option<Checkpoint>,
+    /// The step and time of the last checkpoint (or of the start).
+    last: (u64, Instant),
 }
 
 impl Recorder for ChannelRecorder<'_> {
@@ -122,6 +167,37 @@ impl Recorder for ChannelRecorder<'_> {
 
     fn stop_requested(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
+    }
+
+    fn resume(&mut self) -> Option<Checkpoint> {
+        self.resume.take()
+    }
+
+    fn checkpoint_due(&mut self, step: u64, stopping: bool) -> bool {
+        let (last_step, last_time) = self.last;
+        // Nothing is new since the last checkpoint (or the start).
+        if step <= last_step {
+            return false;
+        }
+        stopping
+            || self
+                .policy
+                .every_steps
+                .is_some_and(|n| step >= last_step + n)
+            || self
+                .policy
+                .every_minutes
+                .is_some_and(|m| last_time.elapsed().as_secs_f64() >= m * 60.0)
+    }
+
+    fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
+        let temporary = Checkpoint::write_temporary(&self.path, self.key, step, write)?;
+        self.last = (step, Instant::now());
+        let _ = self.tx.send(Msg::Checkpoint {
+            temporary,
+            path: self.path.clone(),
+        });
+        Ok(())
     }
 }
 
@@ -205,7 +281,10 @@ where
         claim.worker.clone(),
         Duration::from_secs_f64(options.lease_seconds / 4.0),
     );
-    let writer = std::thread::spawn(move || write_all(store, rx, &worker, beat));
+    let checkpoints = checkpoint::dir_of(&options.db);
+    let keep = options.checkpoints.keep;
+    let dir = checkpoints.clone();
+    let writer = std::thread::spawn(move || write_all(store, rx, &worker, beat, &dir, keep));
     // A sweep total, and under it one bar per running job.
     let bars = MultiProgress::with_draw_target(if options.progress {
         ProgressDrawTarget::stderr()
@@ -234,21 +313,55 @@ where
                 if options.stop.load(Ordering::Relaxed) {
                     return Ok((key.to_string(), Ended::NotStarted));
                 }
-                let attempt = claims
+                let path = checkpoint::path_of(&checkpoints, key);
+                let resume_from = stored_step(&path, key);
+                let mut claims = claims
                     .lock()
-                    .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?
-                    .claim(key, &claim, options.lease_seconds)?;
+                    .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?;
+                let attempt = claims.claim(key, &claim, options.lease_seconds, resume_from)?;
                 if attempt.is_none() {
                     progress.inc(1);
                     return Ok((key.to_string(), Ended::Elsewhere));
                 }
+                let resume = match resume_from.map(|step| (step, Checkpoint::read(&path))) {
+                    Some((step, Ok(Some(c)))) if c.step == step && c.key == **key => Some(c),
+                    Some((_, read)) => {
+                        let why = read.err().map_or("it changed".into(), |e| e.to_string());
+                        tracing::warn!(
+                            "job {key}: its checkpoint is unusable ({why}); starting over"
+                        );
+                        let _ = std::fs::remove_file(&path);
+                        claims.clear_results(key, None)?;
+                        None
+                    }
+                    None => None,
+                };
+                drop(claims);
                 let tx = tx.clone();
                 let label = format!("{} {} seed {}", job.method, job.env, job.seed);
                 let bar = bars.add(ProgressBar::new(job.config.total_steps));
                 bar.set_style(job_style.clone());
                 bar.set_prefix(label.clone());
+                let resumed = resume.is_some();
+                if let Some(c) = &resume {
+                    bar.set_position(c.step);
+                    bars.println(format!(
+                        "job {key} ({label}) resumes from its checkpoint of step {}",
+                        c.step
+                    ))?;
+                }
                 let job_memory = JobMemory::start();
-                let outcome = run_one(job, key, &tx, &bar, &options.stop, &execute);
+                let mut recorder = ChannelRecorder {
+                    key,
+                    tx: &tx,
+                    bar: &bar,
+                    stop: &options.stop,
+                    policy: &options.checkpoints,
+                    last: (resume.as_ref().map_or(0, |c| c.step), Instant::now()),
+                    path,
+                    resume,
+                };
+                let outcome = run_one(job, &mut recorder, &execute);
                 bar.finish_and_clear();
                 bars.remove(&bar);
                 let _ = tx.send(Msg::Finish {
@@ -271,7 +384,7 @@ where
                     }
                 }
                 progress.inc(1);
-                Ok((key.to_string(), Ended::Ran(outcome)))
+                Ok((key.to_string(), Ended::Ran(outcome, resumed)))
             })
             .collect::<Result<_>>()
     })?;
@@ -285,9 +398,14 @@ where
         match ended {
             Ended::Elsewhere => report.elsewhere += 1,
             Ended::NotStarted => report.not_started += 1,
-            Ended::Ran(Outcome::Done(_)) => report.done += 1,
-            Ended::Ran(Outcome::Failed(e)) => report.failed.push((key, e)),
-            Ended::Ran(Outcome::Interrupted) => report.interrupted += 1,
+            Ended::Ran(outcome, resumed) => {
+                report.resumed += usize::from(resumed);
+                match outcome {
+                    Outcome::Done(_) => report.done += 1,
+                    Outcome::Failed(e) => report.failed.push((key, e)),
+                    Outcome::Interrupted => report.interrupted += 1,
+                }
+            }
         }
     }
     Ok(report)
@@ -299,24 +417,34 @@ enum Ended {
     Elsewhere,
     /// A stop was requested before it started.
     NotStarted,
-    Ran(Outcome),
+    /// It ran (resuming from a checkpoint or not) to this outcome.
+    Ran(Outcome, bool),
+}
+
+/// The env step of job `key`'s checkpoint at `path`, where one of its own is there; an
+/// unreadable or foreign one is removed (the job starts over).
+fn stored_step(path: &Path, key: &str) -> Option<u64> {
+    match Checkpoint::peek(path) {
+        Ok(Some((owner, step))) if owner == key => Some(step),
+        Ok(None) => None,
+        found => {
+            let why = match found {
+                Err(e) => e.to_string(),
+                _ => "it belongs to another job".into(),
+            };
+            tracing::warn!("job {key}: ignoring its checkpoint ({why}); starting over");
+            let _ = std::fs::remove_file(path);
+            None
+        }
+    }
 }
 
 /// Runs one job, turning an error or a panic into a failed outcome with its message.
-fn run_one<F>(
-    job: &JobSpec,
-    key: &str,
-    tx: &Sender<Msg>,
-    bar: &ProgressBar,
-    stop: &AtomicBool,
-    execute: &F,
-) -> Outcome
+fn run_one<F>(job: &JobSpec, recorder: &mut ChannelRecorder, execute: &F) -> Outcome
 where
     F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
 {
-    match catch_unwind(AssertUnwindSafe(|| {
-        execute(job, &mut ChannelRecorder { key, tx, bar, stop })
-    })) {
+    match catch_unwind(AssertUnwindSafe(|| execute(job, recorder))) {
         Ok(Ok(summary)) => Outcome::Done(summary),
         Ok(Err(e)) if e.is::<Interrupted>() => Outcome::Interrupted,
         Ok(Err(e)) => Outcome::Failed(format!("{e:#}")),
@@ -332,13 +460,16 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "(no message)".into())
 }
 
-/// The writer: commits whatever has arrived as one transaction, then waits for more; renews
-/// `worker`'s heartbeats every `beat`.
+/// The writer: commits whatever has arrived as one transaction, then moves the checkpoints
+/// that came with it into place and removes those of jobs that ended (in `dir`; done jobs'
+/// stay with `keep`); waits for more; renews `worker`'s heartbeats every `beat`.
 fn write_all(
     mut store: Store,
     rx: Receiver<Msg>,
     worker: &str,
     beat: Duration,
+    dir: &Path,
+    keep: bool,
 ) -> Result<(), StoreError> {
     let mut last_beat = Instant::now();
     loop {
@@ -373,10 +504,30 @@ fn write_all(
                         outcome,
                         memory,
                     } => s.finish(key, worker, outcome, memory)?,
+                    Msg::Checkpoint { .. } => {}
                 }
             }
             Ok(())
         })?;
+        for msg in &batch {
+            let moved = match msg {
+                Msg::Checkpoint { temporary, path } => std::fs::rename(temporary, path),
+                Msg::Finish { key, outcome, .. } => match outcome {
+                    Outcome::Done(_) if keep => Ok(()),
+                    Outcome::Done(_) | Outcome::Failed(_) => {
+                        match std::fs::remove_file(checkpoint::path_of(dir, key)) {
+                            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+                            other => other,
+                        }
+                    }
+                    Outcome::Interrupted => Ok(()),
+                },
+                _ => Ok(()),
+            };
+            if let Err(e) = moved {
+                tracing::warn!("checkpoint files in {}: {e}", dir.display());
+            }
+        }
     }
 }
 

@@ -8,6 +8,7 @@ use savo::train::{EvalRecord, JobSpec, train};
 use serde_json::{Map, Value, json};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 /// A job small enough for a test: 600 steps, evaluations at 0, 300 and 600 (4 episodes), a
 /// 200-step warm-up, batch 32, 16-16 nets; `pairs` override any of it.
@@ -107,4 +108,52 @@ pub fn curves(db: &Path) -> Vec<(String, i64, f64)> {
         .unwrap()
         .collect::<Result<_, _>>()
         .unwrap()
+}
+
+/// Everything the jobs of `db` recorded but wall times: evaluations with their return spread,
+/// every metric and every probe, in key and step order, each value to the last bit.
+pub fn results(db: &Path) -> Vec<String> {
+    let conn = Connection::open(db).unwrap();
+    let rows = |sql: &str| -> Vec<String> {
+        let mut stmt = conn.prepare(sql).unwrap();
+        stmt.query_map([], |r| {
+            Ok(format!(
+                "{} {} {} {:?} {:?}",
+                r.get::<_, String>(0)?,
+                r.get::<_, i64>(1)?,
+                r.get::<_, String>(2)?,
+                r.get::<_, f64>(3)?,
+                r.get::<_, Option<f64>>(4)?,
+            ))
+        })
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap()
+    };
+    [
+        "SELECT job_key, step, 'return', return_mean, return_std FROM evals
+         ORDER BY job_key, step",
+        "SELECT job_key, step, name, value, NULL FROM eval_metrics ORDER BY job_key, step, name",
+        "SELECT job_key, step, critic || ' ' || q_values, grid, baseline FROM q_probes
+         ORDER BY job_key, step, critic",
+    ]
+    .into_iter()
+    .flat_map(rows)
+    .collect()
+}
+
+/// Polls `found` every `every` until it gives a value, failing after two minutes (`what` says
+/// what never came).
+pub fn poll<T>(what: &str, every: Duration, mut found: impl FnMut() -> Option<T>) -> T {
+    let started = Instant::now();
+    loop {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "{what}: never came"
+        );
+        std::thread::sleep(every);
+        if let Some(value) = found() {
+            return value;
+        }
+    }
 }

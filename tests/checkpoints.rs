@@ -1,0 +1,281 @@
+//! Checkpoints inside a job: a job stopped at any step and resumed from its checkpoint gives
+//! the curve of an uninterrupted run, bit for bit, for every method and every task family.
+
+mod common;
+
+use common::{finish, query, results, small_overrides, spawn};
+use rand::{Rng, SeedableRng};
+use rusqlite::{Connection, OpenFlags};
+use savo::agent::{QProbe, names};
+use savo::checkpoint::{self, Checkpoint, CheckpointError};
+use savo::nn::DeviceKind;
+use savo::train::{EvalRecord, Interrupted, JobSpec, Recorder, WriteBody, train};
+use serde_json::json;
+use std::path::Path;
+use std::time::Duration;
+
+/// Records evaluations and probes; checkpoints and stops at `stop_at`, or resumes from
+/// `resume`.
+#[derive(Default)]
+struct Stopping {
+    key: String,
+    evals: Vec<EvalRecord>,
+    probes: Vec<(u64, String, Vec<f32>)>,
+    stop_at: Option<u64>,
+    resume: Option<Checkpoint>,
+    saved: Option<Vec<u8>>,
+}
+
+impl Recorder for Stopping {
+    fn eval(&mut self, record: EvalRecord) {
+        self.evals.push(record);
+    }
+    fn probe(&mut self, step: u64, _obs: &[f32], probe: QProbe) {
+        self.probes.push((step, probe.critic, probe.values));
+    }
+    fn stop_requested(&self) -> bool {
+        self.saved.is_some()
+    }
+    fn resume(&mut self) -> Option<Checkpoint> {
+        self.resume.take()
+    }
+    fn checkpoint_due(&mut self, step: u64, _stopping: bool) -> bool {
+        self.stop_at.is_some_and(|at| step >= at) && self.saved.is_none()
+    }
+    fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
+        let mut bytes = Vec::new();
+        Checkpoint::write(&mut bytes, &self.key, step, write)?;
+        self.saved = Some(bytes);
+        Ok(())
+    }
+}
+
+/// One evaluation without its wall time: step, return mean and spread, metrics.
+type Point = (u64, f64, f64, Vec<(String, f64)>);
+
+/// What a curve must reproduce: everything but the wall time.
+fn points(records: &[EvalRecord]) -> Vec<Point> {
+    records
+        .iter()
+        .map(|r| (r.step, r.return_mean, r.return_std, r.metrics.clone()))
+        .collect()
+}
+
+/// Runs `job` whole, then stopped at `stop_at` and resumed, and checks both give one curve.
+fn resumes_exactly(job: &JobSpec, stop_at: u64) {
+    let mut whole = Stopping::default();
+    train(job, DeviceKind::Flex, &mut whole).unwrap();
+
+    let mut first = Stopping {
+        key: job.key(),
+        stop_at: Some(stop_at),
+        ..Stopping::default()
+    };
+    let err = train(job, DeviceKind::Flex, &mut first).unwrap_err();
+    let stopped = err.downcast_ref::<Interrupted>().expect("stopped").step;
+    let checkpoint = Checkpoint::from_bytes(first.saved.as_ref().unwrap()).unwrap();
+    let step = checkpoint.step;
+    assert!(step >= stop_at && stopped >= step && stopped < job.config.total_steps);
+
+    let mut second = Stopping {
+        resume: Some(checkpoint),
+        ..Stopping::default()
+    };
+    train(job, DeviceKind::Flex, &mut second).unwrap();
+    // As the store does: what the first attempt recorded after its checkpoint is dropped.
+    let mut resumed: Vec<EvalRecord> = first.evals.into_iter().filter(|r| r.step <= step).collect();
+    resumed.extend(second.evals);
+    let label = format!("{} on {}", job.method, job.env);
+    assert_eq!(points(&resumed), points(&whole.evals), "{label}");
+    let mut probes: Vec<_> = first.probes.into_iter().filter(|p| p.0 <= step).collect();
+    probes.extend(second.probes);
+    assert_eq!(probes, whole.probes, "{label}");
+}
+
+fn job(method: &str, env: &str, extra: &[(&str, serde_json::Value)]) -> JobSpec {
+    let mut pairs = vec![
+        ("list_len", json!(if method == "td3" { 1 } else { 3 })),
+        ("num_envs", json!(2)),
+        ("items", json!(200)),
+        ("probe_steps", json!([300, 600])),
+    ];
+    pairs.extend_from_slice(extra);
+    JobSpec::resolve(method, env, 3, &small_overrides(&pairs)).unwrap()
+}
+
+#[test]
+fn every_method_resumes_bit_for_bit_mid_training() {
+    // Stopped after the warm-up, between evaluations, with updates done and episodes open.
+    for method in names() {
+        resumes_exactly(&job(method, "pendulum", &[]), 437);
+    }
+}
+
+#[test]
+fn every_task_family_resumes_bit_for_bit() {
+    for (method, env) in [
+        ("savo", "landscape"),
+        ("td3", "hopper"),
+        ("savo", "hopper-hard"),
+        ("savo", "ant"),
+        ("td3", "humanoid"),
+        ("savo", "mine"),
+        ("wolpertinger", "recsim"),
+        ("savo", "recsim"),
+    ] {
+        resumes_exactly(&job(method, env, &[]), 437);
+    }
+}
+
+#[test]
+fn ou_noise_and_the_authors_options_resume_too() {
+    let extra = [
+        ("noise", json!("ou")),
+        ("init", json!("orthogonal")),
+        ("actor_final_norm", json!(true)),
+        ("shared_summarizer", json!(true)),
+    ];
+    resumes_exactly(&job("savo", "pendulum", &extra), 251);
+}
+
+#[test]
+fn a_checkpoint_of_another_job_is_refused() {
+    let a = job("td3", "pendulum", &[]);
+    let b = job("td3", "pendulum", &[("gamma", json!(0.9))]);
+    let mut first = Stopping {
+        key: a.key(),
+        stop_at: Some(300),
+        ..Stopping::default()
+    };
+    train(&a, DeviceKind::Flex, &mut first).unwrap_err();
+    let mut other = Stopping {
+        resume: Some(Checkpoint::from_bytes(first.saved.as_ref().unwrap()).unwrap()),
+        ..Stopping::default()
+    };
+    let err = train(&b, DeviceKind::Flex, &mut other)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("not") && err.contains(&b.key()), "{err}");
+}
+
+/// td3 and savo on pendulum and hopper, long enough to be killed in the middle; a checkpoint
+/// every 150 env steps.
+const KILLED: &str = r#"
+[sweep]
+name = "killed"
+methods = ["td3", "savo"]
+envs = ["pendulum", "hopper"]
+seeds = 1
+
+[defaults]
+total_steps = 3000
+eval_every = 250
+warmup_steps = 500
+batch_size = 32
+eval_episodes = 2
+actor_hidden = [32, 32]
+critic_hidden = [32, 32]
+probe_steps = [1000, 3000]
+
+[method.savo]
+list_len = 3
+"#;
+
+#[test]
+fn a_job_killed_at_a_random_step_resumes_from_its_checkpoint_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("killed.toml"), KILLED).unwrap();
+    let run = |db: &str, filter: &str, extra: &[&str]| {
+        let mut args = vec!["run", "killed.toml", "--db", db, "--quiet", "--jobs", "1"];
+        args.extend(["--filter", filter, "--checkpoint-every", "150"]);
+        args.extend(extra);
+        spawn(cwd, &args)
+    };
+    finish(spawn(
+        cwd,
+        &[
+            "run",
+            "killed.toml",
+            "--db",
+            "clean.sqlite",
+            "--quiet",
+            "--jobs",
+            "2",
+        ],
+    ));
+    // Where each job is killed: past the warm-up, before its end; the seed is printed so that
+    // a failure can be replayed.
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let db = cwd.join("killed.sqlite");
+    for (method, env) in [
+        ("td3", "pendulum"),
+        ("savo", "pendulum"),
+        ("td3", "hopper"),
+        ("savo", "hopper"),
+    ] {
+        let filter = format!("method={method},env={env}");
+        let label = format!("{method} on {env} (kill seed {seed})");
+        let after = rng.random_range(600..2000u64);
+        let mut first = run("killed.sqlite", &filter, &[]);
+        let key = wait_for_checkpoint(
+            &db,
+            &cwd.join("killed.checkpoints"),
+            (method, env),
+            after,
+            &label,
+        );
+        first.kill().unwrap();
+        first.wait().unwrap();
+        let checkpoint =
+            Checkpoint::peek(&checkpoint::path_of(&cwd.join("killed.checkpoints"), &key))
+                .unwrap()
+                .expect("a checkpoint survives the kill");
+        assert!(checkpoint.1 > after - 150, "{label}: {checkpoint:?}");
+        // The next run (past the lease) resumes the job from its checkpoint.
+        std::thread::sleep(Duration::from_millis(600));
+        let text = finish(run("killed.sqlite", &filter, &["--lease", "0.5"]));
+        assert!(text.contains("1 job(s) resumed"), "{label}: {text}");
+        let resumed: i64 = query(
+            &db,
+            &format!("SELECT resumed_from FROM attempts WHERE job_key = '{key}' AND attempt = 2"),
+        );
+        assert_eq!(resumed as u64, checkpoint.1, "{label}");
+        assert!(
+            !checkpoint::path_of(&cwd.join("killed.checkpoints"), &key).exists(),
+            "{label}: a done job's checkpoint is removed"
+        );
+    }
+    assert_eq!(results(&db), results(&cwd.join("clean.sqlite")));
+}
+
+/// Waits until the job of `method` on `env` in `db` has stored an evaluation past env step
+/// `after` and has a checkpoint in `dir`; its key.
+fn wait_for_checkpoint(
+    db: &Path,
+    dir: &Path,
+    (method, env): (&str, &str),
+    after: u64,
+    label: &str,
+) -> String {
+    common::poll(label, Duration::from_millis(5), || {
+        let conn = Connection::open_with_flags(db, OpenFlags::SQLITE_OPEN_READ_ONLY).ok()?;
+        let (key, done): (String, i64) = conn
+            .query_row(
+                "SELECT j.job_key, j.status = 'done' FROM jobs j JOIN evals e USING (job_key)
+                 WHERE j.method = ?1 AND j.env = ?2 AND e.step > ?3 LIMIT 1",
+                rusqlite::params![method, env, after as i64],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .ok()?;
+        assert_eq!(
+            done, 0,
+            "{label}: the job ended before the kill; make it longer"
+        );
+        checkpoint::path_of(dir, &key).exists().then_some(key)
+    })
+}
