@@ -13,7 +13,7 @@ use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Map, json};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone)]
@@ -35,6 +35,7 @@ pub const GROUPS: &[&str] = &[
     "methods",
     "discrete",
     "checkpoint",
+    "e2e",
 ];
 
 /// One printed row.
@@ -112,6 +113,11 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             for row in knn_rows(options)? {
                 emit(row);
             }
+            for items in ["recsim-100k", "recsim-500k"] {
+                for row in ivf_rows(items, options)? {
+                    emit(row);
+                }
+            }
         }
         if wanted("methods") {
             for method in agent::names() {
@@ -123,6 +129,11 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
         if wanted("discrete") {
             for row in discrete_rows(options)? {
+                emit(row);
+            }
+        }
+        if wanted("e2e") {
+            for row in side_by_side(options)? {
                 emit(row);
             }
         }
@@ -251,6 +262,24 @@ fn end_to_end(method: &str, list_len: usize, options: &BenchOptions) -> Result<B
         unit: "env steps/s",
         target: None,
     })
+}
+
+/// Wall seconds of `job` from its evaluation at env step `from` to the one at `to`, over up to
+/// two runs.
+fn timed_runs(job: &JobSpec, options: &BenchOptions, from: u64, to: u64) -> Result<Vec<f64>> {
+    (0..options.repeats.min(2))
+        .map(|_| {
+            let mut curve: Vec<EvalRecord> = Vec::new();
+            train(job, options.device, &mut curve)?;
+            let at = |step: u64| {
+                curve
+                    .iter()
+                    .find(|r| r.step >= step)
+                    .map_or(0.0, |r| r.wall_seconds)
+            };
+            Ok(at(to) - at(from))
+        })
+        .collect()
 }
 
 /// Rate of `f` in calls per second: the median of `repeats` runs of `seconds`.
@@ -411,7 +440,13 @@ fn knn_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
 /// step is slow (1-NN at every proposal, on one thread, dominates at 500K items).
 fn discrete_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let mut rows = Vec::new();
-    for (env, steps) in [("recsim", 1000), ("recsim-100k", 200), ("recsim-500k", 40)] {
+    let runs = [
+        ("recsim", 1000, "exact"),
+        ("recsim-100k", 200, "exact"),
+        ("recsim-500k", 40, "exact"),
+        ("recsim-500k", 200, "ivf"),
+    ];
+    for (env, steps, index) in runs {
         for (method, k) in [("td3", 1), ("savo", 3)] {
             let warmup = 200u64;
             let overrides: Map<String, serde_json::Value> = [
@@ -420,27 +455,21 @@ fn discrete_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
                 ("warmup_steps", json!(warmup)),
                 ("eval_episodes", json!(1)),
                 ("list_len", json!(k)),
+                ("knn_index", json!(index)),
             ]
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect();
             let job = JobSpec::resolve(method, env, 0, &overrides)?;
-            let seconds = (0..options.repeats.min(2))
-                .map(|_| {
-                    let mut curve: Vec<EvalRecord> = Vec::new();
-                    train(&job, options.device, &mut curve)?;
-                    // From the end of warm-up (after the env and its items are built) to the end.
-                    let at = |step: u64| {
-                        curve
-                            .iter()
-                            .find(|r| r.step >= step)
-                            .map_or(0.0, |r| r.wall_seconds)
-                    };
-                    Ok((at(warmup + steps) - at(warmup)) * 1000.0 / steps as f64)
-                })
-                .collect::<Result<Vec<_>>>()?;
+            // From the end of warm-up (after the env and its items are built) to the end.
+            let seconds = timed_runs(&job, options, warmup, warmup + steps)?
+                .into_iter()
+                .map(|s| s * 1000.0 / steps as f64)
+                .collect();
             rows.push(BenchRow {
-                name: format!("{method} (K = {k}) on {env}, per 1K steps (timed over {steps})"),
+                name: format!(
+                    "{method} (K = {k}) on {env}, {index} 1-NN, per 1K steps (timed over {steps})"
+                ),
                 rate: median(seconds),
                 unit: "s",
                 target: None,
@@ -566,4 +595,201 @@ fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             target: None,
         },
     ])
+}
+
+/// The approximate index on RecSim's own items against exact search, one thread: recall@1
+/// for queries near items (an item plus N(0, 0.1^2) noise per dimension, where trained
+/// proposals land) and uniform in the box (the worst case: far from every cell), and the
+/// speed-up of 256-query batches.
+fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    let config = TrainConfig::from_overrides(
+        &(env::lookup(env_name)?.defaults)()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
+    )?;
+    let env = env::make(env_name, &config, 1)?;
+    let exact = env.action_set().expect("a discrete task").exact();
+    let (n, d, batch) = (exact.len(), exact.dim(), 256);
+    let started = Instant::now();
+    let probe = config.ivf_probe;
+    let approximate = exact.exact().with_ivf(config.ivf_cells, probe);
+    let build = started.elapsed().as_secs_f64();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let near: Vec<f32> = (0..batch)
+        .flat_map(|_| {
+            let item = rng.random_range(0..n);
+            exact
+                .rep(item)
+                .iter()
+                .map(|x| {
+                    (x + 0.1 * rng.sample::<f32, _>(rand_distr::StandardNormal)).clamp(-1.0, 1.0)
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let uniform: Vec<f32> = (0..batch * d)
+        .map(|_| rng.random_range(-1.0..=1.0))
+        .collect();
+    let recall = |queries: &[f32]| {
+        let truth = exact.nearest(queries, 1);
+        let found = approximate.nearest(queries, 1);
+        truth.iter().zip(&found).filter(|(a, b)| a == b).count() as f64 / batch as f64
+    };
+    let exact_rate = rate_of(options, batch, || {
+        std::hint::black_box(exact.nearest(&near, 1));
+    });
+    let ivf_rate = rate_of(options, batch, || {
+        std::hint::black_box(approximate.nearest(&near, 1));
+    });
+    // Acting asks for one query at a time.
+    let one = &near[..d];
+    let exact_one = rate_of(options, 1, || {
+        std::hint::black_box(exact.nearest(one, 1));
+    });
+    let ivf_one = rate_of(options, 1, || {
+        std::hint::black_box(approximate.nearest(one, 1));
+    });
+    let label = format!("ivf 1-NN, {n} x {d} RecSim items, probe {probe}");
+    Ok(vec![
+        BenchRow {
+            name: format!("{label}: recall@1, queries near items"),
+            rate: recall(&near),
+            unit: "x",
+            target: Some(0.99),
+        },
+        BenchRow {
+            name: format!("{label}: recall@1, uniform queries"),
+            rate: recall(&uniform),
+            unit: "x",
+            target: None,
+        },
+        BenchRow {
+            name: format!("{label}: queries/s (exact {exact_rate:.0})"),
+            rate: ivf_rate,
+            unit: "queries/s",
+            target: None,
+        },
+        BenchRow {
+            name: format!("{label}: speed-up over exact (index built in {build:.1} s)"),
+            rate: ivf_rate / exact_rate,
+            unit: "x",
+            target: Some(10.0),
+        },
+        BenchRow {
+            name: format!("{label}: speed-up, one query at a time (acting)"),
+            rate: ivf_one / exact_one,
+            unit: "x",
+            target: Some(10.0),
+        },
+    ])
+}
+
+/// TD3 end to end on Hopper at CleanRL's shape and settings (256-256 nets, batch 256, one
+/// update per env step after a 1K-step warm-up, no gradient clipping), the learning phase timed, beside CleanRL's own TD3 in PyTorch
+/// on one thread (`scripts/cleanrl_td3.py`, run by `SAVO_CLEANRL_PYTHON` or the venv of
+/// `scripts/cleanrl-venv.sh`) in the same run; the ratio is skipped, saying so, without it.
+fn side_by_side(options: &BenchOptions) -> Result<Vec<BenchRow>> {
+    const WARMUP: u64 = 1_000;
+    const LEARNING: u64 = 5_000;
+    let rate = |flush: bool| -> Result<f64> {
+        let overrides: Map<String, serde_json::Value> = [
+            ("total_steps", json!(WARMUP + LEARNING)),
+            ("warmup_steps", json!(WARMUP)),
+            ("eval_every", json!(WARMUP)),
+            ("eval_episodes", json!(1)),
+            ("batch_size", json!(256)),
+            ("actor_hidden", json!([256, 256])),
+            ("critic_hidden", json!([256, 256])),
+            // CleanRL does not clip gradients: the same algorithm, not only the same shape.
+            ("grad_clip", json!(0.0)),
+            ("flush_denormals", json!(flush)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let job = JobSpec::resolve("td3", "hopper", 0, &overrides)?;
+        let seconds = timed_runs(&job, options, WARMUP, WARMUP + LEARNING)?;
+        Ok(median(
+            seconds.iter().map(|s| LEARNING as f64 / s).collect(),
+        ))
+    };
+    let (rust, flushed) = (rate(false)?, rate(true)?);
+    let name = "hopper td3 training, end to end (256-256, batch 256, learning phase)";
+    let mut rows = vec![
+        BenchRow {
+            name: name.into(),
+            rate: rust,
+            unit: "env steps/s",
+            target: None,
+        },
+        BenchRow {
+            name: "  the same with flush_denormals = true".into(),
+            rate: flushed,
+            unit: "env steps/s",
+            target: None,
+        },
+    ];
+    match cleanrl_rate(WARMUP, LEARNING) {
+        Ok(python) => {
+            rows.push(BenchRow {
+                name: "hopper td3, CleanRL 1.2.0 (PyTorch, one thread), same shape".into(),
+                rate: python,
+                unit: "env steps/s",
+                target: None,
+            });
+            for (label, ours) in [("", rust), (", flush_denormals", flushed)] {
+                rows.push(BenchRow {
+                    name: format!("hopper td3 end to end, savo{label} over CleanRL"),
+                    rate: ours / python,
+                    unit: "x",
+                    target: Some(1.4),
+                });
+            }
+        }
+        Err(why) => println!("(CleanRL side by side skipped: {why})"),
+    }
+    Ok(rows)
+}
+
+/// CleanRL's TD3 learning-phase rate on Hopper-v5, one thread, or why it could not run.
+fn cleanrl_rate(warmup: u64, learning: u64) -> Result<f64, String> {
+    let python = std::env::var("SAVO_CLEANRL_PYTHON").unwrap_or_else(|_| {
+        let home = std::env::var("HOME").unwrap_or_default();
+        format!("{home}/.cache/savo-cleanrl-venv/bin/python")
+    });
+    if !Path::new(&python).exists() {
+        return Err(format!(
+            "no {python}; scripts/cleanrl-venv.sh installs it (pinned torch and gymnasium), \
+             or set SAVO_CLEANRL_PYTHON"
+        ));
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/cleanrl_td3.py");
+    let out = std::process::Command::new(&python)
+        .env("OMP_NUM_THREADS", "1")
+        .env("MKL_NUM_THREADS", "1")
+        .args([
+            script,
+            "--total-steps",
+            &(warmup + learning + 1).to_string(),
+            "--learning-starts",
+            &warmup.to_string(),
+        ])
+        .output()
+        .map_err(|e| format!("{python}: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{script} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        ));
+    }
+    let line = String::from_utf8_lossy(&out.stdout);
+    let report: serde_json::Value =
+        serde_json::from_str(line.trim()).map_err(|e| format!("{script} printed {line}: {e}"))?;
+    report["steps_per_second"]
+        .as_f64()
+        .ok_or_else(|| format!("{script} printed no steps_per_second: {line}"))
 }

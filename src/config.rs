@@ -45,6 +45,16 @@ pub enum ClickModel {
     Proportional,
 }
 
+/// How a discrete task finds the items nearest a vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum KnnIndex {
+    /// Brute force, exact (the default).
+    Exact,
+    /// An inverted-file index over k-means cells (`ivf_cells`, `ivf_probe`): approximate.
+    Ivf,
+}
+
 /// How a deep set pools its elements.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -159,6 +169,8 @@ pub struct TrainConfig {
     pub eps_decay_steps: u64,
     /// Global gradient-norm clip (0 disables).
     pub grad_clip: f64,
+    /// Subnormal floats flushed to zero on the job's thread (x86-64's FTZ and DAZ).
+    pub flush_denormals: bool,
     pub actor_hidden: Vec<usize>,
     pub critic_hidden: Vec<usize>,
     /// K, the number of successive actor-critic modules (1 for TD3).
@@ -232,6 +244,12 @@ pub struct TrainConfig {
     pub data_dir: String,
     /// `recsim-data`: rank of the ratings factorization (the item and user embeddings).
     pub factor_rank: usize,
+    /// `recsim*`: `"exact"` nearest-item search or the approximate `"ivf"` index.
+    pub knn_index: KnnIndex,
+    /// `recsim*` with `knn_index = "ivf"`: k-means cells (0: sqrt(items)).
+    pub ivf_cells: usize,
+    /// `recsim*` with `knn_index = "ivf"`: cells each query scans.
+    pub ivf_probe: usize,
     /// `wolpertinger`, `td3-sampling` on discrete tasks: candidates as a fraction of the items
     /// (0: `list_len` candidates, the same number of Q evaluations as SAVO).
     pub k_frac: f64,
@@ -277,6 +295,7 @@ impl Default for TrainConfig {
             eps_end: 1.0,
             eps_decay_steps: 0,
             grad_clip: 1.0,
+            flush_denormals: false,
             actor_hidden: vec![256, 256],
             critic_hidden: vec![256, 256],
             list_len: 1,
@@ -312,6 +331,9 @@ impl Default for TrainConfig {
             episode_len: 20,
             data_dir: String::new(),
             factor_rank: 16,
+            knn_index: KnnIndex::Exact,
+            ivf_cells: 0,
+            ivf_probe: 48,
             k_frac: 0.0,
             sample_sigma: 0.1,
             cem_population: 64,
@@ -470,6 +492,8 @@ impl TrainConfig {
                     && self.cem_elites <= self.cem_population
             }
             "greedy_samples" => self.greedy_samples > 0,
+            "flush_denormals" => !self.flush_denormals || cfg!(target_arch = "x86_64"),
+            "ivf_probe" => self.ivf_probe > 0,
             _ => true,
         };
         if ok {
@@ -499,6 +523,7 @@ fn range_of(key: &str) -> String {
         "interest_step" => "must be in [0, 1]".into(),
         "item_noise" | "score_skip" => "must be finite (item_noise >= 0)".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
+        "flush_denormals" => "can be true on x86-64 only".into(),
         "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
             "must be a finite number >= 0".into()
         }
@@ -559,6 +584,10 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
     (&["gamma", "tau"], "discount, Polyak rate"),
     (&["actor_lr", "critic_lr"], "Adam (epsilon 1e-8)"),
     (&["grad_clip"], "global gradient-norm clip, 0 disables"),
+    (
+        &["flush_denormals"],
+        "flush subnormal floats to zero on the job's thread (x86-64 FTZ/DAZ): about 25% faster training where Adam's second moments get tiny, other curves",
+    ),
     (
         &["policy_delay", "policy_noise", "noise_clip"],
         "TD3's delay and target smoothing",
@@ -657,6 +686,10 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
     (
         &["interest_step", "episode_len"],
         "RecSim: the interest dynamics' step y, and steps per episode",
+    ),
+    (
+        &["knn_index", "ivf_cells", "ivf_probe"],
+        "RecSim: nearest-item search, `\"exact\"` or the approximate `\"ivf\"` (k-means cells, 0 = sqrt(items), and the cells each query scans)",
     ),
     (
         &["data_dir", "factor_rank"],

@@ -7,7 +7,7 @@ use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use crate::env::{self, VecEnv};
-use crate::nn::{Compute, DeviceKind};
+use crate::nn::{Compute, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
@@ -235,6 +235,7 @@ pub fn train(
     recorder: &mut dyn Recorder,
 ) -> Result<TrainSummary> {
     let config = &job.config;
+    let _denormals = FlushDenormals::set(config.flush_denormals);
     let started = Instant::now();
     let compute = Compute::new(device).map_err(anyhow::Error::msg)?;
     let mut env = env::make(&job.env, config, config.num_envs)?;

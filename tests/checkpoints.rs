@@ -128,12 +128,13 @@ fn every_task_family_resumes_bit_for_bit() {
 }
 
 #[test]
-fn ou_noise_and_the_authors_options_resume_too() {
+fn ou_noise_the_authors_options_and_flushed_denormals_resume_too() {
     let extra = [
         ("noise", json!("ou")),
         ("init", json!("orthogonal")),
         ("actor_final_norm", json!(true)),
         ("shared_summarizer", json!(true)),
+        ("flush_denormals", json!(true)),
     ];
     resumes_exactly(&job("savo", "pendulum", &extra), 251);
 }

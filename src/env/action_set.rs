@@ -5,6 +5,12 @@
 //! from one f32 matrix product per block of items ([q, 1] . [-2 x, |x|^2]). Candidates within
 //! the product's rounding bound of the k-th best are then re-ranked by the exact f64 distance,
 //! so the answer is the true k nearest (ties to the lower index), not an approximation.
+//!
+//! Optionally (`knn_index = "ivf"`), an inverted-file index answers instead: the search scans
+//! only the items of each query's nearest k-means cells (`ivf.rs`), trading exactness for speed
+//! on very large sets.
+
+mod ivf;
 
 use gemm::{Parallelism, gemm};
 use rayon::prelude::*;
@@ -27,6 +33,8 @@ pub struct ActionSet {
     dim: usize,
     /// Bits of a representation -> its first item, to map an item's own vector back to it.
     by_bits: HashMap<u64, u32>,
+    /// Set for approximate search: the index that answers `nearest`.
+    index: Option<Box<ivf::Ivf>>,
 }
 
 impl std::fmt::Debug for ActionSet {
@@ -63,7 +71,29 @@ impl ActionSet {
             max_norm,
             dim,
             by_bits,
+            index: None,
         }
+    }
+
+    /// The set searched approximately through an inverted-file index of `cells` k-means
+    /// cells (0: sqrt(N)), each query scanning the items of its `probe` nearest cells.
+    pub fn with_ivf(mut self, cells: usize, probe: usize) -> Self {
+        let cells = if cells == 0 {
+            (self.len() as f64).sqrt().round() as usize
+        } else {
+            cells
+        };
+        self.index = Some(Box::new(ivf::Ivf::build(
+            &self,
+            cells.clamp(1, self.len()),
+            probe,
+        )));
+        self
+    }
+
+    /// The same items searched exactly (what an approximate search is measured against).
+    pub fn exact(&self) -> Self {
+        Self::new(self.reps.clone(), self.dim)
     }
 
     /// Items from raw feature columns: each column min-max scaled to [-1, 1] (a constant
@@ -111,7 +141,8 @@ impl ActionSet {
     }
 
     /// The k nearest items of each query row (row-major, d per row), nearest first, ties to
-    /// the lower index: `rows * k` indices. Uses the current rayon pool.
+    /// the lower index: `rows * k` indices (approximately, with an index). Uses the current
+    /// rayon pool.
     pub fn nearest(&self, queries: &[f32], k: usize) -> Vec<usize> {
         let d = self.dim;
         assert!(queries.len().is_multiple_of(d), "queries are rows of dim");
@@ -134,18 +165,13 @@ impl ActionSet {
             .chunks_exact(d)
             .flat_map(|q| q.iter().copied().chain(std::iter::once(1.0)))
             .collect();
-        let blocks = self.len().div_ceil(ITEM_BLOCK);
-        let partial: Vec<Vec<Candidates>> = (0..blocks)
-            .into_par_iter()
-            .map(|b| self.scan_block(b, &augmented, k, &margin))
-            .collect();
+        let candidates = match &self.index {
+            Some(index) => index.candidates(self, &augmented, k, &margin),
+            None => self.exact_candidates(&augmented, k, &margin),
+        };
         let mut out = Vec::with_capacity(rows * k);
-        for (r, q) in queries.chunks_exact(d).enumerate() {
-            let mut all = Candidates::new(k, margin[r]);
-            for block in &partial {
-                all.extend(&block[r]);
-            }
-            let mut exact: Vec<(f64, u32)> = all
+        for (q, found) in queries.chunks_exact(d).zip(candidates) {
+            let mut exact: Vec<(f64, u32)> = found
                 .finish()
                 .into_iter()
                 .map(|(_, i)| (self.distance(q, i as usize), i))
@@ -156,61 +182,91 @@ impl ActionSet {
         out
     }
 
-    /// Candidates of every query (rows of [q, 1]) among the items of block `b`.
-    fn scan_block(&self, b: usize, queries: &[f32], k: usize, margin: &[f32]) -> Vec<Candidates> {
-        let d = self.dim + 1;
-        let start = b * ITEM_BLOCK;
-        let n = ITEM_BLOCK.min(self.len() - start);
-        let rows = queries.len() / d;
-        // Sized for this call: acting asks for one row at a time.
-        let mut dots = vec![0.0f32; QUERY_BLOCK.min(rows) * n];
-        let mut out: Vec<Candidates> = margin.iter().map(|m| Candidates::new(k, *m)).collect();
-        for q0 in (0..rows).step_by(QUERY_BLOCK) {
-            let m = QUERY_BLOCK.min(rows - q0);
-            // SAFETY: dst is m x n (row stride n), lhs m x d (row stride d), rhs the d x n
-            // transpose of items start..start+n (column stride d); all within their slices.
-            unsafe {
-                gemm(
-                    m,
-                    n,
-                    d,
-                    dots.as_mut_ptr(),
-                    1,
-                    n as isize,
-                    false,
-                    queries[q0 * d..].as_ptr(),
-                    1,
-                    d as isize,
-                    self.augmented[start * d..].as_ptr(),
-                    d as isize,
-                    1,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    Parallelism::None,
-                );
-            }
-            for (r, row) in dots.chunks_exact(n).take(m).enumerate() {
-                let c = &mut out[q0 + r];
-                if k == 1 {
-                    // Tighten first with a vectorized minimum: few offers pass the bound.
-                    c.bound = c.bound.min(row_min(row) + c.margin);
+    /// Candidates of every query (rows of [q, 1]) among all items, block by block.
+    fn exact_candidates(&self, queries: &[f32], k: usize, margin: &[f32]) -> Vec<Candidates> {
+        let d1 = self.dim + 1;
+        let blocks = self.len().div_ceil(ITEM_BLOCK);
+        let partial: Vec<Vec<Candidates>> = (0..blocks)
+            .into_par_iter()
+            .map(|b| {
+                let start = b * ITEM_BLOCK;
+                let end = (start + ITEM_BLOCK).min(self.len());
+                let items = &self.augmented[start * d1..end * d1];
+                scan(items, d1, |j| (start + j) as u32, queries, k, margin)
+            })
+            .collect();
+        (0..margin.len())
+            .map(|r| {
+                let mut all = Candidates::new(k, margin[r]);
+                for block in &partial {
+                    all.extend(&block[r]);
                 }
-                for (ci, chunk) in row.chunks(LANES).enumerate() {
-                    let bound = c.bound;
-                    if chunk.iter().filter(|v| **v <= bound).count() == 0 {
-                        continue;
-                    }
-                    for (j, value) in chunk.iter().enumerate() {
-                        c.offer(*value, (start + ci * LANES + j) as u32);
-                    }
+                all
+            })
+            .collect()
+    }
+}
+
+/// Candidates of every query (rows of [q, 1], `d1` = d + 1 wide) among `items` (rows of
+/// [-2 x, |x|^2]), the j-th of which is item `id(j)`.
+fn scan(
+    items: &[f32],
+    d1: usize,
+    id: impl Fn(usize) -> u32,
+    queries: &[f32],
+    k: usize,
+    margin: &[f32],
+) -> Vec<Candidates> {
+    let n = items.len() / d1;
+    let rows = queries.len() / d1;
+    // Sized for this call: acting asks for one row at a time.
+    let mut dots = vec![0.0f32; QUERY_BLOCK.min(rows) * n];
+    let mut out: Vec<Candidates> = margin.iter().map(|m| Candidates::new(k, *m)).collect();
+    for q0 in (0..rows).step_by(QUERY_BLOCK) {
+        let m = QUERY_BLOCK.min(rows - q0);
+        // SAFETY: dst is m x n (row stride n), lhs m x d1 (row stride d1), rhs the d1 x n
+        // transpose of the items (column stride d1); all within their slices.
+        unsafe {
+            gemm(
+                m,
+                n,
+                d1,
+                dots.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                queries[q0 * d1..].as_ptr(),
+                1,
+                d1 as isize,
+                items.as_ptr(),
+                d1 as isize,
+                1,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                Parallelism::None,
+            );
+        }
+        for (r, row) in dots.chunks_exact(n).take(m).enumerate() {
+            let c = &mut out[q0 + r];
+            if k == 1 {
+                // Tighten first with a vectorized minimum: few offers pass the bound.
+                c.bound = c.bound.min(row_min(row) + c.margin);
+            }
+            for (ci, chunk) in row.chunks(LANES).enumerate() {
+                let bound = c.bound;
+                if chunk.iter().filter(|v| **v <= bound).count() == 0 {
+                    continue;
+                }
+                for (j, value) in chunk.iter().enumerate() {
+                    c.offer(*value, id(ci * LANES + j));
                 }
             }
         }
-        out
     }
+    out
 }
 
 /// The items within `margin` of the k-th best approximate value seen so far.

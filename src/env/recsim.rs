@@ -28,7 +28,7 @@ use super::action_set::min_max_columns;
 use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
 use super::{ActionSet, EnvEntry, EnvError, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{ClickModel, TaskVariant, TrainConfig};
+use crate::config::{ClickModel, KnnIndex, TaskVariant, TrainConfig};
 use nalgebra::{DMatrix, SymmetricEigen};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -64,6 +64,9 @@ const SYNTHETIC_KEYS: &[&str] = &[
     "score_skip",
     "interest_step",
     "episode_len",
+    "knn_index",
+    "ivf_cells",
+    "ivf_probe",
 ];
 const DATA_KEYS: &[&str] = &[
     "task_seed",
@@ -73,6 +76,9 @@ const DATA_KEYS: &[&str] = &[
     "episode_len",
     "data_dir",
     "factor_rank",
+    "knn_index",
+    "ivf_cells",
+    "ivf_probe",
 ];
 
 pub(super) const ENTRIES: &[EnvEntry] = &[
@@ -474,6 +480,23 @@ fn cached(
     Ok(catalog)
 }
 
+/// The catalog's key in the cache, with the search its items are indexed for.
+fn keyed(catalog: String, config: &TrainConfig) -> String {
+    match config.knn_index {
+        KnnIndex::Exact => catalog,
+        KnnIndex::Ivf => format!("{catalog} ivf {} {}", config.ivf_cells, config.ivf_probe),
+    }
+}
+
+/// The catalog with its items indexed as `config` asks.
+fn indexed(mut catalog: Catalog, config: &TrainConfig) -> Catalog {
+    if config.knn_index == KnnIndex::Ivf {
+        let set = Arc::try_unwrap(catalog.set).unwrap_or_else(|shared| shared.exact());
+        catalog.set = Arc::new(set.with_ivf(config.ivf_cells, config.ivf_probe));
+    }
+    catalog
+}
+
 fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
     let model = UserModel::of(config);
     let authors = !catalog.quality.is_empty();
@@ -495,17 +518,18 @@ fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEn
         "synthetic {} {} {} {} {:?}",
         config.items, config.item_noise, config.extra_dims, config.task_seed, config.task_variant
     );
-    let catalog = cached(key, || {
+    let catalog = cached(keyed(key, config), || {
         let build = match config.task_variant {
             TaskVariant::Paper => Catalog::synthetic,
             TaskVariant::Authors => Catalog::synthetic_authors,
         };
-        Ok(build(
+        let catalog = build(
             config.items,
             config.item_noise,
             config.extra_dims,
             config.task_seed,
-        ))
+        );
+        Ok(indexed(catalog, config))
     })?;
     Ok(env_of(catalog, config, n))
 }
@@ -520,9 +544,9 @@ fn make_data(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, E
     }
     let dir = PathBuf::from(&config.data_dir);
     let key = format!("movielens {} {}", dir.display(), config.factor_rank);
-    let catalog = cached(key, || {
+    let catalog = cached(keyed(key, config), || {
         let data = MovieLens::load(&dir)?;
-        Ok(data.catalog(config.factor_rank))
+        Ok(indexed(data.catalog(config.factor_rank), config))
     })?;
     Ok(env_of(catalog, config, n))
 }

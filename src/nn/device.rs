@@ -24,6 +24,54 @@ impl fmt::Display for DeviceKind {
     }
 }
 
+/// Flush-to-zero and denormals-are-zero on this thread while alive (`flush_denormals`): on
+/// x86-64 an operation on a subnormal float takes a slow microcode path, and Adam's second
+/// moments of small gradients are subnormal often enough to cost a quarter of a TD3 job.
+/// Dropping it puts the thread's previous mode back (pool threads run other jobs next).
+pub struct FlushDenormals {
+    #[cfg(target_arch = "x86_64")]
+    previous: Option<u32>,
+}
+
+/// MXCSR's flush-to-zero (bit 15) and denormals-are-zero (bit 6).
+#[cfg(target_arch = "x86_64")]
+const FTZ_DAZ: u32 = 0x8040;
+
+impl FlushDenormals {
+    /// Sets the mode when `flush` (configs ask for it on x86-64 only), else nothing.
+    pub fn set(flush: bool) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[allow(deprecated)] // the intrinsics are the documented way to reach MXCSR
+            // SAFETY: reading and writing MXCSR only changes this thread's float mode.
+            let previous = flush.then(|| unsafe {
+                let previous = std::arch::x86_64::_mm_getcsr();
+                std::arch::x86_64::_mm_setcsr(previous | FTZ_DAZ);
+                previous
+            });
+            Self { previous }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            assert!(!flush, "flush_denormals is validated for x86-64 only");
+            Self {}
+        }
+    }
+}
+
+impl Drop for FlushDenormals {
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(previous) = self.previous {
+            #[allow(deprecated)]
+            // SAFETY: restores this thread's float mode as it was.
+            unsafe {
+                std::arch::x86_64::_mm_setcsr(previous)
+            };
+        }
+    }
+}
+
 /// The pair of devices an agent uses: one recording gradients, one for targets and acting.
 #[derive(Debug, Clone)]
 pub struct Compute {
@@ -51,5 +99,32 @@ impl Compute {
             train: plain.clone().autodiff(),
             plain,
         })
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    #[allow(deprecated)]
+    fn flushing_denormals_holds_while_alive_and_restores_the_mode() {
+        // SAFETY: reading this thread's MXCSR; its low 6 bits are sticky exception flags.
+        let mode = || unsafe { std::arch::x86_64::_mm_getcsr() } & !0x3f;
+        let before = mode();
+        let tiny = std::hint::black_box(f32::MIN_POSITIVE);
+        {
+            let _flush = FlushDenormals::set(true);
+            assert_eq!(mode() & FTZ_DAZ, FTZ_DAZ);
+            assert_eq!(
+                std::hint::black_box(tiny) / 4.0,
+                0.0,
+                "a subnormal result is flushed"
+            );
+        }
+        assert_eq!(mode(), before);
+        assert!(std::hint::black_box(tiny) / 4.0 > 0.0);
+        let _off = FlushDenormals::set(false);
+        assert_eq!(mode(), before);
     }
 }
