@@ -312,6 +312,21 @@ pub fn path_of(dir: &Path, key: &str) -> PathBuf {
     dir.join(format!("{key}.ckpt"))
 }
 
+/// Removes job `key`'s temporary checkpoint files in `dir` (`KEY.STEP.tmp`), which only a run
+/// that died while writing leaves behind.
+pub fn remove_temporaries(dir: &Path, key: &str) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(&format!("{key}.")) && name.ends_with(".tmp") {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// A writer that hashes what passes through it.
 struct Hashing<'a> {
     inner: &'a mut dyn Write,
@@ -372,6 +387,17 @@ mod tests {
         std::fs::write(&path, b"SAVOCKPT\x09\0\0\0rest").unwrap();
         let err = Checkpoint::peek(&path).unwrap_err().to_string();
         assert!(err.contains("format 9"), "{err}");
+        // Only the job's own temporary files go.
+        for name in ["abc.10.tmp", "abcd.10.tmp", "other.10.tmp"] {
+            std::fs::write(dir.path().join(name), b"half").unwrap();
+        }
+        remove_temporaries(dir.path(), "abc");
+        let mut left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["abc.ckpt", "abcd.10.tmp", "other.10.tmp"]);
     }
 
     #[test]

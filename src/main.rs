@@ -824,6 +824,14 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
     let failures = store.failures(sweep)?;
     let running = store.running(sweep)?;
     let total: i64 = counts.iter().map(|(_, n)| n).sum();
+    // The env step each running job would resume from, were its run to die now.
+    let checkpoints = savo::checkpoint::dir_of(db);
+    let saved_at = |key: &str| {
+        savo::checkpoint::Checkpoint::peek(&savo::checkpoint::path_of(&checkpoints, key))
+            .ok()
+            .flatten()
+            .map(|(_, step)| step)
+    };
     if json {
         let row = serde_json::json!({
             "database": db.display().to_string(),
@@ -833,6 +841,7 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             "running": running.iter().map(|job| {
                 let mut row = serde_json::to_value(job).expect("serializes");
                 row["eta_seconds"] = serde_json::json!(job.eta_seconds());
+                row["checkpoint_step"] = serde_json::json!(saved_at(&job.job_key));
                 row
             }).collect::<Vec<_>>(),
             "failed": failures.iter().map(|(key, method, env, error)| serde_json::json!({
@@ -852,8 +861,10 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             let beat = job
                 .heartbeat_age_seconds
                 .map_or(String::new(), |s| format!(", heartbeat {s:.0}s ago"));
+            let saved = saved_at(&job.job_key)
+                .map_or(String::new(), |s| format!(", checkpoint at step {s}"));
             println!(
-                "  running {} {} {} seed {}: step {}/{} ({:.0}%), {} elapsed, {eta}{beat} ({})",
+                "  running {} {} {} seed {}: step {}/{} ({:.0}%), {} elapsed, {eta}{beat}{saved} ({})",
                 job.job_key,
                 job.method,
                 job.env,

@@ -237,6 +237,12 @@ fn a_job_killed_at_a_random_step_resumes_from_its_checkpoint_bit_for_bit() {
                 .unwrap()
                 .expect("a checkpoint survives the kill");
         assert!(checkpoint.1 > after - 150, "{label}: {checkpoint:?}");
+        // `status` names the step the dead run's job will resume from.
+        let text = finish(spawn(cwd, &["--db", "killed.sqlite", "status"]));
+        assert!(
+            text.contains(&format!("checkpoint at step {}", checkpoint.1)),
+            "{label}: {text}"
+        );
         // The next run (past the lease) resumes the job from its checkpoint.
         std::thread::sleep(Duration::from_millis(600));
         let text = finish(run("killed.sqlite", &filter, &["--lease", "0.5"]));

@@ -323,6 +323,8 @@ where
                     progress.inc(1);
                     return Ok((key.to_string(), Ended::Elsewhere));
                 }
+                // Temporary files a dead holder of the job left half-written.
+                checkpoint::remove_temporaries(&checkpoints, key);
                 let resume = match resume_from.map(|step| (step, Checkpoint::read(&path))) {
                     Some((step, Ok(Some(c)))) if c.step == step && c.key == **key => Some(c),
                     Some((_, read)) => {
