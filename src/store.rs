@@ -627,6 +627,19 @@ impl Store {
         Ok(())
     }
 
+    /// Attempt `attempt` of job `key`, claimed to resume from a checkpoint that proved
+    /// unreadable, starts from step 0 instead: every earlier row goes.
+    pub fn start_over(&self, key: &str, attempt: i64) -> Result<(), StoreError> {
+        self.clear_results(key, None)?;
+        self.conn
+            .execute(
+                "UPDATE attempts SET resumed_from = NULL WHERE job_key = ?1 AND attempt = ?2",
+                params![key, attempt],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
     /// Marks `keys`' failed jobs pending again (a new run retries them).
     pub fn retry_failed(&mut self, keys: &[String]) -> Result<usize, StoreError> {
         self.transaction(|s| {
@@ -642,6 +655,26 @@ impl Store {
             }
             Ok(n)
         })
+    }
+
+    /// Every commit synced to disk (`synchronous = FULL`; WAL's default NORMAL can lose the
+    /// last commits in a power loss), for a writer whose commits checkpoint files rely on.
+    pub fn set_synchronous_full(&self) -> Result<(), StoreError> {
+        self.conn
+            .pragma_update(None, "synchronous", "FULL")
+            .map_err(|e| self.err(e))
+    }
+
+    /// Whether `worker` holds job `key` in state `status` (a worker whose job was taken over
+    /// must not touch the new holder's checkpoint).
+    pub fn held(&self, key: &str, worker: &str, status: &str) -> Result<bool, StoreError> {
+        self.conn
+            .query_row(
+                "SELECT COUNT(*) > 0 FROM jobs WHERE job_key = ?1 AND worker = ?2 AND status = ?3",
+                params![key, worker, status],
+                |r| r.get(0),
+            )
+            .map_err(|e| self.err(e))
     }
 
     /// Renews the heartbeat of every job `worker` is running.

@@ -100,6 +100,16 @@ pub struct EvalRecord {
     pub metrics: Vec<(String, f64)>,
 }
 
+impl EvalRecord {
+    /// The value of metric `name` at this evaluation, where the job records it.
+    pub fn metric(&self, name: &str) -> Option<f64> {
+        self.metrics
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| *v)
+    }
+}
+
 /// Totals of a finished job.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainSummary {
@@ -350,7 +360,10 @@ pub fn train(
                 .save(out)
             });
             p.elapsed_before = live;
-            saved.with_context(|| format!("saving the checkpoint of step {step}"))?;
+            // The previous checkpoint stays; the job goes on (a full disk must not end it).
+            if let Err(e) = saved {
+                tracing::warn!("job {}: no checkpoint at step {step}: {e}", job.key());
+            }
         }
         if stopping {
             return Err(Interrupted { step: p.step }.into());

@@ -1,8 +1,10 @@
 //! The baselines (SPEC section 1): each learns on `landscape` (its regret shrinks from the
 //! untrained value), is deterministic, and runs on discrete tasks where it applies.
 
-use savo::nn::DeviceKind;
-use savo::train::{EvalRecord, JobSpec, train};
+mod common;
+
+use common::{curve, points};
+use savo::train::JobSpec;
 use serde_json::{Map, Value, json};
 
 const METHODS: [&str; 5] = [
@@ -33,20 +35,6 @@ fn job(method: &str, env: &str, steps: u64, seed: u64) -> JobSpec {
     JobSpec::resolve(method, env, seed, &overrides).unwrap()
 }
 
-fn curve(job: &JobSpec) -> Vec<EvalRecord> {
-    let mut records = Vec::new();
-    train(job, DeviceKind::Flex, &mut records).unwrap();
-    records
-}
-
-fn metric(record: &EvalRecord, name: &str) -> Option<f64> {
-    record
-        .metrics
-        .iter()
-        .find(|(n, _)| n == name)
-        .map(|(_, v)| *v)
-}
-
 /// Runs `f` for every method, all at once (each job on its own thread).
 fn each_method<T: Send>(f: impl Fn(&str) -> T + Sync) -> Vec<T> {
     std::thread::scope(|scope| {
@@ -62,11 +50,11 @@ fn every_baseline_shrinks_its_gap_to_the_landscape_optimum() {
         let c = curve(&job(method, "landscape", 3000, 0));
         let (start, end) = (c.first().unwrap(), c.last().unwrap());
         (
-            metric(start, "regret").unwrap(),
-            metric(end, "regret").unwrap(),
+            start.metric("regret").unwrap(),
+            end.metric("regret").unwrap(),
             // Actions scored by Q1 per acting step; the greedy methods score theirs in updates.
-            metric(end, "q_evaluations")
-                .or_else(|| metric(end, "proposal_samples"))
+            end.metric("q_evaluations")
+                .or_else(|| end.metric("proposal_samples"))
                 .unwrap(),
         )
     });
@@ -92,14 +80,9 @@ fn every_baseline_is_deterministic_on_continuous_and_discrete_tasks() {
         };
         for env in envs {
             let j = job(method, env, 700, 3);
-            let strip = |c: Vec<EvalRecord>| {
-                c.into_iter()
-                    .map(|r| (r.step, r.return_mean, r.metrics))
-                    .collect::<Vec<_>>()
-            };
-            let (a, b) = (strip(curve(&j)), strip(curve(&j)));
+            let (a, b) = (points(&curve(&j)), points(&curve(&j)));
             assert_eq!(a, b, "{method} on {env}: same seed, same curve");
-            assert!(a.iter().all(|(_, r, _)| r.is_finite()), "{method} on {env}");
+            assert!(a.iter().all(|p| p.1.is_finite()), "{method} on {env}");
         }
     });
     // Greedy-AC's likelihood update has no meaning over an item set: refused up front.
@@ -117,7 +100,7 @@ fn wolpertinger_candidates_grow_with_k_frac_on_discrete_tasks_only() {
     let j = JobSpec::resolve("wolpertinger", "recsim", 0, &overrides).unwrap();
     let last = curve(&j).pop().unwrap();
     // 2% of 500 items.
-    assert_eq!(metric(&last, "q_evaluations"), Some(10.0));
+    assert_eq!(last.metric("q_evaluations"), Some(10.0));
     let err = JobSpec::resolve("wolpertinger", "landscape", 0, &overrides)
         .err()
         .unwrap()

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{finish, query, results, small_overrides, spawn};
+use common::{finish, points, query, results, small_overrides, spawn};
 use rand::{Rng, SeedableRng};
 use rusqlite::{Connection, OpenFlags};
 use savo::agent::{QProbe, names};
@@ -48,17 +48,6 @@ impl Recorder for Stopping {
         self.saved = Some(bytes);
         Ok(())
     }
-}
-
-/// One evaluation without its wall time: step, return mean and spread, metrics.
-type Point = (u64, f64, f64, Vec<(String, f64)>);
-
-/// What a curve must reproduce: everything but the wall time.
-fn points(records: &[EvalRecord]) -> Vec<Point> {
-    records
-        .iter()
-        .map(|r| (r.step, r.return_mean, r.return_std, r.metrics.clone()))
-        .collect()
 }
 
 /// Runs `job` whole, then stopped at `stop_at` and resumed, and checks both give one curve.
@@ -137,6 +126,21 @@ fn ou_noise_the_authors_options_and_flushed_denormals_resume_too() {
         ("flush_denormals", json!(true)),
     ];
     resumes_exactly(&job("savo", "pendulum", &extra), 251);
+}
+
+#[test]
+fn td3_resumes_its_acting_copies_as_they_were() {
+    // The one update at step 700 trains the critic only: the acting copy, made at the end of
+    // the warm-up, has not seen it (K = 1 refreshes it at actor updates only). The checkpoint at
+    // 750 falls before the probe at 800 and the next update.
+    let extra = [
+        ("total_steps", json!(1000)),
+        ("eval_every", json!(100)),
+        ("update_every", json!(500)),
+        ("updates_per_phase", json!(1)),
+        ("probe_steps", json!([800, 900])),
+    ];
+    resumes_exactly(&job("td3", "pendulum", &extra), 750);
 }
 
 #[test]

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{curve, small_overrides};
+use common::{curve, points, small_overrides};
 use savo::agent::{self, Acting, Agent, AgentContext};
 use savo::config::TrainConfig;
 use savo::env::ActionSet;
@@ -50,25 +50,6 @@ fn proposal(extras: &[f32], width: usize, r: usize, i: usize) -> &[f32] {
 
 fn run(method: &str, env: &str, pairs: &[(&str, Value)]) -> Vec<EvalRecord> {
     curve(&JobSpec::resolve(method, env, 3, &small_overrides(pairs)).unwrap())
-}
-
-/// An evaluation without its wall clock: step, return mean and std, metrics.
-type Point = (u64, f64, f64, Vec<(String, f64)>);
-
-/// Everything but the wall clock.
-fn strip(c: &[EvalRecord]) -> Vec<Point> {
-    c.iter()
-        .map(|r| (r.step, r.return_mean, r.return_std, r.metrics.clone()))
-        .collect()
-}
-
-fn metric(record: &EvalRecord, name: &str) -> f64 {
-    record
-        .metrics
-        .iter()
-        .find(|(n, _)| n == name)
-        .unwrap_or_else(|| panic!("metric {name}"))
-        .1
 }
 
 #[test]
@@ -212,13 +193,13 @@ fn stored_and_current_successive_data_differ_only_where_proposals_are_fitted() {
         )
     };
     let (stored, current) = (k3("stored"), k3("current"));
-    assert_ne!(strip(&stored), strip(&current));
-    assert_eq!(strip(&stored), strip(&k3("stored")), "deterministic");
+    assert_ne!(points(&stored), points(&current));
+    assert_eq!(points(&stored), points(&k3("stored")), "deterministic");
     // Untrained, the two agents are the same agent.
-    assert_eq!(strip(&stored[..1]), strip(&current[..1]));
+    assert_eq!(points(&stored[..1]), points(&current[..1]));
     // K = 1 on a continuous task fits no proposals: the option changes nothing.
     let td3 = |data: &str| run("td3", "pendulum", &[("successive_data", json!(data))]);
-    assert_eq!(strip(&td3("stored")), strip(&td3("current")));
+    assert_eq!(points(&td3("stored")), points(&td3("current")));
 }
 
 #[test]
@@ -246,7 +227,7 @@ fn updates_run_in_phases_of_the_configured_size() {
                 * num_envs as u64;
             let expected = learning / every * per_phase as u64;
             assert_eq!(
-                metric(record, "updates"),
+                record.metric("updates").expect("updates"),
                 expected as f64,
                 "{num_envs} copies, every {every}, {per_phase} per phase, at {}",
                 record.step
@@ -260,13 +241,13 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
     let td3 = |pairs: &[(&str, Value)]| run("td3", "pendulum", pairs);
     let default = td3(&[]);
     let orthogonal = td3(&[("init", json!("orthogonal"))]);
-    assert_ne!(strip(&default), strip(&orthogonal));
+    assert_ne!(points(&default), points(&orthogonal));
     assert_eq!(
-        strip(&orthogonal),
-        strip(&td3(&[("init", json!("orthogonal"))]))
+        points(&orthogonal),
+        points(&td3(&[("init", json!("orthogonal"))]))
     );
     let norm = td3(&[("actor_final_norm", json!(true))]);
-    assert_ne!(strip(&default), strip(&norm));
+    assert_ne!(points(&default), points(&norm));
     // The LayerNorm before each actor's output layer adds a gain and a bias per unit.
     let params = |method: &str, pairs: &[(&str, Value)]| {
         let mut pairs = pairs.to_vec();

@@ -11,10 +11,6 @@ use std::path::Path;
 
 const STEPS: u64 = 50_000;
 
-fn metric(record: &EvalRecord, name: &str) -> f64 {
-    record.metrics.iter().find(|(n, _)| n == name).unwrap().1
-}
-
 #[test]
 fn savo_is_ahead_of_td3_on_recsim_with_the_papers_settings() {
     let sweep =
@@ -53,8 +49,8 @@ fn savo_is_ahead_of_td3_on_recsim_with_the_papers_settings() {
     let (td3, savo) = last.split_at(2);
     for seed in 0..2 {
         let (t, s) = (td3[seed].return_mean, savo[seed].return_mean);
-        let actor0 = metric(&savo[seed], "return_actor0");
-        let improvement = metric(&savo[seed], "q_improvement");
+        let actor0 = savo[seed].metric("return_actor0").unwrap();
+        let improvement = savo[seed].metric("q_improvement").unwrap();
         eprintln!(
             "seed {seed}: td3 {t:.2}, savo {s:.2} (actor 0 alone {actor0:.2}, Q improvement {improvement:.3})"
         );

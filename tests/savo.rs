@@ -18,13 +18,7 @@ fn savo_with_k_1_gives_the_same_numbers_as_td3() {
     for env in ["pendulum", "landscape"] {
         let td3 = curve(&job("td3", env, 1, 3));
         let savo = curve(&job("savo", env, 1, 3));
-        // Everything but the wall clock.
-        let strip = |c: &[EvalRecord]| {
-            c.iter()
-                .map(|r| (r.step, r.return_mean, r.return_std, r.metrics.clone()))
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(strip(&td3), strip(&savo), "{env}");
+        assert_eq!(common::points(&td3), common::points(&savo), "{env}");
     }
 }
 

@@ -563,8 +563,6 @@ pub(super) fn best_by_q1(
 
 impl Persist for Savo {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        // Rebuilt from the networks at the next `act`, the same copies.
-        self.acting = None;
         snapshot.module(&mut self.actors)?;
         snapshot.module(&mut self.actors_target)?;
         self.primary.persist(snapshot)?;
@@ -579,7 +577,19 @@ impl Persist for Savo {
         self.selection.persist(snapshot)?;
         snapshot.value(&mut self.extras)?;
         snapshot.value(&mut self.warmup)?;
-        self.discrete.persist(snapshot)
+        self.discrete.persist(snapshot)?;
+        // The acting copies as they are: with K = 1 their critic is refreshed only at actor
+        // updates, so copies rebuilt from the current critic could probe other values.
+        let mut cached = self.acting.is_some();
+        snapshot.value(&mut cached)?;
+        if !cached {
+            self.acting = None;
+            return Ok(());
+        }
+        self.acting_copies();
+        let copies = self.acting.as_mut().expect("just built");
+        snapshot.module(&mut copies.actors)?;
+        snapshot.module(&mut copies.critic)
     }
 }
 

@@ -219,9 +219,12 @@ fn scan(
 ) -> Vec<Candidates> {
     let n = items.len() / d1;
     let rows = queries.len() / d1;
+    let mut out: Vec<Candidates> = margin.iter().map(|m| Candidates::new(k, *m)).collect();
+    if n == 0 {
+        return out;
+    }
     // Sized for this call: acting asks for one row at a time.
     let mut dots = vec![0.0f32; QUERY_BLOCK.min(rows) * n];
-    let mut out: Vec<Candidates> = margin.iter().map(|m| Candidates::new(k, *m)).collect();
     for q0 in (0..rows).step_by(QUERY_BLOCK) {
         let m = QUERY_BLOCK.min(rows - q0);
         // SAFETY: dst is m x n (row stride n), lhs m x d1 (row stride d1), rhs the d1 x n

@@ -30,7 +30,7 @@ impl fmt::Display for DeviceKind {
 /// Dropping it puts the thread's previous mode back (pool threads run other jobs next).
 pub struct FlushDenormals {
     #[cfg(target_arch = "x86_64")]
-    previous: Option<u32>,
+    previous: u32,
 }
 
 /// MXCSR's flush-to-zero (bit 15) and denormals-are-zero (bit 6).
@@ -38,17 +38,26 @@ pub struct FlushDenormals {
 const FTZ_DAZ: u32 = 0x8040;
 
 impl FlushDenormals {
-    /// Sets the mode when `flush` (configs ask for it on x86-64 only), else nothing.
+    /// Flushes when `flush` and makes sure the thread does not when not (a job a rayon
+    /// thread takes up while it waits inside another runs in its own mode). Configs ask for
+    /// flushing on x86-64 only.
     pub fn set(flush: bool) -> Self {
         #[cfg(target_arch = "x86_64")]
         {
-            #[allow(deprecated)] // the intrinsics are the documented way to reach MXCSR
-            // SAFETY: reading and writing MXCSR only changes this thread's float mode.
-            let previous = flush.then(|| unsafe {
+            #[allow(deprecated)] // no stable replacement reaches MXCSR
+            // SAFETY: reading and writing MXCSR changes only this thread's float mode. Rust does
+            // not model that mode: compile-time constant folding ignores it, run-time float
+            // operations honour it, which is all a job needs.
+            let previous = unsafe {
                 let previous = std::arch::x86_64::_mm_getcsr();
-                std::arch::x86_64::_mm_setcsr(previous | FTZ_DAZ);
+                let mode = if flush {
+                    previous | FTZ_DAZ
+                } else {
+                    previous & !FTZ_DAZ
+                };
+                std::arch::x86_64::_mm_setcsr(mode);
                 previous
-            });
+            };
             Self { previous }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -62,13 +71,11 @@ impl FlushDenormals {
 impl Drop for FlushDenormals {
     fn drop(&mut self) {
         #[cfg(target_arch = "x86_64")]
-        if let Some(previous) = self.previous {
-            #[allow(deprecated)]
-            // SAFETY: restores this thread's float mode as it was.
-            unsafe {
-                std::arch::x86_64::_mm_setcsr(previous)
-            };
-        }
+        #[allow(deprecated)]
+        // SAFETY: restores this thread's float mode as it was.
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(self.previous)
+        };
     }
 }
 
@@ -124,7 +131,12 @@ mod tests {
         }
         assert_eq!(mode(), before);
         assert!(std::hint::black_box(tiny) / 4.0 > 0.0);
-        let _off = FlushDenormals::set(false);
-        assert_eq!(mode(), before);
+        // A job that does not flush, taken up inside one that does, runs unflushed.
+        let _outer = FlushDenormals::set(true);
+        {
+            let _inner = FlushDenormals::set(false);
+            assert_eq!(mode() & FTZ_DAZ, 0);
+        }
+        assert_eq!(mode() & FTZ_DAZ, FTZ_DAZ);
     }
 }

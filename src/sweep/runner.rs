@@ -121,6 +121,7 @@ enum Msg {
     /// A checkpoint written to `temporary`, to be renamed onto `path` once the results sent
     /// before it are committed.
     Checkpoint {
+        key: String,
         temporary: PathBuf,
         path: PathBuf,
     },
@@ -191,9 +192,17 @@ impl Recorder for ChannelRecorder<'_> {
     }
 
     fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
-        let temporary = Checkpoint::write_temporary(&self.path, self.key, step, write)?;
+        // Tried again at the next interval, not at every step, when it fails.
         self.last = (step, Instant::now());
+        let temporary = Checkpoint::write_temporary(&self.path, self.key, step, write)
+            .inspect_err(|_| {
+                checkpoint::remove_temporaries(
+                    self.path.parent().unwrap_or(Path::new(".")),
+                    self.key,
+                )
+            })?;
         let _ = self.tx.send(Msg::Checkpoint {
+            key: self.key.to_string(),
             temporary,
             path: self.path.clone(),
         });
@@ -314,7 +323,8 @@ where
                     return Ok((key.to_string(), Ended::NotStarted));
                 }
                 let path = checkpoint::path_of(&checkpoints, key);
-                let resume_from = stored_step(&path, key);
+                let stored = stored_step(&path, key);
+                let resume_from = stored.as_ref().ok().copied().flatten();
                 let mut claims = claims
                     .lock()
                     .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?;
@@ -323,8 +333,13 @@ where
                     progress.inc(1);
                     return Ok((key.to_string(), Ended::Elsewhere));
                 }
-                // Temporary files a dead holder of the job left half-written.
+                // Ours now: the temporary files a dead holder left half-written go, and so does
+                // a checkpoint that cannot be read.
                 checkpoint::remove_temporaries(&checkpoints, key);
+                if let Err(why) = &stored {
+                    tracing::warn!("job {key}: ignoring its checkpoint ({why}); starting over");
+                    let _ = std::fs::remove_file(&path);
+                }
                 let resume = match resume_from.map(|step| (step, Checkpoint::read(&path))) {
                     Some((step, Ok(Some(c)))) if c.step == step && c.key == **key => Some(c),
                     Some((_, read)) => {
@@ -333,7 +348,7 @@ where
                             "job {key}: its checkpoint is unusable ({why}); starting over"
                         );
                         let _ = std::fs::remove_file(&path);
-                        claims.clear_results(key, None)?;
+                        claims.start_over(key, attempt.expect("claimed"))?;
                         None
                     }
                     None => None,
@@ -423,21 +438,14 @@ enum Ended {
     Ran(Outcome, bool),
 }
 
-/// The env step of job `key`'s checkpoint at `path`, where one of its own is there; an
-/// unreadable or foreign one is removed (the job starts over).
-fn stored_step(path: &Path, key: &str) -> Option<u64> {
+/// The env step of job `key`'s checkpoint at `path` (`None` where there is none), or why the
+/// file there cannot serve (the job's claimant removes it and starts over).
+fn stored_step(path: &Path, key: &str) -> Result<Option<u64>, String> {
     match Checkpoint::peek(path) {
-        Ok(Some((owner, step))) if owner == key => Some(step),
-        Ok(None) => None,
-        found => {
-            let why = match found {
-                Err(e) => e.to_string(),
-                _ => "it belongs to another job".into(),
-            };
-            tracing::warn!("job {key}: ignoring its checkpoint ({why}); starting over");
-            let _ = std::fs::remove_file(path);
-            None
-        }
+        Ok(Some((owner, step))) if owner == key => Ok(Some(step)),
+        Ok(Some(_)) => Err("it belongs to another job".into()),
+        Ok(None) => Ok(None),
+        Err(e) => Err(e.to_string()),
     }
 }
 
@@ -473,6 +481,8 @@ fn write_all(
     dir: &Path,
     keep: bool,
 ) -> Result<(), StoreError> {
+    // A checkpoint renamed into place must not outlive, in a crash, the rows it covers.
+    store.set_synchronous_full()?;
     let mut last_beat = Instant::now();
     loop {
         if last_beat.elapsed() >= beat {
@@ -491,46 +501,90 @@ fn write_all(
                 Err(_) => break,
             }
         }
-        store.transaction(|s| {
-            for msg in &batch {
-                match msg {
-                    Msg::Eval { key, record } => s.add_eval(key, record)?,
-                    Msg::Probe {
-                        key,
-                        step,
-                        obs,
-                        probe,
-                    } => s.add_probe(key, *step, obs, probe)?,
-                    Msg::Finish {
-                        key,
-                        outcome,
-                        memory,
-                    } => s.finish(key, worker, outcome, memory)?,
-                    Msg::Checkpoint { .. } => {}
+        // Committed in segments that end at a checkpoint: it goes into place once the rows
+        // sent before it are committed, and before what was sent after it (an interrupted
+        // job's finish, which lets another run claim it) is.
+        let mut rest = &batch[..];
+        while !rest.is_empty() {
+            let end = rest
+                .iter()
+                .position(|m| matches!(m, Msg::Checkpoint { .. }))
+                .map_or(rest.len(), |i| i + 1);
+            let (segment, after) = rest.split_at(end);
+            commit(&mut store, segment, worker)?;
+            for msg in segment {
+                if let Err(e) = move_files(&store, msg, worker, dir, keep) {
+                    tracing::warn!("checkpoint files in {}: {e}", dir.display());
                 }
             }
-            Ok(())
-        })?;
-        for msg in &batch {
-            let moved = match msg {
-                Msg::Checkpoint { temporary, path } => std::fs::rename(temporary, path),
-                Msg::Finish { key, outcome, .. } => match outcome {
-                    Outcome::Done(_) if keep => Ok(()),
-                    Outcome::Done(_) | Outcome::Failed(_) => {
-                        match std::fs::remove_file(checkpoint::path_of(dir, key)) {
-                            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-                            other => other,
-                        }
-                    }
-                    Outcome::Interrupted => Ok(()),
-                },
-                _ => Ok(()),
-            };
-            if let Err(e) = moved {
-                tracing::warn!("checkpoint files in {}: {e}", dir.display());
-            }
+            rest = after;
         }
     }
+}
+
+/// Commits the records of `msgs` in one transaction.
+fn commit(store: &mut Store, msgs: &[Msg], worker: &str) -> Result<(), StoreError> {
+    store.transaction(|s| {
+        for msg in msgs {
+            match msg {
+                Msg::Eval { key, record } => s.add_eval(key, record)?,
+                Msg::Probe {
+                    key,
+                    step,
+                    obs,
+                    probe,
+                } => s.add_probe(key, *step, obs, probe)?,
+                Msg::Finish {
+                    key,
+                    outcome,
+                    memory,
+                } => s.finish(key, worker, outcome, memory)?,
+                Msg::Checkpoint { .. } => {}
+            }
+        }
+        Ok(())
+    })
+}
+
+/// After its records are committed: a checkpoint renamed into place, or the checkpoint of a job
+/// that ended removed (done jobs' kept with `keep`), where `worker` still holds the job.
+fn move_files(
+    store: &Store,
+    msg: &Msg,
+    worker: &str,
+    dir: &Path,
+    keep: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let absent_ok = |r: std::io::Result<()>| match r {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        other => other,
+    };
+    match msg {
+        Msg::Checkpoint {
+            key,
+            temporary,
+            path,
+        } => {
+            if store.held(key, worker, "running")? {
+                std::fs::rename(temporary, path)?;
+            } else {
+                absent_ok(std::fs::remove_file(temporary))?;
+            }
+        }
+        Msg::Finish { key, outcome, .. } => {
+            let status = match outcome {
+                Outcome::Done(_) if keep => return Ok(()),
+                Outcome::Done(_) => "done",
+                Outcome::Failed(_) => "failed",
+                Outcome::Interrupted => return Ok(()),
+            };
+            if store.held(key, worker, status)? {
+                absent_ok(std::fs::remove_file(checkpoint::path_of(dir, key)))?;
+            }
+        }
+        Msg::Eval { .. } | Msg::Probe { .. } => {}
+    }
+    Ok(())
 }
 
 /// This run's name in claims: host, process and start time, unique across machines.

@@ -54,6 +54,18 @@ critic_hidden = [16]
     )
 }
 
+/// An evaluation without its wall time (which differs between runs): step, return mean and
+/// spread, metrics.
+pub type Point = (u64, f64, f64, Vec<(String, f64)>);
+
+/// What two runs of one job must share: every evaluation but its wall time.
+pub fn points(records: &[EvalRecord]) -> Vec<Point> {
+    records
+        .iter()
+        .map(|r| (r.step, r.return_mean, r.return_std, r.metrics.clone()))
+        .collect()
+}
+
 /// Every evaluation of `job`.
 pub fn curve(job: &JobSpec) -> Vec<EvalRecord> {
     let mut records = Vec::new();

@@ -121,7 +121,8 @@ impl Ivf {
         let mut exact_rows = Vec::new();
         for (r, cells) in ranked.chunks_exact(ranked_len).enumerate() {
             let (mut taken, mut items) = (0, 0);
-            for &c in cells {
+            // Empty cells (duplicate items can leave some) are neither scanned nor counted.
+            for &c in cells.iter().filter(|c| self.size(**c) > 0) {
                 if taken >= self.probe && items >= k {
                     break;
                 }
@@ -214,5 +215,21 @@ mod tests {
         assert_eq!(unique.len(), k);
         // Deterministic: the same index gives the same answers.
         assert_eq!(exact.exact().with_ivf(0, 16).nearest(&queries, 1), found);
+    }
+
+    #[test]
+    fn duplicate_items_leave_empty_cells_that_are_skipped() {
+        // 20 distinct items, each 10 times: most of the 40 cells start on a duplicate and end
+        // empty.
+        let distinct = clustered(20, 4);
+        let reps: Vec<f32> = (0..200)
+            .flat_map(|i| distinct.rep(i % 20).to_vec())
+            .collect();
+        let exact = ActionSet::new(reps, 4);
+        let approximate = exact.exact().with_ivf(40, 2);
+        let queries: Vec<f32> = (0..20).flat_map(|i| distinct.rep(i).to_vec()).collect();
+        let found = approximate.nearest(&queries, 3);
+        assert_eq!(found.len(), 60);
+        assert_eq!(found, exact.nearest(&queries, 3));
     }
 }
