@@ -61,6 +61,8 @@ def parse_args():
         help="seed of the experiment")
     parser.add_argument("--env-id", type=str, default="Hopper-v5",
         help="the id of the environment")
+    parser.add_argument("--flush-denormal", action="store_true",
+        help="torch.set_flush_denormal(True), as savo's flush_denormals (not CleanRL's default)")
     parser.add_argument("--total-steps", type=int, default=6000,
         help="total timesteps of the experiment")
     parser.add_argument("--learning-starts", type=int, default=1000,
@@ -165,6 +167,8 @@ def main():
     args = parse_args()
     assert args.total_steps > args.learning_starts + 1, "--total-steps must exceed --learning-starts + 1"
     torch.set_num_threads(1)
+    if args.flush_denormal:
+        torch.set_flush_denormal(True)
     torch.set_num_interop_threads(1)
 
     # TRY NOT TO MODIFY: seeding
