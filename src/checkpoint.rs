@@ -312,6 +312,22 @@ pub fn path_of(dir: &Path, key: &str) -> PathBuf {
     dir.join(format!("{key}.ckpt"))
 }
 
+/// The job keys with a checkpoint in `dir`.
+pub fn keys_in(dir: &Path) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut keys: Vec<String> = entries
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_suffix(".ckpt").map(str::to_string)
+        })
+        .collect();
+    keys.sort();
+    keys
+}
+
 /// Removes job `key`'s temporary checkpoint files in `dir` (`KEY.STEP.tmp`), which only a run
 /// that died while writing leaves behind.
 pub fn remove_temporaries(dir: &Path, key: &str) {

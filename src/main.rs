@@ -827,6 +827,14 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
     let total: i64 = counts.iter().map(|(_, n)| n).sum();
     // The env step each running job would resume from, were its run to die now.
     let checkpoints = savo::checkpoint::dir_of(db);
+    // Pending jobs that the next run resumes rather than starts.
+    let resumable = {
+        let keys = savo::checkpoint::keys_in(&checkpoints);
+        let statuses = store.statuses(&keys)?;
+        keys.iter()
+            .filter(|k| statuses.get(*k) == Some(&savo::store::Status::Pending))
+            .count()
+    };
     let saved_at = |key: &str| {
         savo::checkpoint::Checkpoint::peek(&savo::checkpoint::path_of(&checkpoints, key))
             .ok()
@@ -839,6 +847,7 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             "sweep": sweep,
             "total": total,
             "counts": counts.iter().cloned().collect::<std::collections::BTreeMap<String, i64>>(),
+            "pending_with_checkpoint": resumable,
             "running": running.iter().map(|job| {
                 let mut row = serde_json::to_value(job).expect("serializes");
                 row["eta_seconds"] = serde_json::json!(job.eta_seconds());
@@ -854,6 +863,9 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
         println!("{}: {total} job(s)", db.display());
         for (status, n) in &counts {
             println!("  {status:<8} {n}");
+        }
+        if resumable > 0 {
+            println!("  {resumable} pending job(s) resume from their checkpoints");
         }
         for job in &running {
             let eta = job

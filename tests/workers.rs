@@ -179,6 +179,11 @@ fn stops_cleanly_on(signal: libc::c_int) {
         "interrupted"
     );
     // The interrupted job saved a checkpoint as it stopped, and the next run resumes from it.
+    let text = finish(spawn(cwd, &["--db", "r.sqlite", "status"]));
+    assert!(
+        text.contains("1 pending job(s) resume from their checkpoints"),
+        "{text}"
+    );
     let stopped_at: i64 = query(&db, "SELECT MAX(step) FROM evals");
     let text = finish(spawn(cwd, &args));
     assert!(text.contains("2 done now"), "{text}");
