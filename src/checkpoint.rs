@@ -160,7 +160,7 @@ impl Snapshot {
 }
 
 /// A burn record error as a checkpoint error.
-pub fn record(e: burn::store::RecordError) -> CheckpointError {
+fn record(e: burn::store::RecordError) -> CheckpointError {
     CheckpointError::Record(e.to_string())
 }
 
@@ -275,7 +275,8 @@ impl Checkpoint {
     }
 
     /// Writes the checkpoint to `path`'s temporary sibling, which the caller renames onto
-    /// `path` once the results it covers are stored (a crash leaves the old checkpoint whole).
+    /// `path` once the results it covers are stored (a crash leaves the old checkpoint whole);
+    /// a write that fails removes its temporary file.
     pub fn write_temporary(
         path: &Path,
         key: &str,
@@ -291,13 +292,20 @@ impl Checkpoint {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
         let mut out = BufWriter::new(File::create(&temporary).map_err(io)?);
-        Self::write(&mut out, key, step, body).map_err(|e| match e {
-            CheckpointError::Io { source, .. } => io(source),
-            other => other,
-        })?;
-        let file = out.into_inner().map_err(|e| io(e.into_error()))?;
-        file.sync_all().map_err(io)?;
-        Ok(temporary)
+        let written = Self::write(&mut out, key, step, body)
+            .map_err(|e| match e {
+                CheckpointError::Io { source, .. } => io(source),
+                other => other,
+            })
+            .and_then(|()| out.into_inner().map_err(|e| io(e.into_error())))
+            .and_then(|file| file.sync_all().map_err(io));
+        match written {
+            Ok(()) => Ok(temporary),
+            Err(e) => {
+                let _ = std::fs::remove_file(&temporary);
+                Err(e)
+            }
+        }
     }
 }
 
@@ -403,6 +411,12 @@ mod tests {
         std::fs::write(&path, b"SAVOCKPT\x09\0\0\0rest").unwrap();
         let err = Checkpoint::peek(&path).unwrap_err().to_string();
         assert!(err.contains("format 9"), "{err}");
+        // A write that fails leaves no temporary file behind.
+        let failed = Checkpoint::write_temporary(&path, "abc", 7, &mut |_| {
+            Err(CheckpointError::Invalid("the disk is full".into()))
+        });
+        assert!(failed.is_err());
+        assert!(!path.with_extension("7.tmp").exists());
         // Only the job's own temporary files go.
         for name in ["abc.10.tmp", "abcd.10.tmp", "other.10.tmp"] {
             std::fs::write(dir.path().join(name), b"half").unwrap();

@@ -290,3 +290,32 @@ fn wait_for_checkpoint(
         checkpoint::path_of(dir, &key).exists().then_some(key)
     })
 }
+
+#[test]
+fn timed_checkpoints_of_done_jobs_stay_with_keep_checkpoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("s.toml"), common::td3_sweep("timed", 1, 1500)).unwrap();
+    // Checkpoints by wall time only (every 30 ms), kept once the jobs are done.
+    finish(spawn(
+        cwd,
+        &[
+            "run",
+            "s.toml",
+            "--db",
+            "t.sqlite",
+            "--quiet",
+            "--checkpoint-minutes",
+            "0.0005",
+            "--keep-checkpoints",
+        ],
+    ));
+    let keys = checkpoint::keys_in(&cwd.join("t.checkpoints"));
+    assert_eq!(keys.len(), 2, "{keys:?}");
+    for key in keys {
+        let path = checkpoint::path_of(&cwd.join("t.checkpoints"), &key);
+        let (owner, step) = Checkpoint::peek(&path).unwrap().unwrap();
+        assert_eq!(owner, key);
+        assert!(step > 0 && step < 1500, "{step}");
+    }
+}

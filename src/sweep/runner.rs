@@ -194,13 +194,7 @@ impl Recorder for ChannelRecorder<'_> {
     fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
         // Tried again at the next interval, not at every step, when it fails.
         self.last = (step, Instant::now());
-        let temporary = Checkpoint::write_temporary(&self.path, self.key, step, write)
-            .inspect_err(|_| {
-                checkpoint::remove_temporaries(
-                    self.path.parent().unwrap_or(Path::new(".")),
-                    self.key,
-                )
-            })?;
+        let temporary = Checkpoint::write_temporary(&self.path, self.key, step, write)?;
         let _ = self.tx.send(Msg::Checkpoint {
             key: self.key.to_string(),
             temporary,

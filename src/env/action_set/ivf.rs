@@ -95,7 +95,7 @@ impl Ivf {
         self.offsets[cell + 1] - self.offsets[cell]
     }
 
-    /// Candidates of every query (rows of [q, 1]; `raw` the same rows without the 1) among the
+    /// Candidates of every query (rows of [q, 1]) among the
     /// items of its nearest cells; a query whose ranked cells cannot supply k items is
     /// searched exactly.
     pub fn candidates(
