@@ -36,7 +36,7 @@ use crate::nn::{
 };
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::{Device, Gradients, Int, Tensor};
+use burn::tensor::{Device, Gradients, Int, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -231,6 +231,9 @@ struct StoredBatch {
     proposals: Vec<Tensor<2>>,
     /// Discrete tasks: the proposals' items, which the primary critic scores instead.
     items: Option<Vec<Tensor<2>>>,
+    /// Per row, the index of the executed proposal [n, 1]: the executed action is that
+    /// proposal (its item on discrete tasks), so its Qbar is one of theirs.
+    chosen: Tensor<2, Int>,
 }
 
 impl StoredLayout {
@@ -285,9 +288,11 @@ impl StoredLayout {
                     .collect(),
             )
         });
+        let chosen = extras.chunks(w).map(|row| row[w - 1] as i64).collect();
         StoredBatch {
             proposals: tensors((0..k).map(column).collect()),
             items,
+            chosen: Tensor::from_data(TensorData::new(chosen, [n, 1]), plain),
         }
     }
 }
@@ -437,24 +442,30 @@ impl Savo {
         let plain = &self.compute.plain.clone();
         let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
         let set = self.discrete.as_ref().map(|d| d.set.clone());
-        let (proposals, scored, current) = match self.stored {
+        let (proposals, scored, chosen) = match self.stored {
             Some(layout) => {
                 let stored = layout.unpack(&batch.extras, n, set.as_deref(), plain);
                 let scored = stored.items.unwrap_or_else(|| stored.proposals.clone());
-                (stored.proposals, scored, false)
+                (stored.proposals, scored, Some(stored.chosen))
             }
             None => {
                 let proposals = self.acting_copies().actors.propose(&obs_plain);
                 let scored = items_of_each(set.as_deref(), proposals.clone());
-                (proposals, scored, true)
+                (proposals, scored, None)
             }
         };
+        let current = chosen.is_none();
         let qbar: Vec<Tensor<2>> = scored
             .into_iter()
             .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
             .collect();
-        let taken_plain = matrix(batch.actions.clone(), n, self.act_dim, plain);
-        let qbar_taken = self.primary.target.min_q(obs_plain, taken_plain);
+        let qbar_taken = match chosen {
+            Some(chosen) => Tensor::cat(qbar.clone(), 1).gather(1, chosen),
+            None => {
+                let taken = matrix(batch.actions.clone(), n, self.act_dim, plain);
+                self.primary.target.min_q(obs_plain, taken)
+            }
+        };
 
         let train = &self.compute.train;
         let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
@@ -741,29 +752,30 @@ impl Agent for Savo {
                 Some(q) => q.forward(obs.clone(), &[], a, None),
                 None => frozen.q1(obs.clone(), a),
             };
-            let mut actor_loss = q0(self.actors.first.forward(obs.clone())).mean().neg();
             let critics = self.critics.clone().no_grad();
-            // Actor i ascends Q_i given the current noise-free a_<i (detached).
-            let previous: Vec<Tensor<2>> = match current {
-                Some(proposals) => proposals,
-                None if critics.successive.is_empty() => Vec::new(),
-                None => {
-                    let plain = &self.compute.plain;
-                    let obs = matrix(batch.obs.clone(), batch.size, self.obs_dim, plain);
-                    self.acting_copies().actors.propose(&obs)
-                }
+            let first = self.actors.first.forward(obs.clone());
+            // Actor i ascends Q_i given the current noise-free a_<i (detached): those that
+            // trained the successive critics, or else this chain's own outputs as it goes.
+            let chained = current.is_none() && !critics.successive.is_empty();
+            let mut previous: Vec<Tensor<2>> = current
+                .unwrap_or_default()
+                .into_iter()
+                .map(|a| a.autodiff())
+                .collect();
+            if chained {
+                previous.push(first.clone().detach());
             }
-            .into_iter()
-            .map(|a| a.autodiff())
-            .collect();
+            let mut actor_loss = q0(first).mean().neg();
             for i in 1..self.k() {
                 let q = if critics.successive.is_empty() {
                     // Ensemble: unlinked actors, each ascending what actor 0 ascends.
                     q0(self.actors.nth(i, obs.clone(), &[]))
                 } else {
-                    let prev = &previous[..i];
-                    let a = self.actors.nth(i, obs.clone(), prev);
-                    critics.q(i, obs.clone(), prev, a)
+                    let a = self.actors.nth(i, obs.clone(), &previous[..i]);
+                    if chained && i + 1 < self.k() {
+                        previous.push(a.clone().detach());
+                    }
+                    critics.q(i, obs.clone(), &previous[..i], a)
                 };
                 actor_loss = actor_loss - q.mean();
             }
