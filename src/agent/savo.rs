@@ -128,6 +128,17 @@ impl Critics {
     fn q(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>], act: Tensor<2>) -> Tensor<2> {
         self.successive[i - 1].forward(obs, previous, act, self.summary.as_ref())
     }
+
+    /// Q_i at each of `acts`, summarizing a_<i once.
+    fn q_each<const N: usize>(
+        &self,
+        i: usize,
+        obs: Tensor<2>,
+        previous: &[Tensor<2>],
+        acts: [Tensor<2>; N],
+    ) -> [Tensor<2>; N] {
+        self.successive[i - 1].forward_each(obs, previous, acts, self.summary.as_ref())
+    }
 }
 
 /// One optimizer per module (each clips its own gradient norm) and one for a shared summarizer.
@@ -473,10 +484,9 @@ impl Savo {
         let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
         let mut best_before = qbar[0].clone();
         let mut total: Option<Tensor<1>> = self.discrete.as_ref().map(|d| {
-            let on_proposal = d
-                .surrogate
-                .forward(obs.clone(), &[], previous[0].clone(), None);
-            let on_taken = d.surrogate.forward(obs.clone(), &[], taken.clone(), None);
+            let [on_proposal, on_taken] =
+                d.surrogate
+                    .forward_each(obs.clone(), &[], [previous[0].clone(), taken.clone()], None);
             (on_proposal - qbar[0].clone().autodiff()).square().mean()
                 + (on_taken - qbar_taken.clone().autodiff()).square().mean()
         });
@@ -484,8 +494,9 @@ impl Savo {
             let best = best_before.clone().max_pair(qbar[i].clone());
             let taken_target = qbar_taken.clone().max_pair(best_before.clone());
             let prev = &previous[..i];
-            let on_proposal = self.critics.q(i, obs.clone(), prev, previous[i].clone());
-            let on_taken = self.critics.q(i, obs.clone(), prev, taken.clone());
+            let [on_proposal, on_taken] =
+                self.critics
+                    .q_each(i, obs.clone(), prev, [previous[i].clone(), taken.clone()]);
             let loss = (on_proposal - best.clone().autodiff()).square().mean()
                 + (on_taken - taken_target.autodiff()).square().mean();
             // Q_i's loss reaches only Q_i (and a shared summarizer): one backward serves all.

@@ -223,9 +223,32 @@ impl ConditionedMlp {
 
     /// `z` is the summary of the previous actions; `None` for a module that sees the state only.
     pub fn forward(&self, x: Tensor<2>, z: Option<Tensor<2>>) -> Tensor<2> {
+        self.forward_conditioned(x, &self.condition(z))
+    }
+
+    /// What `z` sets in the net: its FiLM (gamma, beta) per hidden layer, or itself to concatenate.
+    fn condition(&self, z: Option<Tensor<2>>) -> Condition {
+        match z {
+            Some(z) if self.film => Condition::Film(
+                self.films
+                    .iter()
+                    .map(|film| {
+                        let mut gamma_beta = film.forward(z.clone()).chunk(2, 1);
+                        let beta = gamma_beta.pop().expect("two chunks");
+                        let gamma = gamma_beta.pop().expect("two chunks");
+                        (gamma, beta)
+                    })
+                    .collect(),
+            ),
+            Some(z) => Condition::Concat(z),
+            None => Condition::None,
+        }
+    }
+
+    fn forward_conditioned(&self, x: Tensor<2>, condition: &Condition) -> Tensor<2> {
         let last = self.layers.len() - 1;
-        let mut h = match (&z, self.film) {
-            (Some(z), false) => Tensor::cat(vec![x, z.clone()], 1),
+        let mut h = match condition {
+            Condition::Concat(z) => Tensor::cat(vec![x, z.clone()], 1),
             _ => x,
         };
         for (i, layer) in self.layers.iter().enumerate() {
@@ -235,16 +258,21 @@ impl ConditionedMlp {
             h = layer.forward(h);
             if i < last {
                 h = relu(h);
-                if let (true, Some(z)) = (self.film, &z) {
-                    let mut gamma_beta = self.films[i].forward(z.clone()).chunk(2, 1);
-                    let beta = gamma_beta.pop().expect("two chunks");
-                    let gamma = gamma_beta.pop().expect("two chunks");
+                if let Condition::Film(film) = condition {
+                    let (gamma, beta) = film[i].clone();
                     h = h * gamma + beta;
                 }
             }
         }
         h
     }
+}
+
+/// A summary's effect on a `ConditionedMlp`, computed once for any number of inputs.
+enum Condition {
+    None,
+    Concat(Tensor<2>),
+    Film(Vec<(Tensor<2>, Tensor<2>)>),
 }
 
 /// Actor i >= 1: a_i = tanh(f(s | summary of a_0..a_{i-1})).
@@ -402,6 +430,23 @@ impl SuccessiveCritic {
     ) -> Tensor<2> {
         let z = summarize(&self.summary, shared, &obs, previous);
         self.net.forward(Tensor::cat(vec![obs, act], 1), z)
+    }
+
+    /// Q(s, a_<i, a) at each of `acts`, with the summary of a_<i (and its FiLM parameters)
+    /// computed once for all of them.
+    pub fn forward_each<const N: usize>(
+        &self,
+        obs: Tensor<2>,
+        previous: &[Tensor<2>],
+        acts: [Tensor<2>; N],
+        shared: Option<&Summary>,
+    ) -> [Tensor<2>; N] {
+        let z = summarize(&self.summary, shared, &obs, previous);
+        let condition = self.net.condition(z);
+        acts.map(|a| {
+            self.net
+                .forward_conditioned(Tensor::cat(vec![obs.clone(), a], 1), &condition)
+        })
     }
 }
 
