@@ -44,7 +44,36 @@ pub struct BenchRow {
     pub name: String,
     pub rate: f64,
     pub unit: &'static str,
-    pub target: Option<f64>,
+    pub target: Option<Target>,
+}
+
+/// What a row should reach.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Target {
+    AtLeast(f64),
+    /// For ratios of cost, where less is better.
+    AtMost(f64),
+}
+
+impl BenchRow {
+    pub fn new(name: impl Into<String>, rate: f64, unit: &'static str) -> Self {
+        Self {
+            name: name.into(),
+            rate,
+            unit,
+            target: None,
+        }
+    }
+
+    pub fn at_least(mut self, target: f64) -> Self {
+        self.target = Some(Target::AtLeast(target));
+        self
+    }
+
+    pub fn at_most(mut self, target: f64) -> Self {
+        self.target = Some(Target::AtMost(target));
+        self
+    }
 }
 
 impl std::fmt::Display for BenchRow {
@@ -55,11 +84,17 @@ impl std::fmt::Display for BenchRow {
             "{:<60} {:>10.*} {}",
             self.name, decimals, self.rate, self.unit
         )?;
-        if let Some(t) = self.target {
-            let verdict = if self.rate >= t { "ok" } else { "BELOW TARGET" };
-            write!(f, "   (target >= {t}: {verdict})")?;
+        match self.target {
+            Some(Target::AtLeast(t)) => {
+                let verdict = if self.rate >= t { "ok" } else { "BELOW TARGET" };
+                write!(f, "   (target >= {t}: {verdict})")
+            }
+            Some(Target::AtMost(t)) => {
+                let verdict = if self.rate <= t { "ok" } else { "ABOVE TARGET" };
+                write!(f, "   (target <= {t}: {verdict})")
+            }
+            None => Ok(()),
         }
-        Ok(())
     }
 }
 
@@ -77,30 +112,35 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         };
         if wanted("updates") {
             // HalfCheetah's dimensions (17 observations, 6 actions).
-            emit(updates(
-                "td3 update, 400-300 nets, batch 256",
-                "td3",
-                1,
-                &[400, 300],
-                Some(70.0),
-                options,
-            )?);
-            emit(updates(
-                "td3 update, 64-32 nets, batch 256",
-                "td3",
-                1,
-                &[64, 32],
-                Some(800.0),
-                options,
-            )?);
+            let rate = updates("td3", 1, &[400, 300], options)?;
+            emit(
+                BenchRow::new("td3 update, 400-300 nets, batch 256", rate, "updates/s")
+                    .at_least(70.0),
+            );
+            let rate = updates("td3", 1, &[64, 32], options)?;
+            emit(
+                BenchRow::new("td3 update, 64-32 nets, batch 256", rate, "updates/s")
+                    .at_least(800.0),
+            );
+            let mut savo = Vec::new();
             for k in [1, 3, 5] {
+                let rate = updates("savo", k, &[256, 256], options)?;
                 let name = format!("savo update, K = {k}, 256-256 nets, batch 256");
-                emit(updates(&name, "savo", k, &[256, 256], None, options)?);
+                emit(BenchRow::new(name, rate, "updates/s"));
+                savo.push(rate);
             }
+            // K = 1 is TD3 operation for operation.
+            let name = "savo K = 3 update, cost over td3's (256-256)";
+            emit(BenchRow::new(name, savo[0] / savo[1], "x").at_most(2.5));
         }
         if wanted("pendulum") {
             emit(env_steps(options));
-            emit(end_to_end("td3", 1, options)?);
+            let td3 = end_to_end("td3", 1, options)?;
+            emit(td3.clone());
+            let savo = end_to_end("savo", 3, options)?;
+            emit(savo.clone());
+            let name = "pendulum savo K = 3 end to end, cost over td3's";
+            emit(BenchRow::new(name, td3.rate / savo.rate, "x").at_most(3.0));
         }
         if wanted("mujoco") {
             for task in [Task::Hopper, Task::Humanoid] {
@@ -123,7 +163,8 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             for method in agent::names() {
                 let k = if method == "td3" { 1 } else { 3 };
                 let name = format!("{method} update, K = {k}, 256-256 nets, batch 256");
-                emit(updates(&name, method, k, &[256, 256], None, options)?);
+                let rate = updates(method, k, &[256, 256], options)?;
+                emit(BenchRow::new(name, rate, "updates/s"));
                 emit(end_to_end(method, k, options)?);
             }
         }
@@ -152,14 +193,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Gradient updates per second (one critic step each, actors every second), batch 256.
-fn updates(
-    name: &str,
-    method: &str,
-    list_len: usize,
-    hidden: &[usize],
-    target: Option<f64>,
-    options: &BenchOptions,
-) -> Result<BenchRow> {
+fn updates(method: &str, list_len: usize, hidden: &[usize], options: &BenchOptions) -> Result<f64> {
     let (obs_dim, act_dim, batch) = (17, 6, 256);
     let config = TrainConfig {
         actor_hidden: hidden.to_vec(),
@@ -202,12 +236,7 @@ fn updates(
             n as f64 / start.elapsed().as_secs_f64()
         })
         .collect();
-    Ok(BenchRow {
-        name: name.into(),
-        rate: median(rates),
-        unit: "updates/s",
-        target,
-    })
+    Ok(median(rates))
 }
 
 /// Raw Pendulum-v1 steps per second (one copy, random actions).
@@ -228,12 +257,7 @@ fn env_steps(options: &BenchOptions) -> BenchRow {
             n as f64 / start.elapsed().as_secs_f64()
         })
         .collect();
-    BenchRow {
-        name: "pendulum env.step, raw".into(),
-        rate: median(rates),
-        unit: "steps/s",
-        target: None,
-    }
+    BenchRow::new("pendulum env.step, raw", median(rates), "steps/s")
 }
 
 /// Whole training loop on Pendulum (64-32 nets, one update per step, evaluation included).
@@ -256,12 +280,11 @@ fn end_to_end(method: &str, list_len: usize, options: &BenchOptions) -> Result<B
             train(&job, options.device, &mut curve).map(|s| s.steps_per_second)
         })
         .collect::<Result<Vec<_>>>()?;
-    Ok(BenchRow {
-        name: format!("pendulum {method} training, end to end (64-32, K = {list_len})"),
-        rate: median(rates),
-        unit: "env steps/s",
-        target: None,
-    })
+    Ok(BenchRow::new(
+        format!("pendulum {method} training, end to end (64-32, K = {list_len})"),
+        median(rates),
+        "env steps/s",
+    ))
 }
 
 /// Wall seconds of `job` from its evaluation at env step `from` to the one at `to`, over up to
@@ -334,39 +357,29 @@ fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let gym = gymnasium_rate(task, options);
     let name = task.name();
     let mut rows = vec![
-        BenchRow {
-            name: format!("{name} env.step (savo, one copy)"),
-            rate: steps,
-            unit: "steps/s",
-            target: Some((0.9 * raw).round()),
-        },
-        BenchRow {
-            name: format!("{name} raw simulator (mj_step/s / frame skip, same states)"),
-            rate: raw,
-            unit: "steps/s",
-            target: None,
-        },
-        BenchRow {
-            name: format!("{name}: savo / raw simulator"),
-            rate: steps / raw,
-            unit: "x",
-            target: Some(0.9),
-        },
+        BenchRow::new(
+            format!("{name} env.step (savo, one copy)"),
+            steps,
+            "steps/s",
+        )
+        .at_least((0.9 * raw).round()),
+        BenchRow::new(
+            format!("{name} raw simulator (mj_step/s / frame skip, same states)"),
+            raw,
+            "steps/s",
+        ),
+        BenchRow::new(format!("{name}: savo / raw simulator"), steps / raw, "x").at_least(0.9),
     ];
     match gym {
         Some(gym) => {
-            rows.push(BenchRow {
-                name: format!("{name} env.step (Python Gymnasium 1.4.0)"),
-                rate: gym,
-                unit: "steps/s",
-                target: None,
-            });
-            rows.push(BenchRow {
-                name: format!("{name}: savo / Gymnasium"),
-                rate: steps / gym,
-                unit: "x",
-                target: Some(2.0),
-            });
+            rows.push(BenchRow::new(
+                format!("{name} env.step (Python Gymnasium 1.4.0)"),
+                gym,
+                "steps/s",
+            ));
+            rows.push(
+                BenchRow::new(format!("{name}: savo / Gymnasium"), steps / gym, "x").at_least(2.0),
+            );
         }
         None => println!(
             "{name}: Gymnasium not measured (needs python3 with `pip install \"gymnasium[mujoco]==1.4.0\"`; SAVO_PYTHON picks the interpreter)"
@@ -420,18 +433,17 @@ fn knn_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let threads = all.current_num_threads();
     let parallel = all.install(|| rate_of(options, batch, &mut query));
     Ok(vec![
-        BenchRow {
-            name: format!("1-NN, {items} x {dim} items, one thread"),
-            rate: single,
-            unit: "queries/s",
-            target: None,
-        },
-        BenchRow {
-            name: format!("1-NN, {items} x {dim} items, {threads} threads"),
-            rate: parallel,
-            unit: "queries/s",
-            target: Some(2000.0),
-        },
+        BenchRow::new(
+            format!("1-NN, {items} x {dim} items, one thread"),
+            single,
+            "queries/s",
+        ),
+        BenchRow::new(
+            format!("1-NN, {items} x {dim} items, {threads} threads"),
+            parallel,
+            "queries/s",
+        )
+        .at_least(2000.0),
     ])
 }
 
@@ -466,14 +478,10 @@ fn discrete_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
                 .into_iter()
                 .map(|s| s * 1000.0 / steps as f64)
                 .collect();
-            rows.push(BenchRow {
-                name: format!(
-                    "{method} (K = {k}) on {env}, {index} 1-NN, per 1K steps (timed over {steps})"
-                ),
-                rate: median(seconds),
-                unit: "s",
-                target: None,
-            });
+            let name = format!(
+                "{method} (K = {k}) on {env}, {index} 1-NN, per 1K steps (timed over {steps})"
+            );
+            rows.push(BenchRow::new(name, median(seconds), "s"));
         }
     }
     Ok(rows)
@@ -564,36 +572,31 @@ fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     std::fs::remove_dir_all(&dir)?;
     let mb = large as f64 / 1e6;
     Ok(vec![
-        BenchRow {
-            name: "checkpoint: bytes per humanoid replay transition".into(),
-            rate: per_row,
-            unit: "B",
-            target: None,
-        },
-        BenchRow {
-            name: "checkpoint without replay: nets, targets, Adam, envs".into(),
-            rate: fixed / 1e6,
-            unit: "MB",
-            target: None,
-        },
-        BenchRow {
-            name: "checkpoint of a 1M-transition humanoid td3 job (256-256)".into(),
-            rate: (fixed + 1e6 * per_row) / 1e9,
-            unit: "GB",
-            target: None,
-        },
-        BenchRow {
-            name: format!("checkpoint write, humanoid, {SECOND} transitions ({mb:.0} MB)"),
-            rate: mb / write_seconds,
-            unit: "MB/s",
-            target: None,
-        },
-        BenchRow {
-            name: format!("checkpoint resume (read, verify, restore), {mb:.0} MB"),
-            rate: mb / resume_seconds,
-            unit: "MB/s",
-            target: None,
-        },
+        BenchRow::new(
+            "checkpoint: bytes per humanoid replay transition",
+            per_row,
+            "B",
+        ),
+        BenchRow::new(
+            "checkpoint without replay: nets, targets, Adam, envs",
+            fixed / 1e6,
+            "MB",
+        ),
+        BenchRow::new(
+            "checkpoint of a 1M-transition humanoid td3 job (256-256)",
+            (fixed + 1e6 * per_row) / 1e9,
+            "GB",
+        ),
+        BenchRow::new(
+            format!("checkpoint write, humanoid, {SECOND} transitions ({mb:.0} MB)"),
+            mb / write_seconds,
+            "MB/s",
+        ),
+        BenchRow::new(
+            format!("checkpoint resume (read, verify, restore), {mb:.0} MB"),
+            mb / resume_seconds,
+            "MB/s",
+        ),
     ])
 }
 
@@ -652,36 +655,34 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     });
     let label = format!("ivf 1-NN, {n} x {d} RecSim items, probe {probe}");
     Ok(vec![
-        BenchRow {
-            name: format!("{label}: recall@1, queries near items"),
-            rate: recall(&near),
-            unit: "x",
-            target: Some(0.99),
-        },
-        BenchRow {
-            name: format!("{label}: recall@1, uniform queries"),
-            rate: recall(&uniform),
-            unit: "x",
-            target: None,
-        },
-        BenchRow {
-            name: format!("{label}: queries/s (exact {exact_rate:.0})"),
-            rate: ivf_rate,
-            unit: "queries/s",
-            target: None,
-        },
-        BenchRow {
-            name: format!("{label}: speed-up over exact (index built in {build:.1} s)"),
-            rate: ivf_rate / exact_rate,
-            unit: "x",
-            target: Some(10.0),
-        },
-        BenchRow {
-            name: format!("{label}: speed-up, one query at a time (acting)"),
-            rate: ivf_one / exact_one,
-            unit: "x",
-            target: Some(10.0),
-        },
+        BenchRow::new(
+            format!("{label}: recall@1, queries near items"),
+            recall(&near),
+            "x",
+        )
+        .at_least(0.99),
+        BenchRow::new(
+            format!("{label}: recall@1, uniform queries"),
+            recall(&uniform),
+            "x",
+        ),
+        BenchRow::new(
+            format!("{label}: queries/s (exact {exact_rate:.0})"),
+            ivf_rate,
+            "queries/s",
+        ),
+        BenchRow::new(
+            format!("{label}: speed-up over exact (index built in {build:.1} s)"),
+            ivf_rate / exact_rate,
+            "x",
+        )
+        .at_least(10.0),
+        BenchRow::new(
+            format!("{label}: speed-up, one query at a time (acting)"),
+            ivf_one / exact_one,
+            "x",
+        )
+        .at_least(10.0),
     ])
 }
 
@@ -717,34 +718,29 @@ fn side_by_side(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let (rust, flushed) = (rate(false)?, rate(true)?);
     let name = "hopper td3 training, end to end (256-256, batch 256, learning phase)";
     let mut rows = vec![
-        BenchRow {
-            name: name.into(),
-            rate: rust,
-            unit: "env steps/s",
-            target: None,
-        },
-        BenchRow {
-            name: "  the same with flush_denormals = true".into(),
-            rate: flushed,
-            unit: "env steps/s",
-            target: None,
-        },
+        BenchRow::new(name, rust, "env steps/s"),
+        BenchRow::new(
+            "  the same with flush_denormals = true",
+            flushed,
+            "env steps/s",
+        ),
     ];
     match cleanrl_rate(WARMUP, LEARNING) {
         Ok(python) => {
-            rows.push(BenchRow {
-                name: "hopper td3, CleanRL 1.2.0 (PyTorch, one thread), same shape".into(),
-                rate: python,
-                unit: "env steps/s",
-                target: None,
-            });
+            rows.push(BenchRow::new(
+                "hopper td3, CleanRL 1.2.0 (PyTorch, one thread), same shape",
+                python,
+                "env steps/s",
+            ));
             for (label, ours) in [("", rust), (", flush_denormals", flushed)] {
-                rows.push(BenchRow {
-                    name: format!("hopper td3 end to end, savo{label} over CleanRL"),
-                    rate: ours / python,
-                    unit: "x",
-                    target: Some(1.4),
-                });
+                rows.push(
+                    BenchRow::new(
+                        format!("hopper td3 end to end, savo{label} over CleanRL"),
+                        ours / python,
+                        "x",
+                    )
+                    .at_least(1.4),
+                );
             }
         }
         Err(why) => println!("(CleanRL side by side skipped: {why})"),

@@ -6,11 +6,16 @@
 //! the one that allocated them (a record sent to the database writer, a matmul chunk stolen
 //! by another pool thread) count where they are freed, so the figure is exact for the job's
 //! own buffers (replay, networks, optimizer state) and approximate by such transfers.
+//!
+//! Underneath is mimalloc: burn allocates a fresh buffer for every tensor operation, and
+//! mimalloc's thread-local free lists serve those about 10% faster than glibc's malloc for
+//! TD3 updates and 20% for SAVO's many small ones (README, Benchmarks).
 
-use std::alloc::{GlobalAlloc, Layout, System};
+use mimalloc::MiMalloc;
+use std::alloc::{GlobalAlloc, Layout};
 use std::cell::Cell;
 
-/// The system allocator, counting per thread.
+/// mimalloc, counting per thread.
 pub struct CountingAllocator;
 
 thread_local! {
@@ -31,11 +36,11 @@ fn count(delta: isize) {
     });
 }
 
-// SAFETY: every call forwards to `System` unchanged; counting touches only const thread-locals
+// SAFETY: every call forwards to `MiMalloc` unchanged; counting touches only const thread-locals
 // without destructors, which never allocate.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let ptr = unsafe { System.alloc(layout) };
+        let ptr = unsafe { MiMalloc.alloc(layout) };
         if !ptr.is_null() {
             count(layout.size() as isize);
         }
@@ -43,7 +48,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        let ptr = unsafe { System.alloc_zeroed(layout) };
+        let ptr = unsafe { MiMalloc.alloc_zeroed(layout) };
         if !ptr.is_null() {
             count(layout.size() as isize);
         }
@@ -51,12 +56,12 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) };
+        unsafe { MiMalloc.dealloc(ptr, layout) };
         count(-(layout.size() as isize));
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let new = unsafe { System.realloc(ptr, layout, new_size) };
+        let new = unsafe { MiMalloc.realloc(ptr, layout, new_size) };
         if !new.is_null() {
             count(new_size as isize - layout.size() as isize);
         }

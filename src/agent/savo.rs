@@ -484,9 +484,12 @@ impl Savo {
         let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
         let mut best_before = qbar[0].clone();
         let mut total: Option<Tensor<1>> = self.discrete.as_ref().map(|d| {
-            let [on_proposal, on_taken] =
-                d.surrogate
-                    .forward_each(obs.clone(), &[], [previous[0].clone(), taken.clone()], None);
+            let [on_proposal, on_taken] = d.surrogate.forward_each(
+                obs.clone(),
+                &[],
+                [previous[0].clone(), taken.clone()],
+                None,
+            );
             (on_proposal - qbar[0].clone().autodiff()).square().mean()
                 + (on_taken - qbar_taken.clone().autodiff()).square().mean()
         });
