@@ -21,7 +21,7 @@ use thiserror::Error;
 
 /// Bump when what a component saves changes: older checkpoints are then refused (their jobs
 /// start over) instead of being misread.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 const MAGIC: &[u8; 8] = b"SAVOCKPT";
 const HASH_LEN: usize = 32;
 

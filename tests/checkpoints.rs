@@ -130,9 +130,8 @@ fn ou_noise_the_authors_options_and_flushed_denormals_resume_too() {
 
 #[test]
 fn td3_resumes_its_acting_copies_as_they_were() {
-    // The one update at step 700 trains the critic only: the acting copy, made at the end of
-    // the warm-up, has not seen it (K = 1 refreshes it at actor updates only). The checkpoint at
-    // 750 falls before the probe at 800 and the next update.
+    // The one update at step 700 trains the critic only; the checkpoint at 750 falls between it
+    // and the probe at 800, which must read the same acting copies either way.
     let extra = [
         ("total_steps", json!(1000)),
         ("eval_every", json!(100)),

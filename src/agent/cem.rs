@@ -4,11 +4,11 @@
 //! sample is mapped to its nearest item before it is scored.
 
 use super::candidates::nearest_item_reps;
-use super::savo::{Primary, losses};
-use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::td3::{ActingCache, Td3Base, losses};
+use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
-use crate::nn::{Compute, TwinCritic, matrix, values};
+use crate::nn::{TwinCritic, matrix, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -36,18 +36,14 @@ struct Search {
 }
 
 pub struct Cem {
-    primary: Primary,
-    acting: Option<TwinCritic>,
+    base: Td3Base,
+    /// The plain copy of the primary critic that acting searches over.
+    acting: ActingCache<TwinCritic>,
     set: Option<Arc<ActionSet>>,
     search: Search,
     exploration: Exploration,
-    rng: ChaCha8Rng,
     /// The search's own draws.
     sampling: ChaCha8Rng,
-    compute: Compute,
-    obs_dim: usize,
-    act_dim: usize,
-    delay: Delay,
 }
 
 impl Cem {
@@ -56,34 +52,24 @@ impl Cem {
             config,
             obs_dim,
             act_dim,
-            compute,
             seed,
-            action_set,
+            ..
         } = context;
         let mut init = stream(seed, Stream::Init);
-        let critic = TwinCritic::new(
-            obs_dim,
-            act_dim,
-            &config.critic_hidden,
-            &mut init,
-            &compute.train,
-        );
+        let dev = &context.compute.train;
+        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let smooth = context.action_set.is_none();
         Self {
-            primary: Primary::new(critic, config, action_set.is_none()),
-            acting: None,
-            set: action_set,
+            base: Td3Base::new(&context, critic, smooth),
+            acting: ActingCache::new(),
+            set: context.action_set,
             search: Search {
                 population: config.cem_population,
                 elites: config.cem_elites,
                 iterations: config.cem_iterations,
             },
             exploration: Exploration::new(config, act_dim),
-            rng: stream(seed, Stream::Td3),
             sampling: stream(seed, Stream::Sampling),
-            compute,
-            obs_dim,
-            act_dim,
-            delay: Delay::new(config),
         }
     }
 }
@@ -153,33 +139,30 @@ fn maximize(
 
 impl Persist for Cem {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        self.acting = None;
-        self.primary.persist(snapshot)?;
+        self.base.persist(snapshot)?;
         self.exploration.persist(snapshot)?;
-        snapshot.value(&mut self.rng)?;
-        snapshot.value(&mut self.sampling)?;
-        self.delay.persist(snapshot)
+        snapshot.value(&mut self.sampling)
     }
 }
 
 impl Agent for Cem {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let noise_scale = acting.noise_scale();
-        let rows = obs.len() / self.obs_dim;
-        let plain = self.compute.plain.clone();
-        let critic = &self.primary.critic;
-        let critic = self.acting.get_or_insert_with(|| critic.valid());
-        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
+        let obs = self.base.plain_obs(obs);
+        let critic = &self.base.primary.critic;
+        let critic = self
+            .acting
+            .get(self.base.primary.steps(), || critic.valid());
         let mut action = maximize(
             |s, a| critic.q1(s, a),
             &obs,
-            self.act_dim,
+            self.base.act_dim,
             self.search,
             self.set.as_deref(),
             &mut self.sampling,
         );
         self.exploration
-            .perturb(&mut action, noise_scale, &mut self.rng);
+            .perturb(&mut action, noise_scale, &mut self.base.rng);
         match &self.set {
             // Exploration moved the item's representation: back to the nearest item.
             Some(set) if noise_scale > 0.0 => nearest_item_reps(set, &action),
@@ -193,36 +176,33 @@ impl Agent for Cem {
 
     fn update(&mut self, batch: &Batch) {
         let n = batch.size;
-        let (search, act_dim) = (self.search, self.act_dim);
+        let (search, act_dim) = (self.search, self.base.act_dim);
         let (set, sampling) = (self.set.clone(), &mut self.sampling);
-        let target = self.primary.target.clone();
-        let dims = (self.obs_dim, self.act_dim);
-        self.primary
-            .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
-                let best = maximize(
-                    |s, a| target.q1(s, a),
-                    next_obs,
-                    act_dim,
-                    search,
-                    set.as_deref(),
-                    sampling,
-                );
-                vec![matrix(best, n, act_dim, &next_obs.device())]
-            });
-        self.acting = None;
-        if self.delay.tick() {
-            self.primary.soft_update(self.delay.tau);
+        let target = self.base.primary.target.clone();
+        self.base.update_critic(batch, |next_obs| {
+            let best = maximize(
+                |s, a| target.q1(s, a),
+                next_obs,
+                act_dim,
+                search,
+                set.as_deref(),
+                sampling,
+            );
+            vec![matrix(best, n, act_dim, &next_obs.device())]
+        });
+        if self.base.delay.tick() {
+            self.base.primary.soft_update(self.base.delay.tau);
         }
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
-        let mut out = losses(&[("critic_loss", &self.primary.last_loss)]);
+        let mut out = losses(&[("critic_loss", &self.base.primary.last_loss)]);
         let per_step = self.search.population * self.search.iterations;
         out.push(("q_evaluations".into(), per_step as f64));
         out
     }
 
     fn param_count(&self) -> usize {
-        self.primary.critic.num_params()
+        self.base.primary.critic.num_params()
     }
 }

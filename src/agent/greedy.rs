@@ -11,11 +11,11 @@
 //! probability of the item it maps to, so its likelihood update would not be the algorithm's.
 
 use super::candidates::{items_of, nearest_item_reps};
-use super::savo::{Primary, losses};
-use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::td3::{Td3Base, losses};
+use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
-use crate::nn::{Actor, Compute, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -55,18 +55,13 @@ pub struct Greedy {
     actor_opt: Optim,
     proposal: GaussianPolicy,
     proposal_opt: Optim,
-    primary: Primary,
+    base: Td3Base,
     set: Option<Arc<ActionSet>>,
     samples: usize,
     top: usize,
     entropy: f64,
-    rng: ChaCha8Rng,
     /// Sampling from the policies.
     sampling: ChaCha8Rng,
-    compute: Compute,
-    obs_dim: usize,
-    act_dim: usize,
-    delay: Delay,
     last_actor_loss: Option<Tensor<1>>,
     last_proposal_loss: Option<Tensor<1>>,
     /// Mean Q1(best sample) - Q1(actor's action) at the last policy update.
@@ -79,12 +74,11 @@ impl Greedy {
             config,
             obs_dim,
             act_dim,
-            compute,
             seed,
-            action_set,
+            ..
         } = context;
         let mut init = stream(seed, Stream::Init);
-        let dev = &compute.train;
+        let dev = &context.compute.train;
         let hidden = &config.actor_hidden;
         let policy = if deterministic {
             let actor = Actor::new(obs_dim, act_dim, hidden, &mut init, dev);
@@ -107,17 +101,16 @@ impl Greedy {
             proposal,
             proposal_opt: Optim::adam(config.actor_lr, config.grad_clip),
             // Greedy-AC's bootstrap action is already a sample: no smoothing on top.
-            primary: Primary::new(critic, config, deterministic && action_set.is_none()),
-            set: action_set,
+            base: Td3Base::new(
+                &context,
+                critic,
+                deterministic && context.action_set.is_none(),
+            ),
+            set: context.action_set,
             samples,
             top: ((config.greedy_rho * samples as f64).ceil() as usize).clamp(1, samples),
             entropy: config.greedy_entropy,
-            rng: stream(seed, Stream::Td3),
             sampling: stream(seed, Stream::Sampling),
-            compute,
-            obs_dim,
-            act_dim,
-            delay: Delay::new(config),
             last_actor_loss: None,
             last_proposal_loss: None,
             last_improvement: None,
@@ -137,7 +130,7 @@ impl Greedy {
                 actor, exploration, ..
             } => {
                 let mut a = values(actor.valid().forward(obs));
-                exploration.perturb(&mut a, spread, &mut self.rng);
+                exploration.perturb(&mut a, spread, &mut self.base.rng);
                 a
             }
         };
@@ -152,7 +145,7 @@ impl Greedy {
     /// best sample's Q1 per row.
     fn elites(&mut self, obs: &Tensor<2>) -> (Tensor<2>, Tensor<2>, Vec<f32>) {
         let [n, od] = obs.dims();
-        let (m, d, top) = (self.samples, self.act_dim, self.top);
+        let (m, d, top) = (self.samples, self.base.act_dim, self.top);
         let device = obs.device();
         let repeat = |x: &Tensor<2>, times: usize, width: usize| {
             x.clone()
@@ -170,7 +163,7 @@ impl Greedy {
         if let Some(set) = &self.set {
             samples = nearest_item_reps(set, &samples);
         }
-        let q = values(self.primary.critic.valid().q1(
+        let q = values(self.base.primary.critic.valid().q1(
             repeat(obs, m, od),
             matrix(samples.clone(), n * m, d, &device),
         ));
@@ -226,10 +219,8 @@ impl Persist for Greedy {
         self.actor_opt.persist(snapshot)?;
         snapshot.module(&mut self.proposal)?;
         self.proposal_opt.persist(snapshot)?;
-        self.primary.persist(snapshot)?;
-        snapshot.value(&mut self.rng)?;
+        self.base.persist(snapshot)?;
         snapshot.value(&mut self.sampling)?;
-        self.delay.persist(snapshot)?;
         snapshot.tensor(&mut self.last_actor_loss)?;
         snapshot.tensor(&mut self.last_proposal_loss)?;
         snapshot.value(&mut self.last_improvement)
@@ -238,8 +229,7 @@ impl Persist for Greedy {
 
 impl Agent for Greedy {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
-        let rows = obs.len() / self.obs_dim;
-        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &self.compute.plain);
+        let obs = self.base.plain_obs(obs);
         self.actor_action(obs, acting.noise_scale())
     }
 
@@ -251,30 +241,29 @@ impl Agent for Greedy {
 
     fn update(&mut self, batch: &Batch) {
         let n = batch.size;
-        let plain = self.compute.plain.clone();
-        let next_obs = matrix(batch.next_obs.clone(), n, self.obs_dim, &plain);
+        let plain = self.base.compute.plain.clone();
+        let next_obs = matrix(batch.next_obs.clone(), n, self.base.obs_dim, &plain);
         let next = match &self.policy {
             Policy::Gaussian(_) => {
                 let a = self.actor_action(next_obs, 1.0);
-                matrix(a, n, self.act_dim, &plain)
+                matrix(a, n, self.base.act_dim, &plain)
             }
             Policy::Deterministic { target, .. } => {
                 items_of(self.set.as_deref(), target.forward(next_obs))
             }
         };
-        let dims = (self.obs_dim, self.act_dim);
-        self.primary
-            .update(batch, dims, &self.compute, &mut self.rng, |_| vec![next]);
-        if !self.delay.tick() {
+        self.base.update_critic(batch, |_| vec![next]);
+        if !self.base.delay.tick() {
             return;
         }
-        let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
+        let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, &plain);
         let own = self.actor_action(obs_plain.clone(), 0.0);
         let own_q = values(
-            self.primary
+            self.base
+                .primary
                 .critic
                 .valid()
-                .q1(obs_plain.clone(), matrix(own, n, self.act_dim, &plain)),
+                .q1(obs_plain.clone(), matrix(own, n, self.base.act_dim, &plain)),
         );
         let (states, chosen, best) = self.elites(&obs_plain);
         self.last_improvement = Some(
@@ -301,7 +290,7 @@ impl Agent for Greedy {
                     .mean();
                 self.last_actor_loss = Some(loss.clone().inner());
                 *actor = self.actor_opt.step(actor.clone(), loss);
-                *target = soft_update(target.clone(), actor, self.delay.tau);
+                *target = soft_update(target.clone(), actor, self.base.delay.tau);
             }
         }
         let (mean, log_std) = self.proposal.forward(states);
@@ -310,12 +299,12 @@ impl Agent for Greedy {
             - entropy.mul_scalar(self.entropy);
         self.last_proposal_loss = Some(proposal_loss.clone().inner());
         self.proposal = self.proposal_opt.step(self.proposal.clone(), proposal_loss);
-        self.primary.soft_update(self.delay.tau);
+        self.base.primary.soft_update(self.base.delay.tau);
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.primary.last_loss),
+            ("critic_loss", &self.base.primary.last_loss),
             ("actor_loss", &self.last_actor_loss),
             ("proposal_loss", &self.last_proposal_loss),
         ]);
@@ -333,6 +322,6 @@ impl Agent for Greedy {
             Policy::Gaussian(a) => a.num_params(),
             Policy::Deterministic { actor, .. } => actor.num_params(),
         };
-        actor + self.proposal.num_params() + self.primary.critic.num_params()
+        actor + self.proposal.num_params() + self.base.primary.critic.num_params()
     }
 }

@@ -18,7 +18,7 @@ mod wolpertinger;
 pub use noise::{EpsilonSchedule, Exploration};
 pub use savo::Savo;
 
-use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::checkpoint::Persist;
 use crate::config::{InitScheme, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::Compute;
@@ -182,36 +182,6 @@ pub(crate) fn stream(seed: u64, stream: Stream) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(stream as u64);
     rng
-}
-
-/// TD3's delay: the actors and every target network move (at Polyak rate `tau`) once every
-/// `every` critic updates.
-pub(crate) struct Delay {
-    pub tau: f64,
-    every: usize,
-    updates: usize,
-}
-
-impl Delay {
-    pub fn new(config: &TrainConfig) -> Self {
-        Self {
-            tau: config.tau,
-            every: config.policy_delay,
-            updates: 0,
-        }
-    }
-
-    /// Counts one critic update; true when the delayed updates are due.
-    pub fn tick(&mut self) -> bool {
-        self.updates += 1;
-        self.updates.is_multiple_of(self.every)
-    }
-}
-
-impl Persist for Delay {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.value(&mut self.updates)
-    }
 }
 
 pub struct AgentEntry {

@@ -23,15 +23,13 @@
 //! their Q_i at their current outputs, given the current noise-free a_<i (as the authors' code).
 
 use super::candidates::items_of_each;
-use super::{
-    Acting, Agent, AgentContext, AgentEntry, Delay, EpsilonSchedule, Exploration, QProbe, Stream,
-    stream,
-};
+use super::td3::{ActingCache, Selection, Td3Base, gather_rows, losses};
+use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{InitScheme, NoisePlacement, Pool, SuccessiveData, Summarizer, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::{
-    Actor, Compute, Conditioning, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, Summary,
+    Actor, Conditioning, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, Summary,
     SummaryKind, TwinCritic, matrix, soft_update, values,
 };
 use crate::replay::Batch;
@@ -39,7 +37,6 @@ use burn::module::Module;
 use burn::tensor::{Device, Gradients, Int, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use std::sync::Arc;
 
 /// SAVO's own keys (the ablations on this file read a subset).
@@ -148,6 +145,15 @@ struct Optims {
 }
 
 impl Optims {
+    /// Steps taken by all of them.
+    fn steps(&self) -> u64 {
+        self.modules
+            .iter()
+            .chain(&self.summary)
+            .map(Optim::steps)
+            .sum()
+    }
+
     fn new(modules: usize, shared: bool, lr: f64, config: &TrainConfig) -> Self {
         let adam = || Optim::adam(lr, config.grad_clip);
         Self {
@@ -182,6 +188,15 @@ struct ActingCopies {
     critic: TwinCritic,
 }
 
+impl ActingCopies {
+    fn of(actors: &Actors, critic: &TwinCritic) -> Self {
+        Self {
+            actors: actors.valid(),
+            critic: critic.valid(),
+        }
+    }
+}
+
 /// Discrete tasks: the items and the surrogate Q_0 that actor 0 (and ensemble actors) ascend.
 struct Discrete {
     set: Arc<ActionSet>,
@@ -197,22 +212,17 @@ impl Persist for Discrete {
 }
 
 pub struct Savo {
+    base: Td3Base,
     discrete: Option<Discrete>,
     actors: Actors,
     actors_target: Actors,
-    primary: Primary,
     critics: Critics,
-    acting: Option<ActingCopies>,
+    acting: ActingCache<ActingCopies>,
     /// Actor 0 first, then actors 1..K-1.
     actor_opts: Optims,
     critic_opts: Optims,
     /// One noise process per proposal index.
     exploration: Vec<Exploration>,
-    rng: ChaCha8Rng,
-    compute: Compute,
-    obs_dim: usize,
-    act_dim: usize,
-    delay: Delay,
     last_actor_loss: Option<Tensor<1>>,
     last_successive_loss: Option<Tensor<1>>,
     selection: Selection,
@@ -314,10 +324,10 @@ impl Savo {
             config,
             obs_dim,
             act_dim,
-            compute,
             seed,
-            action_set,
+            ..
         } = context;
+        let (compute, action_set) = (&context.compute, context.action_set.clone());
         let k = config.list_len;
         let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
@@ -416,7 +426,7 @@ impl Savo {
             stored,
             extras: Vec::new(),
             warmup: stream(seed, Stream::Warmup),
-            primary: Primary::new(critic, config, discrete.is_none()),
+            base: Td3Base::new(&context, critic, discrete.is_none()),
             discrete,
             actors_target: actors.valid(),
             actor_opts: Optims::new(k, actors.summary.is_some(), config.actor_lr, config),
@@ -426,15 +436,10 @@ impl Savo {
                 config.critic_lr,
                 config,
             ),
-            acting: None,
+            acting: ActingCache::new(),
             actors,
             critics,
             exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
-            rng: stream(seed, Stream::Td3),
-            compute,
-            obs_dim,
-            act_dim,
-            delay: Delay::new(config),
             last_actor_loss: None,
             last_successive_loss: None,
             selection: Selection::new(k, config, seed),
@@ -450,8 +455,8 @@ impl Savo {
     /// returns (detached) for the actors' update.
     fn update_successive_critics(&mut self, batch: &Batch) -> Option<Vec<Tensor<2>>> {
         let n = batch.size;
-        let plain = &self.compute.plain.clone();
-        let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
+        let plain = &self.base.compute.plain.clone();
+        let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, plain);
         let set = self.discrete.as_ref().map(|d| d.set.clone());
         let (proposals, scored, chosen) = match self.stored {
             Some(layout) => {
@@ -468,19 +473,19 @@ impl Savo {
         let current = chosen.is_none();
         let qbar: Vec<Tensor<2>> = scored
             .into_iter()
-            .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
+            .map(|a| self.base.primary.target.min_q(obs_plain.clone(), a))
             .collect();
         let qbar_taken = match chosen {
             Some(chosen) => Tensor::cat(qbar.clone(), 1).gather(1, chosen),
             None => {
-                let taken = matrix(batch.actions.clone(), n, self.act_dim, plain);
-                self.primary.target.min_q(obs_plain, taken)
+                let taken = matrix(batch.actions.clone(), n, self.base.act_dim, plain);
+                self.base.primary.target.min_q(obs_plain, taken)
             }
         };
 
-        let train = &self.compute.train;
-        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
-        let taken = matrix(batch.actions.clone(), n, self.act_dim, train);
+        let train = &self.base.compute.train;
+        let obs = matrix(batch.obs.clone(), n, self.base.obs_dim, train);
+        let taken = matrix(batch.actions.clone(), n, self.base.act_dim, train);
         let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
         let mut best_before = qbar[0].clone();
         let mut total: Option<Tensor<1>> = self.discrete.as_ref().map(|d| {
@@ -523,12 +528,16 @@ impl Savo {
         current.then_some(proposals)
     }
 
+    /// Moves with every step of the actors' and the primary critic's optimizers.
+    fn acting_version(&self) -> u64 {
+        self.actor_opts.steps() + self.base.primary.steps()
+    }
+
     fn acting_copies(&mut self) -> &ActingCopies {
-        let (actors, critic) = (&self.actors, &self.primary.critic);
-        self.acting.get_or_insert_with(|| ActingCopies {
-            actors: actors.valid(),
-            critic: critic.valid(),
-        })
+        let version = self.acting_version();
+        let (actors, critic) = (&self.actors, &self.base.primary.critic);
+        self.acting
+            .get(version, || ActingCopies::of(actors, critic))
     }
 }
 
@@ -566,73 +575,41 @@ fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
     }
 }
 
-/// Per row, the proposal with the highest Q1 of `critic`.
-pub(super) fn best_by_q1(
-    critic: &TwinCritic,
-    obs: &Tensor<2>,
-    mut proposals: Vec<Tensor<2>>,
-) -> Tensor<2> {
-    if proposals.len() == 1 {
-        return proposals.pop().expect("one proposal");
-    }
-    let q: Vec<Tensor<2>> = proposals
-        .iter()
-        .map(|a| critic.q1(obs.clone(), a.clone()))
-        .collect();
-    let index: Tensor<2, Int> = Tensor::cat(q, 1).argmax(1); // [n, 1]
-    let stacked: Tensor<3> = Tensor::stack(proposals, 1); // [n, K, d]
-    let [n, _, d] = stacked.dims();
-    let index: Tensor<3, Int> = index.reshape([n, 1, 1]).expand([n, 1, d]);
-    stacked.gather(1, index).reshape([n, d])
-}
-
 impl Persist for Savo {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.base.persist(snapshot)?;
         snapshot.module(&mut self.actors)?;
         snapshot.module(&mut self.actors_target)?;
-        self.primary.persist(snapshot)?;
         snapshot.module(&mut self.critics)?;
         self.actor_opts.persist(snapshot)?;
         self.critic_opts.persist(snapshot)?;
         self.exploration.persist(snapshot)?;
-        snapshot.value(&mut self.rng)?;
-        self.delay.persist(snapshot)?;
         snapshot.tensor(&mut self.last_actor_loss)?;
         snapshot.tensor(&mut self.last_successive_loss)?;
         self.selection.persist(snapshot)?;
         snapshot.value(&mut self.extras)?;
         snapshot.value(&mut self.warmup)?;
-        self.discrete.persist(snapshot)?;
-        // The acting copies as they are: with K = 1 their critic is refreshed only at actor
-        // updates, so copies rebuilt from the current critic could probe other values.
-        let mut cached = self.acting.is_some();
-        snapshot.value(&mut cached)?;
-        if !cached {
-            self.acting = None;
-            return Ok(());
-        }
-        self.acting_copies();
-        let copies = self.acting.as_mut().expect("just built");
-        snapshot.module(&mut copies.actors)?;
-        snapshot.module(&mut copies.critic)
+        self.discrete.persist(snapshot)
     }
 }
 
 impl Agent for Savo {
     fn act(&mut self, obs: &[f32], mode: Acting) -> Vec<f32> {
         let noise_scale = mode.noise_scale();
-        let rows = obs.len() / self.obs_dim;
-        let (obs_dim, act_dim, k) = (self.obs_dim, self.act_dim, self.k());
-        let plain = self.compute.plain.clone();
-        self.acting_copies();
+        let rows = obs.len() / self.base.obs_dim;
+        let (obs_dim, act_dim, k) = (self.base.obs_dim, self.base.act_dim, self.k());
+        let plain = self.base.compute.plain.clone();
+        let version = self.acting_version();
         let Self {
+            base,
             acting,
+            actors,
             exploration,
-            rng,
             discrete,
             ..
         } = self;
-        let acting = acting.as_ref().expect("made above");
+        let acting = acting.get(version, || ActingCopies::of(actors, &base.primary.critic));
+        let rng = &mut base.rng;
         let obs = matrix(obs.to_vec(), rows, obs_dim, &plain);
         // Successive proposals, each perturbed before the next actor sees it, or (`after_chain`)
         // a noise-free chain perturbed at the end; the draws are the same either way.
@@ -733,31 +710,20 @@ impl Agent for Savo {
     fn update(&mut self, batch: &Batch) {
         let targets = &self.actors_target;
         let set = self.discrete.as_ref().map(|d| d.set.clone());
-        let dims = (self.obs_dim, self.act_dim);
-        self.primary
-            .update(batch, dims, &self.compute, &mut self.rng, |next_obs| {
-                items_of_each(set.as_deref(), targets.propose(next_obs))
-            });
-        let obs = matrix(
-            batch.obs.clone(),
-            batch.size,
-            self.obs_dim,
-            &self.compute.train,
-        );
+        self.base.update_critic(batch, |next_obs| {
+            items_of_each(set.as_deref(), targets.propose(next_obs))
+        });
+        let obs = self.base.train_obs(batch);
         let current = if self.critics.successive.is_empty() && self.discrete.is_none() {
             None
         } else {
             self.update_successive_critics(batch)
         };
-        if self.k() > 1 {
-            // The acting copy's critic selects among proposals: refresh it.
-            self.acting = None;
-        }
 
-        if self.delay.tick() {
+        if self.base.delay.tick() {
             // No-grad critics pass gradients to the actions only, not to their own weights.
             // What actor 0 ascends: the primary Q1, or (discrete) the surrogate Q_0.
-            let frozen = self.primary.critic.clone().no_grad();
+            let frozen = self.base.primary.critic.clone().no_grad();
             let surrogate = self
                 .discrete
                 .as_ref()
@@ -794,7 +760,6 @@ impl Agent for Savo {
                 actor_loss = actor_loss - q.mean();
             }
             self.last_actor_loss = Some(actor_loss.clone().inner());
-            self.acting = None;
             let mut grads = actor_loss.backward();
             let opts = &mut self.actor_opts;
             opts.apply(0, &mut self.actors.first, &mut grads);
@@ -802,15 +767,18 @@ impl Agent for Savo {
                 opts.apply(i + 1, actor, &mut grads);
             }
             opts.apply_summary(&mut self.actors.summary, &mut grads);
-            self.actors_target =
-                soft_update(self.actors_target.clone(), &self.actors, self.delay.tau);
-            self.primary.soft_update(self.delay.tau);
+            self.actors_target = soft_update(
+                self.actors_target.clone(),
+                &self.actors,
+                self.base.delay.tau,
+            );
+            self.base.primary.soft_update(self.base.delay.tau);
         }
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.primary.last_loss),
+            ("critic_loss", &self.base.primary.last_loss),
             ("actor_loss", &self.last_actor_loss),
             ("successive_critic_loss", &self.last_successive_loss),
         ]);
@@ -828,19 +796,19 @@ impl Agent for Savo {
 
     fn act_variant(&mut self, obs: &[f32], name: &str) -> Vec<f32> {
         assert_eq!(name, "actor0", "unknown SAVO evaluation variant");
-        let rows = obs.len() / self.obs_dim;
+        let rows = obs.len() / self.base.obs_dim;
         let obs = matrix(
             obs.to_vec(),
             rows,
-            self.obs_dim,
-            &self.compute.plain.clone(),
+            self.base.obs_dim,
+            &self.base.compute.plain.clone(),
         );
         values(self.acting_copies().actors.first.forward(obs))
     }
 
     fn q_landscape(&mut self, obs: &[f32], grid: usize) -> Vec<QProbe> {
-        let plain = self.compute.plain.clone();
-        let (od, ad) = (self.obs_dim, self.act_dim);
+        let plain = self.base.compute.plain.clone();
+        let (od, ad) = (self.base.obs_dim, self.base.act_dim);
         let dims = ad.min(2);
         let points = grid.pow(dims as u32);
         let one = matrix(obs.to_vec(), 1, od, &plain);
@@ -876,13 +844,14 @@ impl Agent for Savo {
             .iter()
             .map(|a| {
                 values(
-                    self.primary
+                    self.base
+                        .primary
                         .target
                         .min_q(one.clone(), matrix(a.clone(), 1, ad, &plain)),
                 )[0]
             })
             .collect();
-        let acting = self.acting.as_ref().expect("made above");
+        let acting = self.acting_copies();
         let mut probes = vec![QProbe {
             critic: "q0".into(),
             grid,
@@ -908,295 +877,11 @@ impl Agent for Savo {
 
     fn param_count(&self) -> usize {
         self.actors.num_params()
-            + self.primary.critic.num_params()
+            + self.base.primary.critic.num_params()
             + self.critics.num_params()
             + self
                 .discrete
                 .as_ref()
                 .map_or(0, |d| d.surrogate.num_params())
-    }
-}
-
-/// The primary twin critic with its target and optimizer: TD3's critic half, trained the same
-/// way by every SAVO variant.
-pub(super) struct Primary {
-    pub critic: TwinCritic,
-    pub target: TwinCritic,
-    opt: Optim,
-    gamma: f32,
-    policy_noise: f64,
-    noise_clip: f64,
-    /// Target policy smoothing (off for discrete tasks, whose target action is an item).
-    smooth: bool,
-    pub last_loss: Option<Tensor<1>>,
-}
-
-impl Persist for Primary {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.module(&mut self.critic)?;
-        snapshot.module(&mut self.target)?;
-        self.opt.persist(snapshot)?;
-        snapshot.tensor(&mut self.last_loss)
-    }
-}
-
-impl Primary {
-    pub fn new(critic: TwinCritic, config: &TrainConfig, smooth: bool) -> Self {
-        Self {
-            target: critic.valid(),
-            critic,
-            opt: Optim::adam(config.critic_lr, config.grad_clip),
-            gamma: config.gamma as f32,
-            policy_noise: config.policy_noise,
-            noise_clip: config.noise_clip,
-            smooth,
-            last_loss: None,
-        }
-    }
-
-    /// One TD3 critic step on `batch`: y = r + gamma (1 - terminated) min(Q1', Q2')(s', a'),
-    /// a' = clip(best + clip(N(0, policy_noise), +-noise_clip)), `best` the proposal of
-    /// `propose(s')` with the highest target Q1 (the only one when K = 1).
-    pub fn update(
-        &mut self,
-        batch: &Batch,
-        (obs_dim, act_dim): (usize, usize),
-        compute: &Compute,
-        rng: &mut ChaCha8Rng,
-        propose: impl FnOnce(&Tensor<2>) -> Vec<Tensor<2>>,
-    ) {
-        let n = batch.size;
-        let plain = &compute.plain;
-        let next_obs = matrix(batch.next_obs.clone(), n, obs_dim, plain);
-        let mut next_act = best_by_q1(&self.target, &next_obs, propose(&next_obs));
-        if self.smooth {
-            let (sigma, clip) = (self.policy_noise, self.noise_clip);
-            let noise = (0..n * act_dim)
-                .map(|_| (sigma * rng.sample::<f64, _>(StandardNormal)).clamp(-clip, clip) as f32)
-                .collect();
-            next_act = (next_act + matrix(noise, n, act_dim, plain)).clamp(-1.0, 1.0);
-        }
-        let next_q = self.target.min_q(next_obs, next_act);
-        let reward = matrix(batch.rewards.clone(), n, 1, plain);
-        let not_done = matrix(batch.terminated.clone(), n, 1, plain)
-            .neg()
-            .add_scalar(1.0);
-        let y = (reward + not_done.mul(next_q).mul_scalar(self.gamma)).autodiff();
-
-        let train = &compute.train;
-        let obs = matrix(batch.obs.clone(), n, obs_dim, train);
-        let act = matrix(batch.actions.clone(), n, act_dim, train);
-        let (q1, q2) = self.critic.forward(obs, act);
-        let loss = (q1 - y.clone()).square().mean() + (q2 - y).square().mean();
-        self.last_loss = Some(loss.clone().inner());
-        self.critic = self.opt.step(self.critic.clone(), loss);
-    }
-
-    pub fn soft_update(&mut self, tau: f64) {
-        self.target = soft_update(self.target.clone(), &self.critic, tau);
-    }
-}
-
-/// Which proposal acting executed, and by how much it beat a_0 under Q1.
-pub(super) struct Selection {
-    q_improvement: f64,
-    rows: u64,
-    chosen: Vec<u64>,
-    epsilon: EpsilonSchedule,
-    /// Rows chosen while exploring: the epsilon schedule's clock (transitions after warm-up).
-    explored: u64,
-    rng: ChaCha8Rng,
-}
-
-/// The epsilon clock, the choice generator and the metrics gathered since the last drain.
-impl Persist for Selection {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.value(&mut self.q_improvement)?;
-        snapshot.value(&mut self.rows)?;
-        snapshot.value(&mut self.chosen)?;
-        snapshot.value(&mut self.explored)?;
-        snapshot.value(&mut self.rng)
-    }
-}
-
-impl Selection {
-    pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
-        Self {
-            q_improvement: 0.0,
-            rows: 0,
-            chosen: vec![0; k],
-            epsilon: EpsilonSchedule::selection(config),
-            explored: 0,
-            rng: stream(seed, Stream::Selection),
-        }
-    }
-
-    /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`,
-    /// recorded. While `exploring`, a row takes a uniformly random proposal instead with
-    /// probability epsilon (`selection_epsilon`, on its schedule).
-    pub fn choose_by_q1(
-        &mut self,
-        critic: &TwinCritic,
-        obs: &Tensor<2>,
-        proposals: &[Vec<f32>],
-        exploring: bool,
-    ) -> Vec<f32> {
-        let chosen = self.choose(critic, obs, proposals, exploring);
-        gather_rows(proposals, &chosen)
-    }
-
-    /// As `choose_by_q1`, but the index of the chosen proposal of each row. Only rows chosen
-    /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`.
-    pub fn choose(
-        &mut self,
-        critic: &TwinCritic,
-        obs: &Tensor<2>,
-        proposals: &[Vec<f32>],
-        exploring: bool,
-    ) -> Vec<usize> {
-        let [rows, _] = obs.dims();
-        let act_dim = proposals[0].len() / rows;
-        let device = obs.device();
-        let q: Vec<Vec<f32>> = proposals
-            .iter()
-            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
-            .collect();
-        let mut chosen = Vec::with_capacity(rows);
-        #[allow(clippy::needless_range_loop)] // q is proposal-major: r indexes each one's rows
-        for r in 0..rows {
-            let epsilon = if exploring {
-                self.explored += 1;
-                self.epsilon.at(self.explored - 1)
-            } else {
-                0.0
-            };
-            let random = epsilon > 0.0 && self.rng.random_bool(epsilon);
-            let best = if random {
-                self.rng.random_range(0..proposals.len())
-            } else {
-                (0..proposals.len())
-                    .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
-                    .expect("at least one proposal")
-            };
-            if exploring {
-                self.q_improvement += f64::from(q[best][r] - q[0][r]);
-                self.chosen[best] += 1;
-            }
-            chosen.push(best);
-        }
-        if exploring {
-            self.rows += rows as u64;
-        }
-        chosen
-    }
-
-    /// `q_improvement` and `chosen_share_i` since the last call, then starts over.
-    pub fn drain(&mut self, out: &mut Vec<(String, f64)>) {
-        if self.rows == 0 {
-            return;
-        }
-        let rows = self.rows as f64;
-        out.push(("q_improvement".into(), self.q_improvement / rows));
-        let k = self.chosen.len();
-        out.push(("q_evaluations".into(), k as f64));
-        // Many candidates (k-NN over a fraction of the items): only how often the first wins.
-        let shown = if k <= 16 { k } else { 1 };
-        for (i, c) in self.chosen.iter().take(shown).enumerate() {
-            out.push((format!("chosen_share_{i}"), *c as f64 / rows));
-        }
-        self.q_improvement = 0.0;
-        self.rows = 0;
-        self.chosen.fill(0);
-    }
-}
-
-/// Row r of the result is row r of `proposals[chosen[r]]` (each proposal row-major).
-fn gather_rows(proposals: &[Vec<f32>], chosen: &[usize]) -> Vec<f32> {
-    let d = proposals[0].len() / chosen.len();
-    chosen
-        .iter()
-        .enumerate()
-        .flat_map(|(r, i)| proposals[*i][r * d..(r + 1) * d].iter().copied())
-        .collect()
-}
-
-/// The named losses that have been computed, read back as numbers.
-pub(super) fn losses(named: &[(&str, &Option<Tensor<1>>)]) -> Vec<(String, f64)> {
-    named
-        .iter()
-        .filter_map(|(name, t)| {
-            t.as_ref()
-                .map(|t| (name.to_string(), f64::from(t.clone().into_scalar::<f32>())))
-        })
-        .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::SeedableRng;
-
-    #[test]
-    fn the_epsilon_critic_decays_to_q1s_choice() {
-        let config = TrainConfig {
-            selection_epsilon: 1.0,
-            selection_eps_end: 0.0,
-            selection_eps_decay_steps: 100,
-            ..TrainConfig::default()
-        };
-        let device = Device::flex();
-        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(0), &device);
-        let obs = matrix(vec![0.3, -0.2], 1, 2, &device);
-        let proposals = vec![vec![-0.9], vec![0.1], vec![0.8]];
-        let mut selection = Selection::new(3, &config, 0);
-        // Not exploring: Q1's choice, without drawing or advancing the schedule.
-        let greedy = selection.choose(&critic, &obs, &proposals, false)[0];
-        let chosen: Vec<usize> = (0..300)
-            .map(|_| selection.choose(&critic, &obs, &proposals, true)[0])
-            .collect();
-        let random_early = chosen[..50].iter().filter(|c| **c != greedy).count();
-        assert!(
-            random_early > 5,
-            "{random_early} of the first 50 off Q1's choice"
-        );
-        assert!(
-            chosen[100..].iter().all(|c| *c == greedy),
-            "epsilon 0 after 100 rows"
-        );
-    }
-
-    #[test]
-    fn only_training_rows_feed_the_selection_metrics() {
-        let device = Device::flex();
-        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(1), &device);
-        let obs = matrix(vec![0.3, -0.2, 0.5, 0.1], 2, 2, &device);
-        let proposals = vec![vec![-0.9, 0.4], vec![0.1, -0.6], vec![0.8, 0.0]];
-        let config = TrainConfig {
-            selection_epsilon: 0.0,
-            selection_eps_end: 0.0,
-            ..TrainConfig::default()
-        };
-        let drained = |selection: &mut Selection| {
-            let mut out = Vec::new();
-            selection.drain(&mut out);
-            out
-        };
-        let mut selection = Selection::new(3, &config, 0);
-        selection.choose(&critic, &obs, &proposals, false);
-        assert!(drained(&mut selection).is_empty(), "evaluation rows only");
-        selection.choose(&critic, &obs, &proposals, true);
-        let training = drained(&mut selection);
-        selection.choose(&critic, &obs, &proposals, true);
-        selection.choose(&critic, &obs, &proposals, false);
-        assert_eq!(drained(&mut selection), training, "an evaluation between");
-        let share: f64 = training
-            .iter()
-            .filter(|(name, _)| name.starts_with("chosen_share_"))
-            .map(|(_, v)| v)
-            .sum();
-        assert!(
-            (share - 1.0).abs() < 1e-12,
-            "shares of training rows: {share}"
-        );
     }
 }

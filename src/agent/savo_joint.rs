@@ -3,14 +3,13 @@
 //! the target twin primary critics) and is what the actor ascends. Acting and the primary
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
-use super::savo::{Primary, Selection, losses};
-use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::td3::{ActingCache, Selection, Td3Base, losses};
+use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::nn::{Actor, Compute, Mlp, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, Mlp, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
-use rand_chacha::ChaCha8Rng;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-joint",
@@ -32,20 +31,15 @@ pub struct SavoJoint {
     actor: Actor,
     actor_target: Actor,
     /// Plain copies of the actor and the primary critic, for acting.
-    acting: Option<(Actor, TwinCritic)>,
-    primary: Primary,
+    acting: ActingCache<(Actor, TwinCritic)>,
+    base: Td3Base,
     /// Q_joint(s, a_1..a_K).
     joint: Mlp,
     actor_opt: Optim,
     joint_opt: Optim,
     exploration: Exploration,
     selection: Selection,
-    rng: ChaCha8Rng,
-    compute: Compute,
-    obs_dim: usize,
-    act_dim: usize,
     k: usize,
-    delay: Delay,
     last_joint_loss: Option<Tensor<1>>,
     last_actor_loss: Option<Tensor<1>>,
 }
@@ -56,13 +50,12 @@ impl SavoJoint {
             config,
             obs_dim,
             act_dim,
-            compute,
             seed,
             ..
         } = context;
         let k = config.list_len;
         let mut init = stream(seed, Stream::Init);
-        let dev = &compute.train;
+        let dev = &context.compute.train;
         let actor = Actor::new(obs_dim, k * act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let joint = Mlp::new(
@@ -75,19 +68,14 @@ impl SavoJoint {
         Self {
             actor_target: actor.valid(),
             actor,
-            acting: None,
-            primary: Primary::new(critic, config, true),
+            acting: ActingCache::new(),
+            base: Td3Base::new(&context, critic, true),
             joint,
             actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
             joint_opt: Optim::adam(config.critic_lr, config.grad_clip),
             exploration: Exploration::new(config, k * act_dim),
             selection: Selection::new(k, config, seed),
-            rng: stream(seed, Stream::Td3),
-            compute,
-            obs_dim,
-            act_dim,
             k,
-            delay: Delay::new(config),
             last_joint_loss: None,
             last_actor_loss: None,
         }
@@ -96,30 +84,25 @@ impl SavoJoint {
     /// The K actions of a [n, K * act_dim] joint output, each [n, act_dim].
     fn split(&self, joint: Tensor<2>) -> Vec<Tensor<2>> {
         (0..self.k)
-            .map(|i| joint.clone().narrow(1, i * self.act_dim, self.act_dim))
+            .map(|i| {
+                joint
+                    .clone()
+                    .narrow(1, i * self.base.act_dim, self.base.act_dim)
+            })
             .collect()
-    }
-
-    fn acting_copies(&mut self) -> &(Actor, TwinCritic) {
-        let (actor, critic) = (&self.actor, &self.primary.critic);
-        self.acting
-            .get_or_insert_with(|| (actor.valid(), critic.valid()))
     }
 }
 
 impl Persist for SavoJoint {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        self.acting = None;
+        self.base.persist(snapshot)?;
         snapshot.module(&mut self.actor)?;
         snapshot.module(&mut self.actor_target)?;
-        self.primary.persist(snapshot)?;
         snapshot.module(&mut self.joint)?;
         self.actor_opt.persist(snapshot)?;
         self.joint_opt.persist(snapshot)?;
         self.exploration.persist(snapshot)?;
         self.selection.persist(snapshot)?;
-        snapshot.value(&mut self.rng)?;
-        self.delay.persist(snapshot)?;
         snapshot.tensor(&mut self.last_joint_loss)?;
         snapshot.tensor(&mut self.last_actor_loss)
     }
@@ -127,12 +110,21 @@ impl Persist for SavoJoint {
 
 impl Agent for SavoJoint {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
-        let (rows, ad, k) = (obs.len() / self.obs_dim, self.act_dim, self.k);
-        let plain = self.compute.plain.clone();
-        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
-        let mut joint = values(self.acting_copies().0.forward(obs.clone()));
-        self.exploration
-            .perturb(&mut joint, acting.noise_scale(), &mut self.rng);
+        let (ad, k) = (self.base.act_dim, self.k);
+        let obs = self.base.plain_obs(obs);
+        let version = self.actor_opt.steps() + self.base.primary.steps();
+        let Self {
+            actor,
+            base,
+            acting: copies,
+            exploration,
+            selection,
+            ..
+        } = self;
+        let critic = &base.primary.critic;
+        let (actor, critic) = copies.get(version, || (actor.valid(), critic.valid()));
+        let mut joint = values(actor.forward(obs.clone()));
+        exploration.perturb(&mut joint, acting.noise_scale(), &mut base.rng);
         // Row r of proposal i is columns i*ad..(i+1)*ad of row r of the joint output.
         let proposals: Vec<Vec<f32>> = (0..k)
             .map(|i| {
@@ -142,9 +134,7 @@ impl Agent for SavoJoint {
                     .collect()
             })
             .collect();
-        let critic = &self.acting.as_ref().expect("made above").1;
-        self.selection
-            .choose_by_q1(critic, &obs, &proposals, acting.exploring())
+        selection.choose_by_q1(critic, &obs, &proposals, acting.exploring())
     }
 
     fn observe(&mut self, done: &[bool]) {
@@ -156,37 +146,32 @@ impl Agent for SavoJoint {
         let target_joint = self.actor_target.forward(matrix(
             batch.next_obs.clone(),
             n,
-            self.obs_dim,
-            &self.compute.plain,
+            self.base.obs_dim,
+            &self.base.compute.plain,
         ));
         let next_proposals = self.split(target_joint);
-        let dims = (self.obs_dim, self.act_dim);
-        self.primary
-            .update(batch, dims, &self.compute, &mut self.rng, |_| {
-                next_proposals
-            });
+        self.base.update_critic(batch, |_| next_proposals);
 
         // The joint critic regresses the best proposal's value under the target twin critics.
-        let plain = &self.compute.plain;
-        let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, plain);
+        let plain = &self.base.compute.plain;
+        let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, plain);
         let joint_plain = self.actor.valid().forward(obs_plain.clone());
         let best = self
             .split(joint_plain.clone())
             .into_iter()
-            .map(|a| self.primary.target.min_q(obs_plain.clone(), a))
+            .map(|a| self.base.primary.target.min_q(obs_plain.clone(), a))
             .reduce(|x, y| x.max_pair(y))
             .expect("K >= 1");
-        let train = &self.compute.train;
-        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
+        let train = &self.base.compute.train;
+        let obs = matrix(batch.obs.clone(), n, self.base.obs_dim, train);
         let q = self
             .joint
             .forward(Tensor::cat(vec![obs.clone(), joint_plain.autodiff()], 1));
         let joint_loss = (q - best.autodiff()).square().mean();
         self.last_joint_loss = Some(joint_loss.clone().inner());
         self.joint = self.joint_opt.step(self.joint.clone(), joint_loss);
-        self.acting = None;
 
-        if self.delay.tick() {
+        if self.base.delay.tick() {
             let frozen = self.joint.clone().no_grad();
             let actions = self.actor.forward(obs.clone());
             let actor_loss = frozen
@@ -195,14 +180,15 @@ impl Agent for SavoJoint {
                 .neg();
             self.last_actor_loss = Some(actor_loss.clone().inner());
             self.actor = self.actor_opt.step(self.actor.clone(), actor_loss);
-            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.delay.tau);
-            self.primary.soft_update(self.delay.tau);
+            self.actor_target =
+                soft_update(self.actor_target.clone(), &self.actor, self.base.delay.tau);
+            self.base.primary.soft_update(self.base.delay.tau);
         }
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.primary.last_loss),
+            ("critic_loss", &self.base.primary.last_loss),
             ("actor_loss", &self.last_actor_loss),
             ("joint_critic_loss", &self.last_joint_loss),
         ]);
@@ -211,6 +197,6 @@ impl Agent for SavoJoint {
     }
 
     fn param_count(&self) -> usize {
-        self.actor.num_params() + self.primary.critic.num_params() + self.joint.num_params()
+        self.actor.num_params() + self.base.primary.critic.num_params() + self.joint.num_params()
     }
 }

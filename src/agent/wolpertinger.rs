@@ -8,11 +8,11 @@
 //! the selection will lead, not the critic's local slope.
 
 use super::candidates::{around, count};
-use super::savo::{Primary, Selection, losses};
-use super::{Acting, Agent, AgentContext, AgentEntry, Delay, Exploration, Stream, stream};
+use super::td3::{ActingCache, Selection, Td3Base, losses};
+use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
-use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -60,11 +60,11 @@ pub struct Wolpertinger {
     actor: Actor,
     actor_target: Actor,
     actor_opt: Optim,
-    primary: Primary,
+    base: Td3Base,
     /// TD3+Sampling: the twin critic imitating the best candidate's value, and its optimizer.
     imitation: Option<(TwinCritic, Optim)>,
     /// Plain copies used to act.
-    acting: Option<(Actor, TwinCritic)>,
+    acting: ActingCache<(Actor, TwinCritic)>,
     set: Option<Arc<ActionSet>>,
     k: usize,
     sigma: f64,
@@ -72,14 +72,8 @@ pub struct Wolpertinger {
     expl_noise: f64,
     exploration: Exploration,
     selection: Selection,
-    /// TD3's draws (target smoothing).
-    rng: ChaCha8Rng,
     /// Gaussian candidates' draws.
     sampling: ChaCha8Rng,
-    compute: Compute,
-    obs_dim: usize,
-    act_dim: usize,
-    delay: Delay,
     last_actor_loss: Option<Tensor<1>>,
     last_imitation_loss: Option<Tensor<1>>,
 }
@@ -90,12 +84,11 @@ impl Wolpertinger {
             config,
             obs_dim,
             act_dim,
-            compute,
             seed,
-            action_set,
+            ..
         } = context;
         let mut init = stream(seed, Stream::Init);
-        let dev = &compute.train;
+        let dev = &context.compute.train;
         let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let imitation = imitate.then(|| {
@@ -104,26 +97,26 @@ impl Wolpertinger {
                 Optim::adam(config.critic_lr, config.grad_clip),
             )
         });
-        let k = count(config.list_len, config.k_frac, action_set.as_deref());
+        let k = count(
+            config.list_len,
+            config.k_frac,
+            context.action_set.as_deref(),
+        );
+        let smooth = context.action_set.is_none();
         Self {
             actor_target: actor.valid(),
             actor,
             actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
-            primary: Primary::new(critic, config, action_set.is_none()),
+            base: Td3Base::new(&context, critic, smooth),
             imitation,
-            acting: None,
-            set: action_set,
+            acting: ActingCache::new(),
+            set: context.action_set,
             k,
             sigma: config.sample_sigma,
             expl_noise: config.expl_noise,
             exploration: Exploration::new(config, act_dim),
             selection: Selection::new(k, config, seed),
-            rng: stream(seed, Stream::Td3),
             sampling: stream(seed, Stream::Sampling),
-            compute,
-            obs_dim,
-            act_dim,
-            delay: Delay::new(config),
             last_actor_loss: None,
             last_imitation_loss: None,
         }
@@ -148,20 +141,17 @@ impl Wolpertinger {
 
 impl Persist for Wolpertinger {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        self.acting = None;
+        self.base.persist(snapshot)?;
         snapshot.module(&mut self.actor)?;
         snapshot.module(&mut self.actor_target)?;
         self.actor_opt.persist(snapshot)?;
-        self.primary.persist(snapshot)?;
         if let Some((critic, opt)) = &mut self.imitation {
             snapshot.module(critic)?;
             opt.persist(snapshot)?;
         }
         self.exploration.persist(snapshot)?;
         self.selection.persist(snapshot)?;
-        snapshot.value(&mut self.rng)?;
         snapshot.value(&mut self.sampling)?;
-        self.delay.persist(snapshot)?;
         snapshot.tensor(&mut self.last_actor_loss)?;
         snapshot.tensor(&mut self.last_imitation_loss)
     }
@@ -169,16 +159,13 @@ impl Persist for Wolpertinger {
 
 impl Agent for Wolpertinger {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
-        let rows = obs.len() / self.obs_dim;
-        let plain = self.compute.plain.clone();
-        let (actor, critic) = (&self.actor, &self.primary.critic);
-        let (actor, _) = self
-            .acting
-            .get_or_insert_with(|| (actor.valid(), critic.valid()));
-        let obs = matrix(obs.to_vec(), rows, self.obs_dim, &plain);
+        let obs = self.base.plain_obs(obs);
+        let version = self.actor_opt.steps() + self.base.primary.steps();
+        let (actor, critic) = (&self.actor, &self.base.primary.critic);
+        let (actor, critic) = self.acting.get(version, || (actor.valid(), critic.valid()));
         let mut proto = values(actor.forward(obs.clone()));
         self.exploration
-            .perturb(&mut proto, acting.noise_scale(), &mut self.rng);
+            .perturb(&mut proto, acting.noise_scale(), &mut self.base.rng);
         let candidates = around(
             self.set.as_deref(),
             &proto,
@@ -186,7 +173,6 @@ impl Agent for Wolpertinger {
             self.sigma,
             &mut self.sampling,
         );
-        let critic = &self.acting.as_ref().expect("made above").1;
         self.selection
             .choose_by_q1(critic, &obs, &candidates, acting.exploring())
     }
@@ -197,21 +183,17 @@ impl Agent for Wolpertinger {
 
     fn update(&mut self, batch: &Batch) {
         let n = batch.size;
-        let plain = self.compute.plain.clone();
-        let next_obs = matrix(batch.next_obs.clone(), n, self.obs_dim, &plain);
+        let plain = self.base.compute.plain.clone();
+        let next_obs = matrix(batch.next_obs.clone(), n, self.base.obs_dim, &plain);
         let next = self.candidates(self.actor_target.forward(next_obs));
-        let dims = (self.obs_dim, self.act_dim);
-        self.primary
-            .update(batch, dims, &self.compute, &mut self.rng, |_| next);
-        self.acting = None;
-        let train = &self.compute.train.clone();
-        let obs = matrix(batch.obs.clone(), n, self.obs_dim, train);
+        self.base.update_critic(batch, |_| next);
+        let obs = self.base.train_obs(batch);
 
         if self.imitation.is_some() {
             // Q_s(s, a) -> max over the candidates around a of Qbar(s, c), at the actor's
             // actions perturbed as exploration does (so that Q_s has a slope there) and at the
             // replay's actions (so that it covers the action space).
-            let obs_plain = matrix(batch.obs.clone(), n, self.obs_dim, &plain);
+            let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, &plain);
             // Gaussian, as TD3's exploration by default, but never the acting noise process
             // itself (an OU state belongs to the env copies, not to a batch).
             let own: Vec<f32> = values(self.actor.valid().forward(obs_plain.clone()))
@@ -223,8 +205,8 @@ impl Agent for Wolpertinger {
                 .collect();
             let points = Tensor::cat(
                 vec![
-                    matrix(own, n, self.act_dim, &plain),
-                    matrix(batch.actions.clone(), n, self.act_dim, &plain),
+                    matrix(own, n, self.base.act_dim, &plain),
+                    matrix(batch.actions.clone(), n, self.base.act_dim, &plain),
                 ],
                 0,
             );
@@ -232,7 +214,7 @@ impl Agent for Wolpertinger {
             let best = self
                 .candidates(points.clone())
                 .into_iter()
-                .map(|a| self.primary.target.min_q(states.clone(), a))
+                .map(|a| self.base.primary.target.min_q(states.clone(), a))
                 .reduce(|x, y| x.max_pair(y))
                 .expect("k >= 1")
                 .autodiff();
@@ -246,10 +228,10 @@ impl Agent for Wolpertinger {
             *critic = opt.step(critic.clone(), loss);
         }
 
-        if self.delay.tick() {
+        if self.base.delay.tick() {
             let teacher = match &self.imitation {
                 Some((critic, _)) => critic.clone().no_grad(),
-                None => self.primary.critic.clone().no_grad(),
+                None => self.base.primary.critic.clone().no_grad(),
             };
             let loss = teacher
                 .q1(obs.clone(), self.actor.forward(obs))
@@ -257,14 +239,15 @@ impl Agent for Wolpertinger {
                 .neg();
             self.last_actor_loss = Some(loss.clone().inner());
             self.actor = self.actor_opt.step(self.actor.clone(), loss);
-            self.actor_target = soft_update(self.actor_target.clone(), &self.actor, self.delay.tau);
-            self.primary.soft_update(self.delay.tau);
+            self.actor_target =
+                soft_update(self.actor_target.clone(), &self.actor, self.base.delay.tau);
+            self.base.primary.soft_update(self.base.delay.tau);
         }
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.primary.last_loss),
+            ("critic_loss", &self.base.primary.last_loss),
             ("actor_loss", &self.last_actor_loss),
             ("imitation_critic_loss", &self.last_imitation_loss),
         ]);
@@ -274,7 +257,7 @@ impl Agent for Wolpertinger {
 
     fn param_count(&self) -> usize {
         self.actor.num_params()
-            + self.primary.critic.num_params()
+            + self.base.primary.critic.num_params()
             + self.imitation.as_ref().map_or(0, |(c, _)| c.num_params())
     }
 }

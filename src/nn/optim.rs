@@ -26,6 +26,8 @@ pub struct Optim {
     max_grad_norm: f64,
     /// Each parameter's moments and step count, by parameter id.
     moments: HashMap<ParamId, Moments>,
+    /// Steps taken: copies of the module know by it whether they are stale.
+    steps: u64,
 }
 
 /// Adam's state of one parameter.
@@ -43,7 +45,13 @@ impl Optim {
             lr,
             max_grad_norm,
             moments: HashMap::new(),
+            steps: 0,
         }
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
     }
 
     /// One step of `module` down the gradient of `loss`, which must depend on it.
@@ -53,6 +61,7 @@ impl Optim {
 
     /// One step of `module` with its share of `grads` (one backward pass, several modules).
     pub fn apply<M: Module>(&mut self, module: M, grads: &mut Gradients) -> M {
+        self.steps += 1;
         let mut grads = GradientsParams::from_module(grads, &module);
         if self.max_grad_norm > 0.0 {
             clip_global_norm(&mut grads, &module, self.max_grad_norm);
@@ -117,9 +126,10 @@ impl ModuleMapper for AdamStep<'_> {
 }
 
 /// Adam's moments and step counts, keyed by the ids of the parameters they belong to (which
-/// module records keep), in id order.
+/// module records keep), in id order, and the steps taken.
 impl Persist for Optim {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.steps)?;
         let mut saved: Vec<(u64, Moments)> = self
             .moments
             .iter()

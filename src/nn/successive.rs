@@ -269,6 +269,7 @@ impl ConditionedMlp {
 }
 
 /// A summary's effect on a `ConditionedMlp`, computed once for any number of inputs.
+#[allow(clippy::large_enum_variant)] // one per forward pass; its size does not matter
 enum Condition {
     None,
     Concat(Tensor<2>),
