@@ -11,6 +11,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod env;
 pub mod memory;
+pub mod metrics;
 pub mod nn;
 pub mod replay;
 pub mod report;

@@ -274,6 +274,12 @@ enum Command {
     Methods,
     /// The environments, with their own keys.
     Envs,
+    /// Every metric a job stores: its unit, meaning and which jobs write it.
+    Metrics {
+        /// As the README's Markdown table.
+        #[arg(long)]
+        markdown: bool,
+    },
     /// Every hyperparameter with its default, who reads it and what it means.
     Params {
         /// As the README's Markdown table (defaults with each task's own).
@@ -492,6 +498,22 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 if !e.own_keys.is_empty() {
                     println!("{:<28}   keys: {}", "", e.own_keys.join(", "));
                 }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Metrics { markdown } => {
+            if markdown {
+                print!("{}", savo::metrics::markdown());
+                return Ok(ExitCode::SUCCESS);
+            }
+            for m in savo::metrics::REGISTRY {
+                println!(
+                    "{:<26} {:<16} written by: {}",
+                    m.display_name(),
+                    m.unit,
+                    m.writers
+                );
+                println!("{:<26} {}", "", m.meaning);
             }
             Ok(ExitCode::SUCCESS)
         }

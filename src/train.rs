@@ -7,6 +7,7 @@ use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use crate::env::{self, VecEnv};
+use crate::metrics;
 use crate::nn::{Compute, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
 use anyhow::{Context, Result, bail};
@@ -317,7 +318,7 @@ pub fn train(
                 let other = evaluator.run(&mut |obs| agent.act_variant(obs, variant), step);
                 record
                     .metrics
-                    .push((format!("return_{variant}"), other.return_mean));
+                    .push(metrics::RETURN_VARIANT.nth(variant, other.return_mean));
             }
             if p.probes.first().is_some_and(|probe| *probe <= step) {
                 p.probes.retain(|probe| *probe > step);
@@ -330,10 +331,12 @@ pub fn train(
             if !p.finished_returns.is_empty() {
                 let returns = &p.finished_returns;
                 let mean = returns.iter().sum::<f64>() / returns.len() as f64;
-                record.metrics.push(("train_return".into(), mean));
+                record.metrics.push(metrics::TRAIN_RETURN.value(mean));
                 p.finished_returns.clear();
             }
-            record.metrics.push(("updates".into(), p.updates as f64));
+            record
+                .metrics
+                .push(metrics::UPDATES.value(p.updates as f64));
             record.metrics.extend(agent.diagnostics());
             check_finite(&record)?;
             p.last_return = record.return_mean;

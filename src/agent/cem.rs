@@ -8,6 +8,7 @@ use super::td3::{ActingCache, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
+use crate::metrics;
 use crate::nn::{TwinCritic, matrix, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -196,9 +197,9 @@ impl Agent for Cem {
     }
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
-        let mut out = losses(&[("critic_loss", &self.base.primary.last_loss)]);
+        let mut out = losses(&[(metrics::CRITIC_LOSS, &self.base.primary.last_loss)]);
         let per_step = self.search.population * self.search.iterations;
-        out.push(("q_evaluations".into(), per_step as f64));
+        out.push(metrics::Q_EVALUATIONS.value(per_step as f64));
         out
     }
 

@@ -15,6 +15,7 @@ use super::td3::{Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
+use crate::metrics;
 use crate::nn::{Actor, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -304,16 +305,16 @@ impl Agent for Greedy {
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.base.primary.last_loss),
-            ("actor_loss", &self.last_actor_loss),
-            ("proposal_loss", &self.last_proposal_loss),
+            (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
+            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::PROPOSAL_LOSS, &self.last_proposal_loss),
         ]);
         // Not SAVO's `q_improvement` and `q_evaluations` (over acting rows): what the update
         // sees, under names of their own.
         if let Some(improvement) = self.last_improvement {
-            out.push(("proposal_q_gain".into(), improvement));
+            out.push(metrics::PROPOSAL_Q_GAIN.value(improvement));
         }
-        out.push(("proposal_samples".into(), self.samples as f64));
+        out.push(metrics::PROPOSAL_SAMPLES.value(self.samples as f64));
         out
     }
 

@@ -28,6 +28,7 @@ use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{InitScheme, NoisePlacement, Pool, SuccessiveData, Summarizer, TrainConfig};
 use crate::env::ActionSet;
+use crate::metrics;
 use crate::nn::{
     Actor, Conditioning, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, Summary,
     SummaryKind, TwinCritic, matrix, soft_update, values,
@@ -778,9 +779,9 @@ impl Agent for Savo {
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.base.primary.last_loss),
-            ("actor_loss", &self.last_actor_loss),
-            ("successive_critic_loss", &self.last_successive_loss),
+            (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
+            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::SUCCESSIVE_CRITIC_LOSS, &self.last_successive_loss),
         ]);
         self.selection.drain(&mut out);
         out

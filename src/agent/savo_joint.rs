@@ -6,6 +6,7 @@
 use super::td3::{ActingCache, Selection, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::metrics;
 use crate::nn::{Actor, Mlp, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -188,9 +189,9 @@ impl Agent for SavoJoint {
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.base.primary.last_loss),
-            ("actor_loss", &self.last_actor_loss),
-            ("joint_critic_loss", &self.last_joint_loss),
+            (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
+            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::JOINT_CRITIC_LOSS, &self.last_joint_loss),
         ]);
         self.selection.drain(&mut out);
         out

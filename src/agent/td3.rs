@@ -11,6 +11,7 @@ use super::savo::{Savo, Variant};
 use super::{AgentContext, AgentEntry, EpsilonSchedule, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
+use crate::metrics::{self, Metric};
 use crate::nn::{Compute, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -358,13 +359,13 @@ impl Selection {
             return;
         }
         let rows = self.rows as f64;
-        out.push(("q_improvement".into(), self.q_improvement / rows));
+        out.push(metrics::Q_IMPROVEMENT.value(self.q_improvement / rows));
         let k = self.chosen.len();
-        out.push(("q_evaluations".into(), k as f64));
+        out.push(metrics::Q_EVALUATIONS.value(k as f64));
         // Many candidates (k-NN over a fraction of the items): only how often the first wins.
         let shown = if k <= 16 { k } else { 1 };
         for (i, c) in self.chosen.iter().take(shown).enumerate() {
-            out.push((format!("chosen_share_{i}"), *c as f64 / rows));
+            out.push(metrics::CHOSEN_SHARE.nth(i, *c as f64 / rows));
         }
         self.q_improvement = 0.0;
         self.rows = 0;
@@ -382,13 +383,13 @@ pub(super) fn gather_rows(proposals: &[Vec<f32>], chosen: &[usize]) -> Vec<f32> 
         .collect()
 }
 
-/// The named losses that have been computed, read back as numbers.
-pub(super) fn losses(named: &[(&str, &Option<Tensor<1>>)]) -> Vec<(String, f64)> {
+/// The losses that have been computed, read back as numbers.
+pub(super) fn losses(named: &[(Metric, &Option<Tensor<1>>)]) -> Vec<(String, f64)> {
     named
         .iter()
-        .filter_map(|(name, t)| {
+        .filter_map(|(metric, t)| {
             t.as_ref()
-                .map(|t| (name.to_string(), f64::from(t.clone().into_scalar::<f32>())))
+                .map(|t| metric.value(f64::from(t.clone().into_scalar::<f32>())))
         })
         .collect()
 }

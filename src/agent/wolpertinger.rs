@@ -12,6 +12,7 @@ use super::td3::{ActingCache, Selection, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::env::ActionSet;
+use crate::metrics;
 use crate::nn::{Actor, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
@@ -247,9 +248,9 @@ impl Agent for Wolpertinger {
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
-            ("critic_loss", &self.base.primary.last_loss),
-            ("actor_loss", &self.last_actor_loss),
-            ("imitation_critic_loss", &self.last_imitation_loss),
+            (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
+            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::IMITATION_CRITIC_LOSS, &self.last_imitation_loss),
         ]);
         self.selection.drain(&mut out);
         out

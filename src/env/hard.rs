@@ -9,6 +9,7 @@
 use super::mujoco::{Mujoco, Task, defaults_of, step_all};
 use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::metrics;
 use rand_mt::Mt;
 use std::f64::consts::PI;
 
@@ -130,7 +131,7 @@ impl VecEnv for Hard {
         self.inner.action_space()
     }
     fn metric_names(&self) -> &[&'static str] {
-        &["valid_action"]
+        &[metrics::VALID_ACTION.name]
     }
     fn reset(&mut self, seed: u64) -> Vec<f32> {
         self.inner.reset(seed)

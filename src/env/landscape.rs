@@ -8,6 +8,7 @@
 use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
+use crate::metrics;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -199,7 +200,7 @@ impl VecEnv for Landscape {
         &self.action_space
     }
     fn metric_names(&self) -> &[&'static str] {
-        &["regret"]
+        &[metrics::REGRET.name]
     }
 
     fn reset(&mut self, seed: u64) -> Vec<f32> {

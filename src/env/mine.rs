@@ -21,6 +21,7 @@ use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
 use super::{ActionSet, EnvEntry, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TaskVariant;
+use crate::metrics;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -332,8 +333,8 @@ impl Persist for MineWorld {
 }
 
 impl DiscreteTask for MineWorld {
-    const METRICS: &'static [&'static str] = &["success"];
-    const SUMMED: &'static [&'static str] = &["success"];
+    const METRICS: &'static [&'static str] = &[metrics::SUCCESS.name];
+    const SUMMED: &'static [&'static str] = &[metrics::SUCCESS.name];
 
     fn obs_dim(&self) -> usize {
         OBS_DIM

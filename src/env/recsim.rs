@@ -29,6 +29,7 @@ use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
 use super::{ActionSet, EnvEntry, EnvError, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{ClickModel, KnnIndex, TaskVariant, TrainConfig};
+use crate::metrics;
 use nalgebra::{DMatrix, SymmetricEigen};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -344,7 +345,7 @@ impl Persist for RecSim {
 }
 
 impl DiscreteTask for RecSim {
-    const METRICS: &'static [&'static str] = &["click_probability"];
+    const METRICS: &'static [&'static str] = &[metrics::CLICK_PROBABILITY.name];
 
     fn obs_dim(&self) -> usize {
         self.catalog.dim

@@ -14,6 +14,7 @@ pub mod table;
 
 pub use curves::Band;
 
+use crate::metrics;
 use crate::store::Store;
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -93,8 +94,8 @@ pub fn render(
     curves::render(&points, options.band, out, &mut figures)?;
     curves::render_diagnostics(
         &points,
-        &store.metric_curves(sweep, "q_improvement")?,
-        &store.metric_curves(sweep, "return_actor0")?,
+        &store.metric_curves(sweep, metrics::Q_IMPROVEMENT.name)?,
+        &store.metric_curves(sweep, &metrics::RETURN_VARIANT.named("actor0"))?,
         options.band,
         out,
         &mut figures,

@@ -5,6 +5,7 @@
 use super::curves::{Group, by_env, groups_of, setting, varying_keys};
 use super::stats::{Estimate, difference_ci, mean_ci};
 use crate::config::TrainConfig;
+use crate::metrics;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::{Context, Result};
 use serde_json::Value;
@@ -80,8 +81,8 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
                     .as_ref()
                     .filter(|_| group.method != "td3")
                     .map(|b| difference_ci(&values, b, 0)),
-                actor0: metric(group, finals, "return_actor0"),
-                q_improvement: metric(group, finals, "q_improvement"),
+                actor0: metric(group, finals, &metrics::RETURN_VARIANT.named("actor0")),
+                q_improvement: metric(group, finals, metrics::Q_IMPROVEMENT.name),
                 wall_seconds: wall.iter().sum::<f64>() / wall.len().max(1) as f64,
             });
         }

@@ -1,0 +1,242 @@
+//! Every metric a job stores in `eval_metrics`, declared once: its name, unit, meaning and who
+//! writes it. The trainer, the tasks and the agents write through these declarations
+//! ([`Metric::value`], [`Metric::nth`]), the report reads through them, `savo-sweep metrics`
+//! lists them, and the README's table is `savo-sweep metrics --markdown` (a test keeps the two
+//! equal). A new metric is one constant here and one line of [`REGISTRY`].
+
+use std::fmt::Display;
+
+/// One stored metric, or a family of them (`chosen_share_0`, `chosen_share_1`, ...).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Metric {
+    /// The stored name, or a family's common prefix.
+    pub name: &'static str,
+    /// A family's suffix as documented (`i`, `variant`); `None` for a single metric.
+    pub suffix: Option<&'static str>,
+    pub unit: &'static str,
+    pub meaning: &'static str,
+    /// Which jobs write it.
+    pub writers: &'static str,
+}
+
+impl Metric {
+    /// A single metric's row of an evaluation.
+    pub fn value(self, value: f64) -> (String, f64) {
+        debug_assert!(self.suffix.is_none(), "{} is a family", self.name);
+        (self.name.to_string(), value)
+    }
+
+    /// The stored name of member `suffix` of a family.
+    pub fn named(self, suffix: impl Display) -> String {
+        debug_assert!(self.suffix.is_some(), "{} is not a family", self.name);
+        format!("{}{suffix}", self.name)
+    }
+
+    /// Member `suffix` of a family's row of an evaluation.
+    pub fn nth(self, suffix: impl Display, value: f64) -> (String, f64) {
+        (self.named(suffix), value)
+    }
+
+    /// The name as documented: a family's with its suffix in angle brackets.
+    pub fn display_name(&self) -> String {
+        match self.suffix {
+            Some(suffix) => format!("{}<{suffix}>", self.name),
+            None => self.name.to_string(),
+        }
+    }
+
+    /// Whether `stored` is this metric, or a member of this family.
+    pub fn matches(&self, stored: &str) -> bool {
+        match self.suffix {
+            None => stored == self.name,
+            Some(_) => stored
+                .strip_prefix(self.name)
+                .is_some_and(|rest| !rest.is_empty()),
+        }
+    }
+}
+
+const fn single(
+    name: &'static str,
+    unit: &'static str,
+    meaning: &'static str,
+    writers: &'static str,
+) -> Metric {
+    Metric {
+        name,
+        suffix: None,
+        unit,
+        meaning,
+        writers,
+    }
+}
+
+pub const UPDATES: Metric = single("updates", "count", "gradient updates so far", "every job");
+pub const TRAIN_RETURN: Metric = single(
+    "train_return",
+    "return",
+    "mean return of the training episodes finished since the previous evaluation (absent when none finished)",
+    "every job",
+);
+pub const RETURN_VARIANT: Metric = Metric {
+    name: "return_",
+    suffix: Some("variant"),
+    unit: "return",
+    meaning: "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b)",
+    writers: "`savo`, `savo-no-link`, `ensemble` with K > 1",
+};
+pub const REGRET: Metric = single(
+    "regret",
+    "fraction",
+    "normalized regret (best - reached) / best of the evaluation's actions, averaged over its steps",
+    "`landscape`",
+);
+pub const VALID_ACTION: Metric = single(
+    "valid_action",
+    "fraction",
+    "evaluation steps whose action fell inside the valid regions",
+    "`*-hard`",
+);
+pub const SUCCESS: Metric = single(
+    "success",
+    "fraction",
+    "evaluation episodes that reached the goal",
+    "`mine`",
+);
+pub const CLICK_PROBABILITY: Metric = single(
+    "click_probability",
+    "probability",
+    "mean probability that the user clicks the recommended item, over evaluation steps",
+    "`recsim*`",
+);
+pub const CRITIC_LOSS: Metric = single(
+    "critic_loss",
+    "squared return",
+    "the primary twin critic's TD loss, (Q1 - y)^2 + (Q2 - y)^2, at the last update",
+    "every method",
+);
+pub const ACTOR_LOSS: Metric = single(
+    "actor_loss",
+    "Q value",
+    "the actors' loss at the last actor update (minus the Q they ascend; the greedy methods': their regression or likelihood loss)",
+    "every method with an actor (not `cem`)",
+);
+pub const SUCCESSIVE_CRITIC_LOSS: Metric = single(
+    "successive_critic_loss",
+    "squared return",
+    "the successive critics' (and the discrete surrogate Q_0's) regression loss to the pruned targets, summed, at the last update",
+    "`savo`, `savo-no-link`; `td3` and `ensemble` on discrete tasks (the surrogate's)",
+);
+pub const JOINT_CRITIC_LOSS: Metric = single(
+    "joint_critic_loss",
+    "squared return",
+    "the joint critic's regression loss to max_i Qbar(s, a_i)",
+    "`savo-joint`",
+);
+pub const IMITATION_CRITIC_LOSS: Metric = single(
+    "imitation_critic_loss",
+    "squared return",
+    "the imitation twin critic's loss to the best candidate's Qbar",
+    "`td3-sampling`",
+);
+pub const PROPOSAL_LOSS: Metric = single(
+    "proposal_loss",
+    "log-likelihood",
+    "the proposal policy's loss: minus the log-likelihood of the top samples, minus its entropy bonus",
+    "`greedy-ac`, `greedy-td3`",
+);
+pub const PROPOSAL_Q_GAIN: Metric = single(
+    "proposal_q_gain",
+    "Q value",
+    "mean Q1 of the best proposal sample over Q1 of the actor's action, at the last actor update (stored as `q_improvement` before it was renamed)",
+    "`greedy-ac`, `greedy-td3`",
+);
+pub const PROPOSAL_SAMPLES: Metric = single(
+    "proposal_samples",
+    "count",
+    "proposal samples scored by Q1 per state in an update (stored as `q_evaluations` before it was renamed)",
+    "`greedy-ac`, `greedy-td3`",
+);
+pub const Q_IMPROVEMENT: Metric = single(
+    "q_improvement",
+    "Q value",
+    "mean Q1(s, executed) - Q1(s, a_0) over the training actions chosen since the previous evaluation (the paper's Fig. 4a)",
+    "the methods that pick among proposals by Q1: `savo`, `savo-no-link`, `ensemble`, `savo-joint`, `wolpertinger`, `td3-sampling`",
+);
+pub const Q_EVALUATIONS: Metric = single(
+    "q_evaluations",
+    "count",
+    "actions scored by Q1 per acting step (K, the candidates, or CEM's population x iterations)",
+    "the methods that pick by Q1, and `cem`",
+);
+pub const CHOSEN_SHARE: Metric = Metric {
+    name: "chosen_share_",
+    suffix: Some("i"),
+    unit: "fraction",
+    meaning: "how often proposal i was executed, over the training actions chosen since the previous evaluation (only i = 0 beyond 16 candidates)",
+    writers: "the methods that pick among proposals by Q1",
+};
+
+/// Every metric, in the order of the README's table.
+pub const REGISTRY: &[Metric] = &[
+    UPDATES,
+    TRAIN_RETURN,
+    RETURN_VARIANT,
+    REGRET,
+    VALID_ACTION,
+    SUCCESS,
+    CLICK_PROBABILITY,
+    CRITIC_LOSS,
+    ACTOR_LOSS,
+    SUCCESSIVE_CRITIC_LOSS,
+    JOINT_CRITIC_LOSS,
+    IMITATION_CRITIC_LOSS,
+    PROPOSAL_LOSS,
+    PROPOSAL_Q_GAIN,
+    PROPOSAL_SAMPLES,
+    Q_IMPROVEMENT,
+    Q_EVALUATIONS,
+    CHOSEN_SHARE,
+];
+
+/// The declaration of a stored name.
+pub fn lookup(stored: &str) -> Option<&'static Metric> {
+    REGISTRY.iter().find(|m| m.matches(stored))
+}
+
+/// The README's table of metrics.
+pub fn markdown() -> String {
+    let mut out = String::from("| metric | unit | meaning | written by |\n|---|---|---|---|\n");
+    for m in REGISTRY {
+        out.push_str(&format!(
+            "| `{}` | {} | {} | {} |\n",
+            m.display_name(),
+            m.unit,
+            m.meaning,
+            m.writers
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_families_are_found_and_unambiguous() {
+        assert_eq!(lookup("critic_loss"), Some(&CRITIC_LOSS));
+        assert_eq!(lookup("chosen_share_2"), Some(&CHOSEN_SHARE));
+        assert_eq!(lookup("return_actor0"), Some(&RETURN_VARIANT));
+        assert_eq!(lookup("chosen_share_"), None, "a family needs its suffix");
+        assert_eq!(lookup("loss"), None);
+        for m in REGISTRY {
+            let example = match m.suffix {
+                Some(_) => m.named("x"),
+                None => m.name.to_string(),
+            };
+            let owners = REGISTRY.iter().filter(|o| o.matches(&example)).count();
+            assert_eq!(owners, 1, "{example} belongs to one declaration");
+        }
+    }
+}
