@@ -324,7 +324,7 @@ fn rate_of(options: &BenchOptions, per_call: usize, mut f: impl FnMut()) -> f64 
 /// A MuJoCo task's env steps per second next to the raw simulator (mj_step calls per second /
 /// frame skip) and to Python Gymnasium's `env.step` (when `gymnasium[mujoco]` is installed).
 fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
-    let mut env = Mujoco::new(task, 1)?;
+    let mut env = Mujoco::vectorized(task, 1)?;
     env.reset(0);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let space = env.action_space().clone();
@@ -343,14 +343,17 @@ fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
             done.push(out.terminated[0] || out.truncated[0]);
         }
     });
-    env.reset(0);
+    // The generator `reset(0)` gives the one copy, so that the resets redraw the loop's states.
+    let mut resets = ChaCha8Rng::seed_from_u64(env::copy_seed(0, 0));
+    let sim = env.copy_mut(0);
+    sim.reset_from(&mut resets);
     let mut simulated = Duration::ZERO;
     for (a, done) in actions.chunks(space.dim()).cycle().zip(&done) {
         let start = Instant::now();
-        env.mj_steps(0, a);
+        sim.mj_steps(a);
         simulated += start.elapsed();
         if *done {
-            env.reset_one(0);
+            sim.reset_from(&mut resets);
         }
     }
     let raw = done.len() as f64 / simulated.as_secs_f64();

@@ -80,7 +80,7 @@ fn an_invalid_action_steps_zero_control_and_pays_invalid_reward() {
         ..TrainConfig::default()
     };
     let mut hard = env::make("hopper-hard", &config, 1).unwrap();
-    let mut plain = Mujoco::new(Task::Hopper, 1).unwrap();
+    let mut plain = Mujoco::vectorized(Task::Hopper, 1).unwrap();
     let regions = Regions::new(3, volume_multiplier(Task::Hopper));
     // Scan actions for one inside and one outside every ball ([-1, 1] maps to [0, 1]).
     let to_unit = |a: &[f32]| {

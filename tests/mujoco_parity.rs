@@ -21,12 +21,13 @@ fn every_task_matches_gymnasium_to_1e_9() {
         let recorded = &fixture["tasks"][task.name()];
         let (mut obs_diff, mut reward_diff, mut steps) = (0.0f64, 0.0f64, 0);
         for episode in recorded["episodes"].as_array().unwrap() {
-            let mut env = Mujoco::new(task, 1).unwrap();
+            let mut env = Mujoco::vectorized(task, 1).unwrap();
             env.reset(0);
-            env.set_state(0, &floats(&episode["qpos"]), &floats(&episode["qvel"]));
+            let sim = env.copy_mut(0);
+            sim.set_state(&floats(&episode["qpos"]), &floats(&episode["qvel"]));
             for (t, action) in episode["actions"].as_array().unwrap().iter().enumerate() {
                 let action: Vec<f32> = floats(action).into_iter().map(|a| a as f32).collect();
-                let (obs, reward, terminated, truncated) = env.step_copy(0, &action, &action);
+                let (obs, reward, terminated, truncated) = sim.step_copy(&action, &action);
                 let expected = floats(&episode["obs"][t]);
                 assert_eq!(
                     obs.len(),
@@ -78,7 +79,7 @@ fn spaces_match_gymnasium() {
         (Task::InvertedDoublePendulum, 9, 1),
     ];
     for (task, obs, act) in dims {
-        let env = Mujoco::new(task, 1).unwrap();
+        let env = Mujoco::vectorized(task, 1).unwrap();
         assert_eq!(
             (env.observation_space().dim(), env.action_space().dim()),
             (obs, act),
@@ -86,8 +87,8 @@ fn spaces_match_gymnasium() {
             task.name()
         );
     }
-    let hopper = Mujoco::new(Task::Hopper, 1).unwrap();
+    let hopper = Mujoco::vectorized(Task::Hopper, 1).unwrap();
     assert_eq!(hopper.action_space().low, vec![-1.0; 3]);
-    let humanoid = Mujoco::new(Task::Humanoid, 1).unwrap();
+    let humanoid = Mujoco::vectorized(Task::Humanoid, 1).unwrap();
     assert_eq!(humanoid.action_space().high, vec![0.4; 17]);
 }

@@ -23,9 +23,9 @@ fn pendulum_matches_gymnasium() {
     let mut max_reward_diff = 0.0f64;
     for episode in fixture["episodes"].as_array().unwrap() {
         let state = floats(&episode["state"]);
-        let mut env = Pendulum::new(1);
+        let mut env = Pendulum::vectorized(1);
         env.reset(0);
-        env.set_state(0, state[0], state[1]);
+        env.copy_mut(0).set_state(state[0], state[1]);
         let n = episode["actions"].as_array().unwrap().len();
         for t in 0..n {
             let action = floats(&episode["actions"][t]);

@@ -1,19 +1,11 @@
-//! Tasks with a large discrete action set, vectorized: each copy is one `DiscreteTask`, the
-//! copies share the action set, and every row an agent sends stands for one item.
+//! Tasks with a large discrete action set: each copy is one `DiscreteTask` that takes items,
+//! the copies share the action set, and every row an agent sends stands for its nearest item.
 
-use super::{ActionSet, BoxSpace, Step, VecEnv, copy_seed};
+use super::vectorized::{EnvCopy, Outcome, Vectorized};
+use super::{ActionSet, BoxSpace};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
-
-/// What one step of one copy produced.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Outcome {
-    pub reward: f64,
-    pub terminated: bool,
-    pub truncated: bool,
-}
 
 /// One copy of a discrete-action task; `Persist` saves its episode's state.
 pub trait DiscreteTask: Send + Persist {
@@ -34,108 +26,68 @@ pub trait DiscreteTask: Send + Persist {
     ) -> Outcome;
 }
 
-/// `num_envs` copies of a discrete task, resetting themselves when an episode ends.
-pub struct DiscreteEnv<T: DiscreteTask> {
-    copies: Vec<T>,
-    rngs: Vec<ChaCha8Rng>,
-    obs: Vec<f32>,
+/// A discrete task as an `EnvCopy`: representations in, their items to the task.
+pub struct Items<T> {
+    task: T,
     set: Arc<ActionSet>,
-    observation_space: BoxSpace,
-    action_space: BoxSpace,
+    /// Observations lie in [low, high].
+    bounds: (f32, f32),
 }
 
-impl<T: DiscreteTask> DiscreteEnv<T> {
-    /// `copies` share `set`; observations lie in [obs_low, obs_high].
-    pub fn new(copies: Vec<T>, set: Arc<ActionSet>, obs_low: f32, obs_high: f32) -> Self {
-        let obs_dim = copies[0].obs_dim();
-        Self {
-            rngs: (0..copies.len())
-                .map(|i| ChaCha8Rng::seed_from_u64(i as u64))
-                .collect(),
-            obs: vec![0.0; copies.len() * obs_dim],
-            observation_space: BoxSpace::uniform(obs_dim, obs_low, obs_high),
-            action_space: BoxSpace::uniform(set.dim(), -1.0, 1.0),
-            copies,
-            set,
-        }
-    }
+/// `num_envs` copies of a discrete task sharing `set`, observations in [obs_low, obs_high].
+pub type DiscreteEnv<T> = Vectorized<Items<T>>;
+
+/// The copies `tasks` as one env.
+pub fn vectorize<T: DiscreteTask>(
+    tasks: Vec<T>,
+    set: Arc<ActionSet>,
+    obs_low: f32,
+    obs_high: f32,
+) -> DiscreteEnv<T> {
+    Vectorized::new(
+        tasks
+            .into_iter()
+            .map(|task| Items {
+                task,
+                set: set.clone(),
+                bounds: (obs_low, obs_high),
+            })
+            .collect(),
+    )
 }
 
-impl<T: DiscreteTask> Persist for DiscreteEnv<T> {
+impl<T: DiscreteTask> Persist for Items<T> {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.value(&mut self.rngs)?;
-        snapshot.value(&mut self.obs)?;
-        self.copies.persist(snapshot)
+        self.task.persist(snapshot)
     }
 }
 
-impl<T: DiscreteTask> VecEnv for DiscreteEnv<T> {
-    fn num_envs(&self) -> usize {
-        self.copies.len()
+impl<T: DiscreteTask> EnvCopy for Items<T> {
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::uniform(self.task.obs_dim(), self.bounds.0, self.bounds.1)
     }
-    fn observation_space(&self) -> &BoxSpace {
-        &self.observation_space
-    }
-    fn action_space(&self) -> &BoxSpace {
-        &self.action_space
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(self.set.dim(), -1.0, 1.0)
     }
     fn action_set(&self) -> Option<Arc<ActionSet>> {
         Some(self.set.clone())
     }
-    /// Representations as they are: an affine map onto [-1, 1] keeps the bits of min-max
-    /// scaled ones but can round arbitrary ones, and a rounded one costs a search over all
-    /// items instead of the exact lookup.
-    fn env_actions(&self, unit: &[f32], out: &mut [f32]) {
-        out.copy_from_slice(unit);
-    }
-    fn metric_names(&self) -> &[&'static str] {
+    fn metric_names(&self) -> &'static [&'static str] {
         T::METRICS
     }
-    fn summed_metrics(&self) -> &[&'static str] {
+    fn summed_metrics(&self) -> &'static [&'static str] {
         T::SUMMED
     }
-
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
-        let d = self.observation_space.dim();
-        for (i, ((copy, rng), obs)) in self
-            .copies
-            .iter_mut()
-            .zip(&mut self.rngs)
-            .zip(self.obs.chunks_mut(d))
-            .enumerate()
-        {
-            *rng = ChaCha8Rng::seed_from_u64(copy_seed(seed, i));
-            copy.reset(rng, obs);
-        }
-        self.obs.clone()
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        self.task.reset(rng, obs);
     }
-
-    fn step(&mut self, actions: &[f32]) -> Step {
-        let n = self.copies.len();
-        let d = self.observation_space.dim();
-        let mut out = Step {
-            reward: Vec::with_capacity(n),
-            terminated: Vec::with_capacity(n),
-            truncated: Vec::with_capacity(n),
-            ..Step::default()
-        };
-        for (((copy, rng), obs), a) in self
-            .copies
-            .iter_mut()
-            .zip(&mut self.rngs)
-            .zip(self.obs.chunks_mut(d))
-            .zip(actions.chunks(self.set.dim()))
-        {
-            let o = copy.step(self.set.item_of(a), rng, obs, &mut out.metrics);
-            out.final_obs.extend_from_slice(obs);
-            if o.terminated || o.truncated {
-                copy.reset(rng, obs);
-            }
-            out.reward.push(o.reward);
-            out.terminated.push(o.terminated);
-            out.truncated.push(o.truncated);
-        }
-        out.obs = self.obs.clone();
-        out
+    fn step(
+        &mut self,
+        action: &[f32],
+        rng: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        metrics: &mut Vec<f64>,
+    ) -> Outcome {
+        self.task.step(self.set.item_of(action), rng, obs, metrics)
     }
 }

@@ -6,12 +6,15 @@
 //! outside every ball is not executed: the simulator steps with zero control and the reward is
 //! `invalid_reward`. The pendulums' first step of an episode is always valid.
 
-use super::mujoco::{Mujoco, Task, defaults_of, step_all};
-use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv};
+use super::mujoco::{Mujoco, Task, defaults_of, outcome};
+use super::vectorized::{EnvCopy, Outcome, Vectorized};
+use super::{BoxSpace, EnvEntry, EnvError, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::metrics;
+use rand_chacha::ChaCha8Rng;
 use rand_mt::Mt;
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 pub const CENTRE_SEED: u32 = 123;
 
@@ -72,35 +75,45 @@ impl Regions {
     }
 }
 
+/// One simulator of a task with its regions of validity.
 pub struct Hard {
     inner: Mujoco,
-    regions: Regions,
+    regions: Arc<Regions>,
     invalid_reward: f64,
-    /// Whether each copy's last action was valid (the `valid_action` metric).
-    valid: Vec<bool>,
     zeros: Vec<f32>,
 }
 
 impl Hard {
-    pub fn new(task: Task, num_envs: usize, invalid_reward: f64) -> Result<Self, EnvError> {
-        let inner = Mujoco::new(task, num_envs)?;
-        let dim = inner.action_space().dim();
-        Ok(Self {
-            regions: Regions::new(dim, volume_multiplier(task)),
-            inner,
-            invalid_reward,
-            valid: vec![true; num_envs],
-            zeros: vec![0.0; dim],
-        })
+    /// `num_envs` simulators of `task`, sharing one set of regions.
+    pub fn vectorized(
+        task: Task,
+        num_envs: usize,
+        invalid_reward: f64,
+    ) -> Result<Vectorized<Self>, EnvError> {
+        let sims = (0..num_envs)
+            .map(|_| Mujoco::new(task))
+            .collect::<Result<Vec<_>, _>>()?;
+        let dim = sims[0].action_space().dim();
+        let regions = Arc::new(Regions::new(dim, volume_multiplier(task)));
+        let copies = sims
+            .into_iter()
+            .map(|inner| Self {
+                inner,
+                regions: regions.clone(),
+                invalid_reward,
+                zeros: vec![0.0; dim],
+            })
+            .collect();
+        Ok(Vectorized::new(copies))
     }
 
     pub fn regions(&self) -> &Regions {
         &self.regions
     }
 
-    /// Whether `action` (in the env's bounds) is valid for copy `index` right now.
-    fn is_valid(&self, index: usize, action: &[f32]) -> bool {
-        if self.inner.task().is_pendulum() && self.inner.episode_steps(index) == 0 {
+    /// Whether `action` (in the env's bounds) is valid right now.
+    fn is_valid(&self, action: &[f32]) -> bool {
+        if self.inner.task().is_pendulum() && self.inner.episode_steps() == 0 {
             return true;
         }
         let space = self.inner.action_space();
@@ -113,56 +126,50 @@ impl Hard {
     }
 }
 
-/// The valid-action flags are recomputed at every step: only the simulator holds state.
+/// Only the simulator holds state: validity is decided afresh at every step.
 impl Persist for Hard {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.inner.persist(snapshot)
     }
 }
 
-impl VecEnv for Hard {
-    fn num_envs(&self) -> usize {
-        self.inner.num_envs()
-    }
-    fn observation_space(&self) -> &BoxSpace {
+impl EnvCopy for Hard {
+    fn observation_space(&self) -> BoxSpace {
         self.inner.observation_space()
     }
-    fn action_space(&self) -> &BoxSpace {
+    fn action_space(&self) -> BoxSpace {
         self.inner.action_space()
     }
-    fn metric_names(&self) -> &[&'static str] {
+    fn metric_names(&self) -> &'static [&'static str] {
         &[metrics::VALID_ACTION.name]
     }
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
-        self.inner.reset(seed)
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        self.inner.reset(rng, obs);
     }
-
-    fn step(&mut self, actions: &[f32]) -> Step {
-        let ad = self.zeros.len();
-        for i in 0..self.valid.len() {
-            self.valid[i] = self.is_valid(i, &actions[i * ad..(i + 1) * ad]);
+    fn step(
+        &mut self,
+        action: &[f32],
+        _: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        metrics: &mut Vec<f64>,
+    ) -> Outcome {
+        let valid = self.is_valid(action);
+        metrics.push(if valid { 1.0 } else { 0.0 });
+        if valid {
+            return outcome(self.inner.step_copy(action, action), obs);
         }
-        let (valid, zeros, invalid_reward) = (&self.valid, &self.zeros, self.invalid_reward);
-        let mut metric = |i: usize| if valid[i] { 1.0 } else { 0.0 };
-        step_all(
-            &mut self.inner,
-            actions,
-            |env, i, a| {
-                if valid[i] {
-                    env.step_copy(i, a, a)
-                } else {
-                    let (obs, _, terminated, truncated) = env.step_copy(i, zeros, zeros);
-                    (obs, invalid_reward, terminated, truncated)
-                }
-            },
-            Some(&mut metric),
+        let (observation, _, terminated, truncated) =
+            self.inner.step_copy(&self.zeros, &self.zeros);
+        outcome(
+            (observation, self.invalid_reward, terminated, truncated),
+            obs,
         )
     }
 }
 
 fn make(name: &str, num_envs: usize, invalid_reward: f64) -> Result<Box<dyn VecEnv>, EnvError> {
     let task = Task::from_name(name.trim_end_matches("-hard")).expect("registered names are tasks");
-    Ok(Box::new(Hard::new(task, num_envs, invalid_reward)?))
+    Ok(Box::new(Hard::vectorized(task, num_envs, invalid_reward)?))
 }
 
 macro_rules! entries {

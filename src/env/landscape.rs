@@ -5,7 +5,8 @@
 //! from most starting actions ends on a local optimum. Centres stay strictly inside the action
 //! box, so the best reward of a state is exactly max_k h_k(s), for any action dimension.
 
-use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv, copy_seed};
+use super::vectorized::{EnvCopy, Outcome, Vectorized};
+use super::{BoxSpace, EnvEntry, EnvError};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use crate::metrics;
@@ -13,6 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde_json::json;
+use std::sync::Arc;
 
 pub(super) const ENTRY: EnvEntry = EnvEntry {
     name: "landscape",
@@ -21,7 +23,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     episode_limit: |_| 1,
     own_keys: &["landscape_seed", "landscape_dim", "landscape_bumps"],
-    make: |config, n| Ok(Box::new(Landscape::new(params_of(config)?, n))),
+    make: |config, n| Ok(Box::new(Landscape::vectorized(params_of(config)?, n))),
 };
 
 pub const STATE_DIM: usize = 4;
@@ -149,98 +151,72 @@ impl LandscapeParams {
     }
 }
 
+/// One copy: the state the next action is taken in, and the landscape every copy shares.
 pub struct Landscape {
-    params: LandscapeParams,
-    states: Vec<f32>,
-    rngs: Vec<ChaCha8Rng>,
-    observation_space: BoxSpace,
-    action_space: BoxSpace,
+    params: Arc<LandscapeParams>,
+    state: [f32; STATE_DIM],
 }
 
 impl Landscape {
-    pub fn new(params: LandscapeParams, num_envs: usize) -> Self {
-        let action_space = BoxSpace::uniform(params.action_dim, -1.0, 1.0);
-        Self {
-            params,
-            states: vec![0.0; STATE_DIM * num_envs],
-            rngs: (0..num_envs)
-                .map(|i| ChaCha8Rng::seed_from_u64(i as u64))
+    /// `num_envs` copies of the landscape `params`.
+    pub fn vectorized(params: LandscapeParams, num_envs: usize) -> Vectorized<Self> {
+        let params = Arc::new(params);
+        Vectorized::new(
+            (0..num_envs)
+                .map(|_| Self {
+                    params: params.clone(),
+                    state: [0.0; STATE_DIM],
+                })
                 .collect(),
-            observation_space: BoxSpace::uniform(STATE_DIM, -1.0, 1.0),
-            action_space,
-        }
+        )
     }
 
     pub fn params(&self) -> &LandscapeParams {
         &self.params
     }
-
-    fn draw(rng: &mut ChaCha8Rng, state: &mut [f32]) {
-        for x in state {
-            *x = rng.random_range(-1.0..1.0);
-        }
-    }
 }
 
 impl Persist for Landscape {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.value(&mut self.states)?;
-        snapshot.value(&mut self.rngs)
+        snapshot.value(&mut self.state)
     }
 }
 
-impl VecEnv for Landscape {
-    fn num_envs(&self) -> usize {
-        self.rngs.len()
+/// Every episode is one step: its reward, then a fresh state.
+impl EnvCopy for Landscape {
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::uniform(STATE_DIM, -1.0, 1.0)
     }
-    fn observation_space(&self) -> &BoxSpace {
-        &self.observation_space
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(self.params.action_dim, -1.0, 1.0)
     }
-    fn action_space(&self) -> &BoxSpace {
-        &self.action_space
-    }
-    fn metric_names(&self) -> &[&'static str] {
+    fn metric_names(&self) -> &'static [&'static str] {
         &[metrics::REGRET.name]
     }
 
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
-        for (i, (rng, state)) in self
-            .rngs
-            .iter_mut()
-            .zip(self.states.chunks_mut(STATE_DIM))
-            .enumerate()
-        {
-            *rng = ChaCha8Rng::seed_from_u64(copy_seed(seed, i));
-            Self::draw(rng, state);
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        for x in &mut self.state {
+            *x = rng.random_range(-1.0..1.0);
         }
-        self.states.clone()
+        obs.copy_from_slice(&self.state);
     }
 
-    fn step(&mut self, actions: &[f32]) -> Step {
-        let n = self.rngs.len();
-        let d = self.params.action_dim;
-        let final_obs = self.states.clone();
-        let mut reward = Vec::with_capacity(n);
-        let mut metrics = Vec::with_capacity(n);
-        for ((rng, state), a) in self
-            .rngs
-            .iter_mut()
-            .zip(self.states.chunks_mut(STATE_DIM))
-            .zip(actions.chunks(d))
-        {
-            let r = self.params.reward(state, a);
-            let best = self.params.optimum(state).0;
-            reward.push(r);
-            metrics.push((best - r) / best);
-            Self::draw(rng, state);
-        }
-        Step {
-            obs: self.states.clone(),
-            final_obs,
+    /// The observation reached is the state itself: the episode ends where it began.
+    fn step(
+        &mut self,
+        action: &[f32],
+        _: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        metrics: &mut Vec<f64>,
+    ) -> Outcome {
+        let reward = self.params.reward(&self.state, action);
+        let best = self.params.optimum(&self.state).0;
+        metrics.push((best - reward) / best);
+        obs.copy_from_slice(&self.state);
+        Outcome {
             reward,
-            terminated: vec![true; n],
-            truncated: vec![false; n],
-            metrics,
+            terminated: true,
+            truncated: false,
         }
     }
 }
@@ -257,6 +233,7 @@ pub fn params_of(config: &TrainConfig) -> Result<LandscapeParams, EnvError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::VecEnv;
 
     fn lab() -> LandscapeParams {
         LandscapeParams::generate(0, 2, 8).unwrap()
@@ -316,7 +293,7 @@ mod tests {
 
     #[test]
     fn one_step_episodes_report_regret() {
-        let mut env = Landscape::new(lab(), 3);
+        let mut env = Landscape::vectorized(lab(), 3);
         let obs = env.reset(5);
         let step = env.step(&[0.0; 6]);
         assert_eq!(step.final_obs, obs);
@@ -330,8 +307,8 @@ mod tests {
         assert_ne!(step.obs, obs);
     }
 
-    fn p_regret(env: &Landscape, s: &[f32]) -> f64 {
-        env.params().regret(s, &[0.0, 0.0])
+    fn p_regret(env: &Vectorized<Landscape>, s: &[f32]) -> f64 {
+        env.copy(0).params().regret(s, &[0.0, 0.0])
     }
 
     #[test]

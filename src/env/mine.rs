@@ -17,7 +17,8 @@
 //! code builds every copy from one seed (a late-binding closure), so its copies share one map;
 //! here each copy has its own.
 
-use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
+use super::discrete::{DiscreteTask, vectorize};
+use super::vectorized::Outcome;
 use super::{ActionSet, EnvEntry, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TaskVariant;
@@ -68,12 +69,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
             TaskVariant::Paper => 1.0,
             TaskVariant::Authors => (SIZE - 1) as f32,
         };
-        Ok(Box::new(DiscreteEnv::new(
-            copies,
-            rules.set.clone(),
-            0.0,
-            top,
-        )))
+        Ok(Box::new(vectorize(copies, rules.set.clone(), 0.0, top)))
     },
 };
 

@@ -12,15 +12,17 @@ mod mine;
 mod mujoco;
 mod pendulum;
 mod recsim;
+mod vectorized;
 
 pub use action_set::ActionSet;
-pub use discrete::{DiscreteEnv, DiscreteTask, Outcome};
+pub use discrete::{DiscreteEnv, DiscreteTask, Items};
 pub use hard::{Hard, Regions, volume_multiplier};
 pub use landscape::{Landscape, LandscapeParams};
 pub use mine::{Layout, MineWorld, Rewards, Rules, Tool};
 pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
 pub use recsim::{Catalog, MovieLens, RecSim, UserModel};
+pub use vectorized::{EnvCopy, Outcome, Vectorized};
 
 use crate::checkpoint::Persist;
 use crate::config::TrainConfig;

@@ -6,10 +6,11 @@
 //! Parity with Gymnasium is checked by `tests/mujoco_parity.rs` on recorded trajectories.
 //! Reset noise is drawn from the crate's generator, not NumPy's PCG64.
 
-use super::{BoxSpace, EnvEntry, EnvError, Step, VecEnv, copy_seed};
+use super::vectorized::{EnvCopy, Outcome, Vectorized};
+use super::{BoxSpace, EnvEntry, EnvError, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use mujoco_rs::prelude::*;
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -173,98 +174,90 @@ fn sum_squares(values: impl Iterator<Item = f64>) -> f64 {
     np_sum(&squares)
 }
 
-/// One simulator copy.
-struct Sim {
-    data: MjData<Box<MjModel>>,
-    init_qpos: Vec<f64>,
-    steps: u32,
-    rng: ChaCha8Rng,
-}
-
+/// One simulator of a task.
 pub struct Mujoco {
     task: Task,
-    sims: Vec<Sim>,
+    data: MjData<Box<MjModel>>,
+    init_qpos: Vec<f64>,
+    /// Steps of the current episode.
+    steps: u32,
     dt: f64,
     obs_dim: usize,
-    observation_space: BoxSpace,
     action_space: BoxSpace,
 }
 
 impl Mujoco {
-    pub fn new(task: Task, num_envs: usize) -> Result<Self, EnvError> {
-        let mut sims = Vec::with_capacity(num_envs);
-        for _ in 0..num_envs {
-            let model = Box::new(load_model(task)?);
-            let data = MjData::new(model);
-            let init_qpos = data.qpos().to_vec();
-            sims.push(Sim {
-                data,
-                init_qpos,
-                steps: 0,
-                rng: ChaCha8Rng::seed_from_u64(0),
-            });
-        }
-        let model = sims[0].data.model();
+    pub fn new(task: Task) -> Result<Self, EnvError> {
+        let data = MjData::new(Box::new(load_model(task)?));
+        let init_qpos = data.qpos().to_vec();
+        let model = data.model();
         let dt = model.ffi().opt.timestep * task.frame_skip() as f64;
         let (low, high): (Vec<f32>, Vec<f32>) = model
             .actuator_ctrlrange()
             .iter()
             .map(|r| (r[0] as f32, r[1] as f32))
             .unzip();
-        let mut env = Self {
+        let mut sim = Self {
             task,
-            sims,
+            data,
+            init_qpos,
+            steps: 0,
             dt,
             obs_dim: 0,
-            observation_space: BoxSpace::uniform(0, 0.0, 0.0),
             action_space: BoxSpace::new(low, high),
         };
-        env.obs_dim = env.observation_f64(0).len();
-        env.observation_space = BoxSpace::uniform(env.obs_dim, f32::NEG_INFINITY, f32::INFINITY);
-        Ok(env)
+        sim.obs_dim = sim.observation_f64().len();
+        Ok(sim)
+    }
+
+    /// `num_envs` simulators of `task` stepped together.
+    pub fn vectorized(task: Task, num_envs: usize) -> Result<Vectorized<Self>, EnvError> {
+        let sims = (0..num_envs)
+            .map(|_| Self::new(task))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Vectorized::new(sims))
     }
 
     pub fn task(&self) -> Task {
         self.task
     }
 
-    /// Copy `index` put in state (qpos, qvel) as Gymnasium's `set_state` does.
-    pub fn set_state(&mut self, index: usize, qpos: &[f64], qvel: &[f64]) {
-        let sim = &mut self.sims[index];
-        sim.data.qpos_mut().copy_from_slice(qpos);
-        sim.data.qvel_mut().copy_from_slice(qvel);
-        sim.data.forward();
-        sim.steps = 0;
+    /// Put in state (qpos, qvel) as Gymnasium's `set_state` does.
+    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) {
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+        self.steps = 0;
     }
 
-    fn reset_copy(task: Task, sim: &mut Sim) {
-        sim.data.reset();
-        let (pos_scale, vel) = match task.reset_noise() {
+    /// Starts a new episode with reset noise drawn from `rng`.
+    pub fn reset_from(&mut self, rng: &mut ChaCha8Rng) {
+        self.data.reset();
+        let (pos_scale, vel) = match self.task.reset_noise() {
             ResetNoise::Uniform(s) => (s, ResetNoise::Uniform(s)),
             ResetNoise::UniformNormal(s) => (s, ResetNoise::UniformNormal(s)),
         };
-        let rng = &mut sim.rng;
-        let qpos: Vec<f64> = sim
+        let qpos: Vec<f64> = self
             .init_qpos
             .iter()
             .map(|q| q + rng.random_range(-pos_scale..pos_scale))
             .collect();
-        let nv = sim.data.qvel().len();
+        let nv = self.data.qvel().len();
         let qvel: Vec<f64> = (0..nv)
             .map(|_| match vel {
                 ResetNoise::Uniform(s) => rng.random_range(-s..s),
                 ResetNoise::UniformNormal(s) => s * rng.sample::<f64, _>(StandardNormal),
             })
             .collect();
-        sim.data.qpos_mut().copy_from_slice(&qpos);
-        sim.data.qvel_mut().copy_from_slice(&qvel);
-        sim.data.forward();
-        sim.steps = 0;
+        self.data.qpos_mut().copy_from_slice(&qpos);
+        self.data.qvel_mut().copy_from_slice(&qvel);
+        self.data.forward();
+        self.steps = 0;
     }
 
-    /// The float64 observation of copy `index`, as Gymnasium's `_get_obs` builds it.
-    pub fn observation_f64(&self, index: usize) -> Vec<f64> {
-        let d = &self.sims[index].data;
+    /// The float64 observation, as Gymnasium's `_get_obs` builds it.
+    pub fn observation_f64(&self) -> Vec<f64> {
+        let d = &self.data;
         let (qpos, qvel) = (d.qpos(), d.qvel());
         let clip10 = |v: &f64| v.clamp(-10.0, 10.0);
         let mut obs = Vec::with_capacity(self.obs_dim);
@@ -311,8 +304,8 @@ impl Mujoco {
     }
 
     /// Where the task measures forward progress (x of the root, the torso's xy, the centre of mass).
-    fn position(&self, index: usize) -> [f64; 2] {
-        let d = &self.sims[index].data;
+    fn position(&self) -> [f64; 2] {
+        let d = &self.data;
         match self.task {
             Task::Ant => {
                 let p = d.xpos()[1];
@@ -334,10 +327,10 @@ impl Mujoco {
     }
 
     /// Reward and termination of the step just taken, from Gymnasium's `step` / `_get_rew`.
-    fn reward(&self, index: usize, action: &[f32], before: [f64; 2], obs: &[f64]) -> (f64, bool) {
-        let d = &self.sims[index].data;
+    fn reward(&self, action: &[f32], before: [f64; 2], obs: &[f64]) -> (f64, bool) {
+        let d = &self.data;
         let (qpos, qvel) = (d.qpos(), d.qvel());
-        let after = self.position(index);
+        let after = self.position();
         let x_velocity = (after[0] - before[0]) / self.dt;
         match self.task {
             Task::Hopper => {
@@ -394,21 +387,15 @@ impl Mujoco {
         }
     }
 
-    /// Steps copy `index` with `ctrl` (the simulator's control) and returns (obs, reward,
-    /// terminated, truncated); `action` is what the reward's control cost sees.
-    pub fn step_copy(
-        &mut self,
-        index: usize,
-        ctrl: &[f32],
-        action: &[f32],
-    ) -> (Vec<f64>, f64, bool, bool) {
-        let before = self.position(index);
-        self.simulate(index, ctrl);
-        let sim = &mut self.sims[index];
-        sim.steps += 1;
-        let truncated = sim.steps >= MAX_EPISODE_STEPS;
-        let obs = self.observation_f64(index);
-        let (reward, terminated) = self.reward(index, action, before, &obs);
+    /// Steps with `ctrl` (the simulator's control) and returns (obs, reward, terminated,
+    /// truncated); `action` is what the reward's control cost sees.
+    pub fn step_copy(&mut self, ctrl: &[f32], action: &[f32]) -> (Vec<f64>, f64, bool, bool) {
+        let before = self.position();
+        self.simulate(ctrl);
+        self.steps += 1;
+        let truncated = self.steps >= MAX_EPISODE_STEPS;
+        let obs = self.observation_f64();
+        let (reward, terminated) = self.reward(action, before, &obs);
         (obs, reward, terminated, truncated)
     }
 
@@ -416,16 +403,16 @@ impl Mujoco {
     /// `mj_rnePostConstraint` (Gymnasium's `do_simulation`). That last call only fills the
     /// contact-force fields (cacc, cfrc_int, cfrc_ext), which feed nothing back into the
     /// dynamics, so it is skipped for the tasks that never read them.
-    pub fn simulate(&mut self, index: usize, ctrl: &[f32]) {
-        self.mj_steps(index, ctrl);
+    pub fn simulate(&mut self, ctrl: &[f32]) {
+        self.mj_steps(ctrl);
         if matches!(self.task, Task::Ant | Task::Humanoid) {
-            self.sims[index].data.rne_post_constraint();
+            self.data.rne_post_constraint();
         }
     }
 
     /// Control in, then `frame_skip` bare `mj_step` calls: the raw simulator.
-    pub fn mj_steps(&mut self, index: usize, ctrl: &[f32]) {
-        let data = &mut self.sims[index].data;
+    pub fn mj_steps(&mut self, ctrl: &[f32]) {
+        let data = &mut self.data;
         for (c, a) in data.ctrl_mut().iter_mut().zip(ctrl) {
             *c = f64::from(*a);
         }
@@ -434,35 +421,58 @@ impl Mujoco {
         }
     }
 
-    /// Starts a new episode in copy `index` (after its episode ended).
-    pub fn reset_one(&mut self, index: usize) {
-        Self::reset_copy(self.task, &mut self.sims[index]);
+    /// Steps taken so far in the current episode.
+    pub fn episode_steps(&self) -> u32 {
+        self.steps
     }
+}
 
-    fn write_obs(&self, index: usize, out: &mut [f32]) {
-        for (o, v) in out.iter_mut().zip(self.observation_f64(index)) {
+/// One step of a simulator as the adapter sees it: the action is the control, the float64
+/// observation is written in f32.
+pub(super) fn outcome(step: (Vec<f64>, f64, bool, bool), obs: &mut [f32]) -> Outcome {
+    let (observation, reward, terminated, truncated) = step;
+    for (o, v) in obs.iter_mut().zip(observation) {
+        *o = v as f32;
+    }
+    Outcome {
+        reward,
+        terminated,
+        truncated,
+    }
+}
+
+impl EnvCopy for Mujoco {
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::uniform(self.obs_dim, f32::NEG_INFINITY, f32::INFINITY)
+    }
+    fn action_space(&self) -> BoxSpace {
+        self.action_space.clone()
+    }
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        self.reset_from(rng);
+        for (o, v) in obs.iter_mut().zip(self.observation_f64()) {
             *o = v as f32;
         }
     }
-
-    /// Steps taken so far in copy `index`'s current episode.
-    pub fn episode_steps(&self, index: usize) -> u32 {
-        self.sims[index].steps
+    fn step(
+        &mut self,
+        action: &[f32],
+        _: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        _: &mut Vec<f64>,
+    ) -> Outcome {
+        outcome(self.step_copy(action, action), obs)
     }
 }
 
 impl Persist for Mujoco {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        for sim in &mut self.sims {
-            snapshot.value(&mut sim.steps)?;
-            snapshot.value(&mut sim.rng)?;
-            snapshot.part(
-                &mut sim.data,
-                |data| Ok(postcard::to_stdvec(&Physics::of(data))?),
-                |data, bytes| postcard::from_bytes::<Physics>(&bytes)?.apply(data),
-            )?;
-        }
-        Ok(())
+        snapshot.value(&mut self.steps)?;
+        snapshot.part(
+            &mut self.data,
+            |data| Ok(postcard::to_stdvec(&Physics::of(data))?),
+            |data, bytes| postcard::from_bytes::<Physics>(&bytes)?.apply(data),
+        )
     }
 }
 
@@ -502,74 +512,9 @@ impl Physics {
     }
 }
 
-impl VecEnv for Mujoco {
-    fn num_envs(&self) -> usize {
-        self.sims.len()
-    }
-    fn observation_space(&self) -> &BoxSpace {
-        &self.observation_space
-    }
-    fn action_space(&self) -> &BoxSpace {
-        &self.action_space
-    }
-
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
-        let mut obs = vec![0.0; self.obs_dim * self.sims.len()];
-        for i in 0..self.sims.len() {
-            self.sims[i].rng = ChaCha8Rng::seed_from_u64(copy_seed(seed, i));
-            self.reset_one(i);
-            self.write_obs(i, &mut obs[i * self.obs_dim..(i + 1) * self.obs_dim]);
-        }
-        obs
-    }
-
-    fn step(&mut self, actions: &[f32]) -> Step {
-        step_all(self, actions, |env, i, a| env.step_copy(i, a, a), None)
-    }
-}
-
-/// Steps every copy with `step_one` (the plain task, or its Hard variant) and assembles the
-/// vectorized result, resetting finished copies.
-pub(super) fn step_all(
-    env: &mut Mujoco,
-    actions: &[f32],
-    mut step_one: impl FnMut(&mut Mujoco, usize, &[f32]) -> (Vec<f64>, f64, bool, bool),
-    mut metric: Option<&mut dyn FnMut(usize) -> f64>,
-) -> Step {
-    let (n, od) = (env.sims.len(), env.obs_dim);
-    let ad = env.action_space.dim();
-    let mut step = Step {
-        obs: vec![0.0; n * od],
-        final_obs: vec![0.0; n * od],
-        reward: Vec::with_capacity(n),
-        terminated: Vec::with_capacity(n),
-        truncated: Vec::with_capacity(n),
-        metrics: Vec::new(),
-    };
-    for i in 0..n {
-        let (obs, reward, terminated, truncated) = step_one(env, i, &actions[i * ad..(i + 1) * ad]);
-        if let Some(m) = metric.as_mut() {
-            step.metrics.push(m(i));
-        }
-        for (o, v) in step.final_obs[i * od..(i + 1) * od].iter_mut().zip(&obs) {
-            *o = *v as f32;
-        }
-        step.reward.push(reward);
-        step.terminated.push(terminated);
-        step.truncated.push(truncated && !terminated);
-        if terminated || truncated {
-            env.reset_one(i);
-            env.write_obs(i, &mut step.obs[i * od..(i + 1) * od]);
-        } else {
-            step.obs[i * od..(i + 1) * od].copy_from_slice(&step.final_obs[i * od..(i + 1) * od]);
-        }
-    }
-    step
-}
-
 fn make(name: &str, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
     let task = Task::from_name(name).expect("registered names are tasks");
-    Ok(Box::new(Mujoco::new(task, num_envs)?))
+    Ok(Box::new(Mujoco::vectorized(task, num_envs)?))
 }
 
 /// SPEC defaults of a MuJoCo task (plain or Hard): a 1K warm-up for the pendulums, 10K otherwise.

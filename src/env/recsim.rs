@@ -25,7 +25,8 @@
 //! the episode terminates when it is spent (and is truncated at `episode_len`).
 
 use super::action_set::min_max_columns;
-use super::discrete::{DiscreteEnv, DiscreteTask, Outcome};
+use super::discrete::{DiscreteTask, vectorize};
+use super::vectorized::Outcome;
 use super::{ActionSet, EnvEntry, EnvError, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{ClickModel, KnnIndex, TaskVariant, TrainConfig};
@@ -511,7 +512,7 @@ fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn supe
             }
         })
         .collect();
-    Box::new(DiscreteEnv::new(copies, catalog.set.clone(), -1.0, 1.0))
+    Box::new(vectorize(copies, catalog.set.clone(), -1.0, 1.0))
 }
 
 fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
