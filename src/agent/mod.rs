@@ -25,7 +25,7 @@ use crate::nn::Compute;
 use crate::replay::Batch;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
+use std::sync::{Arc, PoisonError, RwLock};
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -34,6 +34,8 @@ pub enum AgentError {
     Unknown { name: String, known: String },
     #[error("method `{method}`: {}", refusal.message)]
     Invalid { method: String, refusal: Refusal },
+    #[error("a method named `{name}` exists already")]
+    Taken { name: String },
 }
 
 impl AgentError {
@@ -41,7 +43,7 @@ impl AgentError {
     pub fn key(&self) -> Option<&'static str> {
         match self {
             Self::Invalid { refusal, .. } => refusal.key,
-            Self::Unknown { .. } => None,
+            Self::Unknown { .. } | Self::Taken { .. } => None,
         }
     }
 }
@@ -203,7 +205,7 @@ pub struct AgentEntry {
 /// Whether a job of `method` on `env` reads `key`: the TD3 base and run keys are read by
 /// every job, a method's or a task's own keys only by it.
 pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
-    let methods = || REGISTRY.iter().map(|m| (m.name, m.own_keys));
+    let methods = || entries().into_iter().map(|m| (m.name, m.own_keys));
     let envs = || crate::env::registry().map(|e| (e.name, e.own_keys));
     let owners: Vec<(&str, &[&str])> = methods()
         .chain(envs())
@@ -229,9 +231,35 @@ pub const REGISTRY: &[AgentEntry] = &[
     greedy_td3::ENTRY,
 ];
 
-pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
-    REGISTRY
+/// Methods that a program built on the crate added (`register`), after the built-in ones.
+static ADDED: RwLock<Vec<&'static AgentEntry>> = RwLock::new(Vec::new());
+
+/// Every method: the built-in ones of `REGISTRY`, then those added by `register`.
+pub fn entries() -> Vec<&'static AgentEntry> {
+    let added = ADDED.read().unwrap_or_else(PoisonError::into_inner);
+    REGISTRY.iter().chain(added.iter().copied()).collect()
+}
+
+/// Adds a method beside the built-in ones, for a program built on the crate
+/// (CONTRIBUTING.md); a name already taken is refused.
+pub fn register(entry: AgentEntry) -> Result<(), AgentError> {
+    let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
+    if REGISTRY
         .iter()
+        .chain(added.iter().copied())
+        .any(|e| e.name == entry.name)
+    {
+        return Err(AgentError::Taken {
+            name: entry.name.to_string(),
+        });
+    }
+    added.push(Box::leak(Box::new(entry)));
+    Ok(())
+}
+
+pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
+    entries()
+        .into_iter()
         .find(|e| e.name == name)
         .ok_or_else(|| AgentError::Unknown {
             name: name.to_string(),
@@ -240,7 +268,7 @@ pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
 }
 
 pub fn names() -> Vec<&'static str> {
-    REGISTRY.iter().map(|e| e.name).collect()
+    entries().into_iter().map(|e| e.name).collect()
 }
 
 /// Validates `config` for `method` and builds the agent.
@@ -273,8 +301,8 @@ pub fn validate(
             key,
             format!(
                 "`init = \"orthogonal\"` and `actor_final_norm` are implemented for {} only",
-                REGISTRY
-                    .iter()
+                entries()
+                    .into_iter()
                     .filter(|e| e.authors_init)
                     .map(|e| e.name)
                     .collect::<Vec<_>>()

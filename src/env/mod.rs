@@ -27,7 +27,7 @@ pub use vectorized::{EnvCopy, Outcome, Vectorized};
 use crate::checkpoint::Persist;
 use crate::config::TrainConfig;
 use serde_json::Value;
-use std::sync::Arc;
+use std::sync::{Arc, PoisonError, RwLock};
 use thiserror::Error;
 
 /// Errors from building an environment.
@@ -37,6 +37,8 @@ pub enum EnvError {
     Unknown { name: String, known: String },
     #[error("env `{env}`: {message}")]
     Invalid { env: String, message: String },
+    #[error("an env named `{name}` exists already")]
+    Taken { name: String },
 }
 
 /// An axis-aligned box of `f32` values, the observation and action spaces of continuous tasks.
@@ -159,8 +161,36 @@ const FAMILIES: &[&[EnvEntry]] = &[
     recsim::ENTRIES,
 ];
 
-pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
+/// Tasks that a program built on the crate added (`register`), after the built-in ones.
+static ADDED: RwLock<Vec<&'static EnvEntry>> = RwLock::new(Vec::new());
+
+fn built_in() -> impl Iterator<Item = &'static EnvEntry> {
     FAMILIES.iter().flat_map(|family| family.iter())
+}
+
+/// Every task: the built-in families, then those added by `register`.
+pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
+    let added = ADDED.read().unwrap_or_else(PoisonError::into_inner);
+    built_in()
+        .chain(added.iter().copied())
+        .collect::<Vec<_>>()
+        .into_iter()
+}
+
+/// Adds a task beside the built-in ones, for a program built on the crate
+/// (CONTRIBUTING.md); a name already taken is refused.
+pub fn register(entry: EnvEntry) -> Result<(), EnvError> {
+    let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
+    if built_in()
+        .chain(added.iter().copied())
+        .any(|e| e.name == entry.name)
+    {
+        return Err(EnvError::Taken {
+            name: entry.name.to_string(),
+        });
+    }
+    added.push(Box::leak(Box::new(entry)));
+    Ok(())
 }
 
 pub fn lookup(name: &str) -> Result<&'static EnvEntry, EnvError> {

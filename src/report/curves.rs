@@ -213,7 +213,7 @@ pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
 
 /// Position of `method` in the registry (unknown names last).
 pub fn method_rank(method: &str) -> usize {
-    crate::agent::REGISTRY
+    crate::agent::entries()
         .iter()
         .position(|m| m.name == method)
         .unwrap_or(usize::MAX)

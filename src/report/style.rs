@@ -2,7 +2,7 @@
 //! in registry order) and, for the second five methods, a dashed line, so that ten methods
 //! stay apart in colour and in print.
 
-use crate::agent::REGISTRY;
+use crate::agent::entries;
 use plotters::prelude::*;
 
 /// Tableau 10: distinguishable, and the matplotlib default the paper's figures use.
@@ -38,7 +38,7 @@ impl LineStyle {
 
     /// The style of `method` in every figure; unknown names get a grey dotted line.
     pub fn of_method(method: &str) -> Self {
-        match REGISTRY.iter().position(|m| m.name == method) {
+        match entries().iter().position(|m| m.name == method) {
             Some(i) => Self {
                 color: PALETTE[i % PALETTE.len()],
                 dash: (i >= 5).then_some((8, 4)),
@@ -77,8 +77,8 @@ mod tests {
 
     #[test]
     fn every_method_has_its_own_look() {
-        let looks: Vec<LineStyle> = REGISTRY
-            .iter()
+        let looks: Vec<LineStyle> = entries()
+            .into_iter()
             .map(|m| LineStyle::of_method(m.name))
             .collect();
         for (i, a) in looks.iter().enumerate() {

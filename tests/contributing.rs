@@ -1,0 +1,198 @@
+//! CONTRIBUTING.md's worked example: a method and a task added from outside the crate, each as
+//! one item and one registration line, then run through the whole command line. The marked
+//! regions below are what CONTRIBUTING.md shows; a test keeps the two equal.
+
+mod common;
+
+use common::query;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use savo::agent::{Acting, Agent, AgentEntry};
+use savo::checkpoint::{CheckpointError, Persist, Snapshot};
+use savo::env::{BoxSpace, EnvCopy, EnvEntry, Outcome, Vectorized};
+use savo::replay::Batch;
+use std::path::Path;
+
+// [contributing:method]
+/// Acts with the middle of the action space, whatever it observes.
+struct Centre {
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+/// Nothing to save: a checkpoint of it is empty.
+impl Persist for Centre {
+    fn persist(&mut self, _: &mut Snapshot) -> Result<(), CheckpointError> {
+        Ok(())
+    }
+}
+
+impl Agent for Centre {
+    fn act(&mut self, obs: &[f32], _: Acting) -> Vec<f32> {
+        vec![0.0; obs.len() / self.obs_dim * self.act_dim]
+    }
+    fn observe(&mut self, _: &[bool]) {}
+    fn update(&mut self, _: &Batch) {}
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        Vec::new()
+    }
+    fn param_count(&self) -> usize {
+        0
+    }
+}
+
+const CENTRE: AgentEntry = AgentEntry {
+    name: "centre",
+    summary: "the middle of the action space, always",
+    discrete: false,
+    authors_init: false,
+    own_keys: &[],
+    validate: |_, _| Ok(()),
+    make: |context| {
+        Box::new(Centre {
+            obs_dim: context.obs_dim,
+            act_dim: context.act_dim,
+        })
+    },
+};
+// [/contributing:method]
+
+// [contributing:env]
+/// A one-step task: observe x ~ U(-1, 1), act a, be paid -(a - x)^2.
+#[derive(Clone, Default)]
+struct Line {
+    x: f32,
+}
+
+impl Persist for Line {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.x)
+    }
+}
+
+impl EnvCopy for Line {
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::uniform(1, -1.0, 1.0)
+    }
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(1, -1.0, 1.0)
+    }
+    fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
+        self.x = rng.random_range(-1.0..1.0);
+        obs[0] = self.x;
+    }
+    fn step(
+        &mut self,
+        a: &[f32],
+        _: &mut ChaCha8Rng,
+        obs: &mut [f32],
+        _: &mut Vec<f64>,
+    ) -> Outcome {
+        obs[0] = self.x;
+        Outcome {
+            reward: -f64::from((a[0] - self.x).powi(2)),
+            terminated: true,
+            truncated: false,
+        }
+    }
+}
+
+const LINE: EnvEntry = EnvEntry {
+    name: "line",
+    discrete: false,
+    summary: "one step: observe x, be paid -(a - x)^2",
+    defaults: Vec::new,
+    episode_limit: |_| 1,
+    own_keys: &[],
+    make: |_, n| Ok(Box::new(Vectorized::new(vec![Line::default(); n]))),
+};
+// [/contributing:env]
+
+#[test]
+fn a_method_and_a_task_added_outside_the_crate_run_through_the_command_line() {
+    // [contributing:register]
+    savo::agent::register(CENTRE).unwrap();
+    savo::env::register(LINE).unwrap();
+    // [/contributing:register]
+    let taken = savo::agent::register(CENTRE).unwrap_err().to_string();
+    assert!(taken.contains("exists already"), "{taken}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let (sweep, db) = (dir.path().join("line.toml"), dir.path().join("r.sqlite"));
+    std::fs::write(
+        &sweep,
+        r#"
+[sweep]
+name = "line"
+methods = ["centre", "td3"]
+envs = ["line", "pendulum"]
+seeds = 2
+
+[defaults]
+total_steps = 600
+eval_every = 300
+warmup_steps = 200
+batch_size = 32
+eval_episodes = 400
+actor_hidden = [16]
+critic_hidden = [16]
+"#,
+    )
+    .unwrap();
+    let run = |args: &[&Path]| {
+        let mut all = vec![Path::new("savo-sweep"), Path::new("--db"), &db];
+        all.extend_from_slice(args);
+        let code = savo::cli::run_args(all);
+        format!("{code:?}")
+    };
+    let success = format!("{:?}", std::process::ExitCode::SUCCESS);
+    assert_eq!(run(&[Path::new("run"), &sweep]), success);
+    let done: i64 = query(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'done'");
+    assert_eq!(done, 8, "both methods on both tasks, 2 seeds");
+    // Always a = 0: the return is -E[x^2] = -1/3 (400 one-step episodes: std 0.015).
+    let centre: f64 = query(
+        &db,
+        "SELECT AVG(return_mean) FROM final_evals WHERE method = 'centre' AND env = 'line'",
+    );
+    assert!(
+        (centre + 1.0 / 3.0).abs() < 0.06,
+        "centre on line: {centre}"
+    );
+    let figures = dir.path().join("figures");
+    assert_eq!(
+        run(&[Path::new("report"), Path::new("--out"), &figures]),
+        success
+    );
+    assert!(figures.join("learning_curves_line.svg").exists());
+}
+
+/// The text between `// [contributing:NAME]` and `// [/contributing:NAME]`, without the
+/// indentation its first line has.
+fn region<'a>(source: &'a str, name: &str) -> Vec<&'a str> {
+    let (open, close) = (
+        format!("// [contributing:{name}]"),
+        format!("// [/contributing:{name}]"),
+    );
+    let lines: Vec<&str> = source.lines().collect();
+    let start = lines.iter().position(|l| l.trim() == open).unwrap() + 1;
+    let end = lines.iter().position(|l| l.trim() == close).unwrap();
+    let indent = lines[start].len() - lines[start].trim_start().len();
+    lines[start..end]
+        .iter()
+        .map(|l| l.get(indent..).unwrap_or(""))
+        .collect()
+}
+
+#[test]
+fn contributing_md_shows_this_files_example() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let guide = std::fs::read_to_string(root.join("CONTRIBUTING.md")).unwrap();
+    let source = std::fs::read_to_string(root.join("tests/contributing.rs")).unwrap();
+    for name in ["method", "env", "register"] {
+        let block = region(&source, name).join("\n");
+        assert!(
+            guide.contains(&block),
+            "CONTRIBUTING.md's `{name}` block differs from tests/contributing.rs:\n{block}"
+        );
+    }
+}
