@@ -17,5 +17,6 @@ pub mod nn;
 pub mod replay;
 pub mod report;
 pub mod store;
+pub mod streams;
 pub mod sweep;
 pub mod train;

@@ -10,9 +10,10 @@ use crate::env::{self, VecEnv};
 use crate::metrics;
 use crate::nn::{Compute, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
+use crate::streams::{self, Stream};
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
@@ -252,7 +253,7 @@ pub fn train(
     let mut env = env::make(&job.env, config, config.num_envs)?;
     let mut evaluator = Evaluator::new(
         env::make(&job.env, config, config.eval_episodes)?,
-        job.seed + 100,
+        streams::evaluation_env_seed(job.seed),
     );
     let obs_dim = env.observation_space().dim();
     let act_dim = env.action_space().dim();
@@ -269,8 +270,7 @@ pub fn train(
         },
     )?;
     let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, agent.replay_extras());
-    let mut rng = ChaCha8Rng::seed_from_u64(job.seed);
-    rng.set_stream(3);
+    let rng = streams::stream(job.seed, Stream::Trainer);
     let n = config.num_envs;
     let mut probes = config.probe_steps.clone();
     probes.sort_unstable();
@@ -280,7 +280,7 @@ pub fn train(
         since_update: 0,
         updates: 0,
         rng,
-        obs: env.reset(job.seed),
+        obs: env.reset(streams::training_env_seed(job.seed)),
         episode_return: vec![0.0; n],
         finished_returns: Vec::new(),
         last_return: f64::NAN,

@@ -15,6 +15,8 @@ mod td3;
 mod td3_sampling;
 mod wolpertinger;
 
+pub(crate) use crate::streams::{Stream, stream};
+
 pub use noise::{EpsilonSchedule, Exploration};
 pub use savo::Savo;
 
@@ -23,8 +25,6 @@ use crate::config::{InitScheme, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::Compute;
 use crate::replay::Batch;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use std::sync::{Arc, PoisonError, RwLock};
 use thiserror::Error;
 
@@ -157,33 +157,6 @@ pub struct QProbe {
     pub baseline: Option<f32>,
     /// The list's proposals a_0..a_{K-1} at this state (whole actions, noise-free).
     pub proposals: Vec<Vec<f32>>,
-}
-
-/// What each of a job's agent generators draws, one ChaCha stream each, so that a change in
-/// one purpose's draws leaves the others (and so the curves of other settings) unchanged.
-#[derive(Debug, Clone, Copy)]
-pub(crate) enum Stream {
-    /// Network weights.
-    Init = 1,
-    /// TD3's draws: exploration and target smoothing noise.
-    Td3 = 2,
-    /// `init_add`'s perturbations.
-    InitAdd = 4,
-    /// Candidate, search and policy samples of the baselines.
-    Sampling = 5,
-    /// Random choices among proposals (`selection_epsilon`).
-    Selection = 6,
-    /// SAVO's stored proposals of the random warm-up steps.
-    Warmup = 7,
-    /// Orthogonal initialization (`init = "orthogonal"`).
-    InitOrthogonal = 8,
-}
-
-/// The generator of `stream` for a job seeded `seed`.
-pub(crate) fn stream(seed: u64, stream: Stream) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(stream as u64);
-    rng
 }
 
 pub struct AgentEntry {

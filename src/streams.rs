@@ -1,0 +1,72 @@
+//! Every random draw of a job, by purpose: each purpose has a ChaCha stream of its own of the
+//! run seed, so that a change in one purpose's draws (a method drawing one more number, say)
+//! leaves every other purpose's draws, and so the curves of other settings, as they were. The
+//! tasks' own generators (Mine World's layouts, RecSim's items) derive from `task_seed`
+//! instead, which is independent of the run seed (`env/mine.rs`, `env/recsim.rs`).
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The purposes, each with its stream number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stream {
+    /// Network weights.
+    Init = 1,
+    /// TD3's draws: exploration and target smoothing noise.
+    Td3 = 2,
+    /// The trainer's: the warm-up's random actions and replay minibatches.
+    Trainer = 3,
+    /// `init_add`'s perturbations.
+    InitAdd = 4,
+    /// Candidate, search and policy samples of the baselines.
+    Sampling = 5,
+    /// Random choices among proposals (`selection_epsilon`).
+    Selection = 6,
+    /// SAVO's stored proposals of the random warm-up steps.
+    Warmup = 7,
+    /// Orthogonal initialization (`init = "orthogonal"`).
+    InitOrthogonal = 8,
+}
+
+/// The generator of `purpose` for a job seeded `seed`.
+pub fn stream(seed: u64, purpose: Stream) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(purpose as u64);
+    rng
+}
+
+/// What the training env is reset with: its copy i draws from `env::copy_seed(seed, i)`.
+pub fn training_env_seed(seed: u64) -> u64 {
+    seed
+}
+
+/// What the evaluation env is reset with: SPEC section 4's "separately seeded env
+/// (seed + 100)". Its episodes are those a training env of run seed + 100 would start.
+pub fn evaluation_env_seed(seed: u64) -> u64 {
+    seed + 100
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::RngCore;
+
+    #[test]
+    fn purposes_draw_apart() {
+        let purposes = [
+            Stream::Init,
+            Stream::Td3,
+            Stream::Trainer,
+            Stream::InitAdd,
+            Stream::Sampling,
+            Stream::Selection,
+            Stream::Warmup,
+            Stream::InitOrthogonal,
+        ];
+        let firsts: Vec<u64> = purposes.iter().map(|p| stream(7, *p).next_u64()).collect();
+        for (i, a) in firsts.iter().enumerate() {
+            assert!(firsts[i + 1..].iter().all(|b| a != b), "{:?}", purposes[i]);
+        }
+        assert_ne!(training_env_seed(7), evaluation_env_seed(7));
+    }
+}
