@@ -551,4 +551,41 @@ mod tests {
             "pendulum's own default applies"
         );
     }
+
+    #[test]
+    fn job_keys_of_stored_configs_stay_as_they_are() {
+        // Computed by the release that stored them: a refactoring of the configuration must
+        // leave them, or every stored job would run again under a new key.
+        let shared = [
+            ("list_len", serde_json::json!(3)),
+            ("summarizer", serde_json::json!("lstm")),
+            ("actor_hidden", serde_json::json!([64, 64])),
+            ("critic_lr", serde_json::json!(1e-3)),
+            ("selection_epsilon", serde_json::json!(1.0)),
+            ("selection_eps_end", serde_json::json!(0.01)),
+            ("selection_eps_decay_steps", serde_json::json!(1500)),
+        ];
+        let key = |method: &str, env: &str, own: &[(&str, Value)]| {
+            let overrides: Map<String, Value> = shared
+                .iter()
+                .chain(own)
+                .map(|(k, v)| (k.to_string(), v.clone()))
+                .collect();
+            JobSpec::resolve(method, env, 0, &overrides).unwrap().key()
+        };
+        assert_eq!(key("savo", "hopper-hard", &[]), "b66e3f947eb75952");
+        let cem = [
+            ("items", serde_json::json!(500)),
+            ("cem_population", serde_json::json!(32)),
+        ];
+        assert_eq!(key("cem", "recsim", &cem), "1b88cdc52be3a443");
+        let wolpertinger = [
+            ("k_frac", serde_json::json!(0.1)),
+            ("fixed_layout", serde_json::json!(true)),
+        ];
+        assert_eq!(
+            key("wolpertinger", "mine", &wolpertinger),
+            "24c96278be2af0f1"
+        );
+    }
 }
