@@ -508,8 +508,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     "continuous tasks"
                 };
                 println!("{:<14} {} ({tasks})", m.name, m.summary);
-                if !m.own_keys.is_empty() {
-                    println!("{:<14}   keys: {}", "", m.own_keys.join(", "));
+                if !m.key_names().is_empty() {
+                    println!("{:<14}   keys: {}", "", m.key_names().join(", "));
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -518,8 +518,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             for e in crate::env::registry() {
                 let kind = if e.discrete { "discrete" } else { "continuous" };
                 println!("{:<28} {kind:<10} {}", e.name, e.summary);
-                if !e.own_keys.is_empty() {
-                    println!("{:<28}   keys: {}", "", e.own_keys.join(", "));
+                if !e.key_names().is_empty() {
+                    println!("{:<28}   keys: {}", "", e.key_names().join(", "));
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -548,11 +548,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             for (key, default) in crate::config::TrainConfig::default_map() {
                 let owners: Vec<&str> = crate::agent::entries()
                     .into_iter()
-                    .filter(|m| m.own_keys.contains(&key.as_str()))
+                    .filter(|m| m.key_names().contains(&key.as_str()))
                     .map(|m| m.name)
                     .chain(
                         crate::env::registry()
-                            .filter(|e| e.own_keys.contains(&key.as_str()))
+                            .filter(|e| e.key_names().contains(&key.as_str()))
                             .map(|e| e.name),
                     )
                     .collect();

@@ -128,7 +128,9 @@ pub enum InitScheme {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+// Unknown keys are refused by `check_value`, before anything is deserialized (serde cannot
+// deny them beside a flattened map).
+#[serde(default)]
 pub struct TrainConfig {
     /// Environment transitions to train for (summed over the vectorized copies).
     pub total_steps: u64,
@@ -266,6 +268,10 @@ pub struct TrainConfig {
     pub greedy_rho: f64,
     /// `greedy-ac`, `greedy-td3`: entropy bonus of the proposal policy.
     pub greedy_entropy: f64,
+    /// The keys that methods and tasks declare in their own files (`Key`), by name: read
+    /// with `TrainConfig::declared`.
+    #[serde(flatten)]
+    pub declared: Map<String, Value>,
 }
 
 impl Default for TrainConfig {
@@ -342,6 +348,10 @@ impl Default for TrainConfig {
             greedy_samples: 30,
             greedy_rho: 0.1,
             greedy_entropy: 0.01,
+            declared: declared_keys()
+                .into_iter()
+                .map(|key| (key.name.to_string(), (key.default)()))
+                .collect(),
         }
     }
 }
@@ -367,11 +377,27 @@ impl TrainConfig {
             .ok_or_else(|| unknown(key))
     }
 
+    /// The value of a key a method or task declared (`Key`), as its type.
+    ///
+    /// Panics when `key` is not declared or its value is not a `T`: both are errors of the
+    /// declaring code, since every value was checked against its declaration.
+    pub fn declared<T: serde::de::DeserializeOwned>(&self, key: &str) -> T {
+        let value = self
+            .declared
+            .get(key)
+            .unwrap_or_else(|| panic!("`{key}` is not a declared key"));
+        serde_json::from_value(value.clone())
+            .unwrap_or_else(|e| panic!("declared key `{key}`: {e}"))
+    }
+
     /// Checks one key's value alone, so that an error names the key it comes from.
     pub fn check_value(key: &str, value: &Value) -> Result<(), ConfigError> {
         let mut map = Self::default_map();
         if !map.contains_key(key) {
             return Err(unknown(key));
+        }
+        if let Some(declared) = declared_key(key) {
+            return (declared.check)(value).map_err(|message| bad(key, &message));
         }
         map.insert(key.to_string(), value.clone());
         let config: Self =
@@ -409,6 +435,15 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         for key in Self::known_keys() {
             self.validate_key(&key)?;
+        }
+        for key in declared_keys() {
+            let value = self.declared.get(key.name).ok_or_else(|| {
+                bad(
+                    key.name,
+                    "is declared but has no value (registered after the config was made)",
+                )
+            })?;
+            (key.check)(value).map_err(|message| bad(key.name, &message))?;
         }
         if self.eps_decay_steps == 0 && self.eps_end != self.eps_start {
             return Err(bad(
@@ -724,6 +759,39 @@ pub fn meaning(key: &str) -> Option<&'static str> {
         .iter()
         .find(|(keys, _)| keys.contains(&key))
         .map(|(_, meaning)| *meaning)
+        .or_else(|| declared_key(key).map(|k| k.meaning))
+}
+
+/// A hyperparameter that a method or task declares in its own file, in its registry entry's
+/// `keys`: its name in sweep files, its default, its check and its one-line meaning. Its value
+/// is read with `TrainConfig::declared`; validation, `savo-sweep params` and the report's
+/// labels all come from this one declaration.
+#[derive(Debug, Clone, Copy)]
+pub struct Key {
+    pub name: &'static str,
+    pub default: fn() -> Value,
+    /// Ok, or why a value is refused (the error names the key).
+    pub check: fn(&Value) -> Result<(), String>,
+    pub meaning: &'static str,
+}
+
+/// Every key the registered methods and tasks declare.
+pub fn declared_keys() -> Vec<Key> {
+    let methods = crate::agent::entries().into_iter().flat_map(|m| m.keys);
+    let envs = crate::env::registry().flat_map(|e| e.keys);
+    methods.chain(envs).copied().collect()
+}
+
+/// The first of `keys` whose name a hyperparameter already has, if any.
+pub fn taken(keys: &[Key]) -> Option<&'static str> {
+    let known = TrainConfig::known_keys();
+    keys.iter()
+        .map(|k| k.name)
+        .find(|name| known.iter().any(|k| k == name))
+}
+
+fn declared_key(name: &str) -> Option<Key> {
+    declared_keys().into_iter().find(|k| k.name == name)
 }
 
 #[cfg(test)]

@@ -9,15 +9,18 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use savo::agent::{Acting, Agent, AgentEntry};
 use savo::checkpoint::{CheckpointError, Persist, Snapshot};
+use savo::config::Key;
 use savo::env::{BoxSpace, EnvCopy, EnvEntry, Outcome, Vectorized};
 use savo::replay::Batch;
+use serde_json::json;
 use std::path::Path;
 
 // [contributing:method]
-/// Acts with the middle of the action space, whatever it observes.
+/// Acts with the middle of the action space, moved by `centre_offset`, whatever it observes.
 struct Centre {
     obs_dim: usize,
     act_dim: usize,
+    offset: f32,
 }
 
 /// Nothing to save: a checkpoint of it is empty.
@@ -29,7 +32,7 @@ impl Persist for Centre {
 
 impl Agent for Centre {
     fn act(&mut self, obs: &[f32], _: Acting) -> Vec<f32> {
-        vec![0.0; obs.len() / self.obs_dim * self.act_dim]
+        vec![self.offset; obs.len() / self.obs_dim * self.act_dim]
     }
     fn observe(&mut self, _: &[bool]) {}
     fn update(&mut self, _: &Batch) {}
@@ -41,17 +44,30 @@ impl Agent for Centre {
     }
 }
 
+/// The method's own hyperparameter, declared once: its default, check and meaning.
+const OFFSET: Key = Key {
+    name: "centre_offset",
+    default: || json!(0.0),
+    check: |value| match value.as_f64() {
+        Some(x) if (-1.0..=1.0).contains(&x) => Ok(()),
+        _ => Err("must be a number in [-1, 1]".into()),
+    },
+    meaning: "`centre`: where in [-1, 1] it acts",
+};
+
 const CENTRE: AgentEntry = AgentEntry {
     name: "centre",
-    summary: "the middle of the action space, always",
+    summary: "the middle of the action space (or `centre_offset`), always",
     discrete: false,
     authors_init: false,
+    keys: &[OFFSET],
     own_keys: &[],
     validate: |_, _| Ok(()),
     make: |context| {
         Box::new(Centre {
             obs_dim: context.obs_dim,
             act_dim: context.act_dim,
+            offset: context.config.declared("centre_offset"),
         })
     },
 };
@@ -103,6 +119,7 @@ const LINE: EnvEntry = EnvEntry {
     summary: "one step: observe x, be paid -(a - x)^2",
     defaults: Vec::new,
     episode_limit: |_| 1,
+    keys: &[],
     own_keys: &[],
     make: |_, n| Ok(Box::new(Vectorized::new(vec![Line::default(); n]))),
 };
@@ -116,6 +133,20 @@ fn a_method_and_a_task_added_outside_the_crate_run_through_the_command_line() {
     // [/contributing:register]
     let taken = savo::agent::register(CENTRE).unwrap_err().to_string();
     assert!(taken.contains("exists already"), "{taken}");
+    const GAMMA: &[Key] = &[Key {
+        name: "gamma",
+        ..OFFSET
+    }];
+    let clash = AgentEntry {
+        name: "other",
+        keys: GAMMA,
+        ..CENTRE
+    };
+    let taken = savo::agent::register(clash).unwrap_err().to_string();
+    assert!(
+        taken.contains("`gamma`, which is a hyperparameter already"),
+        "{taken}"
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let (sweep, db) = (dir.path().join("line.toml"), dir.path().join("r.sqlite"));
@@ -136,6 +167,11 @@ batch_size = 32
 eval_episodes = 400
 actor_hidden = [16]
 critic_hidden = [16]
+
+[[include]]
+method = "centre"
+env = "line"
+centre_offset = 0.5
 "#,
     )
     .unwrap();
@@ -148,15 +184,40 @@ critic_hidden = [16]
     let success = format!("{:?}", std::process::ExitCode::SUCCESS);
     assert_eq!(run(&[Path::new("run"), &sweep]), success);
     let done: i64 = query(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'done'");
-    assert_eq!(done, 8, "both methods on both tasks, 2 seeds");
-    // Always a = 0: the return is -E[x^2] = -1/3 (400 one-step episodes: std 0.015).
-    let centre: f64 = query(
-        &db,
-        "SELECT AVG(return_mean) FROM final_evals WHERE method = 'centre' AND env = 'line'",
+    assert_eq!(
+        done, 10,
+        "both methods on both tasks, 2 seeds, and the offset's 2 jobs"
+    );
+    // Always a = c: the return is -E[(c - x)^2] = -(c^2 + 1/3) (400 one-step episodes).
+    let centre = |offset: &str| -> f64 {
+        query(
+            &db,
+            &format!(
+                "SELECT AVG(return_mean) FROM final_evals WHERE method = 'centre' AND env = \
+                 'line' AND json_extract(config, '$.centre_offset') = {offset}"
+            ),
+        )
+    };
+    let (at_zero, at_half) = (centre("0.0"), centre("0.5"));
+    assert!(
+        (at_zero + 1.0 / 3.0).abs() < 0.06,
+        "centre on line: {at_zero}"
     );
     assert!(
-        (centre + 1.0 / 3.0).abs() < 0.06,
-        "centre on line: {centre}"
+        (at_half + 0.25 + 1.0 / 3.0).abs() < 0.06,
+        "offset 0.5: {at_half}"
+    );
+    // A value out of its declared range is refused, naming the key.
+    let overrides = [("centre_offset".to_string(), json!(2.0))]
+        .into_iter()
+        .collect();
+    let bad = savo::train::JobSpec::resolve("centre", "line", 0, &overrides)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        bad.contains("centre_offset") && bad.contains("[-1, 1]"),
+        "{bad}"
     );
     let figures = dir.path().join("figures");
     assert_eq!(

@@ -23,6 +23,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "CEM actor: cross-entropy maximization of Q1 (64 samples, 6 elites, 2 rounds)",
     discrete: true,
     authors_init: false,
+    keys: &[],
     own_keys: &["cem_population", "cem_elites", "cem_iterations"],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Cem::new(context)),

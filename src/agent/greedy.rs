@@ -33,6 +33,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
     discrete: false,
     authors_init: false,
+    keys: &[],
     own_keys: GREEDY_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, false)),

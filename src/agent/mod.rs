@@ -36,6 +36,8 @@ pub enum AgentError {
     Invalid { method: String, refusal: Refusal },
     #[error("a method named `{name}` exists already")]
     Taken { name: String },
+    #[error("method `{method}` declares `{key}`, which is a hyperparameter already")]
+    KeyTaken { method: String, key: &'static str },
 }
 
 impl AgentError {
@@ -43,6 +45,7 @@ impl AgentError {
     pub fn key(&self) -> Option<&'static str> {
         match self {
             Self::Invalid { refusal, .. } => refusal.key,
+            Self::KeyTaken { key, .. } => Some(key),
             Self::Unknown { .. } | Self::Taken { .. } => None,
         }
     }
@@ -170,20 +173,32 @@ pub struct AgentEntry {
     /// The method's own keys beyond the TD3 base, which every method reads: the report labels
     /// a job by the keys its method and task read.
     pub own_keys: &'static [&'static str],
+    /// Keys the method declares in its own file (default, check, meaning), read with
+    /// `TrainConfig::declared`; the method reads them as it reads its `own_keys`.
+    pub keys: &'static [crate::config::Key],
     /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
     pub validate: fn(&TrainConfig, bool) -> Result<(), Refusal>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
 }
 
+impl AgentEntry {
+    /// The keys the method reads beyond the TD3 base: its `own_keys` and its declared `keys`.
+    pub fn key_names(&self) -> Vec<&'static str> {
+        let declared = self.keys.iter().map(|k| k.name);
+        self.own_keys.iter().copied().chain(declared).collect()
+    }
+}
+
 /// Whether a job of `method` on `env` reads `key`: the TD3 base and run keys are read by
 /// every job, a method's or a task's own keys only by it.
 pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
-    let methods = || entries().into_iter().map(|m| (m.name, m.own_keys));
-    let envs = || crate::env::registry().map(|e| (e.name, e.own_keys));
-    let owners: Vec<(&str, &[&str])> = methods()
-        .chain(envs())
-        .filter(|(_, keys)| keys.contains(&key))
-        .collect();
+    let methods = || {
+        entries()
+            .into_iter()
+            .map(|m| (m.name, m.key_names().contains(&key)))
+    };
+    let envs = || crate::env::registry().map(|e| (e.name, e.key_names().contains(&key)));
+    let owners: Vec<(&str, bool)> = methods().chain(envs()).filter(|(_, owns)| *owns).collect();
     owners.is_empty()
         || owners
             .iter()
@@ -216,6 +231,8 @@ pub fn entries() -> Vec<&'static AgentEntry> {
 /// Adds a method beside the built-in ones, for a program built on the crate
 /// (CONTRIBUTING.md); a name already taken is refused.
 pub fn register(entry: AgentEntry) -> Result<(), AgentError> {
+    // Before the lock: the known keys are read through the registries.
+    let key_taken = crate::config::taken(entry.keys);
     let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
     if REGISTRY
         .iter()
@@ -224,6 +241,12 @@ pub fn register(entry: AgentEntry) -> Result<(), AgentError> {
     {
         return Err(AgentError::Taken {
             name: entry.name.to_string(),
+        });
+    }
+    if let Some(key) = key_taken {
+        return Err(AgentError::KeyTaken {
+            method: entry.name.to_string(),
+            key,
         });
     }
     added.push(Box::leak(Box::new(entry)));

@@ -73,6 +73,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
     discrete: true,
     authors_init: true,
+    keys: &[],
     own_keys: SAVO_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),

@@ -17,6 +17,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "SAVO ablation: one joint actor of K actions, a joint critic of the best one's value",
     discrete: false,
     authors_init: false,
+    keys: &[],
     own_keys: &[
         "list_len",
         "selection_epsilon",

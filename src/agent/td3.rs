@@ -26,6 +26,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: true,
     // On discrete tasks TD3's surrogate critic is fitted where `successive_data` says.
+    keys: &[],
     own_keys: &["successive_data"],
     validate: |config, _| {
         if config.list_len == 1 {

@@ -37,6 +37,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
     discrete: true,
     authors_init: false,
+    keys: &[],
     own_keys: CANDIDATE_KEYS,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, false)),

@@ -181,6 +181,7 @@ macro_rules! entries {
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
                 defaults: || defaults_of($name),
                 episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,
+                keys: &[],
                 own_keys: &["invalid_reward"],
                 make: |config, n| make($name, n, config.invalid_reward),
             },

@@ -22,6 +22,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     summary: "one-step multimodal reward with a known optimum; records normalized regret",
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     episode_limit: |_| 1,
+    keys: &[],
     own_keys: &["landscape_seed", "landscape_dim", "landscape_bumps"],
     make: |config, n| Ok(Box::new(Landscape::vectorized(params_of(config)?, n))),
 };

@@ -49,6 +49,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         ]
     },
     episode_limit: |_| TIME_LIMIT,
+    keys: &[],
     own_keys: &["task_seed", "fixed_layout", "task_variant"],
     make: |config, n| {
         let variant = config.task_variant;

@@ -39,6 +39,8 @@ pub enum EnvError {
     Invalid { env: String, message: String },
     #[error("an env named `{name}` exists already")]
     Taken { name: String },
+    #[error("env `{env}` declares `{key}`, which is a hyperparameter already")]
+    KeyTaken { env: String, key: &'static str },
 }
 
 /// An axis-aligned box of `f32` values, the observation and action spaces of continuous tasks.
@@ -145,7 +147,18 @@ pub struct EnvEntry {
     /// The task's own keys: read by this task only (the report labels a job by the keys its
     /// method and task read).
     pub own_keys: &'static [&'static str],
+    /// Keys the task declares in its own file (default, check, meaning), read with
+    /// `TrainConfig::declared`.
+    pub keys: &'static [crate::config::Key],
     pub make: MakeEnv,
+}
+
+impl EnvEntry {
+    /// The keys the task reads: its `own_keys` and its declared `keys`.
+    pub fn key_names(&self) -> Vec<&'static str> {
+        let declared = self.keys.iter().map(|k| k.name);
+        self.own_keys.iter().copied().chain(declared).collect()
+    }
 }
 
 /// Builds `n` copies of a task from a resolved config.
@@ -180,6 +193,8 @@ pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
 /// Adds a task beside the built-in ones, for a program built on the crate
 /// (CONTRIBUTING.md); a name already taken is refused.
 pub fn register(entry: EnvEntry) -> Result<(), EnvError> {
+    // Before the lock: the known keys are read through the registries.
+    let key_taken = crate::config::taken(entry.keys);
     let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
     if built_in()
         .chain(added.iter().copied())
@@ -187,6 +202,12 @@ pub fn register(entry: EnvEntry) -> Result<(), EnvError> {
     {
         return Err(EnvError::Taken {
             name: entry.name.to_string(),
+        });
+    }
+    if let Some(key) = key_taken {
+        return Err(EnvError::KeyTaken {
+            env: entry.name.to_string(),
+            key,
         });
     }
     added.push(Box::leak(Box::new(entry)));

@@ -535,6 +535,7 @@ macro_rules! entries {
                 summary: $summary,
                 defaults: || defaults_of($task),
                 episode_limit: |_| MAX_EPISODE_STEPS as usize,
+                keys: &[],
                 own_keys: &[],
                 make: |_, n| make($task, n),
             },

@@ -21,6 +21,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     summary: "Gymnasium Pendulum-v1 (swing-up, 200 steps, 1-D torque)",
     defaults: || vec![("warmup_steps", json!(1000))],
     episode_limit: |_| MAX_EPISODE_STEPS as usize,
+    keys: &[],
     own_keys: &[],
     make: |_, n| Ok(Box::new(Pendulum::vectorized(n))),
 };
