@@ -1073,5 +1073,17 @@ fn params_markdown() -> String {
             values.join(", ")
         ));
     }
+    // The keys methods and tasks declare in their own files, once each.
+    let mut shown = Vec::new();
+    for key in crate::config::declared_keys() {
+        if !shown.contains(&key.name) {
+            shown.push(key.name);
+            let default = show(&(key.default)());
+            out.push_str(&format!(
+                "| `{}` | {default} | {} |\n",
+                key.name, key.meaning
+            ));
+        }
+    }
     out
 }

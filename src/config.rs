@@ -252,24 +252,9 @@ pub struct TrainConfig {
     pub ivf_cells: usize,
     /// `recsim*` with `knn_index = "ivf"`: cells each query scans.
     pub ivf_probe: usize,
-    /// `wolpertinger`, `td3-sampling` on discrete tasks: candidates as a fraction of the items
-    /// (0: `list_len` candidates, the same number of Q evaluations as SAVO).
-    pub k_frac: f64,
-    /// `wolpertinger`, `td3-sampling` on continuous tasks: std of the Gaussian candidates
-    /// around the actor's action.
-    pub sample_sigma: f64,
-    /// `cem`: population, elites and iterations of the cross-entropy method.
-    pub cem_population: usize,
-    pub cem_elites: usize,
-    pub cem_iterations: usize,
-    /// `greedy-ac`, `greedy-td3`: actions sampled from the proposal policy per state (N).
-    pub greedy_samples: usize,
-    /// `greedy-ac`, `greedy-td3`: the top fraction of the samples by Q1 both policies move to.
-    pub greedy_rho: f64,
-    /// `greedy-ac`, `greedy-td3`: entropy bonus of the proposal policy.
-    pub greedy_entropy: f64,
     /// The keys that methods and tasks declare in their own files (`Key`), by name: read
-    /// with `TrainConfig::declared`.
+    /// with `Key::read`. They follow the fields in the job's canonical JSON, in registry
+    /// order, where the keys that moved there (`k_frac` to `greedy_entropy`) were fields.
     #[serde(flatten)]
     pub declared: Map<String, Value>,
 }
@@ -340,14 +325,6 @@ impl Default for TrainConfig {
             knn_index: KnnIndex::Exact,
             ivf_cells: 0,
             ivf_probe: 48,
-            k_frac: 0.0,
-            sample_sigma: 0.1,
-            cem_population: 64,
-            cem_elites: 6,
-            cem_iterations: 2,
-            greedy_samples: 30,
-            greedy_rho: 0.1,
-            greedy_entropy: 0.01,
             declared: declared_keys()
                 .into_iter()
                 .map(|key| (key.name.to_string(), (key.default)()))
@@ -515,18 +492,6 @@ impl TrainConfig {
             "selection_epsilon" | "selection_eps_end" => {
                 unit(self.selection_epsilon) && unit(self.selection_eps_end)
             }
-            "k_frac" | "greedy_rho" => {
-                unit(self.k_frac) && self.greedy_rho > 0.0 && self.greedy_rho <= 1.0
-            }
-            "sample_sigma" | "greedy_entropy" => [self.sample_sigma, self.greedy_entropy]
-                .iter()
-                .all(|v| *v >= 0.0 && v.is_finite()),
-            "cem_population" | "cem_elites" | "cem_iterations" => {
-                self.cem_iterations > 0
-                    && self.cem_elites > 0
-                    && self.cem_elites <= self.cem_population
-            }
-            "greedy_samples" => self.greedy_samples > 0,
             "flush_denormals" => !self.flush_denormals || cfg!(target_arch = "x86_64"),
             "ivf_probe" => self.ivf_probe > 0,
             _ => true,
@@ -550,11 +515,6 @@ fn range_of(key: &str) -> String {
         "invalid_reward" => "must be finite".into(),
         "probe_grid" => "must be in 2..=201".into(),
         "items" => "must be at least 30 (one per category)".into(),
-        "k_frac" | "greedy_rho" => "must be in [0, 1] (greedy_rho above 0)".into(),
-        "cem_population" | "cem_elites" | "cem_iterations" => {
-            "must be positive, with cem_elites <= cem_population".into()
-        }
-        "sample_sigma" | "greedy_entropy" => "must be a finite number >= 0".into(),
         "interest_step" => "must be in [0, 1]".into(),
         "item_noise" | "score_skip" => "must be finite (item_noise >= 0)".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
@@ -730,18 +690,6 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
         &["data_dir", "factor_rank"],
         "`recsim-data`: the MovieLens directory, and the rank of the ratings factorization",
     ),
-    (
-        &["k_frac", "sample_sigma"],
-        "`wolpertinger`, `td3-sampling`: candidates as a fraction of the items (discrete only; 0 = `list_len` candidates), and the std of the Gaussian candidates on continuous tasks",
-    ),
-    (
-        &["cem_population", "cem_elites", "cem_iterations"],
-        "`cem`'s search",
-    ),
-    (
-        &["greedy_samples", "greedy_rho", "greedy_entropy"],
-        "`greedy-ac`, `greedy-td3`: proposal samples per state (N), the top fraction kept, the proposal's entropy bonus",
-    ),
 ];
 
 /// Whether two hyperparameter values are the same, numbers compared as numbers (1 and 1.0
@@ -773,6 +721,50 @@ pub struct Key {
     /// Ok, or why a value is refused (the error names the key).
     pub check: fn(&Value) -> Result<(), String>,
     pub meaning: &'static str,
+}
+
+impl Key {
+    /// This key's value in `config`, as its type.
+    pub fn read<T: serde::de::DeserializeOwned>(&self, config: &TrainConfig) -> T {
+        config.declared(self.name)
+    }
+}
+
+/// The checks declared keys share, each with the message a refused value gets.
+pub mod check {
+    use serde_json::Value;
+
+    /// An integer above 0.
+    pub fn positive_count(value: &Value) -> Result<(), String> {
+        match value.as_u64() {
+            Some(n) if n > 0 => Ok(()),
+            _ => Err("must be a positive integer".into()),
+        }
+    }
+
+    /// A number in [0, 1].
+    pub fn unit(value: &Value) -> Result<(), String> {
+        match value.as_f64() {
+            Some(x) if (0.0..=1.0).contains(&x) => Ok(()),
+            _ => Err("must be in [0, 1]".into()),
+        }
+    }
+
+    /// A number in (0, 1].
+    pub fn fraction(value: &Value) -> Result<(), String> {
+        match value.as_f64() {
+            Some(x) if x > 0.0 && x <= 1.0 => Ok(()),
+            _ => Err("must be in (0, 1]".into()),
+        }
+    }
+
+    /// A finite number >= 0.
+    pub fn non_negative(value: &Value) -> Result<(), String> {
+        match value.as_f64() {
+            Some(x) if x >= 0.0 && x.is_finite() => Ok(()),
+            _ => Err("must be a finite number >= 0".into()),
+        }
+    }
 }
 
 /// Every key the registered methods and tasks declare.
@@ -836,15 +828,36 @@ mod tests {
 
     #[test]
     fn every_key_has_one_meaning() {
+        let declared: Vec<Key> = declared_keys();
         let documented: Vec<&str> = KEY_DOCS
             .iter()
             .flat_map(|(keys, _)| keys.iter().copied())
+            .chain(declared.iter().map(|k| k.name))
             .collect();
         let mut keys = TrainConfig::known_keys();
         keys.sort();
         let mut sorted: Vec<String> = documented.iter().map(|k| k.to_string()).collect();
         sorted.sort();
-        assert_eq!(sorted, keys, "KEY_DOCS lists each key once, and only keys");
+        sorted.dedup(); // a key two entries share is declared once and listed by both
+        assert_eq!(
+            sorted, keys,
+            "KEY_DOCS and the declarations list each key once, and only keys"
+        );
         assert!(KEY_DOCS.iter().all(|(_, meaning)| !meaning.is_empty()));
+        assert!(declared.iter().all(|k| !k.meaning.is_empty()));
+        for key in &declared {
+            let fields = KEY_DOCS.iter().flat_map(|(keys, _)| keys.iter());
+            assert!(
+                fields.clone().all(|f| *f != key.name),
+                "{} is a field and a declaration",
+                key.name
+            );
+            assert_eq!(
+                (key.check)(&(key.default)()),
+                Ok(()),
+                "{}'s default",
+                key.name
+            );
+        }
     }
 }

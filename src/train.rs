@@ -587,5 +587,24 @@ mod tests {
             key("wolpertinger", "mine", &wolpertinger),
             "24c96278be2af0f1"
         );
+        // The keys that moved from fields to their methods' declarations, all changed: their
+        // canonical order is still the fields' (computed before they moved).
+        let moved: Map<String, Value> = [
+            ("items", serde_json::json!(400)),
+            ("k_frac", serde_json::json!(0.05)),
+            ("sample_sigma", serde_json::json!(0.2)),
+            ("cem_population", serde_json::json!(48)),
+            ("cem_elites", serde_json::json!(5)),
+            ("greedy_rho", serde_json::json!(0.2)),
+            ("greedy_entropy", serde_json::json!(0.02)),
+            ("greedy_samples", serde_json::json!(20)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let job = JobSpec::resolve("wolpertinger", "recsim", 0, &moved).unwrap();
+        assert_eq!(job.key(), "ac836b314d74bba2");
+        let job = JobSpec::resolve("cem", "recsim", 0, &moved).unwrap();
+        assert_eq!(job.key(), "e18b43b451d7ce0e");
     }
 }

@@ -5,8 +5,9 @@
 
 use super::candidates::nearest_item_reps;
 use super::td3::{ActingCache, Td3Base, losses};
-use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
+use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Refusal, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::{Key, check};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{TwinCritic, matrix, values};
@@ -16,6 +17,7 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde_json::json;
 use std::sync::Arc;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
@@ -23,10 +25,37 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "CEM actor: cross-entropy maximization of Q1 (64 samples, 6 elites, 2 rounds)",
     discrete: true,
     authors_init: false,
-    keys: &[],
-    own_keys: &["cem_population", "cem_elites", "cem_iterations"],
-    validate: |_, _| Ok(()),
+    keys: &[POPULATION, ELITES, ITERATIONS],
+    own_keys: &[],
+    validate: |config, _| {
+        if ELITES.read::<usize>(config) <= POPULATION.read::<usize>(config) {
+            Ok(())
+        } else {
+            Err(Refusal::of(ELITES.name, "must be at most cem_population"))
+        }
+    },
     make: |context| Box::new(Cem::new(context)),
+};
+
+const POPULATION: Key = Key {
+    name: "cem_population",
+    default: || json!(64),
+    check: check::positive_count,
+    meaning: "`cem`: samples per round of the cross-entropy method",
+};
+
+const ELITES: Key = Key {
+    name: "cem_elites",
+    default: || json!(6),
+    check: check::positive_count,
+    meaning: "`cem`: the best samples each round refits the mean and std to (at most `cem_population`)",
+};
+
+const ITERATIONS: Key = Key {
+    name: "cem_iterations",
+    default: || json!(2),
+    check: check::positive_count,
+    meaning: "`cem`: rounds of the search per action",
 };
 
 /// The cross-entropy method's settings.
@@ -66,9 +95,9 @@ impl Cem {
             acting: ActingCache::new(),
             set: context.action_set,
             search: Search {
-                population: config.cem_population,
-                elites: config.cem_elites,
-                iterations: config.cem_iterations,
+                population: POPULATION.read(config),
+                elites: ELITES.read(config),
+                iterations: ITERATIONS.read(config),
             },
             exploration: Exploration::new(config, act_dim),
             sampling: stream(seed, Stream::Sampling),

@@ -14,6 +14,7 @@ use super::candidates::{items_of, nearest_item_reps};
 use super::td3::{Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::{Key, check};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{Actor, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
@@ -23,18 +24,40 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde_json::json;
 use std::sync::Arc;
 
 /// The keys of both greedy methods.
-pub(super) const GREEDY_KEYS: &[&str] = &["greedy_samples", "greedy_rho", "greedy_entropy"];
+pub(super) const GREEDY_KEYS: &[Key] = &[SAMPLES, RHO, ENTROPY];
+
+const SAMPLES: Key = Key {
+    name: "greedy_samples",
+    default: || json!(30),
+    check: check::positive_count,
+    meaning: "`greedy-ac`, `greedy-td3`: actions sampled from the proposal policy per state (N)",
+};
+
+const RHO: Key = Key {
+    name: "greedy_rho",
+    default: || json!(0.1),
+    check: check::fraction,
+    meaning: "`greedy-ac`, `greedy-td3`: the top fraction of the samples by Q1 both policies move to",
+};
+
+const ENTROPY: Key = Key {
+    name: "greedy_entropy",
+    default: || json!(0.01),
+    check: check::non_negative,
+    meaning: "`greedy-ac`, `greedy-td3`: the proposal policy's entropy bonus",
+};
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-ac",
     summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
     discrete: false,
     authors_init: false,
-    keys: &[],
-    own_keys: GREEDY_KEYS,
+    keys: GREEDY_KEYS,
+    own_keys: &[],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, false)),
 };
@@ -96,7 +119,7 @@ impl Greedy {
         };
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let proposal = GaussianPolicy::new(obs_dim, act_dim, hidden, &mut init, dev);
-        let samples = config.greedy_samples;
+        let samples: usize = SAMPLES.read(config);
         Self {
             policy,
             actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
@@ -110,8 +133,8 @@ impl Greedy {
             ),
             set: context.action_set,
             samples,
-            top: ((config.greedy_rho * samples as f64).ceil() as usize).clamp(1, samples),
-            entropy: config.greedy_entropy,
+            top: ((RHO.read::<f64>(config) * samples as f64).ceil() as usize).clamp(1, samples),
+            entropy: ENTROPY.read(config),
             sampling: stream(seed, Stream::Sampling),
             last_actor_loss: None,
             last_proposal_loss: None,

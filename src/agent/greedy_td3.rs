@@ -9,8 +9,8 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "Greedy-TD3: a TD3 actor regressed onto the top rho of N proposal samples by Q1",
     discrete: true,
     authors_init: false,
-    keys: &[],
-    own_keys: super::greedy::GREEDY_KEYS,
+    keys: super::greedy::GREEDY_KEYS,
+    own_keys: &[],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, true)),
 };

@@ -9,7 +9,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "TD3+Sampling: Wolpertinger whose actor ascends a critic of the best candidate",
     discrete: true,
     authors_init: false,
-    keys: &[],
+    keys: super::wolpertinger::CANDIDATE_DRAWS,
     own_keys: super::wolpertinger::CANDIDATE_KEYS,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, true)),

@@ -11,6 +11,7 @@ use super::candidates::{around, count};
 use super::td3::{ActingCache, Selection, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::{Key, check};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{Actor, Optim, TwinCritic, matrix, soft_update, values};
@@ -20,24 +21,42 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde_json::json;
 use std::sync::Arc;
 
-/// The keys of both candidate methods: how many candidates, and how they are drawn and chosen.
+/// The keys of both candidate methods: how many candidates, and how they are chosen.
 pub(super) const CANDIDATE_KEYS: &[&str] = &[
     "list_len",
-    "k_frac",
-    "sample_sigma",
     "selection_epsilon",
     "selection_eps_end",
     "selection_eps_decay_steps",
 ];
+
+/// Discrete tasks: candidates as a fraction of the items.
+pub(super) const K_FRAC: Key = Key {
+    name: "k_frac",
+    default: || json!(0.0),
+    check: check::unit,
+    meaning: "`wolpertinger`, `td3-sampling` on discrete tasks: candidates as a fraction of the items (0: `list_len` candidates, as many Q evaluations as SAVO's)",
+};
+
+/// Continuous tasks: how far the Gaussian candidates lie from the actor's action.
+pub(super) const SAMPLE_SIGMA: Key = Key {
+    name: "sample_sigma",
+    default: || json!(0.1),
+    check: check::non_negative,
+    meaning: "`wolpertinger`, `td3-sampling` on continuous tasks: the std of the Gaussian candidates around the actor's action",
+};
+
+/// How both candidate methods draw their candidates.
+pub(super) const CANDIDATE_DRAWS: &[Key] = &[K_FRAC, SAMPLE_SIGMA];
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "wolpertinger",
     summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
     discrete: true,
     authors_init: false,
-    keys: &[],
+    keys: CANDIDATE_DRAWS,
     own_keys: CANDIDATE_KEYS,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, false)),
@@ -48,7 +67,7 @@ pub(super) fn validate_k(
     config: &crate::config::TrainConfig,
     discrete: bool,
 ) -> Result<(), super::Refusal> {
-    if config.k_frac > 0.0 && !discrete {
+    if K_FRAC.read::<f64>(config) > 0.0 && !discrete {
         return Err(super::Refusal::of(
             "k_frac",
             "k_frac is a fraction of the items: it needs a discrete task (continuous tasks \
@@ -101,7 +120,7 @@ impl Wolpertinger {
         });
         let k = count(
             config.list_len,
-            config.k_frac,
+            K_FRAC.read(config),
             context.action_set.as_deref(),
         );
         let smooth = context.action_set.is_none();
@@ -114,7 +133,7 @@ impl Wolpertinger {
             acting: ActingCache::new(),
             set: context.action_set,
             k,
-            sigma: config.sample_sigma,
+            sigma: SAMPLE_SIGMA.read(config),
             expl_noise: config.expl_noise,
             exploration: Exploration::new(config, act_dim),
             selection: Selection::new(k, config, seed),
