@@ -74,10 +74,11 @@ const CENTRE: AgentEntry = AgentEntry {
 // [/contributing:method]
 
 // [contributing:env]
-/// A one-step task: observe x ~ U(-1, 1), act a, be paid -(a - x)^2.
-#[derive(Clone, Default)]
+/// A one-step task: observe x ~ U(-1, 1), act a, be paid -(a - x - `line_shift`)^2.
+#[derive(Clone)]
 struct Line {
     x: f32,
+    shift: f32,
 }
 
 impl Persist for Line {
@@ -106,22 +107,39 @@ impl EnvCopy for Line {
     ) -> Outcome {
         obs[0] = self.x;
         Outcome {
-            reward: -f64::from((a[0] - self.x).powi(2)),
+            reward: -f64::from((a[0] - self.x - self.shift).powi(2)),
             terminated: true,
             truncated: false,
         }
     }
 }
 
+/// The task's own hyperparameter, declared as a method's is.
+const SHIFT: Key = Key {
+    name: "line_shift",
+    default: || json!(0.0),
+    check: |value| match value.as_f64() {
+        Some(x) if x.is_finite() => Ok(()),
+        _ => Err("must be a finite number".into()),
+    },
+    meaning: "`line`: how far the best action lies from x",
+};
+
 const LINE: EnvEntry = EnvEntry {
     name: "line",
     discrete: false,
-    summary: "one step: observe x, be paid -(a - x)^2",
+    summary: "one step: observe x, be paid -(a - x - line_shift)^2",
     defaults: Vec::new,
     episode_limit: |_| 1,
-    keys: &[],
+    keys: &[SHIFT],
     own_keys: &[],
-    make: |_, n| Ok(Box::new(Vectorized::new(vec![Line::default(); n]))),
+    make: |config, n| {
+        let line = Line {
+            x: 0.0,
+            shift: SHIFT.read(config),
+        };
+        Ok(Box::new(Vectorized::new(vec![line; n])))
+    },
 };
 // [/contributing:env]
 
@@ -172,6 +190,7 @@ critic_hidden = [16]
 method = "centre"
 env = "line"
 centre_offset = 0.5
+line_shift = [0.0, 0.5]
 "#,
     )
     .unwrap();
@@ -185,28 +204,32 @@ centre_offset = 0.5
     assert_eq!(run(&[Path::new("run"), &sweep]), success);
     let done: i64 = query(&db, "SELECT COUNT(*) FROM jobs WHERE status = 'done'");
     assert_eq!(
-        done, 10,
-        "both methods on both tasks, 2 seeds, and the offset's 2 jobs"
+        done, 12,
+        "both methods on both tasks, and the include's 2 x 2 jobs"
     );
-    // Always a = c: the return is -E[(c - x)^2] = -(c^2 + 1/3) (400 one-step episodes).
-    let centre = |offset: &str| -> f64 {
+    // Always a = c: the return is -E[(c - x - shift)^2] = -((c - shift)^2 + 1/3), over 400
+    // one-step episodes (std about 0.015).
+    let centre = |offset: &str, shift: &str| -> f64 {
         query(
             &db,
             &format!(
                 "SELECT AVG(return_mean) FROM final_evals WHERE method = 'centre' AND env = \
-                 'line' AND json_extract(config, '$.centre_offset') = {offset}"
+                 'line' AND json_extract(config, '$.centre_offset') = {offset} AND \
+                 json_extract(config, '$.line_shift') = {shift}"
             ),
         )
     };
-    let (at_zero, at_half) = (centre("0.0"), centre("0.5"));
-    assert!(
-        (at_zero + 1.0 / 3.0).abs() < 0.06,
-        "centre on line: {at_zero}"
-    );
-    assert!(
-        (at_half + 0.25 + 1.0 / 3.0).abs() < 0.06,
-        "offset 0.5: {at_half}"
-    );
+    for (offset, shift, expected) in [
+        ("0.0", "0.0", -1.0 / 3.0),
+        ("0.5", "0.0", -0.25 - 1.0 / 3.0),
+        ("0.5", "0.5", -1.0 / 3.0),
+    ] {
+        let measured = centre(offset, shift);
+        assert!(
+            (measured - expected).abs() < 0.06,
+            "centre_offset {offset}, line_shift {shift}: {measured} against {expected}"
+        );
+    }
     // A value out of its declared range is refused, naming the key.
     let overrides = [("centre_offset".to_string(), json!(2.0))]
         .into_iter()
