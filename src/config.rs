@@ -208,12 +208,6 @@ pub struct TrainConfig {
     /// SAVO (paper table "add"): successive modules' weights perturbed by 0.5 N(0, 1) after
     /// init, so that they start different from module 0.
     pub init_add: bool,
-    /// `landscape`: seed of the reward function (independent of the run seed).
-    pub landscape_seed: u64,
-    /// `landscape`: action dimension.
-    pub landscape_dim: usize,
-    /// `landscape`: number of bumps (6..=10).
-    pub landscape_bumps: usize,
     /// Q-landscape probes are taken at the first evaluation at or after each of these steps.
     pub probe_steps: Vec<u64>,
     /// Grid points per action axis of a probe.
@@ -304,9 +298,6 @@ impl Default for TrainConfig {
             init: InitScheme::Pytorch,
             actor_final_norm: false,
             init_add: false,
-            landscape_seed: 0,
-            landscape_dim: 2,
-            landscape_bumps: 8,
             invalid_reward: -10.0,
             probe_steps: Vec::new(),
             probe_grid: 41,
@@ -479,8 +470,6 @@ impl TrainConfig {
             }
             "list_len" => self.list_len > 0,
             "summary_hidden" | "summary_dim" => self.summary_hidden > 0 && self.summary_dim > 0,
-            "landscape_dim" => self.landscape_dim > 0,
-            "landscape_bumps" => (6..=10).contains(&self.landscape_bumps),
             "invalid_reward" => self.invalid_reward.is_finite(),
             "probe_grid" => (2..=201).contains(&self.probe_grid),
             "items" => self.items >= 30,
@@ -511,7 +500,6 @@ fn range_of(key: &str) -> String {
         }
         "tau" => "must be in (0, 1]".into(),
         "buffer_size" => "must be at least batch_size".into(),
-        "landscape_bumps" => "must be in 6..=10".into(),
         "invalid_reward" => "must be finite".into(),
         "probe_grid" => "must be in 2..=201".into(),
         "items" => "must be at least 30 (one per category)".into(),
@@ -525,6 +513,83 @@ fn range_of(key: &str) -> String {
         _ => "must be positive".into(),
     }
 }
+
+/// The order keys take in a job's canonical JSON, and so in its key: `TrainConfig`'s field
+/// order when jobs were first stored, whichever field or declaration holds a key now. Keys
+/// declared later follow in declaration order. Append only: reordering changes job keys.
+pub const CANONICAL_ORDER: &[&str] = &[
+    "total_steps",
+    "eval_every",
+    "eval_episodes",
+    "num_envs",
+    "warmup_steps",
+    "update_every",
+    "updates_per_phase",
+    "batch_size",
+    "buffer_size",
+    "gamma",
+    "tau",
+    "actor_lr",
+    "critic_lr",
+    "policy_delay",
+    "policy_noise",
+    "noise_clip",
+    "noise",
+    "expl_noise",
+    "ou_theta",
+    "ou_sigma",
+    "eps_start",
+    "eps_end",
+    "eps_decay_steps",
+    "grad_clip",
+    "flush_denormals",
+    "actor_hidden",
+    "critic_hidden",
+    "list_len",
+    "summarizer",
+    "summary_hidden",
+    "summary_dim",
+    "summary_pool",
+    "conditioning",
+    "shared_summarizer",
+    "selection_epsilon",
+    "selection_eps_end",
+    "selection_eps_decay_steps",
+    "successive_data",
+    "noise_placement",
+    "init",
+    "actor_final_norm",
+    "init_add",
+    "landscape_seed",
+    "landscape_dim",
+    "landscape_bumps",
+    "probe_steps",
+    "probe_grid",
+    "invalid_reward",
+    "task_seed",
+    "fixed_layout",
+    "task_variant",
+    "items",
+    "item_noise",
+    "extra_dims",
+    "click_model",
+    "score_skip",
+    "interest_step",
+    "episode_len",
+    "data_dir",
+    "factor_rank",
+    "knn_index",
+    "ivf_cells",
+    "ivf_probe",
+    "k_frac",
+    "sample_sigma",
+    "cem_population",
+    "cem_elites",
+    "cem_iterations",
+    "greedy_samples",
+    "greedy_rho",
+    "greedy_entropy",
+];
 
 /// Keys of earlier releases and what replaced them.
 const RENAMED: &[(&str, &str)] = &[(
@@ -650,10 +715,6 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
         "when to store Q-landscape probes, and their grid points per axis",
     ),
     (
-        &["landscape_seed", "landscape_dim", "landscape_bumps"],
-        "the landscape task's reward function",
-    ),
-    (
         &["invalid_reward"],
         "`*-hard` tasks: the reward of a step whose action was invalid",
     ),
@@ -733,6 +794,14 @@ impl Key {
 /// The checks declared keys share, each with the message a refused value gets.
 pub mod check {
     use serde_json::Value;
+
+    /// An integer >= 0.
+    pub fn count(value: &Value) -> Result<(), String> {
+        match value.as_u64() {
+            Some(_) => Ok(()),
+            None => Err("must be an integer >= 0".into()),
+        }
+    }
 
     /// An integer above 0.
     pub fn positive_count(value: &Value) -> Result<(), String> {

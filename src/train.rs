@@ -5,7 +5,7 @@
 
 use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
-use crate::config::TrainConfig;
+use crate::config::{CANONICAL_ORDER, TrainConfig};
 use crate::env::{self, VecEnv};
 use crate::metrics;
 use crate::nn::{Compute, DeviceKind, FlushDenormals};
@@ -44,12 +44,16 @@ impl JobSpec {
     /// `DEFAULTS_VERSION` instead, which changes every key.
     pub fn canonical_json(&self) -> String {
         let defaults = TrainConfig::default_map();
-        let changed: Map<String, Value> = self
+        let mut changed: Vec<(String, Value)> = self
             .config
             .to_map()
             .into_iter()
             .filter(|(key, value)| defaults.get(key) != Some(value))
             .collect();
+        let rank = |key: &str| CANONICAL_ORDER.iter().position(|k| *k == key);
+        // Stable: keys declared after the table keep their declaration order.
+        changed.sort_by_key(|(key, _)| rank(key).unwrap_or(usize::MAX));
+        let changed: Map<String, Value> = changed.into_iter().collect();
         serde_json::to_string(&json!({
             "defaults": DEFAULTS_VERSION,
             "method": self.method,
@@ -606,5 +610,20 @@ mod tests {
         assert_eq!(job.key(), "ac836b314d74bba2");
         let job = JobSpec::resolve("cem", "recsim", 0, &moved).unwrap();
         assert_eq!(job.key(), "e18b43b451d7ce0e");
+        // A task's declared keys between fields that stayed (`init_add`, `probe_steps`).
+        let landscape: Map<String, Value> = [
+            ("list_len", serde_json::json!(3)),
+            ("landscape_seed", serde_json::json!(4)),
+            ("landscape_dim", serde_json::json!(6)),
+            ("landscape_bumps", serde_json::json!(9)),
+            ("probe_steps", serde_json::json!([1000])),
+            ("probe_grid", serde_json::json!(21)),
+            ("init_add", serde_json::json!(true)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let job = JobSpec::resolve("savo", "landscape", 0, &landscape).unwrap();
+        assert_eq!(job.key(), "033291a6054ce467");
     }
 }

@@ -8,7 +8,7 @@
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{BoxSpace, EnvEntry, EnvError};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::TrainConfig;
+use crate::config::{Key, TrainConfig, check};
 use crate::metrics;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -22,9 +22,34 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     summary: "one-step multimodal reward with a known optimum; records normalized regret",
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     episode_limit: |_| 1,
-    keys: &[],
-    own_keys: &["landscape_seed", "landscape_dim", "landscape_bumps"],
+    keys: &[SEED, DIM, BUMPS],
+    own_keys: &[],
     make: |config, n| Ok(Box::new(Landscape::vectorized(params_of(config)?, n))),
+};
+
+/// The seed of the reward function, independent of the run seed.
+const SEED: Key = Key {
+    name: "landscape_seed",
+    default: || json!(0),
+    check: check::count,
+    meaning: "`landscape`: the seed of the reward function (independent of the run seed)",
+};
+
+const DIM: Key = Key {
+    name: "landscape_dim",
+    default: || json!(2),
+    check: check::positive_count,
+    meaning: "`landscape`: the action dimension",
+};
+
+const BUMPS: Key = Key {
+    name: "landscape_bumps",
+    default: || json!(8),
+    check: |value| match value.as_u64() {
+        Some(n) if (6..=10).contains(&n) => Ok(()),
+        _ => Err("must be in 6..=10".into()),
+    },
+    meaning: "`landscape`: the reward's bumps (one narrow and high, the others wide and low)",
 };
 
 pub const STATE_DIM: usize = 4;
@@ -224,11 +249,7 @@ impl EnvCopy for Landscape {
 
 /// Builds the landscape of a resolved config (for probes and tests).
 pub fn params_of(config: &TrainConfig) -> Result<LandscapeParams, EnvError> {
-    LandscapeParams::generate(
-        config.landscape_seed,
-        config.landscape_dim,
-        config.landscape_bumps,
-    )
+    LandscapeParams::generate(SEED.read(config), DIM.read(config), BUMPS.read(config))
 }
 
 #[cfg(test)]
