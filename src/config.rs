@@ -55,57 +55,6 @@ pub enum KnnIndex {
     Ivf,
 }
 
-/// How a deep set pools its elements.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Pool {
-    Mean,
-    Max,
-}
-
-/// What summarizes the previous actions for SAVO's successive modules.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Summarizer {
-    /// Per-element MLP, pooled, output MLP.
-    Deepset,
-    /// Bidirectional LSTM over the sequence of previous actions.
-    Lstm,
-    /// One self-attention layer over the previous actions.
-    Transformer,
-}
-
-/// How successive modules are conditioned on the summary of previous actions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Conditioning {
-    /// h <- h * gamma(z) + beta(z) after each hidden ReLU.
-    Film,
-    /// z concatenated to the input.
-    Concat,
-}
-
-/// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SuccessiveData {
-    /// The proposals as made while acting, noise included, stored with each transition
-    /// (Algorithm 1, line 16; the authors' code).
-    Stored,
-    /// The current noise-free proposals pi_j(s), recomputed at update time.
-    Current,
-}
-
-/// Where SAVO's exploration noise enters the chain of proposals.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum NoisePlacement {
-    /// On each a_i before the next actor sees it (Algorithm 1, line 10).
-    BeforeNext,
-    /// On all K after a noise-free chain (the authors' code on continuous tasks).
-    AfterChain,
-}
-
 /// Which definition of Mine World and RecSim a job runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -177,19 +126,6 @@ pub struct TrainConfig {
     pub critic_hidden: Vec<usize>,
     /// K, the number of successive actor-critic modules (1 for TD3).
     pub list_len: usize,
-    /// SAVO: `"deepset"`, `"lstm"` or `"transformer"`.
-    pub summarizer: Summarizer,
-    /// SAVO: width of the summarizer's hidden layers.
-    pub summary_hidden: usize,
-    /// SAVO: size of the summary z of the previous actions.
-    pub summary_dim: usize,
-    /// SAVO: deep-set pooling, `"mean"` or `"max"`.
-    pub summary_pool: Pool,
-    /// SAVO: `"film"` or `"concat"`.
-    pub conditioning: Conditioning,
-    /// SAVO: one summarizer read by every successive actor (and another by every successive
-    /// critic) instead of one per module.
-    pub shared_summarizer: bool,
     /// SAVO and the methods that pick among proposals by Q1: while exploring, the probability
     /// of executing a uniformly random proposal instead (the paper's "epsilon critic"). With
     /// `selection_eps_decay_steps` > 0 it decays linearly to `selection_eps_end` over that many
@@ -197,17 +133,10 @@ pub struct TrainConfig {
     pub selection_epsilon: f64,
     pub selection_eps_end: f64,
     pub selection_eps_decay_steps: u64,
-    /// SAVO: what the successive critics are fitted at, `"stored"` or `"current"`.
-    pub successive_data: SuccessiveData,
-    /// SAVO: where exploration noise enters the chain, `"before_next"` or `"after_chain"`.
-    pub noise_placement: NoisePlacement,
     /// Weight initialization of every network, `"pytorch"` or `"orthogonal"` (the authors').
     pub init: InitScheme,
     /// A LayerNorm on each actor's pre-tanh output (the authors' `WOLP_if_actor_norm_final`).
     pub actor_final_norm: bool,
-    /// SAVO (paper table "add"): successive modules' weights perturbed by 0.5 N(0, 1) after
-    /// init, so that they start different from module 0.
-    pub init_add: bool,
     /// Q-landscape probes are taken at the first evaluation at or after each of these steps.
     pub probe_steps: Vec<u64>,
     /// Grid points per action axis of a probe.
@@ -284,20 +213,11 @@ impl Default for TrainConfig {
             actor_hidden: vec![256, 256],
             critic_hidden: vec![256, 256],
             list_len: 1,
-            summarizer: Summarizer::Deepset,
-            summary_hidden: 64,
-            summary_dim: 32,
-            summary_pool: Pool::Mean,
-            conditioning: Conditioning::Film,
-            shared_summarizer: false,
             selection_epsilon: 0.0,
             selection_eps_end: 0.0,
             selection_eps_decay_steps: 0,
-            successive_data: SuccessiveData::Stored,
-            noise_placement: NoisePlacement::BeforeNext,
             init: InitScheme::Pytorch,
             actor_final_norm: false,
-            init_add: false,
             invalid_reward: -10.0,
             probe_steps: Vec::new(),
             probe_grid: 41,
@@ -469,7 +389,6 @@ impl TrainConfig {
                         .all(|h| *h > 0)
             }
             "list_len" => self.list_len > 0,
-            "summary_hidden" | "summary_dim" => self.summary_hidden > 0 && self.summary_dim > 0,
             "invalid_reward" => self.invalid_reward.is_finite(),
             "probe_grid" => (2..=201).contains(&self.probe_grid),
             "items" => self.items >= 30,
@@ -666,23 +585,6 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
         "K, the number of successive actors (1 for `td3`)",
     ),
     (
-        &["summarizer"],
-        "SAVO's summary of the previous actions: `\"deepset\"`, `\"lstm\"` (bidirectional, outputs averaged) or `\"transformer\"` (one self-attention layer, residual, mean over elements); one per module",
-    ),
-    (
-        &[
-            "summary_hidden",
-            "summary_dim",
-            "summary_pool",
-            "conditioning",
-        ],
-        "the summarizer's width and output size, the deep set's pooling (`\"max\"`), and how modules are conditioned (`\"concat\"`)",
-    ),
-    (
-        &["shared_summarizer"],
-        "SAVO: one summarizer read by all successive actors and one by all successive critics, instead of one per module",
-    ),
-    (
         &[
             "selection_epsilon",
             "selection_eps_end",
@@ -691,24 +593,12 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
         "SAVO and the methods that pick among proposals by Q1 (`savo-joint`, `wolpertinger`, `td3-sampling`): while exploring, the probability of executing a uniformly random proposal instead (the paper's \"epsilon critic\"), decaying linearly to `selection_eps_end` over that many acting transitions after warm-up (0: constant)",
     ),
     (
-        &["successive_data"],
-        "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
-    ),
-    (
-        &["noise_placement"],
-        "SAVO: exploration noise on each a_i before the next actor sees it (Algorithm 1 line 10), or `\"after_chain\"`: a noise-free chain, then noise on all K (the authors' code on continuous tasks); the noise draws are the same either way",
-    ),
-    (
         &["init"],
         "weight init of the SAVO family (`td3`, `savo`, `savo-no-link`, `ensemble`; the others refuse other values): PyTorch's `nn.Linear` default, or `\"orthogonal\"` as the authors' code (`init_layer.py`, `mlp.py`): orthogonal hidden and FiLM weights with the ReLU gain and zero biases, output layers orthogonal with gain 0.001 (bias left at the default); summarizers keep the default, as the authors' list encoders do",
     ),
     (
         &["actor_final_norm"],
         "the SAVO family: a LayerNorm (gain 1, bias 0) on each actor's last hidden layer before its output layer, the one normalization the authors' actors apply (their gain starts at U(0, 1) and their std is unbiased; ours is burn's)",
-    ),
-    (
-        &["init_add"],
-        "SAVO: successive modules' weights perturbed by 0.5 N(0, 1) after init (paper table \"add\"); as the authors' `init_layer_add_noise`, the weights of the conditioned networks only: biases and summarizers are left as drawn",
     ),
     (
         &["probe_steps", "probe_grid"],
@@ -809,6 +699,13 @@ pub mod check {
             Some(n) if n > 0 => Ok(()),
             _ => Err("must be a positive integer".into()),
         }
+    }
+
+    /// A value of `T` (an enum's name, a bool).
+    pub fn parses<T: serde::de::DeserializeOwned>(value: &Value) -> Result<(), String> {
+        serde_json::from_value::<T>(value.clone())
+            .map(drop)
+            .map_err(|e| e.to_string())
     }
 
     /// A number in [0, 1].

@@ -9,7 +9,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "K independent actors on the primary critic, the best by Q1 executed",
     discrete: true,
     authors_init: true,
-    keys: &[],
+    keys: super::savo::ABLATION_DECLARED,
     own_keys: super::savo::ABLATION_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Ensemble)),

@@ -26,7 +26,7 @@ use super::candidates::items_of_each;
 use super::td3::{ActingCache, Selection, Td3Base, gather_rows, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{InitScheme, NoisePlacement, Pool, SuccessiveData, Summarizer, TrainConfig};
+use crate::config::{InitScheme, Key, TrainConfig, check};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{
@@ -38,42 +38,158 @@ use burn::module::Module;
 use burn::tensor::{Device, Gradients, Int, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
 use std::sync::Arc;
 
-/// SAVO's own keys (the ablations on this file read a subset).
+/// SAVO's own keys beyond the TD3 base that other methods read too.
 const SAVO_KEYS: &[&str] = &[
     "list_len",
-    "summarizer",
-    "summary_hidden",
-    "summary_dim",
-    "summary_pool",
-    "conditioning",
-    "shared_summarizer",
     "selection_epsilon",
     "selection_eps_end",
     "selection_eps_decay_steps",
-    "successive_data",
-    "noise_placement",
-    "init_add",
 ];
 
-/// The keys of the ablations without summaries (`savo-no-link`, `ensemble`): no actor reads
-/// the earlier proposals, so `noise_placement` changes nothing for them.
-pub(super) const ABLATION_KEYS: &[&str] = &[
-    "list_len",
-    "selection_epsilon",
-    "selection_eps_end",
-    "selection_eps_decay_steps",
-    "successive_data",
-    "init_add",
+/// The keys SAVO declares: its summarizer, conditioning and data.
+const SAVO_DECLARED: &[Key] = &[
+    SUMMARIZER,
+    SUMMARY_HIDDEN,
+    SUMMARY_DIM,
+    SUMMARY_POOL,
+    CONDITIONING,
+    SHARED_SUMMARIZER,
+    SUCCESSIVE_DATA,
+    NOISE_PLACEMENT,
+    INIT_ADD,
 ];
+
+/// What the ablations without summaries (`savo-no-link`, `ensemble`) read beyond the TD3 base:
+/// no actor reads the earlier proposals, so `noise_placement` changes nothing for them.
+pub(super) const ABLATION_KEYS: &[&str] = SAVO_KEYS;
+pub(super) const ABLATION_DECLARED: &[Key] = &[SUCCESSIVE_DATA, INIT_ADD];
+
+const SUMMARIZER: Key = Key {
+    name: "summarizer",
+    default: || json!("deepset"),
+    check: check::parses::<Summarizer>,
+    meaning: "SAVO's summary of the previous actions: `\"deepset\"`, `\"lstm\"` (bidirectional, outputs averaged) or `\"transformer\"` (one self-attention layer, residual, mean over elements); one per module",
+};
+
+const SUMMARY_HIDDEN: Key = Key {
+    name: "summary_hidden",
+    default: || json!(64),
+    check: check::positive_count,
+    meaning: "SAVO: the width of the summarizer's hidden layers",
+};
+
+const SUMMARY_DIM: Key = Key {
+    name: "summary_dim",
+    default: || json!(32),
+    check: check::positive_count,
+    meaning: "SAVO: the size of the summary z of the previous actions",
+};
+
+const SUMMARY_POOL: Key = Key {
+    name: "summary_pool",
+    default: || json!("mean"),
+    check: check::parses::<Pool>,
+    meaning: "SAVO: the deep set's pooling, `\"mean\"` or `\"max\"`",
+};
+
+const CONDITIONING: Key = Key {
+    name: "conditioning",
+    default: || json!("film"),
+    check: check::parses::<Conditioner>,
+    meaning: "SAVO: how successive modules read the summary, `\"film\"` (h <- h * gamma(z) + beta(z) after each hidden ReLU) or `\"concat\"` (z beside the input)",
+};
+
+const SHARED_SUMMARIZER: Key = Key {
+    name: "shared_summarizer",
+    default: || json!(false),
+    check: check::parses::<bool>,
+    meaning: "SAVO: one summarizer read by all successive actors and one by all successive critics, instead of one per module",
+};
+
+/// Also `td3`'s on discrete tasks, where its surrogate critic is fitted where this says.
+pub(super) const SUCCESSIVE_DATA: Key = Key {
+    name: "successive_data",
+    default: || json!("stored"),
+    check: check::parses::<SuccessiveData>,
+    meaning: "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
+};
+
+const NOISE_PLACEMENT: Key = Key {
+    name: "noise_placement",
+    default: || json!("before_next"),
+    check: check::parses::<NoisePlacement>,
+    meaning: "SAVO: exploration noise on each a_i before the next actor sees it (Algorithm 1 line 10), or `\"after_chain\"`: a noise-free chain, then noise on all K (the authors' code on continuous tasks); the noise draws are the same either way",
+};
+
+const INIT_ADD: Key = Key {
+    name: "init_add",
+    default: || json!(false),
+    check: check::parses::<bool>,
+    meaning: "SAVO: successive modules' weights perturbed by 0.5 N(0, 1) after init (paper table \"add\"); as the authors' `init_layer_add_noise`, the weights of the conditioned networks only: biases and summarizers are left as drawn",
+};
+
+/// How a deep set pools its elements.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pool {
+    Mean,
+    Max,
+}
+
+/// What summarizes the previous actions for SAVO's successive modules.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Summarizer {
+    /// Per-element MLP, pooled, output MLP.
+    Deepset,
+    /// Bidirectional LSTM over the sequence of previous actions.
+    Lstm,
+    /// One self-attention layer over the previous actions.
+    Transformer,
+}
+
+/// How successive modules are conditioned on the summary of previous actions (the key
+/// `conditioning`; `nn::Conditioning` is the whole recipe built from it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Conditioner {
+    /// h <- h * gamma(z) + beta(z) after each hidden ReLU.
+    Film,
+    /// z concatenated to the input.
+    Concat,
+}
+
+/// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SuccessiveData {
+    /// The proposals as made while acting, noise included, stored with each transition
+    /// (Algorithm 1, line 16; the authors' code).
+    Stored,
+    /// The current noise-free proposals pi_j(s), recomputed at update time.
+    Current,
+}
+
+/// Where SAVO's exploration noise enters the chain of proposals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoisePlacement {
+    /// On each a_i before the next actor sees it (Algorithm 1, line 10).
+    BeforeNext,
+    /// On all K after a noise-free chain (the authors' code on continuous tasks).
+    AfterChain,
+}
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
     discrete: true,
     authors_init: true,
-    keys: &[],
+    keys: SAVO_DECLARED,
     own_keys: SAVO_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
@@ -370,7 +486,7 @@ impl Savo {
                 reinit(c, o)
             })
             .collect();
-        let (actors, critics) = if config.init_add {
+        let (actors, critics) = if INIT_ADD.read(config) {
             let mut noise = stream(seed, Stream::InitAdd);
             let actors = actors
                 .into_iter()
@@ -417,14 +533,14 @@ impl Savo {
         });
         // The surrogate Q_0 (discrete) and Q_1.. are what the stored proposals feed.
         let fits_proposals = successive_critics > 0 || discrete.is_some();
-        let stored = (config.successive_data == SuccessiveData::Stored && fits_proposals)
-            .then_some(StoredLayout {
-                k,
-                d: act_dim,
-                discrete: discrete.is_some(),
-            });
+        let data: SuccessiveData = SUCCESSIVE_DATA.read(config);
+        let stored = (data == SuccessiveData::Stored && fits_proposals).then_some(StoredLayout {
+            k,
+            d: act_dim,
+            discrete: discrete.is_some(),
+        });
         Self {
-            noise_placement: config.noise_placement,
+            noise_placement: NOISE_PLACEMENT.read(config),
             stored,
             extras: Vec::new(),
             warmup: stream(seed, Stream::Warmup),
@@ -561,19 +677,16 @@ fn final_norm(actor: Actor, config: &TrainConfig, device: &Device) -> Actor {
 }
 
 fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
+    let kind = match SUMMARIZER.read(config) {
+        Summarizer::Deepset => SummaryKind::DeepSet,
+        Summarizer::Lstm => SummaryKind::Lstm,
+        Summarizer::Transformer => SummaryKind::Transformer,
+    };
     Conditioning {
-        summary: linked.then_some((
-            match config.summarizer {
-                Summarizer::Deepset => SummaryKind::DeepSet,
-                Summarizer::Lstm => SummaryKind::Lstm,
-                Summarizer::Transformer => SummaryKind::Transformer,
-            },
-            config.summary_hidden,
-            config.summary_dim,
-        )),
-        max_pool: config.summary_pool == Pool::Max,
-        film: config.conditioning == crate::config::Conditioning::Film,
-        shared: config.shared_summarizer,
+        summary: linked.then_some((kind, SUMMARY_HIDDEN.read(config), SUMMARY_DIM.read(config))),
+        max_pool: SUMMARY_POOL.read::<Pool>(config) == Pool::Max,
+        film: CONDITIONING.read::<Conditioner>(config) == Conditioner::Film,
+        shared: SHARED_SUMMARIZER.read(config),
     }
 }
 

@@ -9,7 +9,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "SAVO ablation: successive modules see only the state (no summary of previous actions)",
     discrete: true,
     authors_init: true,
-    keys: &[],
+    keys: super::savo::ABLATION_DECLARED,
     own_keys: super::savo::ABLATION_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::NoLink)),

@@ -26,8 +26,8 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: true,
     // On discrete tasks TD3's surrogate critic is fitted where `successive_data` says.
-    keys: &[],
-    own_keys: &["successive_data"],
+    keys: &[super::savo::SUCCESSIVE_DATA],
+    own_keys: &[],
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())
