@@ -335,8 +335,9 @@ where
     match Cli::try_parse_from(args) {
         Ok(cli) => exit_with(run(cli)),
         Err(e) => {
+            // Help and version are not errors (clap's own exit codes: 0, or 2 for misuse).
             let _ = e.print();
-            ExitCode::from(2)
+            ExitCode::from(u8::try_from(e.exit_code()).unwrap_or(2))
         }
     }
 }

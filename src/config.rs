@@ -301,7 +301,11 @@ impl TrainConfig {
         let mut map = Self::default_map();
         for (key, value) in overrides {
             Self::check_value(key, value)?;
-            map.insert(key.clone(), value.clone());
+            let value = match declared_key(key) {
+                Some(declared) => like_default(&(declared.default)(), value),
+                None => value.clone(),
+            };
+            map.insert(key.clone(), value);
         }
         let config: Self =
             serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
@@ -740,12 +744,26 @@ pub fn declared_keys() -> Vec<Key> {
     methods.chain(envs).copied().collect()
 }
 
-/// The first of `keys` whose name a hyperparameter already has, if any.
+/// `value` in its default's JSON type where the two differ only in it: a float key given as an
+/// integer (`k_frac = 0`) is stored as a float, as a float field would store it, so that it
+/// equals the default (job keys) and exclude rules match it.
+fn like_default(default: &Value, value: &Value) -> Value {
+    match (default, value.as_f64()) {
+        (Value::Number(d), Some(x)) if d.is_f64() && !value.is_f64() => Value::from(x),
+        _ => value.clone(),
+    }
+}
+
+/// The first of `keys` whose name a hyperparameter already has, or that `keys` repeats.
 pub fn taken(keys: &[Key]) -> Option<&'static str> {
     let known = TrainConfig::known_keys();
     keys.iter()
-        .map(|k| k.name)
-        .find(|name| known.iter().any(|k| k == name))
+        .enumerate()
+        .map(|(i, k)| (i, k.name))
+        .find_map(|(i, name)| {
+            let repeated = keys[..i].iter().any(|k| k.name == name);
+            (repeated || known.iter().any(|k| k == name)).then_some(name)
+        })
 }
 
 fn declared_key(name: &str) -> Option<Key> {

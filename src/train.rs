@@ -610,6 +610,23 @@ mod tests {
         assert_eq!(job.key(), "ac836b314d74bba2");
         let job = JobSpec::resolve("cem", "recsim", 0, &moved).unwrap();
         assert_eq!(job.key(), "e18b43b451d7ce0e");
+        // A declared float key given as an integer is the float: the default's job, and the
+        // same key as the float spelled out.
+        let given = |pairs: &[(&str, Value)]| -> String {
+            let map = pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.clone()))
+                .collect();
+            JobSpec::resolve("wolpertinger", "recsim", 0, &map)
+                .unwrap()
+                .key()
+        };
+        let default = given(&[]);
+        assert_eq!(given(&[("k_frac", serde_json::json!(0))]), default);
+        assert_eq!(
+            given(&[("sample_sigma", serde_json::json!(1))]),
+            given(&[("sample_sigma", serde_json::json!(1.0))])
+        );
         // A task's declared keys between fields that stayed (`init_add`, `probe_steps`).
         let landscape: Map<String, Value> = [
             ("list_len", serde_json::json!(3)),

@@ -355,9 +355,9 @@ pub struct Savo {
 
 /// SAVO's replay extras per transition: the K proposals as proposed (K x d; noise included,
 /// before any 1-NN mapping), on discrete tasks the index of each one's nearest item (so that
-/// updates need no search), and the index of the executed proposal (kept for analysis and for
-/// the tests; updates read the executed action itself). In f32, which holds item indices
-/// exactly up to 2^24.
+/// updates need no search), and the index of the executed proposal (the executed action is
+/// that proposal, or its item: updates take its Qbar from the proposals'). In f32, which holds
+/// item indices exactly up to 2^24.
 #[derive(Debug, Clone, Copy)]
 struct StoredLayout {
     k: usize,
