@@ -141,8 +141,6 @@ pub struct TrainConfig {
     pub probe_steps: Vec<u64>,
     /// Grid points per action axis of a probe.
     pub probe_grid: usize,
-    /// `*-hard`: the reward of a step whose action fell outside the valid regions.
-    pub invalid_reward: f64,
     /// Discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the
     /// action representations' noise), independent of the run seed.
     pub task_seed: u64,
@@ -218,7 +216,6 @@ impl Default for TrainConfig {
             selection_eps_decay_steps: 0,
             init: InitScheme::Pytorch,
             actor_final_norm: false,
-            invalid_reward: -10.0,
             probe_steps: Vec::new(),
             probe_grid: 41,
             task_seed: 0,
@@ -393,7 +390,6 @@ impl TrainConfig {
                         .all(|h| *h > 0)
             }
             "list_len" => self.list_len > 0,
-            "invalid_reward" => self.invalid_reward.is_finite(),
             "probe_grid" => (2..=201).contains(&self.probe_grid),
             "items" => self.items >= 30,
             "item_noise" | "score_skip" => {
@@ -423,7 +419,6 @@ fn range_of(key: &str) -> String {
         }
         "tau" => "must be in (0, 1]".into(),
         "buffer_size" => "must be at least batch_size".into(),
-        "invalid_reward" => "must be finite".into(),
         "probe_grid" => "must be in 2..=201".into(),
         "items" => "must be at least 30 (one per category)".into(),
         "interest_step" => "must be in [0, 1]".into(),
@@ -607,10 +602,6 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
     (
         &["probe_steps", "probe_grid"],
         "when to store Q-landscape probes, and their grid points per axis",
-    ),
-    (
-        &["invalid_reward"],
-        "`*-hard` tasks: the reward of a step whose action was invalid",
     ),
     (
         &["task_seed"],

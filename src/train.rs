@@ -642,5 +642,15 @@ mod tests {
         .collect();
         let job = JobSpec::resolve("savo", "landscape", 0, &landscape).unwrap();
         assert_eq!(job.key(), "033291a6054ce467");
+        let hard: Map<String, Value> = [
+            ("probe_grid", serde_json::json!(11)),
+            ("invalid_reward", serde_json::json!(-3.5)),
+            ("task_seed", serde_json::json!(2)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        let job = JobSpec::resolve("td3", "hopper-hard", 0, &hard).unwrap();
+        assert_eq!(job.key(), "034066383ad39216");
     }
 }

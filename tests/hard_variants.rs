@@ -4,7 +4,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use savo::config::TrainConfig;
 use savo::env::{self, Mujoco, Regions, Task, VecEnv, volume_multiplier};
-use serde_json::Value;
+use serde_json::{Value, json};
 
 #[test]
 fn regions_match_numpy_and_valid_fraction_matches_monte_carlo() {
@@ -75,10 +75,12 @@ fn regions_match_numpy_and_valid_fraction_matches_monte_carlo() {
 
 #[test]
 fn an_invalid_action_steps_zero_control_and_pays_invalid_reward() {
-    let config = TrainConfig {
-        invalid_reward: -7.5,
-        ..TrainConfig::default()
-    };
+    let config = TrainConfig::from_overrides(
+        &[("invalid_reward".into(), json!(-7.5))]
+            .into_iter()
+            .collect(),
+    )
+    .unwrap();
     let mut hard = env::make("hopper-hard", &config, 1).unwrap();
     let mut plain = Mujoco::vectorized(Task::Hopper, 1).unwrap();
     let regions = Regions::new(3, volume_multiplier(Task::Hopper));

@@ -10,9 +10,11 @@ use super::mujoco::{Mujoco, Task, defaults_of, outcome};
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{BoxSpace, EnvEntry, EnvError, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::Key;
 use crate::metrics;
 use rand_chacha::ChaCha8Rng;
 use rand_mt::Mt;
+use serde_json::json;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
@@ -172,6 +174,17 @@ fn make(name: &str, num_envs: usize, invalid_reward: f64) -> Result<Box<dyn VecE
     Ok(Box::new(Hard::vectorized(task, num_envs, invalid_reward)?))
 }
 
+/// What a step whose action was invalid pays.
+const INVALID_REWARD: Key = Key {
+    name: "invalid_reward",
+    default: || json!(-10.0),
+    check: |value| match value.as_f64() {
+        Some(x) if x.is_finite() => Ok(()),
+        _ => Err("must be finite".into()),
+    },
+    meaning: "`*-hard` tasks: the reward of a step whose action was invalid",
+};
+
 macro_rules! entries {
     ($($name:literal),* $(,)?) => {
         pub(super) const ENTRIES: &[EnvEntry] = &[$(
@@ -181,9 +194,9 @@ macro_rules! entries {
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
                 defaults: || defaults_of($name),
                 episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,
-                keys: &[],
-                own_keys: &["invalid_reward"],
-                make: |config, n| make($name, n, config.invalid_reward),
+                keys: &[INVALID_REWARD],
+                own_keys: &[],
+                make: |config, n| make($name, n, INVALID_REWARD.read(config)),
             },
         )*];
     };
