@@ -17,6 +17,8 @@ use serde_json::Map;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 #[derive(Parser)]
 #[command(
@@ -661,6 +663,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
 fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
     crate::nn::Compute::new(exec.device).map_err(anyhow::Error::msg)?;
     let options = RunOptions {
+        stop: stop_on_signals()?,
         jobs: exec
             .jobs
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
@@ -674,12 +677,25 @@ fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
         },
         ..RunOptions::new(&db.db)
     };
+    Ok(options)
+}
+
+/// The flag Ctrl-C and SIGTERM raise, lowered for a new run. The handlers are registered once
+/// per process: a program that runs several sweeps keeps one pair, so a stop in one run does
+/// not make the next run's first Ctrl-C quit at once.
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    if let Some(stop) = STOP.get() {
+        stop.store(false, Ordering::SeqCst);
+        return Ok(stop.clone());
+    }
+    let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         // Registered first, so it sees the flag as the previous signal left it.
-        signal_hook::flag::register_conditional_shutdown(signal, 130, options.stop.clone())?;
-        signal_hook::flag::register(signal, options.stop.clone())?;
+        signal_hook::flag::register_conditional_shutdown(signal, 130, stop.clone())?;
+        signal_hook::flag::register(signal, stop.clone())?;
     }
-    Ok(options)
+    Ok(STOP.get_or_init(|| stop).clone())
 }
 
 /// 0 when every job ran to its end, 1 when some failed, 130 when the run was stopped.
