@@ -141,13 +141,6 @@ pub struct TrainConfig {
     pub probe_steps: Vec<u64>,
     /// Grid points per action axis of a probe.
     pub probe_grid: usize,
-    /// Discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the
-    /// action representations' noise), independent of the run seed.
-    pub task_seed: u64,
-    /// `mine`: the same layout (drawn from `task_seed`) in every episode.
-    pub fixed_layout: bool,
-    /// `mine`, `recsim`, `recsim-100k`, `recsim-500k`: `"paper"` or `"authors"`.
-    pub task_variant: TaskVariant,
     /// `recsim*`: number of items (the env names set 10K, 100K, 500K).
     pub items: usize,
     /// `recsim*`: standard deviation of the per-item noise on the true embedding in the
@@ -218,9 +211,6 @@ impl Default for TrainConfig {
             actor_final_norm: false,
             probe_steps: Vec::new(),
             probe_grid: 41,
-            task_seed: 0,
-            fixed_layout: false,
-            task_variant: TaskVariant::Paper,
             items: 10_000,
             item_noise: 1.0,
             extra_dims: 15,
@@ -602,18 +592,6 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
     (
         &["probe_steps", "probe_grid"],
         "when to store Q-landscape probes, and their grid points per axis",
-    ),
-    (
-        &["task_seed"],
-        "discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the representations' noise), independent of the run seed",
-    ),
-    (
-        &["fixed_layout"],
-        "`mine`: one layout (drawn from `task_seed`) for every episode",
-    ),
-    (
-        &["task_variant"],
-        "`mine` and the synthetic `recsim*` tasks: the paper's text (SPEC section 3), or `\"authors\"`, the authors' code (below)",
     ),
     (&["items"], "RecSim's number of items"),
     (

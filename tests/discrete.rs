@@ -160,10 +160,7 @@ fn mine_layouts_are_redrawn_unless_fixed() {
         others.iter().any(|o| *o != first),
         "other seeds, other layouts"
     );
-    let fixed = TrainConfig {
-        fixed_layout: true,
-        ..TrainConfig::default()
-    };
+    let fixed = with(&[("fixed_layout", json!(true))]);
     let mut a = env::make("mine", &fixed, 1).unwrap();
     let mut b = env::make("mine", &fixed, 1).unwrap();
     let set = a.action_set().unwrap();
@@ -593,7 +590,9 @@ fn authors_recsim_users_spend_a_time_budget() {
 fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
     for env_name in ["mine", "recsim"] {
         let mut job = short("td3", env_name, 1);
-        job.config.task_variant = TaskVariant::Authors;
+        job.config
+            .declared
+            .insert("task_variant".into(), json!("authors"));
         let mut records = Vec::new();
         train(&job, DeviceKind::Flex, &mut records).unwrap();
         assert!(
@@ -601,13 +600,19 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
             "{env_name}"
         );
     }
-    let config = TrainConfig {
-        task_variant: TaskVariant::Authors,
-        ..TrainConfig::default()
-    };
+    let config = with(&[("task_variant", json!("authors"))]);
     let err = env::make("recsim-data", &config, 1)
         .err()
         .unwrap()
         .to_string();
     assert!(err.contains("synthetic"), "{err}");
+}
+
+/// The defaults with `pairs` over them, checked as a sweep file's are.
+fn with(pairs: &[(&str, Value)]) -> TrainConfig {
+    let overrides: Map<String, Value> = pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect();
+    TrainConfig::from_overrides(&overrides).unwrap()
 }

@@ -4,8 +4,26 @@
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{ActionSet, BoxSpace};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::{Key, TaskVariant, check};
 use rand_chacha::ChaCha8Rng;
+use serde_json::json;
 use std::sync::Arc;
+
+/// The seed of a discrete task itself, which both families read.
+pub(super) const TASK_SEED: Key = Key {
+    name: "task_seed",
+    default: || json!(0),
+    check: check::count,
+    meaning: "discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the representations' noise), independent of the run seed",
+};
+
+/// Which definition of the task a job runs: the paper's or the authors' code.
+pub(super) const TASK_VARIANT: Key = Key {
+    name: "task_variant",
+    default: || json!("paper"),
+    check: check::parses::<TaskVariant>,
+    meaning: "`mine` and the synthetic `recsim*` tasks: the paper's text (SPEC section 3), or `\"authors\"`, the authors' code (below)",
+};
 
 /// One copy of a discrete-action task; `Persist` saves its episode's state.
 pub trait DiscreteTask: Send + Persist {

@@ -17,11 +17,11 @@
 //! code builds every copy from one seed (a late-binding closure), so its copies share one map;
 //! here each copy has its own.
 
-use super::discrete::{DiscreteTask, vectorize};
+use super::discrete::{DiscreteTask, TASK_SEED, TASK_VARIANT, vectorize};
 use super::vectorized::Outcome;
 use super::{ActionSet, EnvEntry, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::TaskVariant;
+use crate::config::{Key, TaskVariant, check};
 use crate::metrics;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -30,6 +30,14 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::sync::Arc;
+
+/// The same layout, drawn from `task_seed`, in every episode.
+const FIXED_LAYOUT: Key = Key {
+    name: "fixed_layout",
+    default: || serde_json::json!(false),
+    check: check::parses::<bool>,
+    meaning: "`mine`: one layout (drawn from `task_seed`) for every episode",
+};
 
 pub(super) const ENTRY: EnvEntry = EnvEntry {
     name: "mine",
@@ -49,20 +57,21 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         ]
     },
     episode_limit: |_| TIME_LIMIT,
-    keys: &[],
-    own_keys: &["task_seed", "fixed_layout", "task_variant"],
+    keys: &[TASK_SEED, FIXED_LAYOUT, TASK_VARIANT],
+    own_keys: &[],
     make: |config, n| {
-        let variant = config.task_variant;
-        let rules = Arc::new(Rules::of(config.task_seed, variant));
-        let layout = config
-            .fixed_layout
-            .then(|| Layout::draw(&mut ChaCha8Rng::seed_from_u64(config.task_seed)));
+        let (variant, seed): (TaskVariant, u64) =
+            (TASK_VARIANT.read(config), TASK_SEED.read(config));
+        let rules = Arc::new(Rules::of(seed, variant));
+        let layout = FIXED_LAYOUT
+            .read::<bool>(config)
+            .then(|| Layout::draw(&mut ChaCha8Rng::seed_from_u64(seed)));
         let copies = (0..n)
             .map(|i| {
                 let world = MineWorld::new(rules.clone(), layout);
                 match variant {
                     TaskVariant::Paper => world,
-                    TaskVariant::Authors => world.with_own_map(copy_seed(config.task_seed, i)),
+                    TaskVariant::Authors => world.with_own_map(copy_seed(seed, i)),
                 }
             })
             .collect();

@@ -25,7 +25,7 @@
 //! the episode terminates when it is spent (and is truncated at `episode_len`).
 
 use super::action_set::min_max_columns;
-use super::discrete::{DiscreteTask, vectorize};
+use super::discrete::{DiscreteTask, TASK_SEED, TASK_VARIANT, vectorize};
 use super::vectorized::Outcome;
 use super::{ActionSet, EnvEntry, EnvError, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -57,8 +57,6 @@ fn defaults(items: usize) -> Vec<(&'static str, Value)> {
 }
 
 const SYNTHETIC_KEYS: &[&str] = &[
-    "task_seed",
-    "task_variant",
     "items",
     "item_noise",
     "extra_dims",
@@ -71,7 +69,6 @@ const SYNTHETIC_KEYS: &[&str] = &[
     "ivf_probe",
 ];
 const DATA_KEYS: &[&str] = &[
-    "task_seed",
     "click_model",
     "score_skip",
     "interest_step",
@@ -90,7 +87,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
         defaults: || defaults(10_000),
         episode_limit: |config| config.episode_len,
-        keys: &[],
+        keys: &[TASK_SEED, TASK_VARIANT],
         own_keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
@@ -100,7 +97,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         summary: "RecSim with 100K items",
         defaults: || defaults(100_000),
         episode_limit: |config| config.episode_len,
-        keys: &[],
+        keys: &[TASK_SEED, TASK_VARIANT],
         own_keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
@@ -110,7 +107,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         summary: "RecSim with 500K items",
         defaults: || defaults(500_000),
         episode_limit: |config| config.episode_len,
-        keys: &[],
+        keys: &[TASK_SEED, TASK_VARIANT],
         own_keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
@@ -120,7 +117,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
         defaults: || defaults(10_000),
         episode_limit: |config| config.episode_len,
-        keys: &[],
+        keys: &[TASK_SEED],
         own_keys: DATA_KEYS,
         make: make_data,
     },
@@ -510,7 +507,7 @@ fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn supe
         .map(|i| {
             let copy = RecSim::new(catalog.clone(), model);
             if authors {
-                copy.with_budgeted_user(copy_seed(config.task_seed, i))
+                copy.with_budgeted_user(copy_seed(TASK_SEED.read::<u64>(config), i))
             } else {
                 copy
             }
@@ -522,10 +519,14 @@ fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn supe
 fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
     let key = format!(
         "synthetic {} {} {} {} {:?}",
-        config.items, config.item_noise, config.extra_dims, config.task_seed, config.task_variant
+        config.items,
+        config.item_noise,
+        config.extra_dims,
+        TASK_SEED.read::<u64>(config),
+        TASK_VARIANT.read::<TaskVariant>(config)
     );
     let catalog = cached(keyed(key, config), || {
-        let build = match config.task_variant {
+        let build = match TASK_VARIANT.read::<TaskVariant>(config) {
             TaskVariant::Paper => Catalog::synthetic,
             TaskVariant::Authors => Catalog::synthetic_authors,
         };
@@ -533,7 +534,7 @@ fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEn
             config.items,
             config.item_noise,
             config.extra_dims,
-            config.task_seed,
+            TASK_SEED.read::<u64>(config),
         );
         Ok(indexed(catalog, config))
     })?;
@@ -541,7 +542,7 @@ fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEn
 }
 
 fn make_data(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
-    if config.task_variant == TaskVariant::Authors {
+    if TASK_VARIANT.read::<TaskVariant>(config) == TaskVariant::Authors {
         return Err(data_error(
             "task_variant = \"authors\" is defined for the synthetic catalogs (recsim, \
              recsim-100k, recsim-500k) only"
