@@ -697,6 +697,14 @@ pub mod check {
         }
     }
 
+    /// A finite number.
+    pub fn finite(value: &Value) -> Result<(), String> {
+        match value.as_f64() {
+            Some(x) if x.is_finite() => Ok(()),
+            _ => Err("must be finite".into()),
+        }
+    }
+
     /// A finite number >= 0.
     pub fn non_negative(value: &Value) -> Result<(), String> {
         match value.as_f64() {

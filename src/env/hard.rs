@@ -10,7 +10,7 @@ use super::mujoco::{Mujoco, Task, defaults_of, outcome};
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{BoxSpace, EnvEntry, EnvError, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::Key;
+use crate::config::{Key, check};
 use crate::metrics;
 use rand_chacha::ChaCha8Rng;
 use rand_mt::Mt;
@@ -178,10 +178,7 @@ fn make(name: &str, num_envs: usize, invalid_reward: f64) -> Result<Box<dyn VecE
 const INVALID_REWARD: Key = Key {
     name: "invalid_reward",
     default: || json!(-10.0),
-    check: |value| match value.as_f64() {
-        Some(x) if x.is_finite() => Ok(()),
-        _ => Err("must be finite".into()),
-    },
+    check: check::finite,
     meaning: "`*-hard` tasks: the reward of a step whose action was invalid",
 };
 
