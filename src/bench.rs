@@ -605,8 +605,9 @@ fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
 
 /// The approximate index on RecSim's own items against exact search, one thread: recall@1
 /// for queries near items (an item plus N(0, 0.1^2) noise per dimension, where trained
-/// proposals land) and uniform in the box (the worst case: far from every cell), and the
-/// speed-up of 256-query batches.
+/// proposals land; 2048 of them) and uniform in the box (the worst case: far from every cell),
+/// and the speed-up of 256-query batches, at the default `ivf_probe` and at the fewest probes
+/// of [`PROBE_LADDER`] that reach recall 0.99 (the issue's target).
 fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let config = TrainConfig::from_overrides(
         &(env::lookup(env_name)?.defaults)()
@@ -619,10 +620,10 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let (n, d, batch) = (exact.len(), exact.dim(), 256);
     let started = Instant::now();
     let probe = config.ivf_probe;
-    let approximate = exact.exact().with_ivf(config.ivf_cells, probe);
+    let mut approximate = exact.exact().with_ivf(config.ivf_cells, probe);
     let build = started.elapsed().as_secs_f64();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let near: Vec<f32> = (0..batch)
+    let near: Vec<f32> = (0..8 * batch)
         .flat_map(|_| {
             let item = rng.random_range(0..n);
             exact
@@ -637,17 +638,49 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let uniform: Vec<f32> = (0..batch * d)
         .map(|_| rng.random_range(-1.0..=1.0))
         .collect();
-    let recall = |queries: &[f32]| {
-        let truth = exact.nearest(queries, 1);
-        let found = approximate.nearest(queries, 1);
-        truth.iter().zip(&found).filter(|(a, b)| a == b).count() as f64 / batch as f64
+    let truth_near = exact.nearest(&near, 1);
+    let truth_uniform = exact.nearest(&uniform, 1);
+    let recall = |index: &ActionSet, queries: &[f32], truth: &[usize]| {
+        let found = index.nearest(queries, 1);
+        let hits = truth.iter().zip(&found).filter(|(a, b)| a == b).count();
+        hits as f64 / truth.len() as f64
     };
+    let timed = &near[..batch * d];
     let exact_rate = rate_of(options, batch, || {
-        std::hint::black_box(exact.nearest(&near, 1));
+        std::hint::black_box(exact.nearest(timed, 1));
     });
-    let ivf_rate = rate_of(options, batch, || {
-        std::hint::black_box(approximate.nearest(&near, 1));
-    });
+    let speed_up = |index: &ActionSet| {
+        let rate = rate_of(options, batch, || {
+            std::hint::black_box(index.nearest(timed, 1));
+        });
+        (rate, rate / exact_rate)
+    };
+    let label = format!("ivf 1-NN, {n} x {d} RecSim items");
+    let at_default = format!("{label}, probe {probe} (default)");
+    let (rate, default_speed_up) = speed_up(&approximate);
+    let mut rows = vec![
+        BenchRow::new(
+            format!("{at_default}: recall@1, queries near items"),
+            recall(&approximate, &near, &truth_near),
+            "x",
+        )
+        .at_least(0.99),
+        BenchRow::new(
+            format!("{at_default}: recall@1, uniform queries"),
+            recall(&approximate, &uniform, &truth_uniform),
+            "x",
+        ),
+        BenchRow::new(
+            format!("{at_default}: queries/s (exact {exact_rate:.0})"),
+            rate,
+            "queries/s",
+        ),
+        BenchRow::new(
+            format!("{at_default}: speed-up over exact (index built in {build:.1} s)"),
+            default_speed_up,
+            "x",
+        ),
+    ];
     // Acting asks for one query at a time.
     let one = &near[..d];
     let exact_one = rate_of(options, 1, || {
@@ -656,38 +689,49 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let ivf_one = rate_of(options, 1, || {
         std::hint::black_box(approximate.nearest(one, 1));
     });
-    let label = format!("ivf 1-NN, {n} x {d} RecSim items, probe {probe}");
-    Ok(vec![
+    rows.push(
         BenchRow::new(
-            format!("{label}: recall@1, queries near items"),
-            recall(&near),
-            "x",
-        )
-        .at_least(0.99),
-        BenchRow::new(
-            format!("{label}: recall@1, uniform queries"),
-            recall(&uniform),
-            "x",
-        ),
-        BenchRow::new(
-            format!("{label}: queries/s (exact {exact_rate:.0})"),
-            ivf_rate,
-            "queries/s",
-        ),
-        BenchRow::new(
-            format!("{label}: speed-up over exact (index built in {build:.1} s)"),
-            ivf_rate / exact_rate,
-            "x",
-        )
-        .at_least(10.0),
-        BenchRow::new(
-            format!("{label}: speed-up, one query at a time (acting)"),
+            format!("{at_default}: speed-up, one query at a time (acting)"),
             ivf_one / exact_one,
             "x",
         )
         .at_least(10.0),
-    ])
+    );
+    let ladder: Vec<(usize, f64)> = PROBE_LADDER
+        .iter()
+        .map(|p| {
+            approximate.set_ivf_probe(*p);
+            (*p, recall(&approximate, &near, &truth_near))
+        })
+        .collect();
+    let listed: Vec<String> = ladder.iter().map(|(p, r)| format!("{p}: {r:.3}")).collect();
+    match ladder.iter().find(|(_, r)| *r >= 0.99) {
+        Some((fewest, reached)) => {
+            approximate.set_ivf_probe(*fewest);
+            let name = format!(
+                "{label}, fewest probes for recall@1 0.99 near items (by probe, {}): {fewest} \
+                 (recall {reached:.3}), speed-up over exact",
+                listed.join(", ")
+            );
+            rows.push(BenchRow::new(name, speed_up(&approximate).1, "x").at_least(10.0));
+        }
+        None => rows.push(
+            BenchRow::new(
+                format!(
+                    "{label}: no probe count of the ladder reaches recall@1 0.99 near items ({})",
+                    listed.join(", ")
+                ),
+                0.0,
+                "x",
+            )
+            .at_least(10.0),
+        ),
+    }
+    Ok(rows)
 }
+
+/// The probe counts `bench` tries for the fewest that reach recall 0.99.
+const PROBE_LADDER: [usize; 6] = [8, 12, 16, 24, 32, 48];
 
 /// TD3 end to end on Hopper at CleanRL's shape and settings (256-256 nets, batch 256, one
 /// update per env step after a 1K-step warm-up, no gradient clipping), the learning phase timed, beside CleanRL's own TD3 in PyTorch

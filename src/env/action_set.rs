@@ -91,6 +91,14 @@ impl ActionSet {
         self
     }
 
+    /// With an index: its queries scan the items of their `probe` nearest cells from now on
+    /// (what `ivf_probe` sets when it is built).
+    pub fn set_ivf_probe(&mut self, probe: usize) {
+        if let Some(index) = &mut self.index {
+            index.probe = probe.max(1);
+        }
+    }
+
     /// The same items searched exactly (what an approximate search is measured against).
     pub fn exact(&self) -> Self {
         Self::new(self.reps.clone(), self.dim)

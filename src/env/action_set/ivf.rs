@@ -2,8 +2,13 @@
 //! k-means cells, and a query scans only the items of its `probe` nearest cells (more where
 //! those hold fewer than the k items asked for), then re-ranks them exactly like the exact
 //! search. Deterministic: the cells come from a fixed-seed k-means.
+//!
+//! A batch is scanned cell by cell, every query probing a cell in turn while the cell is in
+//! cache. A cell holds few items and few queries probe it, too few for a matrix product to
+//! pay for packing its operands, so the cells are stored packed (`LANES` items at a time,
+//! dimension-major) and scanned by a small multiply-add kernel.
 
-use super::{ActionSet, Candidates, scan};
+use super::{ActionSet, Candidates};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -13,16 +18,23 @@ use rayon::prelude::*;
 const ITERATIONS: usize = 8;
 /// Items per cell the k-means trains on (a sample; faiss uses up to 256).
 const TRAIN_PER_CELL: usize = 64;
+/// Items per block: one AVX-512 vector (two AVX2 ones) of f32 per dimension. Up to 8 queries
+/// are scanned against a block together, so that each row loaded serves several and their
+/// sums are independent chains of multiply-adds.
+const LANES: usize = 16;
 
 pub(super) struct Ivf {
     /// The cells' centroids, searched exactly.
     centroids: ActionSet,
-    /// Every item's [-2 x, |x|^2] row, cell after cell, and the item each row is.
-    augmented: Vec<f32>,
+    /// Every item's [-2 x, |x|^2] row, cell after cell, in blocks of `LANES` items stored
+    /// dimension-major (d + 1 rows of `LANES` values); a cell's last block is padded.
+    blocks: Vec<f32>,
+    /// The item in each block slot (`u32::MAX` in padding, which is never offered).
     ids: Vec<u32>,
-    /// Cell c holds rows offsets[c]..offsets[c + 1].
-    offsets: Vec<usize>,
-    probe: usize,
+    /// Cell c holds blocks starts[c]..starts[c + 1], and sizes[c] items.
+    starts: Vec<usize>,
+    sizes: Vec<usize>,
+    pub probe: usize,
 }
 
 impl Ivf {
@@ -63,36 +75,44 @@ impl Ivf {
         let assigned = centroids.nearest(&set.reps, 1);
         let mut by_cell: Vec<u32> = (0..n as u32).collect();
         by_cell.sort_by_key(|i| (assigned[*i as usize], *i));
-        let mut offsets = vec![0usize; cells + 1];
+        let mut sizes = vec![0usize; cells];
         for c in &assigned {
-            offsets[c + 1] += 1;
-        }
-        for c in 0..cells {
-            offsets[c + 1] += offsets[c];
+            sizes[*c] += 1;
         }
         let d1 = d + 1;
-        let augmented = by_cell
-            .iter()
-            .flat_map(|i| {
-                let i = *i as usize;
-                set.augmented[i * d1..(i + 1) * d1].to_vec()
-            })
-            .collect();
+        let (mut blocks, mut ids, mut starts) = (Vec::new(), Vec::new(), vec![0]);
+        let mut members = by_cell.as_slice();
+        for size in &sizes {
+            let (cell, rest) = members.split_at(*size);
+            members = rest;
+            for chunk in cell.chunks(LANES) {
+                // Padding: no direction and an infinite norm, so its products are +inf.
+                let mut block = vec![0.0f32; d1 * LANES];
+                block[d * LANES..].fill(f32::INFINITY);
+                for (l, i) in chunk.iter().enumerate() {
+                    let row = &set.augmented[*i as usize * d1..(*i as usize + 1) * d1];
+                    for (j, v) in row.iter().enumerate() {
+                        block[j * LANES + l] = *v;
+                    }
+                }
+                blocks.extend(block);
+                ids.extend(chunk);
+                ids.resize(ids.len() + LANES - chunk.len(), u32::MAX);
+            }
+            starts.push(ids.len() / LANES);
+        }
         Self {
             centroids,
-            augmented,
-            ids: by_cell,
-            offsets,
+            blocks,
+            ids,
+            starts,
+            sizes,
             probe: probe.max(1),
         }
     }
 
     fn cells(&self) -> usize {
-        self.offsets.len() - 1
-    }
-
-    fn size(&self, cell: usize) -> usize {
-        self.offsets[cell + 1] - self.offsets[cell]
+        self.sizes.len()
     }
 
     /// Candidates of every query (rows of [q, 1]) among the
@@ -117,44 +137,41 @@ impl Ivf {
             .cells()
             .min(self.probe.max(2 * k.div_ceil(typical) + 1));
         let ranked = self.centroids.nearest(&raw, ranked_len);
-        let mut probes: Vec<Vec<usize>> = vec![Vec::new(); self.cells()];
+        // (cell, query) for every probe, then grouped by cell.
+        let mut probes: Vec<(u32, u32)> = Vec::with_capacity(rows * self.probe);
         let mut exact_rows = Vec::new();
         for (r, cells) in ranked.chunks_exact(ranked_len).enumerate() {
             let (mut taken, mut items) = (0, 0);
             // Empty cells (duplicate items can leave some) are neither scanned nor counted.
-            for &c in cells.iter().filter(|c| self.size(**c) > 0) {
+            for &c in cells.iter().filter(|c| self.sizes[**c] > 0) {
                 if taken >= self.probe && items >= k {
                     break;
                 }
-                probes[c].push(r);
+                probes.push((c as u32, r as u32));
                 taken += 1;
-                items += self.size(c);
+                items += self.sizes[c];
             }
             if items < k {
                 exact_rows.push(r);
             }
         }
-        let found: Vec<(usize, Candidates)> = probes
-            .par_iter()
-            .enumerate()
-            .filter(|(_, rows)| !rows.is_empty())
-            .flat_map_iter(|(c, rows)| {
-                let (start, end) = (self.offsets[c], self.offsets[c + 1]);
-                let picked: Vec<f32> = rows
-                    .iter()
-                    .flat_map(|r| queries[r * d1..(r + 1) * d1].to_vec())
-                    .collect();
-                let margins: Vec<f32> = rows.iter().map(|r| margin[*r]).collect();
-                let items = &self.augmented[start * d1..end * d1];
-                let ids = &self.ids[start..end];
-                let found = scan(items, d1, |j| ids[j], &picked, k, &margins);
-                rows.clone().into_iter().zip(found)
+        probes.sort_unstable();
+        let fresh =
+            || -> Vec<Candidates> { margin.iter().map(|m| Candidates::new(k, *m)).collect() };
+        let mut out = probes
+            .par_chunk_by(|a, b| a.0 == b.0)
+            .fold(fresh, |mut out, probes| {
+                let cell = probes[0].0 as usize;
+                let rows: Vec<usize> = probes.iter().map(|(_, r)| *r as usize).collect();
+                self.scan(cell, &rows, queries, d1, k, &mut out);
+                out
             })
-            .collect();
-        let mut out: Vec<Candidates> = margin.iter().map(|m| Candidates::new(k, *m)).collect();
-        for (r, c) in &found {
-            out[*r].extend(c);
-        }
+            .reduce(fresh, |mut all, part| {
+                for (a, p) in all.iter_mut().zip(&part) {
+                    a.extend(p);
+                }
+                all
+            });
         if !exact_rows.is_empty() {
             let picked: Vec<f32> = exact_rows
                 .iter()
@@ -171,6 +188,99 @@ impl Ivf {
         debug_assert_eq!(out.len(), rows);
         out
     }
+
+    /// Offers the items of `cell` to the candidates of each of `rows` (queries of `d1`),
+    /// block by block, so that each block is loaded once for all of them.
+    fn scan(
+        &self,
+        cell: usize,
+        rows: &[usize],
+        queries: &[f32],
+        d1: usize,
+        k: usize,
+        out: &mut [Candidates],
+    ) {
+        let first = self.starts[cell];
+        for b in first..self.starts[cell + 1] {
+            let block = &self.blocks[b * d1 * LANES..][..d1 * LANES];
+            let valid = (self.sizes[cell] - (b - first) * LANES).min(LANES);
+            let ids = &self.ids[b * LANES..][..valid];
+            // Groups of 8 queries, then of 4, 2 and 1 for the rest.
+            let mut rest = rows;
+            while !rest.is_empty() {
+                let (offer, size): (OfferFn, usize) = match rest.len() {
+                    8.. => (offer_products::<8>, 8),
+                    4.. => (offer_products::<4>, 4),
+                    2.. => (offer_products::<2>, 2),
+                    _ => (offer_products::<1>, 1),
+                };
+                let (group, tail) = rest.split_at(size);
+                offer(block, ids, group, queries, d1, k, out);
+                rest = tail;
+            }
+        }
+    }
+}
+
+type OfferFn = fn(&[f32], &[u32], &[usize], &[f32], usize, usize, &mut [Candidates]);
+
+/// Offers the items of one block (`ids`, its real items) to the candidates of `Q` queries.
+fn offer_products<const Q: usize>(
+    block: &[f32],
+    ids: &[u32],
+    rows: &[usize],
+    queries: &[f32],
+    d1: usize,
+    k: usize,
+    out: &mut [Candidates],
+) {
+    let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] * d1..][..d1]);
+    for (r, values) in rows.iter().zip(&products(block, group)) {
+        let c = &mut out[*r];
+        if k == 1 {
+            // Tighten first: few offers then pass the bound. Padding is +inf.
+            c.bound = c.bound.min(lanes_min(values) + c.margin);
+        }
+        let values = &values[..ids.len()];
+        if values.iter().filter(|v| **v <= c.bound).count() > 0 {
+            for (v, id) in values.iter().zip(ids) {
+                c.offer(*v, *id);
+            }
+        }
+    }
+}
+
+/// The least of a block's values, as a tree of vector minimums.
+fn lanes_min(values: &[f32; LANES]) -> f32 {
+    let mut m = *values;
+    let mut width = LANES / 2;
+    while width > 0 {
+        for i in 0..width {
+            m[i] = if m[i + width] < m[i] {
+                m[i + width]
+            } else {
+                m[i]
+            };
+        }
+        width /= 2;
+    }
+    m[0]
+}
+
+/// The products of `Q` queries with the `LANES` items of a block (dimension-major): one
+/// vector multiply-add per dimension and query.
+#[inline(always)]
+fn products<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> [[f32; LANES]; Q] {
+    let mut sums = [[0.0f32; LANES]; Q];
+    for (j, row) in block.chunks_exact(LANES).enumerate() {
+        for (sum, q) in sums.iter_mut().zip(&queries) {
+            let qj = q[j];
+            for (s, x) in sum.iter_mut().zip(row) {
+                *s = qj.mul_add(*x, *s);
+            }
+        }
+    }
+    sums
 }
 
 #[cfg(test)]
@@ -215,6 +325,25 @@ mod tests {
         assert_eq!(unique.len(), k);
         // Deterministic: the same index gives the same answers.
         assert_eq!(exact.exact().with_ivf(0, 16).nearest(&queries, 1), found);
+    }
+
+    #[test]
+    fn probing_every_cell_is_exact() {
+        // 1003 items: cells end in part-filled blocks, whose padding must never be found.
+        let exact = clustered(1003, 7);
+        let approximate = exact.exact().with_ivf(13, 13);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // 1 to 37 queries: every group size of the scan, and several groups per cell.
+        for rows in [1, 2, 3, 5, 8, 13, 37] {
+            let queries: Vec<f32> = (0..rows * 7).map(|_| rng.random_range(-1.0..1.0)).collect();
+            for k in [1, 4, 40] {
+                assert_eq!(
+                    approximate.nearest(&queries, k),
+                    exact.nearest(&queries, k),
+                    "{rows} queries, k = {k}"
+                );
+            }
+        }
     }
 
     #[test]
