@@ -619,8 +619,8 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let exact = env.action_set().expect("a discrete task").exact();
     let (n, d, batch) = (exact.len(), exact.dim(), 256);
     let started = Instant::now();
-    let probe = config.ivf_probe;
-    let mut approximate = exact.exact().with_ivf(config.ivf_cells, probe);
+    let probe: usize = config.declared("ivf_probe");
+    let mut approximate = exact.exact().with_ivf(config.declared("ivf_cells"), probe);
     let build = started.elapsed().as_secs_f64();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let near: Vec<f32> = (0..8 * batch)

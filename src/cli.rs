@@ -1054,36 +1054,34 @@ fn params_markdown() -> String {
         ),
         other => other.to_string(),
     };
+    // A key's default, and the tasks whose own defaults differ, grouped by value.
+    let default_of = |key: &str| {
+        let default = &defaults[key];
+        let mut own: Vec<(String, Vec<&str>)> = Vec::new();
+        for env in crate::env::registry() {
+            let own_default = (env.defaults)().into_iter().find(|(k, _)| *k == key);
+            if let Some((_, v)) = own_default.filter(|(_, v)| v != default) {
+                let v = show(&v);
+                match own.iter_mut().find(|(value, _)| *value == v) {
+                    Some((_, envs)) => envs.push(env.name),
+                    None => own.push((v, vec![env.name])),
+                }
+            }
+        }
+        let own: Vec<String> = own
+            .into_iter()
+            .map(|(v, envs)| format!("{} {v}", envs.join(", ")))
+            .collect();
+        if own.is_empty() {
+            show(default)
+        } else {
+            format!("{} ({})", show(default), own.join("; "))
+        }
+    };
     let mut out = String::from("| key | default | meaning |\n|---|---|---|\n");
     for (keys, meaning) in crate::config::KEY_DOCS {
         let names: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
-        let values: Vec<String> = keys
-            .iter()
-            .map(|key| {
-                // Tasks with their own default, grouped by value in registry order.
-                let mut own: Vec<(String, Vec<&str>)> = Vec::new();
-                for env in crate::env::registry() {
-                    let own_default = (env.defaults)().into_iter().find(|(k, _)| k == key);
-                    if let Some((_, v)) = own_default.filter(|(_, v)| *v != defaults[*key]) {
-                        let v = show(&v);
-                        match own.iter_mut().find(|(value, _)| *value == v) {
-                            Some((_, envs)) => envs.push(env.name),
-                            None => own.push((v, vec![env.name])),
-                        }
-                    }
-                }
-                let own: Vec<String> = own
-                    .into_iter()
-                    .map(|(v, envs)| format!("{} {v}", envs.join(", ")))
-                    .collect();
-                let default = show(&defaults[*key]);
-                if own.is_empty() {
-                    default
-                } else {
-                    format!("{default} ({})", own.join("; "))
-                }
-            })
-            .collect();
+        let values: Vec<String> = keys.iter().map(|key| default_of(key)).collect();
         out.push_str(&format!(
             "| {} | {} | {meaning} |\n",
             names.join(", "),
@@ -1095,10 +1093,11 @@ fn params_markdown() -> String {
     for key in crate::config::declared_keys() {
         if !shown.contains(&key.name) {
             shown.push(key.name);
-            let default = show(&(key.default)());
             out.push_str(&format!(
-                "| `{}` | {default} | {} |\n",
-                key.name, key.meaning
+                "| `{}` | {} | {} |\n",
+                key.name,
+                default_of(key.name),
+                key.meaning
             ));
         }
     }

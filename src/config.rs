@@ -35,26 +35,6 @@ pub enum NoiseKind {
     Ou,
 }
 
-/// RecSim's click model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ClickModel {
-    /// Softmax over [<e_u, e_i>, score_skip] (the paper).
-    Softmax,
-    /// softplus(score) / (softplus(score) + 2) (the authors' code).
-    Proportional,
-}
-
-/// How a discrete task finds the items nearest a vector.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum KnnIndex {
-    /// Brute force, exact (the default).
-    Exact,
-    /// An inverted-file index over k-means cells (`ivf_cells`, `ivf_probe`): approximate.
-    Ivf,
-}
-
 /// Which definition of Mine World and RecSim a job runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -141,34 +121,9 @@ pub struct TrainConfig {
     pub probe_steps: Vec<u64>,
     /// Grid points per action axis of a probe.
     pub probe_grid: usize,
-    /// `recsim*`: number of items (the env names set 10K, 100K, 500K).
-    pub items: usize,
-    /// `recsim*`: standard deviation of the per-item noise on the true embedding in the
-    /// action representation.
-    pub item_noise: f64,
-    /// `recsim*`: random dimensions appended to the action representations.
-    pub extra_dims: usize,
-    /// `recsim*`: `"softmax"` or `"proportional"`.
-    pub click_model: ClickModel,
-    /// `recsim*`: the skip option's score in the softmax click model.
-    pub score_skip: f64,
-    /// `recsim*`: step size y of the interest dynamics.
-    pub interest_step: f64,
-    /// `recsim*`: steps per episode.
-    pub episode_len: usize,
-    /// `recsim-data`: a MovieLens directory (ml-100k or ml-latest-small layout).
-    pub data_dir: String,
-    /// `recsim-data`: rank of the ratings factorization (the item and user embeddings).
-    pub factor_rank: usize,
-    /// `recsim*`: `"exact"` nearest-item search or the approximate `"ivf"` index.
-    pub knn_index: KnnIndex,
-    /// `recsim*` with `knn_index = "ivf"`: k-means cells (0: sqrt(items)).
-    pub ivf_cells: usize,
-    /// `recsim*` with `knn_index = "ivf"`: cells each query scans.
-    pub ivf_probe: usize,
     /// The keys that methods and tasks declare in their own files (`Key`), by name: read
-    /// with `Key::read`. They follow the fields in the job's canonical JSON, in registry
-    /// order, where the keys that moved there (`k_frac` to `greedy_entropy`) were fields.
+    /// with `Key::read`. A job's canonical JSON orders them by `CANONICAL_ORDER`, where the
+    /// keys that were fields before keep their place.
     #[serde(flatten)]
     pub declared: Map<String, Value>,
 }
@@ -211,18 +166,6 @@ impl Default for TrainConfig {
             actor_final_norm: false,
             probe_steps: Vec::new(),
             probe_grid: 41,
-            items: 10_000,
-            item_noise: 1.0,
-            extra_dims: 15,
-            click_model: ClickModel::Softmax,
-            score_skip: 0.0,
-            interest_step: 0.3,
-            episode_len: 20,
-            data_dir: String::new(),
-            factor_rank: 16,
-            knn_index: KnnIndex::Exact,
-            ivf_cells: 0,
-            ivf_probe: 48,
             declared: declared_keys()
                 .into_iter()
                 .map(|key| (key.name.to_string(), (key.default)()))
@@ -381,17 +324,10 @@ impl TrainConfig {
             }
             "list_len" => self.list_len > 0,
             "probe_grid" => (2..=201).contains(&self.probe_grid),
-            "items" => self.items >= 30,
-            "item_noise" | "score_skip" => {
-                self.item_noise >= 0.0 && self.item_noise.is_finite() && self.score_skip.is_finite()
-            }
-            "interest_step" => unit(self.interest_step),
-            "episode_len" | "factor_rank" => self.episode_len > 0 && self.factor_rank > 0,
             "selection_epsilon" | "selection_eps_end" => {
                 unit(self.selection_epsilon) && unit(self.selection_eps_end)
             }
             "flush_denormals" => !self.flush_denormals || cfg!(target_arch = "x86_64"),
-            "ivf_probe" => self.ivf_probe > 0,
             _ => true,
         };
         if ok {
@@ -410,9 +346,6 @@ fn range_of(key: &str) -> String {
         "tau" => "must be in (0, 1]".into(),
         "buffer_size" => "must be at least batch_size".into(),
         "probe_grid" => "must be in 2..=201".into(),
-        "items" => "must be at least 30 (one per category)".into(),
-        "interest_step" => "must be in [0, 1]".into(),
-        "item_noise" | "score_skip" => "must be finite (item_noise >= 0)".into(),
         "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
         "flush_denormals" => "can be true on x86-64 only".into(),
         "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
@@ -592,27 +525,6 @@ pub const KEY_DOCS: &[(&[&str], &str)] = &[
     (
         &["probe_steps", "probe_grid"],
         "when to store Q-landscape probes, and their grid points per axis",
-    ),
-    (&["items"], "RecSim's number of items"),
-    (
-        &["item_noise", "extra_dims"],
-        "RecSim: std of the per-item noise on the true embedding in the representation, and the random dimensions appended to it",
-    ),
-    (
-        &["click_model", "score_skip"],
-        "RecSim: softmax over [<e_u, e_i>, score_skip], or `\"proportional\"` (softplus(s) / (softplus(s) + 2))",
-    ),
-    (
-        &["interest_step", "episode_len"],
-        "RecSim: the interest dynamics' step y, and steps per episode",
-    ),
-    (
-        &["knn_index", "ivf_cells", "ivf_probe"],
-        "RecSim: nearest-item search, `\"exact\"` or the approximate `\"ivf\"` (k-means cells, 0 = sqrt(items), and the cells each query scans)",
-    ),
-    (
-        &["data_dir", "factor_rank"],
-        "`recsim-data`: the MovieLens directory, and the rank of the ratings factorization",
     ),
 ];
 

@@ -61,7 +61,7 @@ const CENTRE: AgentEntry = AgentEntry {
     discrete: false,
     authors_init: false,
     keys: &[OFFSET],
-    own_keys: &[],
+    shared_keys: &[],
     validate: |_, _| Ok(()),
     make: |context| {
         Box::new(Centre {
@@ -132,7 +132,6 @@ const LINE: EnvEntry = EnvEntry {
     defaults: Vec::new,
     episode_limit: |_| 1,
     keys: &[SHIFT],
-    own_keys: &[],
     make: |config, n| {
         let line = Line {
             x: 0.0,

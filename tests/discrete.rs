@@ -3,10 +3,11 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use savo::config::{ClickModel, TaskVariant, TrainConfig};
+use savo::config::{TaskVariant, TrainConfig};
 use savo::env::Catalog;
+
 use savo::env::{
-    self, DiscreteTask, Layout, MineWorld, MovieLens, RecSim, Rewards, Rules, UserModel,
+    self, ClickModel, DiscreteTask, Layout, MineWorld, MovieLens, RecSim, Rewards, Rules, UserModel,
 };
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
@@ -331,11 +332,10 @@ fn recsim_data_loads_both_movielens_layouts() {
         assert_eq!(catalog.dim(), 4);
         let genre_dims = if latest { 3 } else { 19 };
         assert_eq!(catalog.set.dim(), genre_dims + 4);
-        let config = TrainConfig {
-            data_dir: dir.path().display().to_string(),
-            factor_rank: 4,
-            ..TrainConfig::default()
-        };
+        let config = with(&[
+            ("data_dir", json!(dir.path().display().to_string())),
+            ("factor_rank", json!(4)),
+        ]);
         let mut env = env::make("recsim-data", &config, 3).unwrap();
         let obs = env.reset(0);
         assert_eq!(obs.len(), 12);
@@ -349,10 +349,7 @@ fn recsim_data_loads_both_movielens_layouts() {
 #[test]
 fn recsim_data_errors_name_the_expected_files() {
     let empty = tempfile::tempdir().unwrap();
-    let config = TrainConfig {
-        data_dir: empty.path().display().to_string(),
-        ..TrainConfig::default()
-    };
+    let config = with(&[("data_dir", json!(empty.path().display().to_string()))]);
     let err = env::make("recsim-data", &config, 1)
         .err()
         .unwrap()
@@ -435,10 +432,7 @@ fn td3_and_savo_run_deterministically_on_discrete_tasks() {
 
 #[test]
 fn discrete_envs_take_item_representations_bit_for_bit() {
-    let config = TrainConfig {
-        items: 500,
-        ..TrainConfig::default()
-    };
+    let config = with(&[("items", json!(500))]);
     let env = env::make("recsim", &config, 1).unwrap();
     let set = env.action_set().unwrap();
     for item in 0..set.len() {

@@ -26,7 +26,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: false,
     keys: &[POPULATION, ELITES, ITERATIONS],
-    own_keys: &[],
+    shared_keys: &[],
     validate: |config, _| {
         if ELITES.read::<usize>(config) <= POPULATION.read::<usize>(config) {
             Ok(())

@@ -57,7 +57,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: false,
     authors_init: false,
     keys: GREEDY_KEYS,
-    own_keys: &[],
+    shared_keys: &[],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, false)),
 };

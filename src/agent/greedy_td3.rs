@@ -10,7 +10,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: false,
     keys: super::greedy::GREEDY_KEYS,
-    own_keys: &[],
+    shared_keys: &[],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, true)),
 };

@@ -170,11 +170,12 @@ pub struct AgentEntry {
     /// Whether the method builds its networks with the authors' options (`init`,
     /// `actor_final_norm`), as the methods on `savo.rs` do.
     pub authors_init: bool,
-    /// The method's own keys beyond the TD3 base, which every method reads: the report labels
-    /// a job by the keys its method and task read.
-    pub own_keys: &'static [&'static str],
-    /// Keys the method declares in its own file (default, check, meaning), read with
-    /// `TrainConfig::declared`; the method reads them as it reads its `own_keys`.
+    /// The keys beyond the TD3 base that the method reads and shares with other methods,
+    /// fields of `TrainConfig` (K and the selection epsilon): the report labels a job by the
+    /// keys its method and task read.
+    pub shared_keys: &'static [&'static str],
+    /// The method's own keys, declared in its file (default, check, meaning) and read with
+    /// `Key::read`.
     pub keys: &'static [crate::config::Key],
     /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
     pub validate: fn(&TrainConfig, bool) -> Result<(), Refusal>,
@@ -182,10 +183,10 @@ pub struct AgentEntry {
 }
 
 impl AgentEntry {
-    /// The keys the method reads beyond the TD3 base: its `own_keys` and its declared `keys`.
+    /// The keys the method reads beyond the TD3 base: its `shared_keys` and its declared `keys`.
     pub fn key_names(&self) -> Vec<&'static str> {
         let declared = self.keys.iter().map(|k| k.name);
-        self.own_keys.iter().copied().chain(declared).collect()
+        self.shared_keys.iter().copied().chain(declared).collect()
     }
 }
 

@@ -190,7 +190,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: true,
     keys: SAVO_DECLARED,
-    own_keys: SAVO_KEYS,
+    shared_keys: SAVO_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };

@@ -18,7 +18,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: false,
     authors_init: false,
     keys: &[],
-    own_keys: &[
+    shared_keys: &[
         "list_len",
         "selection_epsilon",
         "selection_eps_end",

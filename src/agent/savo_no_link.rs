@@ -10,7 +10,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: true,
     keys: super::savo::ABLATION_DECLARED,
-    own_keys: super::savo::ABLATION_KEYS,
+    shared_keys: super::savo::ABLATION_KEYS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::NoLink)),
 };

@@ -27,7 +27,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     authors_init: true,
     // On discrete tasks TD3's surrogate critic is fitted where `successive_data` says.
     keys: &[super::savo::SUCCESSIVE_DATA],
-    own_keys: &[],
+    shared_keys: &[],
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())

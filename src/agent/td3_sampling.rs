@@ -10,7 +10,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: false,
     keys: super::wolpertinger::CANDIDATE_DRAWS,
-    own_keys: super::wolpertinger::CANDIDATE_KEYS,
+    shared_keys: super::wolpertinger::CANDIDATE_KEYS,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, true)),
 };

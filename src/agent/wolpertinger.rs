@@ -57,7 +57,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     discrete: true,
     authors_init: false,
     keys: CANDIDATE_DRAWS,
-    own_keys: CANDIDATE_KEYS,
+    shared_keys: CANDIDATE_KEYS,
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, false)),
 };

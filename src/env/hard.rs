@@ -192,7 +192,6 @@ macro_rules! entries {
                 defaults: || defaults_of($name),
                 episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,
                 keys: &[INVALID_REWARD],
-                own_keys: &[],
                 make: |config, n| make($name, n, INVALID_REWARD.read(config)),
             },
         )*];

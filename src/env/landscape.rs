@@ -23,7 +23,6 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     episode_limit: |_| 1,
     keys: &[SEED, DIM, BUMPS],
-    own_keys: &[],
     make: |config, n| Ok(Box::new(Landscape::vectorized(params_of(config)?, n))),
 };
 

@@ -58,7 +58,6 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     },
     episode_limit: |_| TIME_LIMIT,
     keys: &[TASK_SEED, FIXED_LAYOUT, TASK_VARIANT],
-    own_keys: &[],
     make: |config, n| {
         let (variant, seed): (TaskVariant, u64) =
             (TASK_VARIANT.read(config), TASK_SEED.read(config));

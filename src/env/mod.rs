@@ -21,7 +21,7 @@ pub use landscape::{Landscape, LandscapeParams};
 pub use mine::{Layout, MineWorld, Rewards, Rules, Tool};
 pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
-pub use recsim::{Catalog, MovieLens, RecSim, UserModel};
+pub use recsim::{Catalog, ClickModel, KnnIndex, MovieLens, RecSim, UserModel};
 pub use vectorized::{EnvCopy, Outcome, Vectorized};
 
 use crate::checkpoint::Persist;
@@ -144,20 +144,16 @@ pub struct EnvEntry {
     pub defaults: fn() -> Vec<(&'static str, Value)>,
     /// The most steps an episode of this task can last under `config` (cost estimates).
     pub episode_limit: fn(&TrainConfig) -> usize,
-    /// The task's own keys: read by this task only (the report labels a job by the keys its
-    /// method and task read).
-    pub own_keys: &'static [&'static str],
-    /// Keys the task declares in its own file (default, check, meaning), read with
-    /// `TrainConfig::declared`.
+    /// The task's own keys, declared in its file (default, check, meaning) and read with
+    /// `Key::read`: the report labels a job by the keys its method and task read.
     pub keys: &'static [crate::config::Key],
     pub make: MakeEnv,
 }
 
 impl EnvEntry {
-    /// The keys the task reads: its `own_keys` and its declared `keys`.
+    /// The keys the task reads beyond the run and TD3 base keys.
     pub fn key_names(&self) -> Vec<&'static str> {
-        let declared = self.keys.iter().map(|k| k.name);
-        self.own_keys.iter().copied().chain(declared).collect()
+        self.keys.iter().map(|k| k.name).collect()
     }
 }
 

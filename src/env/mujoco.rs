@@ -536,7 +536,6 @@ macro_rules! entries {
                 defaults: || defaults_of($task),
                 episode_limit: |_| MAX_EPISODE_STEPS as usize,
                 keys: &[],
-                own_keys: &[],
                 make: |_, n| make($task, n),
             },
         )*];

@@ -22,7 +22,6 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
     defaults: || vec![("warmup_steps", json!(1000))],
     episode_limit: |_| MAX_EPISODE_STEPS as usize,
     keys: &[],
-    own_keys: &[],
     make: |_, n| Ok(Box::new(Pendulum::vectorized(n))),
 };
 

@@ -29,7 +29,7 @@ use super::discrete::{DiscreteTask, TASK_SEED, TASK_VARIANT, vectorize};
 use super::vectorized::Outcome;
 use super::{ActionSet, EnvEntry, EnvError, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{ClickModel, KnnIndex, TaskVariant, TrainConfig};
+use crate::config::{Key, TaskVariant, TrainConfig, check};
 use crate::metrics;
 use nalgebra::{DMatrix, SymmetricEigen};
 use rand::seq::SliceRandom;
@@ -56,28 +56,139 @@ fn defaults(items: usize) -> Vec<(&'static str, Value)> {
     ]
 }
 
-const SYNTHETIC_KEYS: &[&str] = &[
-    "items",
-    "item_noise",
-    "extra_dims",
-    "click_model",
-    "score_skip",
-    "interest_step",
-    "episode_len",
-    "knn_index",
-    "ivf_cells",
-    "ivf_probe",
+/// RecSim's click model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClickModel {
+    /// Softmax over [<e_u, e_i>, score_skip] (the paper).
+    Softmax,
+    /// softplus(score) / (softplus(score) + 2) (the authors' code).
+    Proportional,
+}
+
+/// How a discrete task finds the items nearest a vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum KnnIndex {
+    /// Brute force, exact (the default).
+    Exact,
+    /// An inverted-file index over k-means cells (`ivf_cells`, `ivf_probe`): approximate.
+    Ivf,
+}
+
+pub const ITEMS: Key = Key {
+    name: "items",
+    default: || json!(10_000),
+    check: |value| match value.as_u64() {
+        Some(n) if n >= CATEGORIES as u64 => Ok(()),
+        _ => Err("must be an integer of at least 30 (one item per category)".into()),
+    },
+    meaning: "RecSim's number of items (the env names set 10K, 100K and 500K)",
+};
+
+pub const ITEM_NOISE: Key = Key {
+    name: "item_noise",
+    default: || json!(1.0),
+    check: check::non_negative,
+    meaning: "RecSim: std of the per-item noise on the true embedding in the representation",
+};
+
+pub const EXTRA_DIMS: Key = Key {
+    name: "extra_dims",
+    default: || json!(15),
+    check: check::count,
+    meaning: "RecSim: random N(0, 1) dimensions appended to the representation",
+};
+
+pub const CLICK_MODEL: Key = Key {
+    name: "click_model",
+    default: || json!("softmax"),
+    check: check::parses::<ClickModel>,
+    meaning: "RecSim: softmax over [<e_u, e_i>, score_skip], or `\"proportional\"` (softplus(s) / (softplus(s) + 2), the authors' code)",
+};
+
+pub const SCORE_SKIP: Key = Key {
+    name: "score_skip",
+    default: || json!(0.0),
+    check: check::finite,
+    meaning: "RecSim: the skip option's score in the softmax click model",
+};
+
+pub const INTEREST_STEP: Key = Key {
+    name: "interest_step",
+    default: || json!(0.3),
+    check: check::unit,
+    meaning: "RecSim: the interest dynamics' step y",
+};
+
+pub const EPISODE_LEN: Key = Key {
+    name: "episode_len",
+    default: || json!(20),
+    check: check::positive_count,
+    meaning: "RecSim: steps per episode",
+};
+
+pub const KNN_INDEX: Key = Key {
+    name: "knn_index",
+    default: || json!("exact"),
+    check: check::parses::<KnnIndex>,
+    meaning: "RecSim: nearest-item search, `\"exact\"` or the approximate `\"ivf\"` (k-means cells, `ivf_cells` and `ivf_probe`)",
+};
+
+pub const IVF_CELLS: Key = Key {
+    name: "ivf_cells",
+    default: || json!(0),
+    check: check::count,
+    meaning: "RecSim with `knn_index = \"ivf\"`: k-means cells (0: sqrt(items))",
+};
+
+pub const IVF_PROBE: Key = Key {
+    name: "ivf_probe",
+    default: || json!(48),
+    check: check::positive_count,
+    meaning: "RecSim with `knn_index = \"ivf\"`: the cells each query scans",
+};
+
+pub const DATA_DIR: Key = Key {
+    name: "data_dir",
+    default: || json!(""),
+    check: check::parses::<String>,
+    meaning: "`recsim-data`: the MovieLens directory (ml-100k or ml-latest-small layout)",
+};
+
+pub const FACTOR_RANK: Key = Key {
+    name: "factor_rank",
+    default: || json!(16),
+    check: check::positive_count,
+    meaning: "`recsim-data`: the rank of the ratings factorization (the item and user embeddings)",
+};
+
+/// The keys of the synthetic catalogs, and of the MovieLens one.
+const SYNTHETIC_KEYS: &[Key] = &[
+    TASK_SEED,
+    TASK_VARIANT,
+    ITEMS,
+    ITEM_NOISE,
+    EXTRA_DIMS,
+    CLICK_MODEL,
+    SCORE_SKIP,
+    INTEREST_STEP,
+    EPISODE_LEN,
+    KNN_INDEX,
+    IVF_CELLS,
+    IVF_PROBE,
 ];
-const DATA_KEYS: &[&str] = &[
-    "click_model",
-    "score_skip",
-    "interest_step",
-    "episode_len",
-    "data_dir",
-    "factor_rank",
-    "knn_index",
-    "ivf_cells",
-    "ivf_probe",
+const DATA_KEYS: &[Key] = &[
+    TASK_SEED,
+    CLICK_MODEL,
+    SCORE_SKIP,
+    INTEREST_STEP,
+    EPISODE_LEN,
+    DATA_DIR,
+    FACTOR_RANK,
+    KNN_INDEX,
+    IVF_CELLS,
+    IVF_PROBE,
 ];
 
 pub(super) const ENTRIES: &[EnvEntry] = &[
@@ -86,9 +197,8 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
         defaults: || defaults(10_000),
-        episode_limit: |config| config.episode_len,
-        keys: &[TASK_SEED, TASK_VARIANT],
-        own_keys: SYNTHETIC_KEYS,
+        episode_limit: |config| EPISODE_LEN.read(config),
+        keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
     EnvEntry {
@@ -96,9 +206,8 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim with 100K items",
         defaults: || defaults(100_000),
-        episode_limit: |config| config.episode_len,
-        keys: &[TASK_SEED, TASK_VARIANT],
-        own_keys: SYNTHETIC_KEYS,
+        episode_limit: |config| EPISODE_LEN.read(config),
+        keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
     EnvEntry {
@@ -106,9 +215,8 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim with 500K items",
         defaults: || defaults(500_000),
-        episode_limit: |config| config.episode_len,
-        keys: &[TASK_SEED, TASK_VARIANT],
-        own_keys: SYNTHETIC_KEYS,
+        episode_limit: |config| EPISODE_LEN.read(config),
+        keys: SYNTHETIC_KEYS,
         make: make_synthetic,
     },
     EnvEntry {
@@ -116,9 +224,8 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
         defaults: || defaults(10_000),
-        episode_limit: |config| config.episode_len,
-        keys: &[TASK_SEED],
-        own_keys: DATA_KEYS,
+        episode_limit: |config| EPISODE_LEN.read(config),
+        keys: DATA_KEYS,
         make: make_data,
     },
 ];
@@ -256,10 +363,10 @@ pub struct UserModel {
 impl UserModel {
     fn of(config: &TrainConfig) -> Self {
         Self {
-            click_model: config.click_model,
-            score_skip: config.score_skip,
-            interest_step: config.interest_step as f32,
-            episode_len: config.episode_len,
+            click_model: CLICK_MODEL.read(config),
+            score_skip: SCORE_SKIP.read(config),
+            interest_step: INTEREST_STEP.read::<f64>(config) as f32,
+            episode_len: EPISODE_LEN.read(config),
         }
     }
 
@@ -485,17 +592,22 @@ fn cached(
 
 /// The catalog's key in the cache, with the search its items are indexed for.
 fn keyed(catalog: String, config: &TrainConfig) -> String {
-    match config.knn_index {
+    match KNN_INDEX.read(config) {
         KnnIndex::Exact => catalog,
-        KnnIndex::Ivf => format!("{catalog} ivf {} {}", config.ivf_cells, config.ivf_probe),
+        KnnIndex::Ivf => format!(
+            "{catalog} ivf {} {}",
+            IVF_CELLS.read::<usize>(config),
+            IVF_PROBE.read::<usize>(config)
+        ),
     }
 }
 
 /// The catalog with its items indexed as `config` asks.
 fn indexed(mut catalog: Catalog, config: &TrainConfig) -> Catalog {
-    if config.knn_index == KnnIndex::Ivf {
+    if KNN_INDEX.read::<KnnIndex>(config) == KnnIndex::Ivf {
         let set = Arc::try_unwrap(catalog.set).unwrap_or_else(|shared| shared.exact());
-        catalog.set = Arc::new(set.with_ivf(config.ivf_cells, config.ivf_probe));
+        let (cells, probe) = (IVF_CELLS.read(config), IVF_PROBE.read(config));
+        catalog.set = Arc::new(set.with_ivf(cells, probe));
     }
     catalog
 }
@@ -517,11 +629,13 @@ fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn supe
 }
 
 fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
+    let (items, noise, extra_dims): (usize, f64, usize) = (
+        ITEMS.read(config),
+        ITEM_NOISE.read(config),
+        EXTRA_DIMS.read(config),
+    );
     let key = format!(
-        "synthetic {} {} {} {} {:?}",
-        config.items,
-        config.item_noise,
-        config.extra_dims,
+        "synthetic {items} {noise} {extra_dims} {} {:?}",
         TASK_SEED.read::<u64>(config),
         TASK_VARIANT.read::<TaskVariant>(config)
     );
@@ -530,12 +644,7 @@ fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEn
             TaskVariant::Paper => Catalog::synthetic,
             TaskVariant::Authors => Catalog::synthetic_authors,
         };
-        let catalog = build(
-            config.items,
-            config.item_noise,
-            config.extra_dims,
-            TASK_SEED.read::<u64>(config),
-        );
+        let catalog = build(items, noise, extra_dims, TASK_SEED.read::<u64>(config));
         Ok(indexed(catalog, config))
     })?;
     Ok(env_of(catalog, config, n))
@@ -549,11 +658,12 @@ fn make_data(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, E
                 .into(),
         ));
     }
-    let dir = PathBuf::from(&config.data_dir);
-    let key = format!("movielens {} {}", dir.display(), config.factor_rank);
+    let dir = PathBuf::from(DATA_DIR.read::<String>(config));
+    let rank: usize = FACTOR_RANK.read(config);
+    let key = format!("movielens {} {rank}", dir.display());
     let catalog = cached(keyed(key, config), || {
         let data = MovieLens::load(&dir)?;
-        Ok(indexed(data.catalog(config.factor_rank), config))
+        Ok(indexed(data.catalog(rank), config))
     })?;
     Ok(env_of(catalog, config, n))
 }
