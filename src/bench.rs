@@ -4,7 +4,7 @@
 
 use crate::agent::{self, AgentContext};
 use crate::checkpoint::{Checkpoint, CheckpointError};
-use crate::config::TrainConfig;
+use crate::config::{Checked, TrainConfig};
 use crate::env::{self, ActionSet, Mujoco, Task, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
@@ -201,7 +201,8 @@ fn updates(method: &str, list_len: usize, hidden: &[usize], options: &BenchOptio
         batch_size: batch,
         list_len,
         ..TrainConfig::default()
-    };
+    }
+    .check()?;
     let mut agent = agent::make(
         method,
         AgentContext {
@@ -241,7 +242,7 @@ fn updates(method: &str, list_len: usize, hidden: &[usize], options: &BenchOptio
 
 /// Raw Pendulum-v1 steps per second (one copy, random actions).
 fn env_steps(options: &BenchOptions) -> BenchRow {
-    let mut env = env::make("pendulum", &TrainConfig::default(), 1).expect("pendulum builds");
+    let mut env = env::make("pendulum", &Checked::default(), 1).expect("pendulum builds");
     env.reset(0);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let actions: Vec<f32> = (0..1024).map(|_| rng.random_range(-2.0..2.0)).collect();

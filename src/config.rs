@@ -1,8 +1,11 @@
-//! Hyperparameters of one training job: a validated struct with SPEC defaults.
+//! Hyperparameters of one training job, with SPEC defaults.
 //!
 //! Sweep files, `--set key=value` and the database all speak this one flat namespace. The
-//! struct is the single source of truth: its serialized default lists the known keys, their
-//! types (a key whose default is a list takes list values) and their defaults.
+//! struct's serialized default lists the known keys, their types (a key whose default is a
+//! list takes list values) and their defaults: its fields are the run keys, the TD3 base and
+//! the keys several methods share; methods and tasks declare their own keys (`Key`) in their
+//! files. A `TrainConfig` is unchecked; [`TrainConfig::check`] turns it into a [`Checked`],
+//! the only kind the trainer, the agents and the tasks take.
 
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -227,7 +230,7 @@ impl TrainConfig {
     }
 
     /// Builds a config from defaults overridden by `overrides`, checking every key.
-    pub fn from_overrides(overrides: &Map<String, Value>) -> Result<Self, ConfigError> {
+    pub fn from_overrides(overrides: &Map<String, Value>) -> Result<Checked, ConfigError> {
         let mut map = Self::default_map();
         for (key, value) in overrides {
             Self::check_value(key, value)?;
@@ -242,8 +245,13 @@ impl TrainConfig {
                 key: "?".into(),
                 message: e.to_string(),
             })?;
-        config.validate()?;
-        Ok(config)
+        config.check()
+    }
+
+    /// The config checked: every key in its range, and the rules between keys.
+    pub fn check(self) -> Result<Checked, ConfigError> {
+        self.validate()?;
+        Ok(Checked(self))
     }
 
     pub fn to_map(&self) -> Map<String, Value> {
@@ -254,7 +262,7 @@ impl TrainConfig {
     }
 
     /// Range checks of every key, then the checks that involve several keys.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), ConfigError> {
         for key in Self::known_keys() {
             self.validate_key(&key)?;
         }
@@ -335,6 +343,47 @@ impl TrainConfig {
         } else {
             Err(bad(key, &range_of(key)))
         }
+    }
+}
+
+/// A config that passed [`TrainConfig::check`]: what the trainer, the agents and the tasks
+/// take, so that no code path runs an unchecked one (linfa's checked parameters). It reads as a
+/// `TrainConfig`; a change goes through [`Checked::with`], which checks again.
+///
+/// Nothing else makes one:
+/// ```compile_fail,E0603
+/// let unchecked = savo::config::Checked(savo::config::TrainConfig::default());
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct Checked(TrainConfig);
+
+impl Checked {
+    /// This config changed by `change`, checked again.
+    pub fn with(self, change: impl FnOnce(&mut TrainConfig)) -> Result<Self, ConfigError> {
+        let mut config = self.0;
+        change(&mut config);
+        config.check()
+    }
+
+    pub fn into_inner(self) -> TrainConfig {
+        self.0
+    }
+}
+
+impl std::ops::Deref for Checked {
+    type Target = TrainConfig;
+
+    fn deref(&self) -> &TrainConfig {
+        &self.0
+    }
+}
+
+impl Default for Checked {
+    fn default() -> Self {
+        TrainConfig::default()
+            .check()
+            .expect("the defaults pass their checks (config::tests)")
     }
 }
 
@@ -667,8 +716,21 @@ mod tests {
     #[test]
     fn defaults_round_trip_and_validate() {
         let config = TrainConfig::from_overrides(&Map::new()).unwrap();
-        assert_eq!(config, TrainConfig::default());
+        assert_eq!(config.into_inner(), TrainConfig::default());
+        assert_eq!(Checked::default(), TrainConfig::default().check().unwrap());
         assert!(TrainConfig::known_keys().contains(&"list_len".to_string()));
+    }
+
+    #[test]
+    fn a_checked_config_changes_only_through_another_check() {
+        let config = Checked::default().with(|c| c.gamma = 0.5).unwrap();
+        assert_eq!(config.gamma, 0.5);
+        let err = config.with(|c| c.gamma = 1.5).unwrap_err();
+        assert_eq!(err.to_string(), "hyperparameter `gamma`: must be in [0, 1]");
+        let mut unchecked = TrainConfig::default();
+        unchecked.declared.insert("summarizer".into(), json!("rnn"));
+        let err = unchecked.check().unwrap_err();
+        assert_eq!(err.key(), "summarizer", "{err}");
     }
 
     #[test]

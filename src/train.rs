@@ -5,7 +5,7 @@
 
 use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
-use crate::config::{CANONICAL_ORDER, TrainConfig};
+use crate::config::{CANONICAL_ORDER, Checked, TrainConfig};
 use crate::env::{self, VecEnv};
 use crate::metrics;
 use crate::nn::{Compute, DeviceKind, FlushDenormals};
@@ -32,7 +32,7 @@ pub struct JobSpec {
     pub method: String,
     pub env: String,
     pub seed: u64,
-    pub config: TrainConfig,
+    pub config: Checked,
 }
 
 impl JobSpec {
@@ -540,8 +540,10 @@ mod tests {
         let mut other = job.clone();
         other.seed = 1;
         assert_ne!(job.key(), other.key());
-        let mut other = job.clone();
-        other.config.gamma = 0.98;
+        let other = JobSpec {
+            config: job.config.clone().with(|c| c.gamma = 0.98).unwrap(),
+            ..job.clone()
+        };
         assert_ne!(job.key(), other.key());
         assert_eq!(job.key(), job.clone().key());
         assert_eq!(job.key().len(), 16);

@@ -3,7 +3,7 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use savo::config::{TaskVariant, TrainConfig};
+use savo::config::{Checked, TaskVariant, TrainConfig};
 use savo::env::Catalog;
 
 use savo::env::{
@@ -151,7 +151,7 @@ fn mine_goal_pays_by_time_and_episodes_end_at_the_limit() {
 
 #[test]
 fn mine_layouts_are_redrawn_unless_fixed() {
-    let config = TrainConfig::default();
+    let config = Checked::default();
     let mut env = env::make("mine", &config, 2).unwrap();
     let first = env.reset(1);
     let again = env.reset(1);
@@ -357,7 +357,7 @@ fn recsim_data_errors_name_the_expected_files() {
     for name in ["u.item", "u.data", "movies.csv", "ratings.csv", "ml-100k"] {
         assert!(err.contains(name), "{err}");
     }
-    let err = env::make("recsim-data", &TrainConfig::default(), 1)
+    let err = env::make("recsim-data", &Checked::default(), 1)
         .err()
         .unwrap()
         .to_string();
@@ -584,9 +584,11 @@ fn authors_recsim_users_spend_a_time_budget() {
 fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
     for env_name in ["mine", "recsim"] {
         let mut job = short("td3", env_name, 1);
-        job.config
-            .declared
-            .insert("task_variant".into(), json!("authors"));
+        job.config = job
+            .config
+            .clone()
+            .with(|c| drop(c.declared.insert("task_variant".into(), json!("authors"))))
+            .unwrap();
         let mut records = Vec::new();
         train(&job, DeviceKind::Flex, &mut records).unwrap();
         assert!(
@@ -603,7 +605,7 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
 }
 
 /// The defaults with `pairs` over them, checked as a sweep file's are.
-fn with(pairs: &[(&str, Value)]) -> TrainConfig {
+fn with(pairs: &[(&str, Value)]) -> Checked {
     let overrides: Map<String, Value> = pairs
         .iter()
         .map(|(k, v)| (k.to_string(), v.clone()))

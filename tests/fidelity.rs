@@ -6,7 +6,7 @@ mod common;
 
 use common::{curve, points, small_overrides};
 use savo::agent::{self, Acting, Agent, AgentContext};
-use savo::config::TrainConfig;
+use savo::config::{Checked, TrainConfig};
 use savo::env::ActionSet;
 use savo::nn::{Compute, DeviceKind};
 use savo::train::{EvalRecord, JobSpec, train};
@@ -16,11 +16,11 @@ use std::sync::Arc;
 const OBS: usize = 4;
 const ACT: usize = 2;
 
-fn config(pairs: &[(&str, Value)]) -> TrainConfig {
+fn config(pairs: &[(&str, Value)]) -> Checked {
     TrainConfig::from_overrides(&small_overrides(pairs)).unwrap()
 }
 
-fn make(method: &str, config: &TrainConfig, set: Option<Arc<ActionSet>>) -> Box<dyn Agent> {
+fn make(method: &str, config: &Checked, set: Option<Arc<ActionSet>>) -> Box<dyn Agent> {
     agent::make(
         method,
         AgentContext {
@@ -83,10 +83,7 @@ fn acting_stores_the_noisy_proposals_and_the_executed_index() {
         assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 0.6), "row {r}");
     }
     // TD3 on a continuous task stores nothing; so does the `current` option.
-    assert_eq!(
-        make("td3", &TrainConfig::default(), None).replay_extras(),
-        0
-    );
+    assert_eq!(make("td3", &Checked::default(), None).replay_extras(), 0);
     let current = self::config(&[
         ("list_len", json!(3)),
         ("successive_data", json!("current")),
@@ -127,7 +124,7 @@ fn discrete_tasks_store_each_proposal_with_its_nearest_item() {
         assert_eq!(proposal(&extras, width, r, chosen), set.rep(3 * r));
     }
     // TD3 on a discrete task stores a_0 for its surrogate Q_0.
-    let td3 = make("td3", &TrainConfig::default(), Some(set));
+    let td3 = make("td3", &Checked::default(), Some(set));
     assert_eq!(td3.replay_extras(), ACT + 1 + 1);
 }
 

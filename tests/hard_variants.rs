@@ -2,7 +2,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use savo::config::TrainConfig;
+use savo::config::{Checked, TrainConfig};
 use savo::env::{self, Mujoco, Regions, Task, VecEnv, volume_multiplier};
 use serde_json::{Value, json};
 
@@ -117,7 +117,7 @@ fn an_invalid_action_steps_zero_control_and_pays_invalid_reward() {
 
 #[test]
 fn pendulums_first_step_is_always_valid() {
-    let config = TrainConfig::default();
+    let config = Checked::default();
     let regions = Regions::new(1, volume_multiplier(Task::InvertedPendulum));
     // Find an invalid torque (the action range is [-3, 3]).
     let invalid = (0..600)

@@ -24,10 +24,13 @@ fn savo_is_ahead_of_td3_on_recsim_with_the_papers_settings() {
                 .iter()
                 .filter(|j| j.env == "recsim" && j.method == *method && j.seed < 2)
                 .cloned()
-                .map(|mut j| {
-                    j.config.total_steps = STEPS;
-                    j.config.eval_every = STEPS;
-                    j
+                .map(|j| JobSpec {
+                    config: j
+                        .config
+                        .clone()
+                        .with(|c| (c.total_steps, c.eval_every) = (STEPS, STEPS))
+                        .unwrap(),
+                    ..j
                 })
                 .collect::<Vec<_>>()
         })

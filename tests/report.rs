@@ -180,6 +180,15 @@ fn every_figure_and_table_from_a_small_database() {
     .unwrap();
     let rows: Vec<Value> = serde_json::from_slice(&json).unwrap();
     assert_eq!(rows.len(), sweep.jobs.len(), "one row per done job");
+    // A key is empty where the job's method and task do not read it.
+    for row in &rows {
+        let (method, env) = (
+            row["method"].as_str().unwrap(),
+            row["env"].as_str().unwrap(),
+        );
+        assert_eq!(row["summarizer"].is_null(), method != "savo", "{row}");
+        assert_eq!(row["items"].is_null(), !env.starts_with("recsim"), "{row}");
+    }
     assert!(
         rows.iter()
             .all(|r| r["peak_job_mb"].as_f64().unwrap() > 0.0)

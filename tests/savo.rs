@@ -82,8 +82,11 @@ impl Recorder for Probes {
 #[test]
 fn q_landscape_probes_cover_every_critic_at_the_configured_steps() {
     let mut j = job("savo", "landscape", 3, 0);
-    j.config.probe_steps = vec![250, 600];
-    j.config.probe_grid = 9;
+    j.config = j
+        .config
+        .clone()
+        .with(|c| (c.probe_steps, c.probe_grid) = (vec![250, 600], 9))
+        .unwrap();
     let mut probes = Probes::default();
     train(&j, DeviceKind::Flex, &mut probes).unwrap();
     let seen: Vec<(u64, &str)> = probes

@@ -21,7 +21,7 @@ pub use noise::{EpsilonSchedule, Exploration};
 pub use savo::Savo;
 
 use crate::checkpoint::Persist;
-use crate::config::{InitScheme, TrainConfig};
+use crate::config::{Checked, InitScheme, TrainConfig};
 use crate::env::ActionSet;
 use crate::nn::Compute;
 use crate::replay::Batch;
@@ -69,7 +69,7 @@ impl Refusal {
 
 /// What an agent is built from.
 pub struct AgentContext<'a> {
-    pub config: &'a TrainConfig,
+    pub config: &'a Checked,
     pub obs_dim: usize,
     pub act_dim: usize,
     pub compute: Compute,

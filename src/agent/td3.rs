@@ -474,7 +474,9 @@ mod tests {
             critic_hidden: vec![8],
             batch_size: 4,
             ..TrainConfig::default()
-        };
+        }
+        .check()
+        .unwrap();
         let context = AgentContext {
             config: &config,
             obs_dim: 2,

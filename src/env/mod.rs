@@ -25,7 +25,7 @@ pub use recsim::{Catalog, ClickModel, KnnIndex, MovieLens, RecSim, UserModel};
 pub use vectorized::{EnvCopy, Outcome, Vectorized};
 
 use crate::checkpoint::Persist;
-use crate::config::TrainConfig;
+use crate::config::{Checked, TrainConfig};
 use serde_json::Value;
 use std::sync::{Arc, PoisonError, RwLock};
 use thiserror::Error;
@@ -224,11 +224,7 @@ pub fn names() -> Vec<&'static str> {
 }
 
 /// Builds `num_envs` copies of the task `name` configured by `config`.
-pub fn make(
-    name: &str,
-    config: &TrainConfig,
-    num_envs: usize,
-) -> Result<Box<dyn VecEnv>, EnvError> {
+pub fn make(name: &str, config: &Checked, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
     (lookup(name)?.make)(config, num_envs)
 }
 

@@ -1,9 +1,11 @@
 //! `savo-sweep export`: results in tidy long form (CSV or JSON) for pandas, duckdb or a
 //! spreadsheet, without SQL. Every row carries the job's method, env and seed and the
-//! hyperparameters that vary among the exported jobs, one column each.
+//! hyperparameters that vary among the exported jobs, one column each, empty where the job's
+//! method and task do not read the key.
 
 use super::curves::{setting, varying_keys};
 use super::rliable::{AGGREGATES, task_sets};
+use crate::agent;
 use crate::config::TrainConfig;
 use crate::store::Store;
 use anyhow::{Result, bail};
@@ -140,7 +142,16 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
     let mut rows = Vec::new();
     for (ids, config) in &jobs {
         let mut prefix = ids.clone();
-        prefix.extend(varying.iter().map(|k| setting(config, k, &defaults)));
+        // A key the job's method and task do not read is empty (null), not its unused value.
+        let (method, env) = (ids[2].as_str().unwrap_or(""), ids[3].as_str().unwrap_or(""));
+        prefix.extend(
+            varying
+                .iter()
+                .map(|k| match agent::reads_key(method, env, k) {
+                    true => setting(config, k, &defaults),
+                    false => Value::Null,
+                }),
+        );
         let values = stmt.query_map([ids[0].as_str()], |r| {
             (0..extra.len())
                 .map(|i| {

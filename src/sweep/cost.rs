@@ -91,8 +91,11 @@ pub fn shape(job: &JobSpec) -> String {
 
 /// Times `job`'s shape for about `seconds` in all.
 pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
-    let mut config = job.config.clone();
-    config.buffer_size = 4 * config.batch_size.max(1024);
+    // A small replay: the timing needs a few batches, not a full buffer.
+    let config = job
+        .config
+        .clone()
+        .with(|c| c.buffer_size = 4 * c.batch_size.max(1024))?;
     let compute = Compute::new(DeviceKind::Flex).map_err(anyhow::Error::msg)?;
     let mut env = env::make(&job.env, &config, config.num_envs)?;
     let (obs_dim, act_dim) = (env.observation_space().dim(), env.action_space().dim());
