@@ -18,7 +18,7 @@ use rayon::prelude::*;
 const ITERATIONS: usize = 8;
 /// Items per cell the k-means trains on (a sample; faiss uses up to 256).
 const TRAIN_PER_CELL: usize = 64;
-/// Items per block: one AVX-512 vector (two AVX2 ones) of f32 per dimension. Up to 8 queries
+/// Items per block: one AVX-512 vector (two AVX2 ones) of f32 per dimension. Up to 4 queries
 /// are scanned against a block together, so that each row loaded serves several and their
 /// sums are independent chains of multiply-adds.
 const LANES: usize = 16;
@@ -205,11 +205,11 @@ impl Ivf {
             let block = &self.blocks[b * d1 * LANES..][..d1 * LANES];
             let valid = (self.sizes[cell] - (b - first) * LANES).min(LANES);
             let ids = &self.ids[b * LANES..][..valid];
-            // Groups of 8 queries, then of 4, 2 and 1 for the rest.
+            // Groups of 4 queries, then of 2 and 1 for the rest. (Groups of 8 hold more sums
+            // than there are registers, and compile to 128-bit code.)
             let mut rest = rows;
             while !rest.is_empty() {
                 let (offer, size): (OfferFn, usize) = match rest.len() {
-                    8.. => (offer_products::<8>, 8),
                     4.. => (offer_products::<4>, 4),
                     2.. => (offer_products::<2>, 2),
                     _ => (offer_products::<1>, 1),
@@ -235,7 +235,11 @@ fn offer_products<const Q: usize>(
     out: &mut [Candidates],
 ) {
     let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] * d1..][..d1]);
-    for (r, values) in rows.iter().zip(&products(block, group)) {
+    let dots = match Q {
+        1 => [one_product(block, group[0]); Q],
+        _ => products(block, group),
+    };
+    for (r, values) in rows.iter().zip(&dots) {
         let c = &mut out[*r];
         if k == 1 {
             // Tighten first: few offers then pass the bound. Padding is +inf.
@@ -269,14 +273,58 @@ fn lanes_min(values: &[f32; LANES]) -> f32 {
 
 /// The products of `Q` queries with the `LANES` items of a block (dimension-major): one
 /// vector multiply-add per dimension and query.
+/// `products` of one query. The compiler makes 128-bit code of the generic loop for a single
+/// query, a quarter of the machine's width, so on AVX2 it is written out: four chains of
+/// 256-bit multiply-adds, even and odd dimensions apart.
+#[inline(always)]
+fn one_product(block: &[f32], query: &[f32]) -> [f32; LANES] {
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "avx2",
+        target_feature = "fma"
+    ))]
+    {
+        use std::arch::x86_64::*;
+        let rows = block.len() / LANES;
+        assert!(query.len() >= rows && block.len() == rows * LANES);
+        let mut out = [0.0f32; LANES];
+        // SAFETY: the features are enabled at compile time (cfg above); every load reads
+        // LANES values of a row inside `block` (asserted), every store `out`'s own lanes.
+        unsafe {
+            let p = block.as_ptr();
+            let mut sums = [_mm256_setzero_ps(); 4];
+            for j in 0..rows {
+                let q = _mm256_set1_ps(*query.get_unchecked(j));
+                let part = 2 * (j % 2);
+                let row = p.add(j * LANES);
+                sums[part] = _mm256_fmadd_ps(q, _mm256_loadu_ps(row), sums[part]);
+                sums[part + 1] = _mm256_fmadd_ps(q, _mm256_loadu_ps(row.add(8)), sums[part + 1]);
+            }
+            _mm256_storeu_ps(out.as_mut_ptr(), _mm256_add_ps(sums[0], sums[2]));
+            _mm256_storeu_ps(out.as_mut_ptr().add(8), _mm256_add_ps(sums[1], sums[3]));
+        }
+        out
+    }
+    #[cfg(not(all(
+        target_arch = "x86_64",
+        target_feature = "avx2",
+        target_feature = "fma"
+    )))]
+    {
+        products(block, [query])[0]
+    }
+}
+
 #[inline(always)]
 fn products<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> [[f32; LANES]; Q] {
     let mut sums = [[0.0f32; LANES]; Q];
     for (j, row) in block.chunks_exact(LANES).enumerate() {
+        // Fixed-size rows and sums: the lanes compile to whole vectors.
+        let row: &[f32; LANES] = row.try_into().expect("a block row holds LANES values");
         for (sum, q) in sums.iter_mut().zip(&queries) {
             let qj = q[j];
-            for (s, x) in sum.iter_mut().zip(row) {
-                *s = qj.mul_add(*x, *s);
+            for l in 0..LANES {
+                sum[l] = qj.mul_add(row[l], sum[l]);
             }
         }
     }
