@@ -709,12 +709,18 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     match ladder.iter().find(|(_, r)| *r >= 0.99) {
         Some((fewest, reached)) => {
             approximate.set_ivf_probe(*fewest);
+            // The default's measurement where the default is the fewest.
+            let speed_up = if *fewest == probe {
+                default_speed_up
+            } else {
+                speed_up(&approximate).1
+            };
             let name = format!(
                 "{label}, fewest probes for recall@1 0.99 near items (by probe, {}): {fewest} \
                  (recall {reached:.3}), speed-up over exact",
                 listed.join(", ")
             );
-            rows.push(BenchRow::new(name, speed_up(&approximate).1, "x").at_least(10.0));
+            rows.push(BenchRow::new(name, speed_up, "x").at_least(10.0));
         }
         None => rows.push(
             BenchRow::new(

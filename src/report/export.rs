@@ -144,14 +144,13 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
         let mut prefix = ids.clone();
         // A key the job's method and task do not read is empty (null), not its unused value.
         let (method, env) = (ids[2].as_str().unwrap_or(""), ids[3].as_str().unwrap_or(""));
-        prefix.extend(
-            varying
-                .iter()
-                .map(|k| match agent::reads_key(method, env, k) {
-                    true => setting(config, k, &defaults),
-                    false => Value::Null,
-                }),
-        );
+        prefix.extend(varying.iter().map(|k| {
+            if agent::reads_key(method, env, k) {
+                setting(config, k, &defaults)
+            } else {
+                Value::Null
+            }
+        }));
         let values = stmt.query_map([ids[0].as_str()], |r| {
             (0..extra.len())
                 .map(|i| {

@@ -8,7 +8,7 @@
 //! pay for packing its operands, so the cells are stored packed (`LANES` items at a time,
 //! dimension-major) and scanned by a small multiply-add kernel.
 
-use super::{ActionSet, Candidates};
+use super::{ActionSet, Candidates, row_min};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -34,7 +34,7 @@ pub(super) struct Ivf {
     /// Cell c holds blocks starts[c]..starts[c + 1], and sizes[c] items.
     starts: Vec<usize>,
     sizes: Vec<usize>,
-    pub probe: usize,
+    pub(super) probe: usize,
 }
 
 impl Ivf {
@@ -243,7 +243,7 @@ fn offer_products<const Q: usize>(
         let c = &mut out[*r];
         if k == 1 {
             // Tighten first: few offers then pass the bound. Padding is +inf.
-            c.bound = c.bound.min(lanes_min(values) + c.margin);
+            c.bound = c.bound.min(row_min(values) + c.margin);
         }
         let values = &values[..ids.len()];
         if values.iter().filter(|v| **v <= c.bound).count() > 0 {
@@ -254,25 +254,6 @@ fn offer_products<const Q: usize>(
     }
 }
 
-/// The least of a block's values, as a tree of vector minimums.
-fn lanes_min(values: &[f32; LANES]) -> f32 {
-    let mut m = *values;
-    let mut width = LANES / 2;
-    while width > 0 {
-        for i in 0..width {
-            m[i] = if m[i + width] < m[i] {
-                m[i + width]
-            } else {
-                m[i]
-            };
-        }
-        width /= 2;
-    }
-    m[0]
-}
-
-/// The products of `Q` queries with the `LANES` items of a block (dimension-major): one
-/// vector multiply-add per dimension and query.
 /// `products` of one query. The compiler makes 128-bit code of the generic loop for a single
 /// query, a quarter of the machine's width, so on AVX2 it is written out: four chains of
 /// 256-bit multiply-adds, even and odd dimensions apart.
@@ -315,6 +296,8 @@ fn one_product(block: &[f32], query: &[f32]) -> [f32; LANES] {
     }
 }
 
+/// The products of `Q` queries with the `LANES` items of a block (dimension-major): one
+/// vector multiply-add per dimension and query.
 #[inline(always)]
 fn products<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> [[f32; LANES]; Q] {
     let mut sums = [[0.0f32; LANES]; Q];
