@@ -1038,8 +1038,8 @@ fn clock(seconds: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
-/// The README's hyperparameter table: each group of keys of `KEY_DOCS`, its defaults (and the
-/// tasks whose own defaults differ) and its meaning.
+/// The README's hyperparameter table: each key, its default (and the tasks whose own defaults
+/// differ) and its meaning, from its declaration.
 fn params_markdown() -> String {
     let defaults = crate::config::TrainConfig::default_map();
     let show = |v: &serde_json::Value| match v {
@@ -1079,18 +1079,9 @@ fn params_markdown() -> String {
         }
     };
     let mut out = String::from("| key | default | meaning |\n|---|---|---|\n");
-    for (keys, meaning) in crate::config::KEY_DOCS {
-        let names: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
-        let values: Vec<String> = keys.iter().map(|key| default_of(key)).collect();
-        out.push_str(&format!(
-            "| {} | {} | {meaning} |\n",
-            names.join(", "),
-            values.join(", ")
-        ));
-    }
-    // The keys methods and tasks declare in their own files, once each.
     let mut shown = Vec::new();
-    for key in crate::config::declared_keys() {
+    for key in crate::config::all_keys() {
+        // A key two entries share is declared once and listed by both: shown once.
         if !shown.contains(&key.name) {
             shown.push(key.name);
             out.push_str(&format!(

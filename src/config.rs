@@ -59,121 +59,123 @@ pub enum InitScheme {
     Orthogonal,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-// Unknown keys are refused by `check_value`, before anything is deserialized (serde cannot
-// deny them beside a flattened map).
-#[serde(default)]
-pub struct TrainConfig {
-    /// Environment transitions to train for (summed over the vectorized copies).
-    pub total_steps: u64,
-    /// Evaluate every this many transitions, at step 0 (untrained) and at the end.
-    pub eval_every: u64,
-    /// Noise-free evaluation episodes, on a separately seeded env (seed + 100).
-    pub eval_episodes: usize,
-    /// Copies of the env stepped together.
-    pub num_envs: usize,
-    /// Uniformly random actions before learning starts.
-    pub warmup_steps: u64,
-    /// After warm-up, an update phase of `updates_per_phase` gradient updates runs every
-    /// `update_every` transitions (summed over copies): 1 and 1 is one update per transition,
-    /// the paper's epochs are e.g. 1250 and 50 (0.04 per transition).
-    pub update_every: u64,
-    pub updates_per_phase: usize,
-    pub batch_size: usize,
-    pub buffer_size: usize,
-    pub gamma: f64,
-    /// Polyak averaging rate of the target networks.
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    /// Actor and target updates happen every `policy_delay` critic updates.
-    pub policy_delay: usize,
-    /// Target policy smoothing noise, as a fraction of the action range.
-    pub policy_noise: f64,
-    pub noise_clip: f64,
-    pub noise: NoiseKind,
-    /// Gaussian exploration standard deviation (fraction of the action range).
-    pub expl_noise: f64,
-    pub ou_theta: f64,
-    pub ou_sigma: f64,
-    /// Exploration noise is scaled by epsilon, decaying linearly from `eps_start` to `eps_end`
-    /// over `eps_decay_steps` transitions after warm-up (0: constant `eps_start`).
-    pub eps_start: f64,
-    pub eps_end: f64,
-    pub eps_decay_steps: u64,
-    /// Global gradient-norm clip (0 disables).
-    pub grad_clip: f64,
-    /// Subnormal floats flushed to zero on the job's thread (x86-64's FTZ and DAZ).
-    pub flush_denormals: bool,
-    pub actor_hidden: Vec<usize>,
-    pub critic_hidden: Vec<usize>,
-    /// K, the number of successive actor-critic modules (1 for TD3).
-    pub list_len: usize,
-    /// SAVO and the methods that pick among proposals by Q1: while exploring, the probability
-    /// of executing a uniformly random proposal instead (the paper's "epsilon critic"). With
-    /// `selection_eps_decay_steps` > 0 it decays linearly to `selection_eps_end` over that many
-    /// acting transitions after warm-up.
-    pub selection_epsilon: f64,
-    pub selection_eps_end: f64,
-    pub selection_eps_decay_steps: u64,
-    /// Weight initialization of every network, `"pytorch"` or `"orthogonal"` (the authors').
-    pub init: InitScheme,
-    /// A LayerNorm on each actor's pre-tanh output (the authors' `WOLP_if_actor_norm_final`).
-    pub actor_final_norm: bool,
-    /// Q-landscape probes are taken at the first evaluation at or after each of these steps.
-    pub probe_steps: Vec<u64>,
-    /// Grid points per action axis of a probe.
-    pub probe_grid: usize,
-    /// The keys that methods and tasks declare in their own files (`Key`), by name: read
-    /// with `Key::read`. A job's canonical JSON orders them by `CANONICAL_ORDER`, where the
-    /// keys that were fields before keep their place.
-    #[serde(flatten)]
-    pub declared: Map<String, Value>,
+/// Declares `TrainConfig`'s fields, each once: its name and type, its default, its check
+/// (run after the value parses as the type) and its one-line meaning, which is also the
+/// field's doc. `FIELDS` lists them as [`Key`]s, as methods and tasks declare theirs, so that
+/// validation, `savo-sweep params` and the README's table read one declaration.
+macro_rules! fields {
+    ($($name:ident: $ty:ty = $default:expr, $check:expr, $meaning:literal;)*) => {
+        /// One job's hyperparameters, unchecked: [`TrainConfig::check`] makes a [`Checked`].
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        // Unknown keys are refused by `check_value`, before anything is deserialized (serde
+        // cannot deny them beside a flattened map).
+        #[serde(default)]
+        pub struct TrainConfig {
+            $(#[doc = $meaning] pub $name: $ty,)*
+            /// The keys that methods and tasks declare in their own files (`Key`), by name:
+            /// read with `Key::read`. A job's canonical JSON orders them by
+            /// `CANONICAL_ORDER`, where the keys that were fields before keep their place.
+            #[serde(flatten)]
+            pub declared: Map<String, Value>,
+        }
+
+        impl Default for TrainConfig {
+            fn default() -> Self {
+                Self {
+                    $($name: $default,)*
+                    declared: declared_keys()
+                        .into_iter()
+                        .map(|key| (key.name.to_string(), (key.default)()))
+                        .collect(),
+                }
+            }
+        }
+
+        /// The run keys, the TD3 base and the keys several methods share, in field order.
+        pub const FIELDS: &[Key] = &[$(Key {
+            name: stringify!($name),
+            default: || serde_json::to_value::<$ty>($default).expect("a default serializes"),
+            check: |value| {
+                serde_json::from_value::<$ty>(value.clone()).map_err(|e| e.to_string())?;
+                ($check)(value)
+            },
+            meaning: $meaning,
+        }),*];
+    };
 }
 
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            total_steps: 100_000,
-            eval_every: 5_000,
-            eval_episodes: 10,
-            num_envs: 1,
-            warmup_steps: 10_000,
-            update_every: 1,
-            updates_per_phase: 1,
-            batch_size: 256,
-            buffer_size: 1_000_000,
-            gamma: 0.99,
-            tau: 0.005,
-            actor_lr: 3e-4,
-            critic_lr: 3e-4,
-            policy_delay: 2,
-            policy_noise: 0.2,
-            noise_clip: 0.5,
-            noise: NoiseKind::Gaussian,
-            expl_noise: 0.1,
-            ou_theta: 0.15,
-            ou_sigma: 0.2,
-            eps_start: 1.0,
-            eps_end: 1.0,
-            eps_decay_steps: 0,
-            grad_clip: 1.0,
-            flush_denormals: false,
-            actor_hidden: vec![256, 256],
-            critic_hidden: vec![256, 256],
-            list_len: 1,
-            selection_epsilon: 0.0,
-            selection_eps_end: 0.0,
-            selection_eps_decay_steps: 0,
-            init: InitScheme::Pytorch,
-            actor_final_norm: false,
-            probe_steps: Vec::new(),
-            probe_grid: 41,
-            declared: declared_keys()
-                .into_iter()
-                .map(|key| (key.name.to_string(), (key.default)()))
-                .collect(),
-        }
+fields! {
+    total_steps: u64 = 100_000, check::positive_count,
+        "env transitions to train for (summed over copies)";
+    eval_every: u64 = 5_000, check::positive_count,
+        "evaluate every this many transitions, at step 0 (untrained) and at the end";
+    eval_episodes: usize = 10, check::positive_count,
+        "noise-free evaluation episodes, on an env seeded seed + 100";
+    num_envs: usize = 1, check::positive_count, "copies of the env stepped together";
+    warmup_steps: u64 = 10_000, check::count, "uniformly random actions before learning starts";
+    update_every: u64 = 1, check::positive_count,
+        "after warm-up, a phase of `updates_per_phase` gradient updates runs every `update_every` transitions (summed over copies): 1 and 1 is one update per transition; the paper's epochs are 2000 and 20 (Mine World), 1250 and 50 (MuJoCo), 1000 and 20 (RecSim)";
+    updates_per_phase: usize = 1, check::positive_count,
+        "gradient updates per phase (see `update_every`); `updates_per_step` of earlier releases is `updates_per_phase` at `update_every = 1`";
+    batch_size: usize = 256, check::positive_count, "transitions per gradient update";
+    buffer_size: usize = 1_000_000, check::positive_count,
+        "replay capacity in transitions, at least `batch_size`; the oldest are overwritten";
+    gamma: f64 = 0.99, check::unit, "discount";
+    tau: f64 = 0.005, check::fraction, "Polyak averaging rate of the target networks";
+    actor_lr: f64 = 3e-4, check::positive, "the actors' Adam step size (epsilon 1e-8)";
+    critic_lr: f64 = 3e-4, check::positive, "the critics' Adam step size (epsilon 1e-8)";
+    policy_delay: usize = 2, check::positive_count,
+        "TD3: actor and target updates every this many critic updates";
+    policy_noise: f64 = 0.2, check::non_negative,
+        "TD3's target policy smoothing: noise std, as a fraction of the action range";
+    noise_clip: f64 = 0.5, check::non_negative,
+        "TD3's target policy smoothing: the noise is clipped to +-this";
+    noise: NoiseKind = NoiseKind::Gaussian, check::any,
+        "exploration noise: `\"gaussian\"` (std `expl_noise`) or `\"ou\"` (Ornstein-Uhlenbeck, `ou_theta` and `ou_sigma`, as the paper's Algorithm 1)";
+    expl_noise: f64 = 0.1, check::non_negative,
+        "Gaussian exploration std, as a fraction of the action range";
+    ou_theta: f64 = 0.15, check::non_negative, "Ornstein-Uhlenbeck exploration: mean reversion";
+    ou_sigma: f64 = 0.2, check::non_negative, "Ornstein-Uhlenbeck exploration: std";
+    eps_start: f64 = 1.0, check::unit,
+        "the exploration noise is scaled by epsilon, decaying linearly from `eps_start` to `eps_end` over `eps_decay_steps` transitions after warm-up";
+    eps_end: f64 = 1.0, check::unit,
+        "the noise scale after its decay (equal to `eps_start` when `eps_decay_steps` is 0)";
+    eps_decay_steps: u64 = 0, check::count,
+        "transitions the noise scale decays over (0: constant `eps_start`)";
+    grad_clip: f64 = 1.0, check::non_negative, "global gradient-norm clip, 0 disables";
+    flush_denormals: bool = false, flush_denormals_check,
+        "flush subnormal floats to zero on the job's thread (x86-64 FTZ/DAZ): about 25% faster training where Adam's second moments get tiny, other curves";
+    actor_hidden: Vec<usize> = vec![256, 256], check::layer_sizes, "the actors' hidden layer sizes";
+    critic_hidden: Vec<usize> = vec![256, 256], check::layer_sizes,
+        "the critics' hidden layer sizes";
+    list_len: usize = 1, check::positive_count,
+        "K, the number of successive actors and their critics (1 for `td3`)";
+    selection_epsilon: f64 = 0.0, check::unit,
+        "SAVO and the methods that pick among proposals by Q1 (`savo-joint`, `wolpertinger`, `td3-sampling`): while exploring, the probability of executing a uniformly random proposal instead (the paper's \"epsilon critic\")";
+    selection_eps_end: f64 = 0.0, check::unit,
+        "the selection epsilon after its decay (0 or `selection_epsilon` when it does not decay)";
+    selection_eps_decay_steps: u64 = 0, check::count,
+        "acting transitions after warm-up over which the selection epsilon decays linearly to `selection_eps_end` (0: constant)";
+    init: InitScheme = InitScheme::Pytorch, check::any,
+        "weight init of the SAVO family (`td3`, `savo`, `savo-no-link`, `ensemble`; the others refuse other values): PyTorch's `nn.Linear` default, or `\"orthogonal\"` as the authors' code (`init_layer.py`, `mlp.py`): orthogonal hidden and FiLM weights with the ReLU gain and zero biases, output layers orthogonal with gain 0.001 (bias left at the default); summarizers keep the default, as the authors' list encoders do";
+    actor_final_norm: bool = false, check::any,
+        "the SAVO family: a LayerNorm (gain 1, bias 0) on each actor's last hidden layer before its output layer, the one normalization the authors' actors apply (their gain starts at U(0, 1) and their std is unbiased; ours is burn's)";
+    probe_steps: Vec<u64> = Vec::new(), check::any,
+        "Q-landscape probes are taken at the first evaluation at or after each of these steps";
+    probe_grid: usize = 41, probe_grid_check, "grid points per action axis of a probe (2 to 201)";
+}
+
+fn flush_denormals_check(value: &Value) -> Result<(), String> {
+    match value.as_bool() {
+        Some(true) if !cfg!(target_arch = "x86_64") => Err("can be true on x86-64 only".into()),
+        _ => Ok(()),
+    }
+}
+
+fn probe_grid_check(value: &Value) -> Result<(), String> {
+    match value.as_u64() {
+        Some(n) if (2..=201).contains(&n) => Ok(()),
+        _ => Err("must be in 2..=201".into()),
     }
 }
 
@@ -213,20 +215,8 @@ impl TrainConfig {
 
     /// Checks one key's value alone, so that an error names the key it comes from.
     pub fn check_value(key: &str, value: &Value) -> Result<(), ConfigError> {
-        let mut map = Self::default_map();
-        if !map.contains_key(key) {
-            return Err(unknown(key));
-        }
-        if let Some(declared) = declared_key(key) {
-            return (declared.check)(value).map_err(|message| bad(key, &message));
-        }
-        map.insert(key.to_string(), value.clone());
-        let config: Self =
-            serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
-                key: key.to_string(),
-                message: e.to_string(),
-            })?;
-        config.validate_key(key)
+        let declaration = key_named(key).ok_or_else(|| unknown(key))?;
+        (declaration.check)(value).map_err(|message| bad(key, &message))
     }
 
     /// Builds a config from defaults overridden by `overrides`, checking every key.
@@ -234,11 +224,8 @@ impl TrainConfig {
         let mut map = Self::default_map();
         for (key, value) in overrides {
             Self::check_value(key, value)?;
-            let value = match declared_key(key) {
-                Some(declared) => like_default(&(declared.default)(), value),
-                None => value.clone(),
-            };
-            map.insert(key.clone(), value);
+            let default = map.get(key).cloned().unwrap_or(Value::Null);
+            map.insert(key.clone(), like_default(&default, value));
         }
         let config: Self =
             serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
@@ -261,19 +248,20 @@ impl TrainConfig {
         }
     }
 
-    /// Range checks of every key, then the checks that involve several keys.
+    /// Every key's own check, then the rules between keys.
     fn validate(&self) -> Result<(), ConfigError> {
-        for key in Self::known_keys() {
-            self.validate_key(&key)?;
-        }
-        for key in declared_keys() {
-            let value = self.declared.get(key.name).ok_or_else(|| {
+        let values = self.to_map();
+        for key in all_keys() {
+            let value = values.get(key.name).ok_or_else(|| {
                 bad(
                     key.name,
                     "is declared but has no value (registered after the config was made)",
                 )
             })?;
             (key.check)(value).map_err(|message| bad(key.name, &message))?;
+        }
+        if self.buffer_size < self.batch_size {
+            return Err(bad("buffer_size", "must be at least batch_size"));
         }
         if self.eps_decay_steps == 0 && self.eps_end != self.eps_start {
             return Err(bad(
@@ -291,58 +279,6 @@ impl TrainConfig {
             ));
         }
         Ok(())
-    }
-
-    fn validate_key(&self, key: &str) -> Result<(), ConfigError> {
-        let positive = |v: f64| v > 0.0 && v.is_finite();
-        let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let ok = match key {
-            "total_steps" | "eval_every" => self.total_steps > 0 && self.eval_every > 0,
-            "eval_episodes" => self.eval_episodes > 0,
-            "num_envs" => self.num_envs > 0,
-            "update_every" | "updates_per_phase" => {
-                self.update_every > 0 && self.updates_per_phase > 0
-            }
-            "batch_size" => self.batch_size > 0,
-            "buffer_size" => self.buffer_size >= self.batch_size.max(1),
-            "gamma" => unit(self.gamma),
-            "tau" => self.tau > 0.0 && self.tau <= 1.0,
-            "actor_lr" => positive(self.actor_lr),
-            "critic_lr" => positive(self.critic_lr),
-            "policy_delay" => self.policy_delay > 0,
-            "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => [
-                self.policy_noise,
-                self.noise_clip,
-                self.expl_noise,
-                self.ou_theta,
-                self.ou_sigma,
-            ]
-            .iter()
-            .all(|v| *v >= 0.0 && v.is_finite()),
-            "eps_start" | "eps_end" => unit(self.eps_start) && unit(self.eps_end),
-            "grad_clip" => self.grad_clip >= 0.0 && self.grad_clip.is_finite(),
-            "actor_hidden" | "critic_hidden" => {
-                !self.actor_hidden.is_empty()
-                    && !self.critic_hidden.is_empty()
-                    && self
-                        .actor_hidden
-                        .iter()
-                        .chain(&self.critic_hidden)
-                        .all(|h| *h > 0)
-            }
-            "list_len" => self.list_len > 0,
-            "probe_grid" => (2..=201).contains(&self.probe_grid),
-            "selection_epsilon" | "selection_eps_end" => {
-                unit(self.selection_epsilon) && unit(self.selection_eps_end)
-            }
-            "flush_denormals" => !self.flush_denormals || cfg!(target_arch = "x86_64"),
-            _ => true,
-        };
-        if ok {
-            Ok(())
-        } else {
-            Err(bad(key, &range_of(key)))
-        }
     }
 }
 
@@ -384,23 +320,6 @@ impl Default for Checked {
         TrainConfig::default()
             .check()
             .expect("the defaults pass their checks (config::tests)")
-    }
-}
-
-fn range_of(key: &str) -> String {
-    match key {
-        "gamma" | "eps_start" | "eps_end" | "selection_epsilon" | "selection_eps_end" => {
-            "must be in [0, 1]".into()
-        }
-        "tau" => "must be in (0, 1]".into(),
-        "buffer_size" => "must be at least batch_size".into(),
-        "probe_grid" => "must be in 2..=201".into(),
-        "actor_hidden" | "critic_hidden" => "must be a non-empty list of positive sizes".into(),
-        "flush_denormals" => "can be true on x86-64 only".into(),
-        "grad_clip" | "policy_noise" | "noise_clip" | "expl_noise" | "ou_theta" | "ou_sigma" => {
-            "must be a finite number >= 0".into()
-        }
-        _ => "must be positive".into(),
     }
 }
 
@@ -512,71 +431,6 @@ pub fn parse_cli_value(text: &str) -> Value {
     serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
 }
 
-/// Every hyperparameter's one-line meaning, by groups of keys documented together: the
-/// `params` listing and the README's table (`savo-sweep params --markdown`) come from here.
-pub const KEY_DOCS: &[(&[&str], &str)] = &[
-    (&["total_steps"], "env transitions (summed over copies)"),
-    (
-        &["eval_every"],
-        "evaluate every this many transitions, and at step 0",
-    ),
-    (
-        &["eval_episodes"],
-        "noise-free episodes on an env seeded seed + 100",
-    ),
-    (&["num_envs"], "copies of the env stepped together"),
-    (&["warmup_steps"], "uniform random actions before learning"),
-    (
-        &["update_every", "updates_per_phase"],
-        "after warm-up, a phase of `updates_per_phase` gradient updates every `update_every` transitions (summed over copies): 1 and 1 is one update per transition; the paper's epochs are 2000 and 20 (Mine World), 1250 and 50 (MuJoCo), 1000 and 20 (RecSim). `updates_per_step` of earlier releases is `updates_per_phase` at `update_every = 1`",
-    ),
-    (&["batch_size", "buffer_size"], "replay"),
-    (&["gamma", "tau"], "discount, Polyak rate"),
-    (&["actor_lr", "critic_lr"], "Adam (epsilon 1e-8)"),
-    (&["grad_clip"], "global gradient-norm clip, 0 disables"),
-    (
-        &["flush_denormals"],
-        "flush subnormal floats to zero on the job's thread (x86-64 FTZ/DAZ): about 25% faster training where Adam's second moments get tiny, other curves",
-    ),
-    (
-        &["policy_delay", "policy_noise", "noise_clip"],
-        "TD3's delay and target smoothing",
-    ),
-    (
-        &["noise", "expl_noise", "ou_theta", "ou_sigma"],
-        "exploration: `\"gaussian\"` (std `expl_noise`) or `\"ou\"` (Ornstein-Uhlenbeck, `ou_theta` and `ou_sigma`)",
-    ),
-    (
-        &["eps_start", "eps_end", "eps_decay_steps"],
-        "linear scale of the exploration noise after warm-up",
-    ),
-    (&["actor_hidden", "critic_hidden"], "hidden layer sizes"),
-    (
-        &["list_len"],
-        "K, the number of successive actors (1 for `td3`)",
-    ),
-    (
-        &[
-            "selection_epsilon",
-            "selection_eps_end",
-            "selection_eps_decay_steps",
-        ],
-        "SAVO and the methods that pick among proposals by Q1 (`savo-joint`, `wolpertinger`, `td3-sampling`): while exploring, the probability of executing a uniformly random proposal instead (the paper's \"epsilon critic\"), decaying linearly to `selection_eps_end` over that many acting transitions after warm-up (0: constant)",
-    ),
-    (
-        &["init"],
-        "weight init of the SAVO family (`td3`, `savo`, `savo-no-link`, `ensemble`; the others refuse other values): PyTorch's `nn.Linear` default, or `\"orthogonal\"` as the authors' code (`init_layer.py`, `mlp.py`): orthogonal hidden and FiLM weights with the ReLU gain and zero biases, output layers orthogonal with gain 0.001 (bias left at the default); summarizers keep the default, as the authors' list encoders do",
-    ),
-    (
-        &["actor_final_norm"],
-        "the SAVO family: a LayerNorm (gain 1, bias 0) on each actor's last hidden layer before its output layer, the one normalization the authors' actors apply (their gain starts at U(0, 1) and their std is unbiased; ours is burn's)",
-    ),
-    (
-        &["probe_steps", "probe_grid"],
-        "when to store Q-landscape probes, and their grid points per axis",
-    ),
-];
-
 /// Whether two hyperparameter values are the same, numbers compared as numbers (1 and 1.0
 /// agree, as TOML integers and floats do in a config).
 pub fn same_value(a: &Value, b: &Value) -> bool {
@@ -586,13 +440,9 @@ pub fn same_value(a: &Value, b: &Value) -> bool {
     }
 }
 
-/// The meaning of `key`: its group's line in [`KEY_DOCS`].
+/// The meaning of `key`, from its declaration.
 pub fn meaning(key: &str) -> Option<&'static str> {
-    KEY_DOCS
-        .iter()
-        .find(|(keys, _)| keys.contains(&key))
-        .map(|(_, meaning)| *meaning)
-        .or_else(|| declared_key(key).map(|k| k.meaning))
+    key_named(key).map(|k| k.meaning)
 }
 
 /// A hyperparameter that a method or task declares in its own file, in its registry entry's
@@ -632,6 +482,29 @@ pub mod check {
         match value.as_u64() {
             Some(n) if n > 0 => Ok(()),
             _ => Err("must be a positive integer".into()),
+        }
+    }
+
+    /// Any value (of the field's type, which a field's check parses first).
+    pub fn any(_: &Value) -> Result<(), String> {
+        Ok(())
+    }
+
+    /// A finite number above 0.
+    pub fn positive(value: &Value) -> Result<(), String> {
+        match value.as_f64() {
+            Some(x) if x > 0.0 && x.is_finite() => Ok(()),
+            _ => Err("must be a finite number > 0".into()),
+        }
+    }
+
+    /// Hidden layer sizes: a non-empty list of positive integers.
+    pub fn layer_sizes(value: &Value) -> Result<(), String> {
+        match value.as_array() {
+            Some(sizes) if !sizes.is_empty() && sizes.iter().all(|s| s.as_u64() > Some(0)) => {
+                Ok(())
+            }
+            _ => Err("must be a non-empty list of positive sizes".into()),
         }
     }
 
@@ -704,8 +577,13 @@ pub fn taken(keys: &[Key]) -> Option<&'static str> {
         })
 }
 
-fn declared_key(name: &str) -> Option<Key> {
-    declared_keys().into_iter().find(|k| k.name == name)
+/// Every key: `TrainConfig`'s fields, then the keys methods and tasks declare.
+pub fn all_keys() -> Vec<Key> {
+    FIELDS.iter().copied().chain(declared_keys()).collect()
+}
+
+fn key_named(name: &str) -> Option<Key> {
+    all_keys().into_iter().find(|k| k.name == name)
 }
 
 #[cfg(test)]
@@ -762,31 +640,18 @@ mod tests {
     }
 
     #[test]
-    fn every_key_has_one_meaning() {
-        let declared: Vec<Key> = declared_keys();
-        let documented: Vec<&str> = KEY_DOCS
-            .iter()
-            .flat_map(|(keys, _)| keys.iter().copied())
-            .chain(declared.iter().map(|k| k.name))
-            .collect();
+    fn every_key_is_declared_once_with_a_meaning_and_a_default_it_accepts() {
+        let mut declared: Vec<&str> = all_keys().iter().map(|k| k.name).collect();
+        declared.sort();
+        declared.dedup(); // a key two entries share is declared once and listed by both
         let mut keys = TrainConfig::known_keys();
         keys.sort();
-        let mut sorted: Vec<String> = documented.iter().map(|k| k.to_string()).collect();
-        sorted.sort();
-        sorted.dedup(); // a key two entries share is declared once and listed by both
         assert_eq!(
-            sorted, keys,
-            "KEY_DOCS and the declarations list each key once, and only keys"
+            declared, keys,
+            "the declarations list each key, and only keys"
         );
-        assert!(KEY_DOCS.iter().all(|(_, meaning)| !meaning.is_empty()));
-        assert!(declared.iter().all(|k| !k.meaning.is_empty()));
-        for key in &declared {
-            let fields = KEY_DOCS.iter().flat_map(|(keys, _)| keys.iter());
-            assert!(
-                fields.clone().all(|f| *f != key.name),
-                "{} is a field and a declaration",
-                key.name
-            );
+        for key in all_keys() {
+            assert!(!key.meaning.is_empty(), "{}", key.name);
             assert_eq!(
                 (key.check)(&(key.default)()),
                 Ok(()),
@@ -794,5 +659,44 @@ mod tests {
                 key.name
             );
         }
+        for key in declared_keys() {
+            assert!(
+                FIELDS.iter().all(|f| f.name != key.name),
+                "{} is a field and a declaration",
+                key.name
+            );
+        }
+        let defaults = TrainConfig::default_map();
+        for field in FIELDS {
+            assert_eq!(defaults[field.name], (field.default)(), "{}", field.name);
+        }
+    }
+
+    #[test]
+    fn a_field_value_of_the_wrong_type_or_range_is_refused_by_its_declaration() {
+        let refused = |key: &str, value: Value| TrainConfig::check_value(key, &value).unwrap_err();
+        assert!(
+            refused("batch_size", json!(-1))
+                .to_string()
+                .contains("batch_size")
+        );
+        assert!(
+            refused("actor_hidden", json!([64, 0]))
+                .to_string()
+                .contains("positive sizes")
+        );
+        assert!(
+            refused("probe_grid", json!(1))
+                .to_string()
+                .contains("2..=201")
+        );
+        assert!(refused("actor_lr", json!(0.0)).to_string().contains("> 0"));
+        assert!(refused("tau", json!(0)).to_string().contains("(0, 1]"));
+        let err = TrainConfig::from_overrides(&Map::from_iter([
+            ("batch_size".to_string(), json!(512)),
+            ("buffer_size".to_string(), json!(100)),
+        ]))
+        .unwrap_err();
+        assert_eq!(err.key(), "buffer_size", "{err}");
     }
 }
