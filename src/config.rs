@@ -110,7 +110,7 @@ fields! {
     eval_every: u64 = 5_000, check::positive_count,
         "evaluate every this many transitions, at step 0 (untrained) and at the end";
     eval_episodes: usize = 10, check::positive_count,
-        "noise-free evaluation episodes, on an env seeded seed + 100";
+        "noise-free evaluation episodes, on an env seeded seed + 100 (on a stream of its own)";
     num_envs: usize = 1, check::positive_count, "copies of the env stepped together";
     warmup_steps: u64 = 10_000, check::count, "uniformly random actions before learning starts";
     update_every: u64 = 1, check::positive_count,

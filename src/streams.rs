@@ -35,13 +35,31 @@ pub fn stream(seed: u64, purpose: Stream) -> ChaCha8Rng {
     rng
 }
 
-/// What the training env is reset with: its copy i draws from `env::copy_seed(seed, i)`.
+/// Which env a copy's generator belongs to: the same seed gives the two envs different
+/// ChaCha streams, so that no evaluation episode is a training episode of any run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EnvStream {
+    /// The training env (ChaCha's default stream: the draws of every release so far).
+    Training = 0,
+    /// The evaluation env.
+    Evaluation = 1,
+}
+
+/// The generator of copy `index` of an env reset with `seed` on `stream`.
+pub fn env_copy(seed: u64, index: usize, stream: EnvStream) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(crate::env::copy_seed(seed, index));
+    rng.set_stream(stream as u64);
+    rng
+}
+
+/// What the training env is reset with (on `EnvStream::Training`).
 pub fn training_env_seed(seed: u64) -> u64 {
     seed
 }
 
-/// What the evaluation env is reset with: SPEC section 4's "separately seeded env
-/// (seed + 100)". Its episodes are those a training env of run seed + 100 would start.
+/// What the evaluation env is reset with (on `EnvStream::Evaluation`): SPEC section 4's
+/// "separately seeded env (seed + 100)". Its own stream keeps its episodes apart from the
+/// training episodes of run seed + 100, which release 2 shared with them.
 pub fn evaluation_env_seed(seed: u64) -> u64 {
     seed + 100
 }
@@ -68,5 +86,22 @@ mod tests {
             assert!(firsts[i + 1..].iter().all(|b| a != b), "{:?}", purposes[i]);
         }
         assert_ne!(training_env_seed(7), evaluation_env_seed(7));
+    }
+
+    #[test]
+    fn the_evaluation_env_never_replays_a_training_env() {
+        // Run seed 0's evaluation env and run seed 100's training env reset with one seed.
+        let seed = evaluation_env_seed(0);
+        assert_eq!(seed, training_env_seed(100));
+        for index in 0..4 {
+            let training = env_copy(seed, index, EnvStream::Training).next_u64();
+            let evaluation = env_copy(seed, index, EnvStream::Evaluation).next_u64();
+            assert_ne!(training, evaluation, "copy {index}");
+        }
+        // The training stream is what every release so far drew.
+        assert_eq!(
+            env_copy(3, 1, EnvStream::Training),
+            ChaCha8Rng::seed_from_u64(crate::env::copy_seed(3, 1))
+        );
     }
 }

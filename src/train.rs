@@ -10,7 +10,7 @@ use crate::env::{self, VecEnv};
 use crate::metrics;
 use crate::nn::{Compute, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
-use crate::streams::{self, Stream};
+use crate::streams::{self, EnvStream, Stream};
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 use rand::Rng;
@@ -21,10 +21,12 @@ use std::io::Write;
 use std::time::Instant;
 
 /// Version of the crate's hyperparameter defaults, part of every job key: bump it when a
-/// default value changes meaning (adding a hyperparameter does not need a bump).
+/// default value changes meaning, or a job's curve otherwise changes beyond rounding (adding a
+/// hyperparameter does not need a bump).
 ///
 /// Version 2: SAVO's successive critics fit the stored proposals (`successive_data`).
-pub const DEFAULTS_VERSION: u32 = 2;
+/// Version 3: the evaluation env draws from its own stream (`streams::EnvStream`).
+pub const DEFAULTS_VERSION: u32 = 3;
 
 /// A fully resolved job: what runs and what its key is hashed from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -453,7 +455,7 @@ struct Evaluator {
 impl Evaluator {
     fn new(mut env: Box<dyn VecEnv>, seed: u64) -> Self {
         let dim = env.observation_space().dim();
-        let probe_obs = env.reset(seed)[..dim].to_vec();
+        let probe_obs = env.reset_on(seed, EnvStream::Evaluation)[..dim].to_vec();
         Self {
             env,
             seed,
@@ -471,7 +473,7 @@ impl Evaluator {
             .map(|s| s.to_string())
             .collect();
         let m = metric_names.len();
-        let mut obs = self.env.reset(self.seed);
+        let mut obs = self.env.reset_on(self.seed, EnvStream::Evaluation);
         let mut env_actions = vec![0.0f32; n * self.env.action_space().dim()];
         let mut returns = vec![0.0f64; n];
         let mut lengths = vec![0u64; n];
@@ -550,12 +552,24 @@ mod tests {
         // Pinned: a key changes only when the job does, or DEFAULTS_VERSION is bumped.
         assert_eq!(
             job.canonical_json(),
-            r#"{"defaults":2,"method":"td3","env":"pendulum","seed":0,"config":{"warmup_steps":1000}}"#
+            r#"{"defaults":3,"method":"td3","env":"pendulum","seed":0,"config":{"warmup_steps":1000}}"#
         );
+        assert_eq!(job.key(), "3a03ea92f4c90b02");
         assert_eq!(
             job.config.warmup_steps, 1000,
             "pendulum's own default applies"
         );
+    }
+
+    /// The key `job` had under defaults version 2: its canonical JSON with that version. Release
+    /// 3 moved every key by its version alone, so the keys release 2 stored still pin what a
+    /// configuration's canonical JSON is.
+    fn release_2_key(job: &JobSpec) -> String {
+        let json = job.canonical_json();
+        let version = format!(r#"{{"defaults":{DEFAULTS_VERSION},"#);
+        assert!(json.starts_with(&version), "{json}");
+        let json = json.replacen(&version, r#"{"defaults":2,"#, 1);
+        blake3::hash(json.as_bytes()).to_hex()[..16].to_string()
     }
 
     #[test]
@@ -577,7 +591,7 @@ mod tests {
                 .chain(own)
                 .map(|(k, v)| (k.to_string(), v.clone()))
                 .collect();
-            JobSpec::resolve(method, env, 0, &overrides).unwrap().key()
+            release_2_key(&JobSpec::resolve(method, env, 0, &overrides).unwrap())
         };
         assert_eq!(key("savo", "hopper-hard", &[]), "b66e3f947eb75952");
         let cem = [
@@ -609,9 +623,9 @@ mod tests {
         .map(|(k, v)| (k.to_string(), v))
         .collect();
         let job = JobSpec::resolve("wolpertinger", "recsim", 0, &moved).unwrap();
-        assert_eq!(job.key(), "ac836b314d74bba2");
+        assert_eq!(release_2_key(&job), "ac836b314d74bba2");
         let job = JobSpec::resolve("cem", "recsim", 0, &moved).unwrap();
-        assert_eq!(job.key(), "e18b43b451d7ce0e");
+        assert_eq!(release_2_key(&job), "e18b43b451d7ce0e");
         // A declared float key given as an integer is the float: the default's job, and the
         // same key as the float spelled out.
         let given = |pairs: &[(&str, Value)]| -> String {
@@ -643,7 +657,7 @@ mod tests {
         .map(|(k, v)| (k.to_string(), v))
         .collect();
         let job = JobSpec::resolve("savo", "landscape", 0, &landscape).unwrap();
-        assert_eq!(job.key(), "033291a6054ce467");
+        assert_eq!(release_2_key(&job), "033291a6054ce467");
         let hard: Map<String, Value> = [
             ("probe_grid", serde_json::json!(11)),
             ("invalid_reward", serde_json::json!(-3.5)),
@@ -653,6 +667,6 @@ mod tests {
         .map(|(k, v)| (k.to_string(), v))
         .collect();
         let job = JobSpec::resolve("td3", "hopper-hard", 0, &hard).unwrap();
-        assert_eq!(job.key(), "034066383ad39216");
+        assert_eq!(release_2_key(&job), "034066383ad39216");
     }
 }

@@ -9,7 +9,8 @@ use serde_json::Value;
 use std::path::Path;
 
 /// Fig. 2 on two tasks, K variants (Fig. 4d), summarizers (8), conditioning (9), two RecSim
-/// sizes (7) and Q-landscape probes (3), at budgets of a second or so per job.
+/// sizes (7) and Q-landscape probes (3), at budgets of a second or so per job (landscape's a few:
+/// there every method learns).
 const PAPER_TINY: &str = r#"
 [sweep]
 name = "paper-tiny"
@@ -30,6 +31,20 @@ summary_dim = 4
 list_len = 2
 probe_steps = [400]
 probe_grid = 5
+
+# Long enough for every method to learn on landscape: the statistics normalize by the range
+# from the untrained agents' return to the best final one, which needs learning to exist.
+[env.landscape]
+total_steps = 2000
+eval_every = 1000
+warmup_steps = 500
+eval_episodes = 10
+batch_size = 32
+actor_hidden = [32, 32]
+critic_hidden = [32, 32]
+actor_lr = 1e-3
+critic_lr = 1e-3
+probe_steps = [2000]
 
 [env.recsim]
 items = 500

@@ -26,6 +26,7 @@ pub use vectorized::{EnvCopy, Outcome, Vectorized};
 
 use crate::checkpoint::Persist;
 use crate::config::{Checked, TrainConfig};
+use crate::streams::EnvStream;
 use serde_json::Value;
 use std::sync::{Arc, PoisonError, RwLock};
 use thiserror::Error;
@@ -128,8 +129,12 @@ pub trait VecEnv: Send + Persist {
     fn summed_metrics(&self) -> &[&'static str] {
         &[]
     }
-    /// Resets every copy; copy i draws from a generator seeded by (seed, i).
-    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    /// Resets every copy; copy i draws from `streams::env_copy(seed, i, stream)`.
+    fn reset_on(&mut self, seed: u64, stream: EnvStream) -> Vec<f32>;
+    /// Resets a training env: `reset_on(seed, EnvStream::Training)`.
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.reset_on(seed, EnvStream::Training)
+    }
     /// Steps every copy with `actions` (row-major, in the action space's own bounds).
     fn step(&mut self, actions: &[f32]) -> Step;
 }

@@ -2,8 +2,9 @@
 //! drawing from its own generator seeded by (seed, copy), each reset as soon as its episode
 //! ends, with the observation that ended it handed back beside the new episode's first.
 
-use super::{ActionSet, BoxSpace, Step, VecEnv, copy_seed};
+use super::{ActionSet, BoxSpace, Step, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::streams::{self, EnvStream};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -119,7 +120,7 @@ impl<T: EnvCopy> VecEnv for Vectorized<T> {
         self.copies[0].summed_metrics()
     }
 
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
+    fn reset_on(&mut self, seed: u64, stream: EnvStream) -> Vec<f32> {
         let d = self.observation_space.dim();
         for (i, ((copy, rng), obs)) in self
             .copies
@@ -128,7 +129,7 @@ impl<T: EnvCopy> VecEnv for Vectorized<T> {
             .zip(self.obs.chunks_mut(d))
             .enumerate()
         {
-            *rng = ChaCha8Rng::seed_from_u64(copy_seed(seed, i));
+            *rng = streams::env_copy(seed, i, stream);
             copy.reset(rng, obs);
         }
         self.obs.clone()
