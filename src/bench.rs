@@ -9,7 +9,7 @@ use crate::env::{self, ActionSet, Mujoco, Task, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
 use crate::train::{EvalRecord, JobSpec, Recorder, WriteBody, train};
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{Map, json};
@@ -209,7 +209,7 @@ fn updates(method: &str, list_len: usize, hidden: &[usize], options: &BenchOptio
             config: &config,
             obs_dim,
             act_dim,
-            compute: Compute::new(options.device).map_err(anyhow::Error::msg)?,
+            compute: Compute::new(options.device)?,
             seed: 0,
             action_set: None,
         },
@@ -797,22 +797,22 @@ fn side_by_side(options: &BenchOptions) -> Result<Vec<BenchRow>> {
                 );
             }
         }
-        Err(why) => println!("(CleanRL side by side skipped: {why})"),
+        Err(why) => println!("(CleanRL side by side skipped: {why:#})"),
     }
     Ok(rows)
 }
 
 /// CleanRL's TD3 learning-phase rate on Hopper-v5, one thread, or why it could not run.
-fn cleanrl_rate(warmup: u64, learning: u64) -> Result<f64, String> {
+fn cleanrl_rate(warmup: u64, learning: u64) -> Result<f64> {
     let python = std::env::var("SAVO_CLEANRL_PYTHON").unwrap_or_else(|_| {
         let home = std::env::var("HOME").unwrap_or_default();
         format!("{home}/.cache/savo-cleanrl-venv/bin/python")
     });
     if !Path::new(&python).exists() {
-        return Err(format!(
+        bail!(
             "no {python}; scripts/cleanrl-venv.sh installs it (pinned torch and gymnasium), \
              or set SAVO_CLEANRL_PYTHON"
-        ));
+        );
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/cleanrl_td3.py");
     let out = std::process::Command::new(&python)
@@ -826,20 +826,15 @@ fn cleanrl_rate(warmup: u64, learning: u64) -> Result<f64, String> {
             &warmup.to_string(),
         ])
         .output()
-        .map_err(|e| format!("{python}: {e}"))?;
+        .with_context(|| python.clone())?;
     if !out.status.success() {
-        return Err(format!(
-            "{script} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        ));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        bail!("{script} failed: {}", stderr.lines().last().unwrap_or(""));
     }
     let line = String::from_utf8_lossy(&out.stdout);
     let report: serde_json::Value =
-        serde_json::from_str(line.trim()).map_err(|e| format!("{script} printed {line}: {e}"))?;
+        serde_json::from_str(line.trim()).with_context(|| format!("{script} printed {line}"))?;
     report["steps_per_second"]
         .as_f64()
-        .ok_or_else(|| format!("{script} printed no steps_per_second: {line}"))
+        .with_context(|| format!("{script} printed no steps_per_second: {line}"))
 }

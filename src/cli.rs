@@ -661,7 +661,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
 /// Run options, after checking that the device can be used at all. Ctrl-C or SIGTERM (as
 /// Slurm sends before a time limit) stops the run cleanly; a second Ctrl-C quits at once.
 fn run_options(db: &Db, exec: &Exec) -> Result<RunOptions> {
-    crate::nn::Compute::new(exec.device).map_err(anyhow::Error::msg)?;
+    crate::nn::Compute::new(exec.device)?;
     let options = RunOptions {
         stop: stop_on_signals()?,
         jobs: exec

@@ -255,7 +255,7 @@ pub fn train(
     let config = &job.config;
     let _denormals = FlushDenormals::set(config.flush_denormals);
     let started = Instant::now();
-    let compute = Compute::new(device).map_err(anyhow::Error::msg)?;
+    let compute = Compute::new(device)?;
     let mut env = env::make(&job.env, config, config.num_envs)?;
     let mut evaluator = Evaluator::new(
         env::make(&job.env, config, config.eval_episodes)?,

@@ -3,11 +3,11 @@
 //! the target twin primary critics) and is what the actor ascends. Acting and the primary
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
-use super::td3::{ActingCache, Selection, Td3Base, losses};
+use super::td3::{ActingCache, Policy, Selection, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::metrics;
-use crate::nn::{Actor, Mlp, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, Mlp, Optim, TwinCritic, matrix, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -30,20 +30,17 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
 
 pub struct SavoJoint {
     /// s -> K * act_dim numbers in [-1, 1].
-    actor: Actor,
-    actor_target: Actor,
+    policy: Policy,
     /// Plain copies of the actor and the primary critic, for acting.
     acting: ActingCache<(Actor, TwinCritic)>,
     base: Td3Base,
     /// Q_joint(s, a_1..a_K).
     joint: Mlp,
-    actor_opt: Optim,
     joint_opt: Optim,
     exploration: Exploration,
     selection: Selection,
     k: usize,
     last_joint_loss: Option<Tensor<1>>,
-    last_actor_loss: Option<Tensor<1>>,
 }
 
 impl SavoJoint {
@@ -68,18 +65,15 @@ impl SavoJoint {
             dev,
         );
         Self {
-            actor_target: actor.valid(),
-            actor,
+            policy: Policy::new(actor, config),
             acting: ActingCache::new(),
             base: Td3Base::new(&context, critic, true),
             joint,
-            actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
             joint_opt: Optim::adam(config.critic_lr, config.grad_clip),
             exploration: Exploration::new(config, k * act_dim),
             selection: Selection::new(k, config, seed),
             k,
             last_joint_loss: None,
-            last_actor_loss: None,
         }
     }
 
@@ -98,15 +92,12 @@ impl SavoJoint {
 impl Persist for SavoJoint {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.base.persist(snapshot)?;
-        snapshot.module(&mut self.actor)?;
-        snapshot.module(&mut self.actor_target)?;
+        self.policy.persist(snapshot)?;
         snapshot.module(&mut self.joint)?;
-        self.actor_opt.persist(snapshot)?;
         self.joint_opt.persist(snapshot)?;
         self.exploration.persist(snapshot)?;
         self.selection.persist(snapshot)?;
-        snapshot.tensor(&mut self.last_joint_loss)?;
-        snapshot.tensor(&mut self.last_actor_loss)
+        snapshot.tensor(&mut self.last_joint_loss)
     }
 }
 
@@ -114,9 +105,9 @@ impl Agent for SavoJoint {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let (ad, k) = (self.base.act_dim, self.k);
         let obs = self.base.plain_obs(obs);
-        let version = self.actor_opt.steps() + self.base.primary.steps();
+        let version = self.policy.steps() + self.base.primary.steps();
         let Self {
-            actor,
+            policy,
             base,
             acting: copies,
             exploration,
@@ -124,7 +115,7 @@ impl Agent for SavoJoint {
             ..
         } = self;
         let critic = &base.primary.critic;
-        let (actor, critic) = copies.get(version, || (actor.valid(), critic.valid()));
+        let (actor, critic) = copies.get(version, || (policy.actor.valid(), critic.valid()));
         let mut joint = values(actor.forward(obs.clone()));
         exploration.perturb(&mut joint, acting.noise_scale(), &mut base.rng);
         // Row r of proposal i is columns i*ad..(i+1)*ad of row r of the joint output.
@@ -145,7 +136,7 @@ impl Agent for SavoJoint {
 
     fn update(&mut self, batch: &Batch) {
         let n = batch.size;
-        let target_joint = self.actor_target.forward(matrix(
+        let target_joint = self.policy.target.forward(matrix(
             batch.next_obs.clone(),
             n,
             self.base.obs_dim,
@@ -157,7 +148,7 @@ impl Agent for SavoJoint {
         // The joint critic regresses the best proposal's value under the target twin critics.
         let plain = &self.base.compute.plain;
         let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, plain);
-        let joint_plain = self.actor.valid().forward(obs_plain.clone());
+        let joint_plain = self.policy.actor.valid().forward(obs_plain.clone());
         let best = self
             .split(joint_plain.clone())
             .into_iter()
@@ -175,15 +166,12 @@ impl Agent for SavoJoint {
 
         if self.base.delay.tick() {
             let frozen = self.joint.clone().no_grad();
-            let actions = self.actor.forward(obs.clone());
+            let actions = self.policy.actor.forward(obs.clone());
             let actor_loss = frozen
                 .forward(Tensor::cat(vec![obs, actions], 1))
                 .mean()
                 .neg();
-            self.last_actor_loss = Some(actor_loss.clone().inner());
-            self.actor = self.actor_opt.step(self.actor.clone(), actor_loss);
-            self.actor_target =
-                soft_update(self.actor_target.clone(), &self.actor, self.base.delay.tau);
+            self.policy.step(actor_loss, self.base.delay.tau);
             self.base.primary.soft_update(self.base.delay.tau);
         }
     }
@@ -191,7 +179,7 @@ impl Agent for SavoJoint {
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
             (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
-            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::ACTOR_LOSS, &self.policy.last_loss),
             (metrics::JOINT_CRITIC_LOSS, &self.last_joint_loss),
         ]);
         self.selection.drain(&mut out);
@@ -199,6 +187,8 @@ impl Agent for SavoJoint {
     }
 
     fn param_count(&self) -> usize {
-        self.actor.num_params() + self.base.primary.critic.num_params() + self.joint.num_params()
+        self.policy.actor.num_params()
+            + self.base.primary.critic.num_params()
+            + self.joint.num_params()
     }
 }

@@ -12,7 +12,7 @@ use super::{AgentContext, AgentEntry, EpsilonSchedule, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use crate::metrics::{self, Metric};
-use crate::nn::{Compute, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::{Int, Tensor};
@@ -258,6 +258,47 @@ impl Primary {
 
     pub fn soft_update(&mut self, tau: f64) {
         self.target = soft_update(self.target.clone(), &self.critic, tau);
+    }
+}
+
+/// One deterministic actor with its target and optimizer: TD3's actor half, as the methods
+/// with a single actor (`wolpertinger`, `td3-sampling`, `savo-joint`) train it.
+pub(super) struct Policy {
+    pub actor: Actor,
+    pub target: Actor,
+    opt: Optim,
+    pub last_loss: Option<Tensor<1>>,
+}
+
+impl Persist for Policy {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.module(&mut self.actor)?;
+        snapshot.module(&mut self.target)?;
+        self.opt.persist(snapshot)?;
+        snapshot.tensor(&mut self.last_loss)
+    }
+}
+
+impl Policy {
+    pub fn new(actor: Actor, config: &TrainConfig) -> Self {
+        Self {
+            target: actor.valid(),
+            actor,
+            opt: Optim::adam(config.actor_lr, config.grad_clip),
+            last_loss: None,
+        }
+    }
+
+    /// One step down `loss`, then the target's Polyak step towards the new weights.
+    pub fn step(&mut self, loss: Tensor<1>, tau: f64) {
+        self.last_loss = Some(loss.clone().inner());
+        self.actor = self.opt.step(self.actor.clone(), loss);
+        self.target = soft_update(self.target.clone(), &self.actor, tau);
+    }
+
+    /// Steps the actor's optimizer has taken.
+    pub fn steps(&self) -> u64 {
+        self.opt.steps()
     }
 }
 

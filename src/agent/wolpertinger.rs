@@ -8,13 +8,13 @@
 //! the selection will lead, not the critic's local slope.
 
 use super::candidates::{around, count};
-use super::td3::{ActingCache, Selection, Td3Base, losses};
+use super::td3::{ActingCache, Policy, Selection, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{Key, check};
 use crate::env::ActionSet;
 use crate::metrics;
-use crate::nn::{Actor, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, Optim, TwinCritic, matrix, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -78,9 +78,7 @@ pub(super) fn validate_k(
 }
 
 pub struct Wolpertinger {
-    actor: Actor,
-    actor_target: Actor,
-    actor_opt: Optim,
+    policy: Policy,
     base: Td3Base,
     /// TD3+Sampling: the twin critic imitating the best candidate's value, and its optimizer.
     imitation: Option<(TwinCritic, Optim)>,
@@ -95,7 +93,6 @@ pub struct Wolpertinger {
     selection: Selection,
     /// Gaussian candidates' draws.
     sampling: ChaCha8Rng,
-    last_actor_loss: Option<Tensor<1>>,
     last_imitation_loss: Option<Tensor<1>>,
 }
 
@@ -125,9 +122,7 @@ impl Wolpertinger {
         );
         let smooth = context.action_set.is_none();
         Self {
-            actor_target: actor.valid(),
-            actor,
-            actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
+            policy: Policy::new(actor, config),
             base: Td3Base::new(&context, critic, smooth),
             imitation,
             acting: ActingCache::new(),
@@ -138,7 +133,6 @@ impl Wolpertinger {
             exploration: Exploration::new(config, act_dim),
             selection: Selection::new(k, config, seed),
             sampling: stream(seed, Stream::Sampling),
-            last_actor_loss: None,
             last_imitation_loss: None,
         }
     }
@@ -163,9 +157,7 @@ impl Wolpertinger {
 impl Persist for Wolpertinger {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.base.persist(snapshot)?;
-        snapshot.module(&mut self.actor)?;
-        snapshot.module(&mut self.actor_target)?;
-        self.actor_opt.persist(snapshot)?;
+        self.policy.persist(snapshot)?;
         if let Some((critic, opt)) = &mut self.imitation {
             snapshot.module(critic)?;
             opt.persist(snapshot)?;
@@ -173,7 +165,6 @@ impl Persist for Wolpertinger {
         self.exploration.persist(snapshot)?;
         self.selection.persist(snapshot)?;
         snapshot.value(&mut self.sampling)?;
-        snapshot.tensor(&mut self.last_actor_loss)?;
         snapshot.tensor(&mut self.last_imitation_loss)
     }
 }
@@ -181,8 +172,8 @@ impl Persist for Wolpertinger {
 impl Agent for Wolpertinger {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let obs = self.base.plain_obs(obs);
-        let version = self.actor_opt.steps() + self.base.primary.steps();
-        let (actor, critic) = (&self.actor, &self.base.primary.critic);
+        let version = self.policy.steps() + self.base.primary.steps();
+        let (actor, critic) = (&self.policy.actor, &self.base.primary.critic);
         let (actor, critic) = self.acting.get(version, || (actor.valid(), critic.valid()));
         let mut proto = values(actor.forward(obs.clone()));
         self.exploration
@@ -206,7 +197,7 @@ impl Agent for Wolpertinger {
         let n = batch.size;
         let plain = self.base.compute.plain.clone();
         let next_obs = matrix(batch.next_obs.clone(), n, self.base.obs_dim, &plain);
-        let next = self.candidates(self.actor_target.forward(next_obs));
+        let next = self.candidates(self.policy.target.forward(next_obs));
         self.base.update_critic(batch, |_| next);
         let obs = self.base.train_obs(batch);
 
@@ -217,7 +208,7 @@ impl Agent for Wolpertinger {
             let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, &plain);
             // Gaussian, as TD3's exploration by default, but never the acting noise process
             // itself (an OU state belongs to the env copies, not to a batch).
-            let own: Vec<f32> = values(self.actor.valid().forward(obs_plain.clone()))
+            let own: Vec<f32> = values(self.policy.actor.valid().forward(obs_plain.clone()))
                 .into_iter()
                 .map(|a| {
                     let z: f64 = self.sampling.sample(StandardNormal);
@@ -255,13 +246,10 @@ impl Agent for Wolpertinger {
                 None => self.base.primary.critic.clone().no_grad(),
             };
             let loss = teacher
-                .q1(obs.clone(), self.actor.forward(obs))
+                .q1(obs.clone(), self.policy.actor.forward(obs))
                 .mean()
                 .neg();
-            self.last_actor_loss = Some(loss.clone().inner());
-            self.actor = self.actor_opt.step(self.actor.clone(), loss);
-            self.actor_target =
-                soft_update(self.actor_target.clone(), &self.actor, self.base.delay.tau);
+            self.policy.step(loss, self.base.delay.tau);
             self.base.primary.soft_update(self.base.delay.tau);
         }
     }
@@ -269,7 +257,7 @@ impl Agent for Wolpertinger {
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
             (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
-            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::ACTOR_LOSS, &self.policy.last_loss),
             (metrics::IMITATION_CRITIC_LOSS, &self.last_imitation_loss),
         ]);
         self.selection.drain(&mut out);
@@ -277,7 +265,7 @@ impl Agent for Wolpertinger {
     }
 
     fn param_count(&self) -> usize {
-        self.actor.num_params()
+        self.policy.actor.num_params()
             + self.base.primary.critic.num_params()
             + self.imitation.as_ref().map_or(0, |(c, _)| c.num_params())
     }

@@ -88,19 +88,21 @@ pub struct Compute {
     pub plain: Device,
 }
 
+/// Why a device cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    #[error("device `{0}` is not compiled in: rebuild with `cargo build --release --features {0}`")]
+    NotCompiledIn(&'static str),
+}
+
 impl Compute {
-    pub fn new(kind: DeviceKind) -> Result<Self, String> {
+    pub fn new(kind: DeviceKind) -> Result<Self, DeviceError> {
         let plain = match kind {
             DeviceKind::Flex => Device::flex(),
             #[cfg(feature = "wgpu")]
             DeviceKind::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
             #[cfg(not(feature = "wgpu"))]
-            DeviceKind::Wgpu => {
-                return Err(
-                    "device `wgpu` is not compiled in: rebuild with `cargo build --release --features wgpu`"
-                        .into(),
-                );
-            }
+            DeviceKind::Wgpu => return Err(DeviceError::NotCompiledIn("wgpu")),
         };
         Ok(Self {
             train: plain.clone().autodiff(),

@@ -10,7 +10,7 @@ mod successive;
 mod target;
 
 pub use actor_critic::{Actor, GaussianPolicy, TwinCritic};
-pub use device::{Compute, DeviceKind, FlushDenormals};
+pub use device::{Compute, DeviceError, DeviceKind, FlushDenormals};
 pub use optim::Optim;
 pub use successive::{
     ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic, Summary, SummaryKind,

@@ -96,7 +96,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
         .config
         .clone()
         .with(|c| c.buffer_size = 4 * c.batch_size.max(1024))?;
-    let compute = Compute::new(DeviceKind::Flex).map_err(anyhow::Error::msg)?;
+    let compute = Compute::new(DeviceKind::Flex)?;
     let mut env = env::make(&job.env, &config, config.num_envs)?;
     let (obs_dim, act_dim) = (env.observation_space().dim(), env.action_space().dim());
     let context = |compute: Compute| AgentContext {

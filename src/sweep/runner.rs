@@ -434,12 +434,13 @@ enum Ended {
 
 /// The env step of job `key`'s checkpoint at `path` (`None` where there is none), or why the
 /// file there cannot serve (the job's claimant removes it and starts over).
-fn stored_step(path: &Path, key: &str) -> Result<Option<u64>, String> {
-    match Checkpoint::peek(path) {
-        Ok(Some((owner, step))) if owner == key => Ok(Some(step)),
-        Ok(Some(_)) => Err("it belongs to another job".into()),
-        Ok(None) => Ok(None),
-        Err(e) => Err(e.to_string()),
+fn stored_step(path: &Path, key: &str) -> Result<Option<u64>, CheckpointError> {
+    match Checkpoint::peek(path)? {
+        Some((owner, step)) if owner == key => Ok(Some(step)),
+        Some((owner, _)) => Err(CheckpointError::Invalid(format!(
+            "it belongs to job {owner}"
+        ))),
+        None => Ok(None),
     }
 }
 
