@@ -3,7 +3,7 @@
 //! the target twin primary critics) and is what the actor ascends. Acting and the primary
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
-use super::td3::{ActingCache, Policy, Selection, Td3Base, losses};
+use super::td3::{ActingCache, Selection, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::metrics;
@@ -30,7 +30,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
 
 pub struct SavoJoint {
     /// s -> K * act_dim numbers in [-1, 1].
-    policy: Policy,
+    policy: TrainedActor,
     /// Plain copies of the actor and the primary critic, for acting.
     acting: ActingCache<(Actor, TwinCritic)>,
     base: Td3Base,
@@ -65,7 +65,7 @@ impl SavoJoint {
             dev,
         );
         Self {
-            policy: Policy::new(actor, config),
+            policy: TrainedActor::new(actor, config),
             acting: ActingCache::new(),
             base: Td3Base::new(&context, critic, true),
             joint,

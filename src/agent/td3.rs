@@ -263,14 +263,14 @@ impl Primary {
 
 /// One deterministic actor with its target and optimizer: TD3's actor half, as the methods
 /// with a single actor (`wolpertinger`, `td3-sampling`, `savo-joint`) train it.
-pub(super) struct Policy {
+pub(super) struct TrainedActor {
     pub actor: Actor,
     pub target: Actor,
     opt: Optim,
     pub last_loss: Option<Tensor<1>>,
 }
 
-impl Persist for Policy {
+impl Persist for TrainedActor {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         snapshot.module(&mut self.actor)?;
         snapshot.module(&mut self.target)?;
@@ -279,7 +279,7 @@ impl Persist for Policy {
     }
 }
 
-impl Policy {
+impl TrainedActor {
     pub fn new(actor: Actor, config: &TrainConfig) -> Self {
         Self {
             target: actor.valid(),

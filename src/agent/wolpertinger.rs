@@ -8,7 +8,7 @@
 //! the selection will lead, not the critic's local slope.
 
 use super::candidates::{around, count};
-use super::td3::{ActingCache, Policy, Selection, Td3Base, losses};
+use super::td3::{ActingCache, Selection, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{Key, check};
@@ -78,7 +78,7 @@ pub(super) fn validate_k(
 }
 
 pub struct Wolpertinger {
-    policy: Policy,
+    policy: TrainedActor,
     base: Td3Base,
     /// TD3+Sampling: the twin critic imitating the best candidate's value, and its optimizer.
     imitation: Option<(TwinCritic, Optim)>,
@@ -122,7 +122,7 @@ impl Wolpertinger {
         );
         let smooth = context.action_set.is_none();
         Self {
-            policy: Policy::new(actor, config),
+            policy: TrainedActor::new(actor, config),
             base: Td3Base::new(&context, critic, smooth),
             imitation,
             acting: ActingCache::new(),
