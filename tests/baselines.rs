@@ -5,7 +5,7 @@ mod common;
 
 use common::{curve, points};
 use savo::train::JobSpec;
-use serde_json::{Map, Value, json};
+use serde_json::{Map, json};
 
 const METHODS: [&str; 5] = [
     "wolpertinger",
@@ -16,7 +16,7 @@ const METHODS: [&str; 5] = [
 ];
 
 fn job(method: &str, env: &str, steps: u64, seed: u64) -> JobSpec {
-    let overrides: Map<String, Value> = [
+    let overrides = common::overrides(&[
         ("total_steps", json!(steps)),
         ("eval_every", json!(steps)),
         ("warmup_steps", json!(500)),
@@ -28,10 +28,7 @@ fn job(method: &str, env: &str, steps: u64, seed: u64) -> JobSpec {
         ("list_len", json!(3)),
         ("items", json!(500)),
         ("eval_episodes", json!(100)),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
+    ]);
     JobSpec::resolve(method, env, seed, &overrides).unwrap()
 }
 

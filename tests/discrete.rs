@@ -1,6 +1,8 @@
 //! Discrete tasks: Mine World's rules, RecSim's click model and dynamics, MovieLens loading,
 //! and TD3 / SAVO acting through the action set.
 
+mod common;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use savo::config::{Checked, TaskVariant, TrainConfig};
@@ -376,7 +378,7 @@ fn recsim_data_errors_name_the_expected_files() {
 }
 
 fn short(method: &str, env: &str, k: usize) -> JobSpec {
-    let overrides: Map<String, Value> = [
+    let overrides = common::overrides(&[
         ("total_steps", json!(500)),
         ("eval_every", json!(250)),
         ("warmup_steps", json!(200)),
@@ -386,10 +388,7 @@ fn short(method: &str, env: &str, k: usize) -> JobSpec {
         ("critic_hidden", json!([16, 16])),
         ("items", json!(500)),
         ("list_len", json!(k)),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
+    ]);
     JobSpec::resolve(method, env, 4, &overrides).unwrap()
 }
 
@@ -606,9 +605,5 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
 
 /// The defaults with `pairs` over them, checked as a sweep file's are.
 fn with(pairs: &[(&str, Value)]) -> Checked {
-    let overrides: Map<String, Value> = pairs
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.clone()))
-        .collect();
-    TrainConfig::from_overrides(&overrides).unwrap()
+    TrainConfig::from_overrides(&common::overrides(pairs)).unwrap()
 }

@@ -7,16 +7,18 @@
 //! (`successive_data = "current"`); with the stored proposals (the default) the same 10 seeds
 //! give no ordering at this budget (README, "The paper's ordering").
 
+mod common;
+
 use savo::agent::QProbe;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, Recorder, train};
-use serde_json::{Map, Value, json};
+use serde_json::json;
 
 const SEEDS: [u64; 2] = [0, 9];
 const STEPS: u64 = 8000;
 
 fn job(method: &str, seed: u64) -> JobSpec {
-    let mut overrides: Map<String, Value> = [
+    let mut overrides = common::overrides(&[
         ("total_steps", json!(STEPS)),
         ("eval_every", json!(STEPS)),
         ("batch_size", json!(64)),
@@ -24,10 +26,7 @@ fn job(method: &str, seed: u64) -> JobSpec {
         ("critic_hidden", json!([64, 64])),
         ("actor_lr", json!(1e-3)),
         ("critic_lr", json!(1e-3)),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
+    ]);
     if method == "savo" {
         overrides.insert("list_len".into(), json!(3));
         overrides.insert("successive_data".into(), json!("current"));

@@ -2,16 +2,10 @@
 //! (`scripts/record_parity.py mujoco`) from the same post-reset states and float32 actions, and
 //! compares observations, rewards, terminated and truncated.
 
+mod common;
+
 use savo::env::{Mujoco, Task, VecEnv};
 use serde_json::Value;
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
 
 #[test]
 fn every_task_matches_gymnasium_to_1e_9() {
@@ -24,11 +18,17 @@ fn every_task_matches_gymnasium_to_1e_9() {
             let mut env = Mujoco::vectorized(task, 1).unwrap();
             env.reset(0);
             let sim = env.copy_mut(0);
-            sim.set_state(&floats(&episode["qpos"]), &floats(&episode["qvel"]));
+            sim.set_state(
+                &common::floats(&episode["qpos"]),
+                &common::floats(&episode["qvel"]),
+            );
             for (t, action) in episode["actions"].as_array().unwrap().iter().enumerate() {
-                let action: Vec<f32> = floats(action).into_iter().map(|a| a as f32).collect();
+                let action: Vec<f32> = common::floats(action)
+                    .into_iter()
+                    .map(|a| a as f32)
+                    .collect();
                 let (obs, reward, terminated, truncated) = sim.step_copy(&action, &action);
-                let expected = floats(&episode["obs"][t]);
+                let expected = common::floats(&episode["obs"][t]);
                 assert_eq!(
                     obs.len(),
                     expected.len(),

@@ -4,6 +4,8 @@
 //! Point estimates: equal to rliable's to 1e-12 (IQM sums in np.partition's unspecified order,
 //! the rest is exact). Intervals in the exact mode (NumPy's MT19937 index stream): the same.
 
+mod common;
+
 use savo::report::rliable::{
     Indices, Scores, aggregates, improvement_estimate, interval_estimates,
     probability_of_improvement, profile,
@@ -15,16 +17,8 @@ fn fixtures() -> Value {
     serde_json::from_str(&text).unwrap()
 }
 
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
-
 fn scores(v: &Value) -> Scores {
-    let rows: Vec<Vec<f64>> = v.as_array().unwrap().iter().map(floats).collect();
+    let rows: Vec<Vec<f64>> = v.as_array().unwrap().iter().map(common::floats).collect();
     Scores::from_rows(&rows)
 }
 
@@ -51,19 +45,19 @@ fn close(label: &str, got: &[f64], want: &[f64], tolerance: f64) {
 #[test]
 fn point_estimates_equal_rliables() {
     let fixtures = fixtures();
-    let taus = floats(&fixtures["meta"]["tau"]);
+    let taus = common::floats(&fixtures["meta"]["tau"]);
     for (name, case) in fixtures["cases"].as_object().unwrap() {
         let methods = methods(case);
         for m in &methods {
             let x = scores(&case["scores"][m]);
-            let want = floats(&case["aggregates"]["point"][m]);
+            let want = common::floats(&case["aggregates"]["point"][m]);
             close(
                 &format!("{name} {m} aggregates"),
                 &aggregates(&x),
                 &want,
                 1e-12,
             );
-            let want = floats(&case["performance_profile"]["point"][m]);
+            let want = common::floats(&case["performance_profile"]["point"][m]);
             close(
                 &format!("{name} {m} profile"),
                 &profile(&x, &taus),
@@ -91,7 +85,7 @@ fn the_exact_mode_draws_rliables_indices_and_intervals() {
     let fixtures = fixtures();
     let reps = fixtures["meta"]["reps"].as_u64().unwrap() as usize;
     let seed = fixtures["meta"]["seed"].as_u64().unwrap() as u32;
-    let taus = floats(&fixtures["meta"]["tau"]);
+    let taus = common::floats(&fixtures["meta"]["tau"]);
     // The first resamples rliable drew for case `basic`, method A.
     let basic = &fixtures["cases"]["basic"];
     let a = scores(&basic["scores"]["A"]);
@@ -118,13 +112,13 @@ fn the_exact_mode_draws_rliables_indices_and_intervals() {
             close(
                 &format!("{name} {m} low"),
                 &low,
-                &floats(&ci[m]["lower"]),
+                &common::floats(&ci[m]["lower"]),
                 1e-12,
             );
             close(
                 &format!("{name} {m} high"),
                 &high,
-                &floats(&ci[m]["upper"]),
+                &common::floats(&ci[m]["upper"]),
                 1e-12,
             );
             let got = interval_estimates(&x, |s| profile(s, &taus), reps, &mut profile_indices);
@@ -134,13 +128,13 @@ fn the_exact_mode_draws_rliables_indices_and_intervals() {
             close(
                 &format!("{name} {m} profile low"),
                 &low,
-                &floats(&ci[m]["lower"]),
+                &common::floats(&ci[m]["lower"]),
                 0.0,
             );
             close(
                 &format!("{name} {m} profile high"),
                 &high,
-                &floats(&ci[m]["upper"]),
+                &common::floats(&ci[m]["upper"]),
                 0.0,
             );
         }
@@ -149,7 +143,7 @@ fn the_exact_mode_draws_rliables_indices_and_intervals() {
         for pair in ["A_B", "A_C"] {
             let other = scores(&case["scores"][&pair[2..]]);
             let got = improvement_estimate(&a, &other, reps, &mut indices);
-            let want = floats(&case["probability_of_improvement"]["ci"][pair]);
+            let want = common::floats(&case["probability_of_improvement"]["ci"][pair]);
             close(
                 &format!("{name} {pair} ci"),
                 &[got.low, got.high],

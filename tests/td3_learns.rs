@@ -1,22 +1,21 @@
 //! Learning claims, shown by runs: TD3 learns Pendulum-v1.
 
+mod common;
+
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
-use serde_json::{Map, Value, json};
+use serde_json::json;
 
 /// The test hyperparameters: small nets and a higher learning rate, so 15K steps take seconds.
 fn pendulum_job(seed: u64) -> JobSpec {
-    let overrides: Map<String, Value> = [
+    let overrides = common::overrides(&[
         ("total_steps", json!(15_000)),
         ("eval_every", json!(2_500)),
         ("actor_hidden", json!([64, 64])),
         ("critic_hidden", json!([64, 64])),
         ("actor_lr", json!(1e-3)),
         ("critic_lr", json!(1e-3)),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
+    ]);
     JobSpec::resolve("td3", "pendulum", seed, &overrides).unwrap()
 }
 

@@ -10,10 +10,27 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// `pairs` as a hyperparameter map, as a sweep file's table gives them.
+pub fn overrides(pairs: &[(&str, Value)]) -> Map<String, Value> {
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect()
+}
+
+/// A JSON array of numbers.
+pub fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
 /// A job small enough for a test: 600 steps, evaluations at 0, 300 and 600 (4 episodes), a
 /// 200-step warm-up, batch 32, 16-16 nets; `pairs` override any of it.
 pub fn small_overrides(pairs: &[(&str, Value)]) -> Map<String, Value> {
-    let mut map: Map<String, Value> = [
+    let mut map = overrides(&[
         ("total_steps", json!(600)),
         ("eval_every", json!(300)),
         ("warmup_steps", json!(200)),
@@ -21,13 +38,8 @@ pub fn small_overrides(pairs: &[(&str, Value)]) -> Map<String, Value> {
         ("eval_episodes", json!(4)),
         ("actor_hidden", json!([16, 16])),
         ("critic_hidden", json!([16, 16])),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
-    for (k, v) in pairs {
-        map.insert(k.to_string(), v.clone());
-    }
+    ]);
+    map.extend(overrides(pairs));
     map
 }
 
