@@ -8,6 +8,7 @@ use crate::config::{Checked, TrainConfig};
 use crate::env::{self, ActionSet, Mujoco, Task, VecEnv};
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
+use crate::streams::{self, EnvStream};
 use crate::train::{EvalRecord, JobSpec, Recorder, WriteBody, train};
 use anyhow::{Context, Result, bail};
 use rand::{Rng, SeedableRng};
@@ -345,7 +346,7 @@ fn mujoco_rows(task: Task, options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
     });
     // The generator `reset(0)` gives the one copy, so that the resets redraw the loop's states.
-    let mut resets = ChaCha8Rng::seed_from_u64(env::copy_seed(0, 0));
+    let mut resets = streams::env_copy(0, 0, EnvStream::Training);
     let sim = env.copy_mut(0);
     sim.reset_from(&mut resets);
     let mut simulated = Duration::ZERO;

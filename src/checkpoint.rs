@@ -21,7 +21,9 @@ use thiserror::Error;
 
 /// Bump when what a component saves changes: older checkpoints are then refused (their jobs
 /// start over) instead of being misread.
-pub const FORMAT_VERSION: u32 = 3;
+///
+/// Format 4: the single-actor methods save their actor half as one `TrainedActor`.
+pub const FORMAT_VERSION: u32 = 4;
 const MAGIC: &[u8; 8] = b"SAVOCKPT";
 const HASH_LEN: usize = 32;
 

@@ -130,7 +130,7 @@ fields! {
         "TD3's target policy smoothing: noise std, as a fraction of the action range";
     noise_clip: f64 = 0.5, check::non_negative,
         "TD3's target policy smoothing: the noise is clipped to +-this";
-    noise: NoiseKind = NoiseKind::Gaussian, check::any,
+    noise: NoiseKind = NoiseKind::Gaussian, type_only,
         "exploration noise: `\"gaussian\"` (std `expl_noise`) or `\"ou\"` (Ornstein-Uhlenbeck, `ou_theta` and `ou_sigma`, as the paper's Algorithm 1)";
     expl_noise: f64 = 0.1, check::non_negative,
         "Gaussian exploration std, as a fraction of the action range";
@@ -156,13 +156,18 @@ fields! {
         "the selection epsilon after its decay (0 or `selection_epsilon` when it does not decay)";
     selection_eps_decay_steps: u64 = 0, check::count,
         "acting transitions after warm-up over which the selection epsilon decays linearly to `selection_eps_end` (0: constant)";
-    init: InitScheme = InitScheme::Pytorch, check::any,
+    init: InitScheme = InitScheme::Pytorch, type_only,
         "weight init of the SAVO family (`td3`, `savo`, `savo-no-link`, `ensemble`; the others refuse other values): PyTorch's `nn.Linear` default, or `\"orthogonal\"` as the authors' code (`init_layer.py`, `mlp.py`): orthogonal hidden and FiLM weights with the ReLU gain and zero biases, output layers orthogonal with gain 0.001 (bias left at the default); summarizers keep the default, as the authors' list encoders do";
-    actor_final_norm: bool = false, check::any,
+    actor_final_norm: bool = false, type_only,
         "the SAVO family: a LayerNorm (gain 1, bias 0) on each actor's last hidden layer before its output layer, the one normalization the authors' actors apply (their gain starts at U(0, 1) and their std is unbiased; ours is burn's)";
-    probe_steps: Vec<u64> = Vec::new(), check::any,
+    probe_steps: Vec<u64> = Vec::new(), type_only,
         "Q-landscape probes are taken at the first evaluation at or after each of these steps";
     probe_grid: usize = 41, probe_grid_check, "grid points per action axis of a probe (2 to 201)";
+}
+
+/// A field whose type is its whole check (a field's check parses its type first).
+fn type_only(_: &Value) -> Result<(), String> {
+    Ok(())
 }
 
 fn flush_denormals_check(value: &Value) -> Result<(), String> {
@@ -224,8 +229,9 @@ impl TrainConfig {
         let mut map = Self::default_map();
         for (key, value) in overrides {
             Self::check_value(key, value)?;
-            let default = map.get(key).cloned().unwrap_or(Value::Null);
-            map.insert(key.clone(), like_default(&default, value));
+            let default = &map[key]; // known: `check_value` passed
+            let value = like_default(default, value);
+            map.insert(key.clone(), value);
         }
         let config: Self =
             serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
@@ -445,10 +451,10 @@ pub fn meaning(key: &str) -> Option<&'static str> {
     key_named(key).map(|k| k.meaning)
 }
 
-/// A hyperparameter that a method or task declares in its own file, in its registry entry's
-/// `keys`: its name in sweep files, its default, its check and its one-line meaning. Its value
-/// is read with `TrainConfig::declared`; validation, `savo-sweep params` and the report's
-/// labels all come from this one declaration.
+/// A hyperparameter's one declaration: its name in sweep files, its default, its check and its
+/// one-line meaning. Methods and tasks declare theirs in their own files, in their registry
+/// entries' `keys` (read with `Key::read`); `TrainConfig`'s fields are declared in `fields!`
+/// (`FIELDS`). Validation, `savo-sweep params` and the report's labels all come from these.
 #[derive(Debug, Clone, Copy)]
 pub struct Key {
     pub name: &'static str,
@@ -459,13 +465,14 @@ pub struct Key {
 }
 
 impl Key {
-    /// This key's value in `config`, as its type.
+    /// This declared key's value in `config`, as its type (`TrainConfig`'s fields, also
+    /// `Key`s in `FIELDS`, are read as fields).
     pub fn read<T: serde::de::DeserializeOwned>(&self, config: &TrainConfig) -> T {
         config.declared(self.name)
     }
 }
 
-/// The checks declared keys share, each with the message a refused value gets.
+/// The checks keys share, each with the message a refused value gets.
 pub mod check {
     use serde_json::Value;
 
@@ -483,11 +490,6 @@ pub mod check {
             Some(n) if n > 0 => Ok(()),
             _ => Err("must be a positive integer".into()),
         }
-    }
-
-    /// Any value (of the field's type, which a field's check parses first).
-    pub fn any(_: &Value) -> Result<(), String> {
-        Ok(())
     }
 
     /// A finite number above 0.
@@ -698,5 +700,15 @@ mod tests {
         ]))
         .unwrap_err();
         assert_eq!(err.key(), "buffer_size", "{err}");
+        // The rule reads the job's own batch size, not the default's.
+        let small = TrainConfig::from_overrides(&Map::from_iter([
+            ("batch_size".to_string(), json!(64)),
+            ("buffer_size".to_string(), json!(100)),
+        ]))
+        .unwrap();
+        assert_eq!((small.batch_size, small.buffer_size), (64, 100));
+        // A key checked beside others is named itself.
+        let err = Checked::default().with(|c| c.ou_sigma = -1.0).unwrap_err();
+        assert_eq!(err.key(), "ou_sigma", "{err}");
     }
 }

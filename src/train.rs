@@ -28,6 +28,11 @@ use std::time::Instant;
 /// Version 3: the evaluation env draws from its own stream (`streams::EnvStream`).
 pub const DEFAULTS_VERSION: u32 = 3;
 
+/// A job key: 16 hex digits of the BLAKE3 hash of a canonical JSON.
+fn key_of(canonical: &str) -> String {
+    blake3::hash(canonical.as_bytes()).to_hex()[..16].to_string()
+}
+
 /// A fully resolved job: what runs and what its key is hashed from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct JobSpec {
@@ -42,8 +47,8 @@ impl JobSpec {
     /// the crate's defaults, in a fixed order, with the defaults' version.
     ///
     /// Leaving defaults out keeps every stored key valid when a new hyperparameter arrives (its
-    /// default must reproduce the old behaviour); changing a default's value bumps
-    /// `DEFAULTS_VERSION` instead, which changes every key.
+    /// default must reproduce the old behaviour); changing a default's meaning, or what a job
+    /// computes, bumps `DEFAULTS_VERSION` instead, which changes every key.
     pub fn canonical_json(&self) -> String {
         let defaults = TrainConfig::default_map();
         let mut changed: Vec<(String, Value)> = self
@@ -68,7 +73,7 @@ impl JobSpec {
 
     /// The job key: 16 hex digits of the BLAKE3 hash of the canonical JSON.
     pub fn key(&self) -> String {
-        blake3::hash(self.canonical_json().as_bytes()).to_hex()[..16].to_string()
+        key_of(&self.canonical_json())
     }
 
     /// Builds a job from a method, env, seed and overrides over the env's and SPEC's defaults,
@@ -568,14 +573,14 @@ mod tests {
         let json = job.canonical_json();
         let version = format!(r#"{{"defaults":{DEFAULTS_VERSION},"#);
         assert!(json.starts_with(&version), "{json}");
-        let json = json.replacen(&version, r#"{"defaults":2,"#, 1);
-        blake3::hash(json.as_bytes()).to_hex()[..16].to_string()
+        key_of(&json.replacen(&version, r#"{"defaults":2,"#, 1))
     }
 
     #[test]
-    fn job_keys_of_stored_configs_stay_as_they_are() {
-        // Computed by the release that stored them: a refactoring of the configuration must
-        // leave them, or every stored job would run again under a new key.
+    fn canonical_json_of_stored_configs_stays_as_it_was() {
+        // Keys computed by release 2, which stored them, from the canonical JSON under its
+        // version: a refactoring of the configuration must leave that JSON, or every stored job
+        // would run again under a new key.
         let shared = [
             ("list_len", serde_json::json!(3)),
             ("summarizer", serde_json::json!("lstm")),

@@ -1,5 +1,6 @@
 //! The one adapter from a single-copy task to a `VecEnv`, used by every family: N copies, each
-//! drawing from its own generator seeded by (seed, copy), each reset as soon as its episode
+//! drawing from its own generator (`streams::env_copy`: seed, copy, and the training or
+//! evaluation env's stream), each reset as soon as its episode
 //! ends, with the observation that ended it handed back beside the new episode's first.
 
 use super::{ActionSet, BoxSpace, Step, VecEnv};
