@@ -199,6 +199,18 @@ impl Checkpoint {
         }
     }
 
+    /// The env step of job `key`'s checkpoint at `path` (`None` where there is none), or why the
+    /// file there cannot serve (the job's claimant removes it and starts over).
+    pub fn step_of(path: &Path, key: &str) -> Result<Option<u64>, CheckpointError> {
+        match Self::peek(path)? {
+            Some((owner, step)) if owner == key => Ok(Some(step)),
+            Some((owner, _)) => Err(CheckpointError::Invalid(format!(
+                "it belongs to job {owner}"
+            ))),
+            None => Ok(None),
+        }
+    }
+
     /// The job key and env step of the checkpoint at `path`, from its first bytes only
     /// (whether to resume is known before the whole file is read); `Ok(None)` where there is
     /// none.

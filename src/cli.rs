@@ -898,10 +898,9 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             .count()
     };
     let saved_at = |key: &str| {
-        crate::checkpoint::Checkpoint::peek(&crate::checkpoint::path_of(&checkpoints, key))
+        crate::checkpoint::Checkpoint::step_of(&crate::checkpoint::path_of(&checkpoints, key), key)
             .ok()
             .flatten()
-            .map(|(_, step)| step)
     };
     if json {
         let row = serde_json::json!({

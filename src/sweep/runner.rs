@@ -317,7 +317,7 @@ where
                     return Ok((key.to_string(), Ended::NotStarted));
                 }
                 let path = checkpoint::path_of(&checkpoints, key);
-                let stored = stored_step(&path, key);
+                let stored = Checkpoint::step_of(&path, key);
                 let resume_from = stored.as_ref().ok().copied().flatten();
                 let mut claims = claims
                     .lock()
@@ -430,18 +430,6 @@ enum Ended {
     NotStarted,
     /// It ran (resuming from a checkpoint or not) to this outcome.
     Ran(Outcome, bool),
-}
-
-/// The env step of job `key`'s checkpoint at `path` (`None` where there is none), or why the
-/// file there cannot serve (the job's claimant removes it and starts over).
-fn stored_step(path: &Path, key: &str) -> Result<Option<u64>, CheckpointError> {
-    match Checkpoint::peek(path)? {
-        Some((owner, step)) if owner == key => Ok(Some(step)),
-        Some((owner, _)) => Err(CheckpointError::Invalid(format!(
-            "it belongs to job {owner}"
-        ))),
-        None => Ok(None),
-    }
 }
 
 /// Runs one job, turning an error or a panic into a failed outcome with its message.
