@@ -11,13 +11,13 @@
 //! probability of the item it maps to, so its likelihood update would not be the algorithm's.
 
 use super::candidates::{items_of, nearest_item_reps};
-use super::td3::{Td3Base, losses};
+use super::td3::{Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{Key, check};
 use crate::env::ActionSet;
 use crate::metrics;
-use crate::nn::{Actor, GaussianPolicy, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{Actor, GaussianPolicy, Optim, TwinCritic, matrix, values};
 use crate::replay::Batch;
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -65,19 +65,30 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
 /// The actor of each variant.
 #[allow(clippy::large_enum_variant)] // one per agent; its size does not matter
 enum Policy {
-    /// Greedy-AC: a Gaussian actor (no target copy).
-    Gaussian(GaussianPolicy),
-    /// Greedy-TD3: a deterministic actor, its target, and TD3's exploration noise.
+    /// Greedy-AC: a Gaussian actor (no target copy), its optimizer and last loss.
+    Gaussian {
+        actor: GaussianPolicy,
+        opt: Optim,
+        last_loss: Option<Tensor<1>>,
+    },
+    /// Greedy-TD3: TD3's actor half and its exploration noise.
     Deterministic {
-        actor: Actor,
-        target: Actor,
+        trained: TrainedActor,
         exploration: Exploration,
     },
 }
 
+impl Policy {
+    fn last_loss(&self) -> &Option<Tensor<1>> {
+        match self {
+            Self::Gaussian { last_loss, .. } => last_loss,
+            Self::Deterministic { trained, .. } => &trained.last_loss,
+        }
+    }
+}
+
 pub struct Greedy {
     policy: Policy,
-    actor_opt: Optim,
     proposal: GaussianPolicy,
     proposal_opt: Optim,
     base: Td3Base,
@@ -87,7 +98,6 @@ pub struct Greedy {
     entropy: f64,
     /// Sampling from the policies.
     sampling: ChaCha8Rng,
-    last_actor_loss: Option<Tensor<1>>,
     last_proposal_loss: Option<Tensor<1>>,
     /// Mean Q1(best sample) - Q1(actor's action) at the last policy update.
     last_improvement: Option<f64>,
@@ -108,21 +118,21 @@ impl Greedy {
         let policy = if deterministic {
             let actor = Actor::new(obs_dim, act_dim, hidden, &mut init, dev);
             Policy::Deterministic {
-                target: actor.valid(),
-                actor,
+                trained: TrainedActor::new(actor, config),
                 exploration: Exploration::new(config, act_dim),
             }
         } else {
-            Policy::Gaussian(GaussianPolicy::new(
-                obs_dim, act_dim, hidden, &mut init, dev,
-            ))
+            Policy::Gaussian {
+                actor: GaussianPolicy::new(obs_dim, act_dim, hidden, &mut init, dev),
+                opt: Optim::adam(config.actor_lr, config.grad_clip),
+                last_loss: None,
+            }
         };
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let proposal = GaussianPolicy::new(obs_dim, act_dim, hidden, &mut init, dev);
         let samples: usize = SAMPLES.read(config);
         Self {
             policy,
-            actor_opt: Optim::adam(config.actor_lr, config.grad_clip),
             proposal,
             proposal_opt: Optim::adam(config.actor_lr, config.grad_clip),
             // Greedy-AC's bootstrap action is already a sample: no smoothing on top.
@@ -136,7 +146,6 @@ impl Greedy {
             top: ((RHO.read::<f64>(config) * samples as f64).ceil() as usize).clamp(1, samples),
             entropy: ENTROPY.read(config),
             sampling: stream(seed, Stream::Sampling),
-            last_actor_loss: None,
             last_proposal_loss: None,
             last_improvement: None,
         }
@@ -147,14 +156,15 @@ impl Greedy {
     /// discrete tasks.
     fn actor_action(&mut self, obs: Tensor<2>, spread: f64) -> Vec<f32> {
         let mut a = match &mut self.policy {
-            Policy::Gaussian(actor) => {
+            Policy::Gaussian { actor, .. } => {
                 let (mean, log_std) = actor.valid().forward(obs);
                 gaussian_sample(&values(mean), &values(log_std), spread, &mut self.sampling)
             }
             Policy::Deterministic {
-                actor, exploration, ..
+                trained,
+                exploration,
             } => {
-                let mut a = values(actor.valid().forward(obs));
+                let mut a = values(trained.actor.valid().forward(obs));
                 exploration.perturb(&mut a, spread, &mut self.base.rng);
                 a
             }
@@ -224,14 +234,20 @@ fn gaussian_sample(mean: &[f32], log_std: &[f32], spread: f64, rng: &mut ChaCha8
 impl Persist for Policy {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         match self {
-            Self::Gaussian(policy) => snapshot.module(policy),
-            Self::Deterministic {
+            Self::Gaussian {
                 actor,
-                target,
-                exploration,
+                opt,
+                last_loss,
             } => {
                 snapshot.module(actor)?;
-                snapshot.module(target)?;
+                opt.persist(snapshot)?;
+                snapshot.tensor(last_loss)
+            }
+            Self::Deterministic {
+                trained,
+                exploration,
+            } => {
+                trained.persist(snapshot)?;
                 exploration.persist(snapshot)
             }
         }
@@ -241,12 +257,10 @@ impl Persist for Policy {
 impl Persist for Greedy {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.policy.persist(snapshot)?;
-        self.actor_opt.persist(snapshot)?;
         snapshot.module(&mut self.proposal)?;
         self.proposal_opt.persist(snapshot)?;
         self.base.persist(snapshot)?;
         snapshot.value(&mut self.sampling)?;
-        snapshot.tensor(&mut self.last_actor_loss)?;
         snapshot.tensor(&mut self.last_proposal_loss)?;
         snapshot.value(&mut self.last_improvement)
     }
@@ -269,12 +283,12 @@ impl Agent for Greedy {
         let plain = self.base.compute.plain.clone();
         let next_obs = matrix(batch.next_obs.clone(), n, self.base.obs_dim, &plain);
         let next = match &self.policy {
-            Policy::Gaussian(_) => {
+            Policy::Gaussian { .. } => {
                 let a = self.actor_action(next_obs, 1.0);
                 matrix(a, n, self.base.act_dim, &plain)
             }
-            Policy::Deterministic { target, .. } => {
-                items_of(self.set.as_deref(), target.forward(next_obs))
+            Policy::Deterministic { trained, .. } => {
+                items_of(self.set.as_deref(), trained.target.forward(next_obs))
             }
         };
         self.base.update_critic(batch, |_| vec![next]);
@@ -300,22 +314,24 @@ impl Agent for Greedy {
         );
         let (states, chosen) = (states.autodiff(), chosen.autodiff());
         match &mut self.policy {
-            Policy::Gaussian(actor) => {
+            Policy::Gaussian {
+                actor,
+                opt,
+                last_loss,
+            } => {
                 let (mean, log_std) = actor.forward(states.clone());
                 let loss = GaussianPolicy::log_prob(mean, log_std, chosen.clone())
                     .mean()
                     .neg();
-                self.last_actor_loss = Some(loss.clone().inner());
-                *actor = self.actor_opt.step(actor.clone(), loss);
+                *last_loss = Some(loss.clone().inner());
+                *actor = opt.step(actor.clone(), loss);
             }
-            Policy::Deterministic { actor, target, .. } => {
-                let loss = (actor.forward(states.clone()) - chosen.clone())
+            Policy::Deterministic { trained, .. } => {
+                let loss = (trained.actor.forward(states.clone()) - chosen.clone())
                     .square()
                     .sum_dim(1)
                     .mean();
-                self.last_actor_loss = Some(loss.clone().inner());
-                *actor = self.actor_opt.step(actor.clone(), loss);
-                *target = soft_update(target.clone(), actor, self.base.delay.tau);
+                trained.step(loss, self.base.delay.tau);
             }
         }
         let (mean, log_std) = self.proposal.forward(states);
@@ -330,7 +346,7 @@ impl Agent for Greedy {
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
             (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
-            (metrics::ACTOR_LOSS, &self.last_actor_loss),
+            (metrics::ACTOR_LOSS, self.policy.last_loss()),
             (metrics::PROPOSAL_LOSS, &self.last_proposal_loss),
         ]);
         // Not SAVO's `q_improvement` and `q_evaluations` (over acting rows): what the update
@@ -344,8 +360,8 @@ impl Agent for Greedy {
 
     fn param_count(&self) -> usize {
         let actor = match &self.policy {
-            Policy::Gaussian(a) => a.num_params(),
-            Policy::Deterministic { actor, .. } => actor.num_params(),
+            Policy::Gaussian { actor, .. } => actor.num_params(),
+            Policy::Deterministic { trained, .. } => trained.actor.num_params(),
         };
         actor + self.proposal.num_params() + self.base.primary.critic.num_params()
     }

@@ -262,8 +262,7 @@ impl Primary {
 }
 
 /// One deterministic actor with its target and optimizer: TD3's actor half, as `wolpertinger`,
-/// `td3-sampling` and `savo-joint` train it (`greedy-td3` keeps its actor in greedy's
-/// `Policy`, whose Gaussian variant shares the optimizer and has no target).
+/// `td3-sampling`, `savo-joint` and `greedy-td3` train it.
 pub(super) struct TrainedActor {
     pub actor: Actor,
     pub target: Actor,
