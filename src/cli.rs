@@ -1078,18 +1078,13 @@ fn params_markdown() -> String {
         }
     };
     let mut out = String::from("| key | default | meaning |\n|---|---|---|\n");
-    let mut shown = Vec::new();
     for key in crate::config::all_keys() {
-        // A key two entries share is declared once and listed by both: shown once.
-        if !shown.contains(&key.name) {
-            shown.push(key.name);
-            out.push_str(&format!(
-                "| `{}` | {} | {} |\n",
-                key.name,
-                default_of(key.name),
-                key.meaning
-            ));
-        }
+        out.push_str(&format!(
+            "| `{}` | {} | {} |\n",
+            key.name,
+            default_of(key.name),
+            key.meaning
+        ));
     }
     out
 }

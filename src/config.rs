@@ -550,11 +550,17 @@ pub mod check {
     }
 }
 
-/// Every key the registered methods and tasks declare.
+/// Every key the registered methods and tasks declare, once each (entries may share one).
 pub fn declared_keys() -> Vec<Key> {
     let methods = crate::agent::entries().into_iter().flat_map(|m| m.keys);
     let envs = crate::env::registry().flat_map(|e| e.keys);
-    methods.chain(envs).copied().collect()
+    let mut keys: Vec<Key> = Vec::new();
+    for key in methods.chain(envs) {
+        if keys.iter().all(|k| k.name != key.name) {
+            keys.push(*key);
+        }
+    }
+    keys
 }
 
 /// `value` in its default's JSON type where the two differ only in it: a float key given as an
@@ -645,7 +651,6 @@ mod tests {
     fn every_key_is_declared_once_with_a_meaning_and_a_default_it_accepts() {
         let mut declared: Vec<&str> = all_keys().iter().map(|k| k.name).collect();
         declared.sort();
-        declared.dedup(); // a key two entries share is declared once and listed by both
         let mut keys = TrainConfig::known_keys();
         keys.sort();
         assert_eq!(

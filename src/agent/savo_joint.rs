@@ -30,7 +30,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
 
 pub struct SavoJoint {
     /// s -> K * act_dim numbers in [-1, 1].
-    policy: TrainedActor,
+    trained: TrainedActor,
     /// Plain copies of the actor and the primary critic, for acting.
     acting: ActingCache<(Actor, TwinCritic)>,
     base: Td3Base,
@@ -65,7 +65,7 @@ impl SavoJoint {
             dev,
         );
         Self {
-            policy: TrainedActor::new(actor, config),
+            trained: TrainedActor::new(actor, config),
             acting: ActingCache::new(),
             base: Td3Base::new(&context, critic, true),
             joint,
@@ -92,7 +92,7 @@ impl SavoJoint {
 impl Persist for SavoJoint {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.base.persist(snapshot)?;
-        self.policy.persist(snapshot)?;
+        self.trained.persist(snapshot)?;
         snapshot.module(&mut self.joint)?;
         self.joint_opt.persist(snapshot)?;
         self.exploration.persist(snapshot)?;
@@ -105,9 +105,9 @@ impl Agent for SavoJoint {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let (ad, k) = (self.base.act_dim, self.k);
         let obs = self.base.plain_obs(obs);
-        let version = self.policy.steps() + self.base.primary.steps();
+        let version = self.trained.steps() + self.base.primary.steps();
         let Self {
-            policy,
+            trained,
             base,
             acting: copies,
             exploration,
@@ -115,7 +115,7 @@ impl Agent for SavoJoint {
             ..
         } = self;
         let critic = &base.primary.critic;
-        let (actor, critic) = copies.get(version, || (policy.actor.valid(), critic.valid()));
+        let (actor, critic) = copies.get(version, || (trained.actor.valid(), critic.valid()));
         let mut joint = values(actor.forward(obs.clone()));
         exploration.perturb(&mut joint, acting.noise_scale(), &mut base.rng);
         // Row r of proposal i is columns i*ad..(i+1)*ad of row r of the joint output.
@@ -136,7 +136,7 @@ impl Agent for SavoJoint {
 
     fn update(&mut self, batch: &Batch) {
         let n = batch.size;
-        let target_joint = self.policy.target.forward(matrix(
+        let target_joint = self.trained.target.forward(matrix(
             batch.next_obs.clone(),
             n,
             self.base.obs_dim,
@@ -148,7 +148,7 @@ impl Agent for SavoJoint {
         // The joint critic regresses the best proposal's value under the target twin critics.
         let plain = &self.base.compute.plain;
         let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, plain);
-        let joint_plain = self.policy.actor.valid().forward(obs_plain.clone());
+        let joint_plain = self.trained.actor.valid().forward(obs_plain.clone());
         let best = self
             .split(joint_plain.clone())
             .into_iter()
@@ -166,12 +166,12 @@ impl Agent for SavoJoint {
 
         if self.base.delay.tick() {
             let frozen = self.joint.clone().no_grad();
-            let actions = self.policy.actor.forward(obs.clone());
+            let actions = self.trained.actor.forward(obs.clone());
             let actor_loss = frozen
                 .forward(Tensor::cat(vec![obs, actions], 1))
                 .mean()
                 .neg();
-            self.policy.step(actor_loss, self.base.delay.tau);
+            self.trained.step(actor_loss, self.base.delay.tau);
             self.base.primary.soft_update(self.base.delay.tau);
         }
     }
@@ -179,7 +179,7 @@ impl Agent for SavoJoint {
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
             (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
-            (metrics::ACTOR_LOSS, &self.policy.last_loss),
+            (metrics::ACTOR_LOSS, &self.trained.last_loss),
             (metrics::JOINT_CRITIC_LOSS, &self.last_joint_loss),
         ]);
         self.selection.drain(&mut out);
@@ -187,7 +187,7 @@ impl Agent for SavoJoint {
     }
 
     fn param_count(&self) -> usize {
-        self.policy.actor.num_params()
+        self.trained.actor.num_params()
             + self.base.primary.critic.num_params()
             + self.joint.num_params()
     }

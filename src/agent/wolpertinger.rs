@@ -78,7 +78,7 @@ pub(super) fn validate_k(
 }
 
 pub struct Wolpertinger {
-    policy: TrainedActor,
+    trained: TrainedActor,
     base: Td3Base,
     /// TD3+Sampling: the twin critic imitating the best candidate's value, and its optimizer.
     imitation: Option<(TwinCritic, Optim)>,
@@ -122,7 +122,7 @@ impl Wolpertinger {
         );
         let smooth = context.action_set.is_none();
         Self {
-            policy: TrainedActor::new(actor, config),
+            trained: TrainedActor::new(actor, config),
             base: Td3Base::new(&context, critic, smooth),
             imitation,
             acting: ActingCache::new(),
@@ -157,7 +157,7 @@ impl Wolpertinger {
 impl Persist for Wolpertinger {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.base.persist(snapshot)?;
-        self.policy.persist(snapshot)?;
+        self.trained.persist(snapshot)?;
         if let Some((critic, opt)) = &mut self.imitation {
             snapshot.module(critic)?;
             opt.persist(snapshot)?;
@@ -172,8 +172,8 @@ impl Persist for Wolpertinger {
 impl Agent for Wolpertinger {
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let obs = self.base.plain_obs(obs);
-        let version = self.policy.steps() + self.base.primary.steps();
-        let (actor, critic) = (&self.policy.actor, &self.base.primary.critic);
+        let version = self.trained.steps() + self.base.primary.steps();
+        let (actor, critic) = (&self.trained.actor, &self.base.primary.critic);
         let (actor, critic) = self.acting.get(version, || (actor.valid(), critic.valid()));
         let mut proto = values(actor.forward(obs.clone()));
         self.exploration
@@ -197,7 +197,7 @@ impl Agent for Wolpertinger {
         let n = batch.size;
         let plain = self.base.compute.plain.clone();
         let next_obs = matrix(batch.next_obs.clone(), n, self.base.obs_dim, &plain);
-        let next = self.candidates(self.policy.target.forward(next_obs));
+        let next = self.candidates(self.trained.target.forward(next_obs));
         self.base.update_critic(batch, |_| next);
         let obs = self.base.train_obs(batch);
 
@@ -208,7 +208,7 @@ impl Agent for Wolpertinger {
             let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, &plain);
             // Gaussian, as TD3's exploration by default, but never the acting noise process
             // itself (an OU state belongs to the env copies, not to a batch).
-            let own: Vec<f32> = values(self.policy.actor.valid().forward(obs_plain.clone()))
+            let own: Vec<f32> = values(self.trained.actor.valid().forward(obs_plain.clone()))
                 .into_iter()
                 .map(|a| {
                     let z: f64 = self.sampling.sample(StandardNormal);
@@ -246,10 +246,10 @@ impl Agent for Wolpertinger {
                 None => self.base.primary.critic.clone().no_grad(),
             };
             let loss = teacher
-                .q1(obs.clone(), self.policy.actor.forward(obs))
+                .q1(obs.clone(), self.trained.actor.forward(obs))
                 .mean()
                 .neg();
-            self.policy.step(loss, self.base.delay.tau);
+            self.trained.step(loss, self.base.delay.tau);
             self.base.primary.soft_update(self.base.delay.tau);
         }
     }
@@ -257,7 +257,7 @@ impl Agent for Wolpertinger {
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[
             (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
-            (metrics::ACTOR_LOSS, &self.policy.last_loss),
+            (metrics::ACTOR_LOSS, &self.trained.last_loss),
             (metrics::IMITATION_CRITIC_LOSS, &self.last_imitation_loss),
         ]);
         self.selection.drain(&mut out);
@@ -265,7 +265,7 @@ impl Agent for Wolpertinger {
     }
 
     fn param_count(&self) -> usize {
-        self.policy.actor.num_params()
+        self.trained.actor.num_params()
             + self.base.primary.critic.num_params()
             + self.imitation.as_ref().map_or(0, |(c, _)| c.num_params())
     }

@@ -590,23 +590,24 @@ fn cached(
     Ok(catalog)
 }
 
+/// The IVF index's cells and probes, where `config` asks for one.
+fn ivf_of(config: &TrainConfig) -> Option<(usize, usize)> {
+    (KNN_INDEX.read::<KnnIndex>(config) == KnnIndex::Ivf)
+        .then(|| (IVF_CELLS.read(config), IVF_PROBE.read(config)))
+}
+
 /// The catalog's key in the cache, with the search its items are indexed for.
 fn keyed(catalog: String, config: &TrainConfig) -> String {
-    match KNN_INDEX.read(config) {
-        KnnIndex::Exact => catalog,
-        KnnIndex::Ivf => format!(
-            "{catalog} ivf {} {}",
-            IVF_CELLS.read::<usize>(config),
-            IVF_PROBE.read::<usize>(config)
-        ),
+    match ivf_of(config) {
+        None => catalog,
+        Some((cells, probe)) => format!("{catalog} ivf {cells} {probe}"),
     }
 }
 
 /// The catalog with its items indexed as `config` asks.
 fn indexed(mut catalog: Catalog, config: &TrainConfig) -> Catalog {
-    if KNN_INDEX.read::<KnnIndex>(config) == KnnIndex::Ivf {
+    if let Some((cells, probe)) = ivf_of(config) {
         let set = Arc::try_unwrap(catalog.set).unwrap_or_else(|shared| shared.exact());
-        let (cells, probe) = (IVF_CELLS.read(config), IVF_PROBE.read(config));
         catalog.set = Arc::new(set.with_ivf(cells, probe));
     }
     catalog
@@ -615,11 +616,12 @@ fn indexed(mut catalog: Catalog, config: &TrainConfig) -> Catalog {
 fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
     let model = UserModel::of(config);
     let authors = !catalog.quality.is_empty();
+    let task_seed: u64 = TASK_SEED.read(config);
     let copies = (0..n)
         .map(|i| {
             let copy = RecSim::new(catalog.clone(), model);
             if authors {
-                copy.with_budgeted_user(copy_seed(TASK_SEED.read::<u64>(config), i))
+                copy.with_budgeted_user(copy_seed(task_seed, i))
             } else {
                 copy
             }
