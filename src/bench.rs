@@ -79,7 +79,11 @@ impl BenchRow {
 
 impl std::fmt::Display for BenchRow {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let decimals = if self.unit == "x" { 2 } else { 1 };
+        let decimals = match self.unit {
+            "recall" => 3,
+            "x" => 2,
+            _ => 1,
+        };
         write!(
             f,
             "{:<60} {:>10.*} {}",
@@ -311,16 +315,41 @@ fn timed_runs(job: &JobSpec, options: &BenchOptions, from: u64, to: u64) -> Resu
 fn rate_of(options: &BenchOptions, per_call: usize, mut f: impl FnMut()) -> f64 {
     median(
         (0..options.repeats)
-            .map(|_| {
-                let (start, mut n) = (Instant::now(), 0usize);
-                while start.elapsed() < Duration::from_secs_f64(options.seconds) {
-                    f();
-                    n += per_call;
-                }
-                n as f64 / start.elapsed().as_secs_f64()
-            })
+            .map(|_| one_rate(options, per_call, &mut f))
             .collect(),
     )
+}
+
+/// The rates of `base` and `other` measured back to back in every repeat, so that the
+/// machine's drift cancels out of their ratio: the median rate of each and the median of the
+/// repeats' ratios (other / base).
+fn paired_rates(
+    options: &BenchOptions,
+    per_call: usize,
+    mut base: impl FnMut(),
+    mut other: impl FnMut(),
+) -> (f64, f64, f64) {
+    let pairs: Vec<(f64, f64)> = (0..options.repeats)
+        .map(|_| {
+            let a = one_rate(options, per_call, &mut base);
+            (a, one_rate(options, per_call, &mut other))
+        })
+        .collect();
+    (
+        median(pairs.iter().map(|p| p.0).collect()),
+        median(pairs.iter().map(|p| p.1).collect()),
+        median(pairs.iter().map(|p| p.1 / p.0).collect()),
+    )
+}
+
+/// Calls per second of `f` over one run of `seconds`.
+fn one_rate(options: &BenchOptions, per_call: usize, f: &mut impl FnMut()) -> f64 {
+    let (start, mut n) = (Instant::now(), 0usize);
+    while start.elapsed() < Duration::from_secs_f64(options.seconds) {
+        f();
+        n += per_call;
+    }
+    n as f64 / start.elapsed().as_secs_f64()
 }
 
 /// A MuJoCo task's env steps per second next to the raw simulator (mj_step calls per second /
@@ -607,9 +636,10 @@ fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
 
 /// The approximate index on RecSim's own items against exact search, one thread: recall@1
 /// for queries near items (an item plus N(0, 0.1^2) noise per dimension, where trained
-/// proposals land; 2048 of them) and uniform in the box (the worst case: far from every cell),
+/// proposals land; 4096 of them) and uniform in the box (the worst case: far from every cell),
 /// and the speed-up of 256-query batches, at the default `ivf_probe` and at the fewest probes
-/// of [`PROBE_LADDER`] that reach recall 0.99 (the issue's target).
+/// of [`PROBE_LADDER`] that reach recall 0.99 (the issue's target). That operating point is
+/// chosen on those queries, so its recall is measured again on 4096 fresh ones.
 fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let config = TrainConfig::from_overrides(
         &(env::lookup(env_name)?.defaults)()
@@ -625,18 +655,23 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let mut approximate = exact.exact().with_ivf(config.declared("ivf_cells"), probe);
     let build = started.elapsed().as_secs_f64();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let near: Vec<f32> = (0..8 * batch)
-        .flat_map(|_| {
-            let item = rng.random_range(0..n);
-            exact
-                .rep(item)
-                .iter()
-                .map(|x| {
-                    (x + 0.1 * rng.sample::<f32, _>(rand_distr::StandardNormal)).clamp(-1.0, 1.0)
-                })
-                .collect::<Vec<_>>()
-        })
-        .collect();
+    let mut near_items = || -> Vec<f32> {
+        (0..16 * batch)
+            .flat_map(|_| {
+                let item = rng.random_range(0..n);
+                exact
+                    .rep(item)
+                    .iter()
+                    .map(|x| {
+                        (x + 0.1 * rng.sample::<f32, _>(rand_distr::StandardNormal))
+                            .clamp(-1.0, 1.0)
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let near = near_items();
+    let fresh = near_items();
     let uniform: Vec<f32> = (0..batch * d)
         .map(|_| rng.random_range(-1.0..=1.0))
         .collect();
@@ -647,30 +682,35 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
         let hits = truth.iter().zip(&found).filter(|(a, b)| a == b).count();
         hits as f64 / truth.len() as f64
     };
-    let timed = &near[..batch * d];
-    let exact_rate = rate_of(options, batch, || {
-        std::hint::black_box(exact.nearest(timed, 1));
-    });
-    let speed_up = |index: &ActionSet| {
-        let rate = rate_of(options, batch, || {
-            std::hint::black_box(index.nearest(timed, 1));
-        });
-        (rate, rate / exact_rate)
+    // The speed-ups over exact of `queries` (rows) at a time: exact's rate, the index's and
+    // their ratio.
+    let speed_up = |index: &ActionSet, queries: &[f32]| {
+        paired_rates(
+            options,
+            queries.len() / d,
+            || {
+                std::hint::black_box(exact.nearest(queries, 1));
+            },
+            || {
+                std::hint::black_box(index.nearest(queries, 1));
+            },
+        )
     };
+    let timed = &near[..batch * d];
     let label = format!("ivf 1-NN, {n} x {d} RecSim items");
     let at_default = format!("{label}, probe {probe} (default)");
-    let (rate, default_speed_up) = speed_up(&approximate);
+    let (exact_rate, rate, default_speed_up) = speed_up(&approximate, timed);
     let mut rows = vec![
         BenchRow::new(
             format!("{at_default}: recall@1, queries near items"),
             recall(&approximate, &near, &truth_near),
-            "x",
+            "recall",
         )
         .at_least(0.99),
         BenchRow::new(
             format!("{at_default}: recall@1, uniform queries"),
             recall(&approximate, &uniform, &truth_uniform),
-            "x",
+            "recall",
         ),
         BenchRow::new(
             format!("{at_default}: queries/s (exact {exact_rate:.0})"),
@@ -684,17 +724,10 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
         ),
     ];
     // Acting asks for one query at a time.
-    let one = &near[..d];
-    let exact_one = rate_of(options, 1, || {
-        std::hint::black_box(exact.nearest(one, 1));
-    });
-    let ivf_one = rate_of(options, 1, || {
-        std::hint::black_box(approximate.nearest(one, 1));
-    });
     rows.push(
         BenchRow::new(
             format!("{at_default}: speed-up, one query at a time (acting)"),
-            ivf_one / exact_one,
+            speed_up(&approximate, &near[..d]).2,
             "x",
         )
         .at_least(10.0),
@@ -714,14 +747,26 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
             let speed_up = if *fewest == probe {
                 default_speed_up
             } else {
-                speed_up(&approximate).1
+                speed_up(&approximate, timed).2
             };
-            let name = format!(
+            let at_fewest = format!(
                 "{label}, fewest probes for recall@1 0.99 near items (by probe, {}): {fewest} \
-                 (recall {reached:.3}), speed-up over exact",
+                 (recall {reached:.3})",
                 listed.join(", ")
             );
-            rows.push(BenchRow::new(name, speed_up, "x").at_least(10.0));
+            let truth_fresh = exact.nearest(&fresh, 1);
+            rows.push(
+                BenchRow::new(
+                    format!("{at_fewest}: recall@1, 4096 fresh queries near items"),
+                    recall(&approximate, &fresh, &truth_fresh),
+                    "recall",
+                )
+                .at_least(0.99),
+            );
+            rows.push(
+                BenchRow::new(format!("{at_fewest}: speed-up over exact"), speed_up, "x")
+                    .at_least(10.0),
+            );
         }
         None => rows.push(
             BenchRow::new(
@@ -738,8 +783,8 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     Ok(rows)
 }
 
-/// The probe counts `bench` tries for the fewest that reach recall 0.99.
-const PROBE_LADDER: [usize; 6] = [8, 12, 16, 24, 32, 48];
+/// The probe counts `bench` tries for the fewest that reach recall 0.99: every fourth.
+const PROBE_LADDER: [usize; 11] = [8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 48];
 
 /// TD3 end to end on Hopper at CleanRL's shape and settings (256-256 nets, batch 256, one
 /// update per env step after a 1K-step warm-up, no gradient clipping), the learning phase timed, beside CleanRL's own TD3 in PyTorch

@@ -235,31 +235,7 @@ fn scan(
     let mut dots = vec![0.0f32; QUERY_BLOCK.min(rows) * n];
     for q0 in (0..rows).step_by(QUERY_BLOCK) {
         let m = QUERY_BLOCK.min(rows - q0);
-        // SAFETY: dst is m x n (row stride n), lhs m x d1 (row stride d1), rhs the d1 x n
-        // transpose of the items (column stride d1); all within their slices.
-        unsafe {
-            gemm(
-                m,
-                n,
-                d1,
-                dots.as_mut_ptr(),
-                1,
-                n as isize,
-                false,
-                queries[q0 * d1..].as_ptr(),
-                1,
-                d1 as isize,
-                items.as_ptr(),
-                d1 as isize,
-                1,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                Parallelism::None,
-            );
-        }
+        products(&mut dots[..m * n], &queries[q0 * d1..][..m * d1], items, d1);
         for (r, row) in dots.chunks_exact(n).take(m).enumerate() {
             let c = &mut out[q0 + r];
             if k == 1 {
@@ -278,6 +254,38 @@ fn scan(
         }
     }
     out
+}
+
+/// `dots` (m x n, row-major) = the m rows of `queries` times the n rows of `items`, all
+/// `d1` wide, in one single-threaded matrix product.
+fn products(dots: &mut [f32], queries: &[f32], items: &[f32], d1: usize) {
+    let (m, n) = (queries.len() / d1, items.len() / d1);
+    assert!(dots.len() == m * n && queries.len() == m * d1 && items.len() == n * d1);
+    // SAFETY: dst is m x n (row stride n), lhs m x d1 (row stride d1), rhs the d1 x n
+    // transpose of the items (column stride d1); all within their slices (asserted).
+    unsafe {
+        gemm(
+            m,
+            n,
+            d1,
+            dots.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            queries.as_ptr(),
+            1,
+            d1 as isize,
+            items.as_ptr(),
+            d1 as isize,
+            1,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
 }
 
 /// The items within `margin` of the k-th best approximate value seen so far.

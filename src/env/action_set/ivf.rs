@@ -8,7 +8,7 @@
 //! pay for packing its operands, so the cells are stored packed (`LANES` items at a time,
 //! dimension-major) and scanned by a small multiply-add kernel.
 
-use super::{ActionSet, Candidates, row_min};
+use super::{ActionSet, Candidates, products, row_min};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -18,9 +18,9 @@ use rayon::prelude::*;
 const ITERATIONS: usize = 8;
 /// Items per cell the k-means trains on (a sample; faiss uses up to 256).
 const TRAIN_PER_CELL: usize = 64;
-/// Items per block: one AVX-512 vector (two AVX2 ones) of f32 per dimension. Up to 4 queries
-/// are scanned against a block together, so that each row loaded serves several and their
-/// sums are independent chains of multiply-adds.
+/// Items per block: one AVX-512 vector (two AVX2 ones) of f32 per dimension. Up to [`GROUP`]
+/// queries are scanned against a block together, so that each row loaded serves several and
+/// their sums are independent chains of multiply-adds.
 const LANES: usize = 16;
 
 pub(super) struct Ivf {
@@ -125,29 +125,29 @@ impl Ivf {
         k: usize,
         margin: &[f32],
     ) -> Vec<Candidates> {
-        let (d, d1) = (set.dim, set.dim + 1);
-        let raw: Vec<f32> = queries
-            .chunks_exact(d1)
-            .flat_map(|q| q[..d].to_vec())
-            .collect();
+        let d1 = set.dim + 1;
         let rows = margin.len();
         // The probed cells, or enough ranked cells for k items at twice the average size.
         let typical = (set.len() / self.cells()).max(1);
         let ranked_len = self
             .cells()
             .min(self.probe.max(2 * k.div_ceil(typical) + 1));
-        let ranked = self.centroids.nearest(&raw, ranked_len);
-        // (cell, query) for every probe, then grouped by cell.
-        let mut probes: Vec<(u32, u32)> = Vec::with_capacity(rows * self.probe);
+        let ranked = self.ranked_cells(queries, d1, ranked_len);
+        // The queries probing each cell.
+        let mut queries_of: Vec<Vec<u32>> = vec![Vec::new(); self.cells()];
         let mut exact_rows = Vec::new();
         for (r, cells) in ranked.chunks_exact(ranked_len).enumerate() {
             let (mut taken, mut items) = (0, 0);
             // Empty cells (duplicate items can leave some) are neither scanned nor counted.
-            for &c in cells.iter().filter(|c| self.sizes[**c] > 0) {
+            for c in cells
+                .iter()
+                .map(|c| *c as usize)
+                .filter(|c| self.sizes[*c] > 0)
+            {
                 if taken >= self.probe && items >= k {
                     break;
                 }
-                probes.push((c as u32, r as u32));
+                queries_of[c].push(r as u32);
                 taken += 1;
                 items += self.sizes[c];
             }
@@ -155,15 +155,14 @@ impl Ivf {
                 exact_rows.push(r);
             }
         }
-        probes.sort_unstable();
         let fresh =
             || -> Vec<Candidates> { margin.iter().map(|m| Candidates::new(k, *m)).collect() };
-        let mut out = probes
-            .par_chunk_by(|a, b| a.0 == b.0)
-            .fold(fresh, |mut out, probes| {
-                let cell = probes[0].0 as usize;
-                let rows: Vec<usize> = probes.iter().map(|(_, r)| *r as usize).collect();
-                self.scan(cell, &rows, queries, d1, k, &mut out);
+        let mut out = queries_of
+            .par_iter()
+            .enumerate()
+            .filter(|(_, rows)| !rows.is_empty())
+            .fold(fresh, |mut out, (cell, rows)| {
+                self.scan(cell, rows, queries, d1, k, &mut out);
                 out
             })
             .reduce(fresh, |mut all, part| {
@@ -189,129 +188,271 @@ impl Ivf {
         out
     }
 
-    /// Offers the items of `cell` to the candidates of each of `rows` (queries of `d1`),
-    /// block by block, so that each block is loaded once for all of them.
+    /// The `len` nearest cells of each query (rows of [q, 1], `d1` wide), nearest first, ties
+    /// to the lower cell. Ranked by the centroids' f32 products: which cells are probed needs
+    /// no exact re-ranking, only a fixed order.
+    fn ranked_cells(&self, queries: &[f32], d1: usize, len: usize) -> Vec<u32> {
+        let cells = self.cells();
+        let rows = queries.len() / d1;
+        let mut dots = vec![0.0f32; rows * cells];
+        products(&mut dots, queries, &self.centroids.augmented, d1);
+        let mut ranked = Vec::with_capacity(rows * len);
+        let mut order: Vec<u64> = Vec::with_capacity(cells);
+        for row in dots.chunks_exact(cells) {
+            // One integer per cell, ordered as (value, cell): sorted faster than pairs.
+            order.clear();
+            order.extend(
+                row.iter()
+                    .zip(0u64..)
+                    .map(|(v, c)| (u64::from(ordered_bits(*v)) << 32) | c),
+            );
+            if len < cells {
+                order.select_nth_unstable(len - 1);
+            }
+            order[..len].sort_unstable();
+            ranked.extend(order[..len].iter().map(|key| *key as u32));
+        }
+        ranked
+    }
+
+    /// Offers the items of `cell` to the candidates of each of `rows` (queries of `d1`), block
+    /// by block, each block against groups of up to [`GROUP`] queries, as even as they divide:
+    /// each row loaded serves a whole group, and the block stays in cache for the next.
     fn scan(
         &self,
         cell: usize,
-        rows: &[usize],
+        rows: &[u32],
         queries: &[f32],
         d1: usize,
         k: usize,
         out: &mut [Candidates],
     ) {
+        let count = rows.len().div_ceil(GROUP);
+        let mut groups: Vec<(&[u32], ScanFn)> = Vec::with_capacity(count);
+        let mut rest = rows;
+        while !rest.is_empty() {
+            let (group, tail) = rest.split_at(rest.len().div_ceil(count - groups.len()));
+            let scan: ScanFn = match group.len() {
+                1 => scan_block::<1>,
+                2 => scan_block::<2>,
+                3 => scan_block::<3>,
+                4 => scan_block::<4>,
+                5 => scan_block::<5>,
+                _ => scan_block::<GROUP>,
+            };
+            groups.push((group, scan));
+            rest = tail;
+        }
         let first = self.starts[cell];
         for b in first..self.starts[cell + 1] {
             let block = &self.blocks[b * d1 * LANES..][..d1 * LANES];
             let valid = (self.sizes[cell] - (b - first) * LANES).min(LANES);
             let ids = &self.ids[b * LANES..][..valid];
-            // Groups of 4 queries, then of 2 and 1 for the rest. (Groups of 8 hold more sums
-            // than there are registers, and compile to 128-bit code.)
-            let mut rest = rows;
-            while !rest.is_empty() {
-                let (offer, size): (OfferFn, usize) = match rest.len() {
-                    4.. => (offer_products::<4>, 4),
-                    2.. => (offer_products::<2>, 2),
-                    _ => (offer_products::<1>, 1),
-                };
-                let (group, tail) = rest.split_at(size);
-                offer(block, ids, group, queries, d1, k, out);
-                rest = tail;
+            // The next block in memory, usually the next scanned, loads while this one is
+            // scanned, where a whole group makes that long enough to pay for the requests.
+            if rows.len() >= GROUP
+                && let Some(next) = self.blocks.get((b + 1) * d1 * LANES..(b + 2) * d1 * LANES)
+            {
+                kernel::prefetch(next);
+            }
+            for (group, scan) in &groups {
+                scan(block, ids, group, queries, d1, k, out);
             }
         }
     }
 }
 
-type OfferFn = fn(&[f32], &[u32], &[usize], &[f32], usize, usize, &mut [Candidates]);
+/// `v`'s bits, as an integer ordered as [`f32::total_cmp`] orders the values.
+fn ordered_bits(v: f32) -> u32 {
+    let bits = v.to_bits();
+    // Negative values count down from the sign bit, positive ones up from it.
+    if bits >> 31 == 1 {
+        !bits
+    } else {
+        bits | (1 << 31)
+    }
+}
 
 /// Offers the items of one block (`ids`, its real items) to the candidates of `Q` queries.
-fn offer_products<const Q: usize>(
+/// The block's sums stay in registers unless one of them is within a query's bound, which
+/// after the first few blocks is rare.
+fn scan_block<const Q: usize>(
     block: &[f32],
     ids: &[u32],
-    rows: &[usize],
+    rows: &[u32],
     queries: &[f32],
     d1: usize,
     k: usize,
     out: &mut [Candidates],
 ) {
-    let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] * d1..][..d1]);
-    let dots = match Q {
-        1 => [one_product(block, group[0]); Q],
-        _ => products(block, group),
-    };
-    for (r, values) in rows.iter().zip(&dots) {
-        let c = &mut out[*r];
+    let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] as usize * d1..][..d1]);
+    let sums = kernel::block_sums(block, group);
+    for (q, r) in rows.iter().enumerate() {
+        let c = &mut out[*r as usize];
+        if !kernel::any_within(&sums, q, c.bound) {
+            continue;
+        }
+        let values = kernel::lanes(&sums, q);
         if k == 1 {
             // Tighten first: few offers then pass the bound. Padding is +inf.
-            c.bound = c.bound.min(row_min(values) + c.margin);
+            c.bound = c.bound.min(row_min(&values) + c.margin);
         }
-        let values = &values[..ids.len()];
-        if values.iter().filter(|v| **v <= c.bound).count() > 0 {
-            for (v, id) in values.iter().zip(ids) {
-                c.offer(*v, *id);
-            }
+        for (v, id) in values.iter().zip(ids) {
+            c.offer(*v, *id);
         }
     }
 }
 
-/// `products` of one query. The compiler makes 128-bit code of the generic loop for a single
-/// query, a quarter of the machine's width, so on AVX2 it is written out: four chains of
-/// 256-bit multiply-adds, even and odd dimensions apart.
-#[inline(always)]
-fn one_product(block: &[f32], query: &[f32]) -> [f32; LANES] {
-    #[cfg(all(
-        target_arch = "x86_64",
-        target_feature = "avx2",
-        target_feature = "fma"
-    ))]
-    {
-        use std::arch::x86_64::*;
+/// Queries scanned against a block together: 6 queries of 16 lanes are 12 vector sums, the
+/// shape of gemm's own AVX2 micro-kernel, which leaves registers for a block row and a
+/// broadcast.
+const GROUP: usize = 6;
+
+type ScanFn = fn(&[f32], &[u32], &[u32], &[f32], usize, usize, &mut [Candidates]);
+
+/// The products of a block (`LANES` items, dimension-major) with a group of queries: one
+/// vector multiply-add per dimension and query, summed in dimension order. Up to 3 queries
+/// hold too few sums to hide the multiply-add's latency, so their even and odd dimensions are
+/// summed apart. Written out in AVX2 (the compiler keeps the generic sums in memory), with a
+/// portable fallback.
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+))]
+mod kernel {
+    use super::LANES;
+    use std::arch::x86_64::*;
+
+    /// Each query's 16 sums, as two 8-lane vectors.
+    pub(super) type Sums<const Q: usize> = [[__m256; 2]; Q];
+
+    #[inline(always)]
+    pub(super) fn block_sums<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> Sums<Q> {
         let rows = block.len() / LANES;
-        assert!(query.len() >= rows && block.len() == rows * LANES);
-        let mut out = [0.0f32; LANES];
+        assert!(block.len() == rows * LANES && queries.iter().all(|q| q.len() >= rows));
         // SAFETY: the features are enabled at compile time (cfg above); every load reads
-        // LANES values of a row inside `block` (asserted), every store `out`'s own lanes.
+        // LANES values of a row inside `block`, or one value of a query inside it (asserted).
         unsafe {
             let p = block.as_ptr();
-            let mut sums = [_mm256_setzero_ps(); 4];
-            for j in 0..rows {
-                let q = _mm256_set1_ps(*query.get_unchecked(j));
-                let part = 2 * (j % 2);
+            let add_row = |sums: &mut Sums<Q>, j: usize| {
                 let row = p.add(j * LANES);
-                sums[part] = _mm256_fmadd_ps(q, _mm256_loadu_ps(row), sums[part]);
-                sums[part + 1] = _mm256_fmadd_ps(q, _mm256_loadu_ps(row.add(8)), sums[part + 1]);
+                let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
+                for (sum, query) in sums.iter_mut().zip(&queries) {
+                    let x = _mm256_broadcast_ss(&*query.as_ptr().add(j));
+                    sum[0] = _mm256_fmadd_ps(x, lo, sum[0]);
+                    sum[1] = _mm256_fmadd_ps(x, hi, sum[1]);
+                }
+            };
+            let mut even = [[_mm256_setzero_ps(); 2]; Q];
+            if Q > 3 {
+                for j in 0..rows {
+                    add_row(&mut even, j);
+                }
+                return even;
             }
-            _mm256_storeu_ps(out.as_mut_ptr(), _mm256_add_ps(sums[0], sums[2]));
-            _mm256_storeu_ps(out.as_mut_ptr().add(8), _mm256_add_ps(sums[1], sums[3]));
+            let mut odd = even;
+            for j in (0..rows).step_by(2) {
+                add_row(&mut even, j);
+                if j + 1 < rows {
+                    add_row(&mut odd, j + 1);
+                }
+            }
+            for (e, o) in even.iter_mut().zip(&odd) {
+                e[0] = _mm256_add_ps(e[0], o[0]);
+                e[1] = _mm256_add_ps(e[1], o[1]);
+            }
+            even
+        }
+    }
+
+    /// Asks for `block` in cache, a line (16 values) at a time.
+    #[inline(always)]
+    pub(super) fn prefetch(block: &[f32]) {
+        for line in block.chunks(16) {
+            // SAFETY: a prefetch only hints; the address is inside `block`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(line.as_ptr().cast()) };
+        }
+    }
+
+    /// Whether a sum of query `q` is at most `bound`.
+    #[inline(always)]
+    pub(super) fn any_within<const Q: usize>(sums: &Sums<Q>, q: usize, bound: f32) -> bool {
+        // SAFETY: the features are enabled at compile time; register operations only.
+        unsafe {
+            let b = _mm256_set1_ps(bound);
+            let lo = _mm256_cmp_ps::<_CMP_LE_OQ>(sums[q][0], b);
+            let hi = _mm256_cmp_ps::<_CMP_LE_OQ>(sums[q][1], b);
+            _mm256_movemask_ps(_mm256_or_ps(lo, hi)) != 0
+        }
+    }
+
+    #[inline(always)]
+    pub(super) fn lanes<const Q: usize>(sums: &Sums<Q>, q: usize) -> [f32; LANES] {
+        let mut out = [0.0f32; LANES];
+        // SAFETY: the features are enabled at compile time; each store writes 8 of `out`'s
+        // 16 values.
+        unsafe {
+            _mm256_storeu_ps(out.as_mut_ptr(), sums[q][0]);
+            _mm256_storeu_ps(out.as_mut_ptr().add(8), sums[q][1]);
         }
         out
     }
-    #[cfg(not(all(
-        target_arch = "x86_64",
-        target_feature = "avx2",
-        target_feature = "fma"
-    )))]
-    {
-        products(block, [query])[0]
-    }
 }
 
-/// The products of `Q` queries with the `LANES` items of a block (dimension-major): one
-/// vector multiply-add per dimension and query.
-#[inline(always)]
-fn products<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> [[f32; LANES]; Q] {
-    let mut sums = [[0.0f32; LANES]; Q];
-    for (j, row) in block.chunks_exact(LANES).enumerate() {
-        // Fixed-size rows and sums: the lanes compile to whole vectors.
-        let row: &[f32; LANES] = row.try_into().expect("a block row holds LANES values");
-        for (sum, q) in sums.iter_mut().zip(&queries) {
-            let qj = q[j];
-            for l in 0..LANES {
-                sum[l] = qj.mul_add(row[l], sum[l]);
+#[cfg(not(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+)))]
+mod kernel {
+    use super::LANES;
+
+    pub(super) type Sums<const Q: usize> = [[f32; LANES]; Q];
+
+    /// No portable prefetch: the hardware's own has to do.
+    pub(super) fn prefetch(_block: &[f32]) {}
+
+    #[inline(always)]
+    pub(super) fn block_sums<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> Sums<Q> {
+        let add_row = |sums: &mut Sums<Q>, j: usize| {
+            let row = &block[j * LANES..][..LANES];
+            for (sum, q) in sums.iter_mut().zip(&queries) {
+                for (s, x) in sum.iter_mut().zip(row) {
+                    *s = q[j].mul_add(*x, *s);
+                }
+            }
+        };
+        let rows = block.len() / LANES;
+        let mut even = [[0.0f32; LANES]; Q];
+        if Q > 3 {
+            (0..rows).for_each(|j| add_row(&mut even, j));
+            return even;
+        }
+        let mut odd = even;
+        for j in (0..rows).step_by(2) {
+            add_row(&mut even, j);
+            if j + 1 < rows {
+                add_row(&mut odd, j + 1);
             }
         }
+        for (e, o) in even.iter_mut().zip(&odd) {
+            for (a, b) in e.iter_mut().zip(o) {
+                *a += *b;
+            }
+        }
+        even
     }
-    sums
+
+    #[inline(always)]
+    pub(super) fn any_within<const Q: usize>(sums: &Sums<Q>, q: usize, bound: f32) -> bool {
+        sums[q].iter().fold(false, |hit, v| hit | (*v <= bound))
+    }
+
+    #[inline(always)]
+    pub(super) fn lanes<const Q: usize>(sums: &Sums<Q>, q: usize) -> [f32; LANES] {
+        sums[q]
+    }
 }
 
 #[cfg(test)]
@@ -372,6 +513,51 @@ mod tests {
                     approximate.nearest(&queries, k),
                     exact.nearest(&queries, k),
                     "{rows} queries, k = {k}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn cells_are_ranked_as_the_exact_search_ranks_the_centroids() {
+        let set = clustered(5000, 9);
+        let index = Ivf::build(&set, 40, 7);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let raw: Vec<f32> = (0..50 * 9).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let queries: Vec<f32> = raw
+            .chunks_exact(9)
+            .flat_map(|q| q.iter().copied().chain([1.0]))
+            .collect();
+        for len in [1, 7, 40] {
+            let ranked: Vec<usize> = index
+                .ranked_cells(&queries, 10, len)
+                .iter()
+                .map(|c| *c as usize)
+                .collect();
+            assert_eq!(ranked, index.centroids.nearest(&raw, len), "{len} cells");
+        }
+    }
+
+    #[test]
+    fn ordered_bits_order_values_as_total_cmp_does() {
+        let values = [
+            f32::NEG_INFINITY,
+            -3.5,
+            -f32::MIN_POSITIVE,
+            -0.0,
+            0.0,
+            1e-40,
+            2.0,
+            f32::INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        for a in values {
+            for b in values {
+                assert_eq!(
+                    ordered_bits(a).cmp(&ordered_bits(b)),
+                    a.total_cmp(&b),
+                    "{a} {b}"
                 );
             }
         }
