@@ -320,9 +320,9 @@ fn rate_of(options: &BenchOptions, per_call: usize, mut f: impl FnMut()) -> f64 
     )
 }
 
-/// The rates of `base` and `other` measured back to back in every repeat, so that the
-/// machine's drift cancels out of their ratio: the median rate of each and the median of the
-/// repeats' ratios (other / base).
+/// The rates of `base` and `other` measured back to back in every repeat, in alternating
+/// order, so that the machine's drift cancels out of their ratio: the median rate of each and
+/// the median of the repeats' ratios (other / base).
 fn paired_rates(
     options: &BenchOptions,
     per_call: usize,
@@ -330,9 +330,14 @@ fn paired_rates(
     mut other: impl FnMut(),
 ) -> (f64, f64, f64) {
     let pairs: Vec<(f64, f64)> = (0..options.repeats)
-        .map(|_| {
-            let a = one_rate(options, per_call, &mut base);
-            (a, one_rate(options, per_call, &mut other))
+        .map(|repeat| {
+            if repeat % 2 == 0 {
+                let a = one_rate(options, per_call, &mut base);
+                (a, one_rate(options, per_call, &mut other))
+            } else {
+                let b = one_rate(options, per_call, &mut other);
+                (one_rate(options, per_call, &mut base), b)
+            }
         })
         .collect();
     (
@@ -713,7 +718,7 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
             "recall",
         ),
         BenchRow::new(
-            format!("{at_default}: queries/s (exact {exact_rate:.0})"),
+            format!("{at_default}: queries/s, median (exact's median {exact_rate:.0})"),
             rate,
             "queries/s",
         ),
@@ -757,7 +762,10 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
             let truth_fresh = exact.nearest(&fresh, 1);
             rows.push(
                 BenchRow::new(
-                    format!("{at_fewest}: recall@1, 4096 fresh queries near items"),
+                    format!(
+                        "{at_fewest}: recall@1, {} fresh queries near items",
+                        fresh.len() / d
+                    ),
                     recall(&approximate, &fresh, &truth_fresh),
                     "recall",
                 )
@@ -783,7 +791,7 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     Ok(rows)
 }
 
-/// The probe counts `bench` tries for the fewest that reach recall 0.99: every fourth.
+/// The probe counts `bench` tries for the fewest that reach recall 0.99: every 4 from 8 to 48.
 const PROBE_LADDER: [usize; 11] = [8, 12, 16, 20, 24, 28, 32, 36, 40, 44, 48];
 
 /// TD3 end to end on Hopper at CleanRL's shape and settings (256-256 nets, batch 256, one

@@ -24,7 +24,8 @@ const TRAIN_PER_CELL: usize = 64;
 const LANES: usize = 16;
 
 pub(super) struct Ivf {
-    /// The cells' centroids, searched exactly.
+    /// The cells' centroids: the k-means assigns items by exact search, queries rank them by
+    /// f32 products (`ranked_cells`).
     centroids: ActionSet,
     /// Every item's [-2 x, |x|^2] row, cell after cell, in blocks of `LANES` items stored
     /// dimension-major (d + 1 rows of `LANES` values); a cell's last block is padded.
@@ -189,10 +190,12 @@ impl Ivf {
     }
 
     /// The `len` nearest cells of each query (rows of [q, 1], `d1` wide), nearest first, ties
-    /// to the lower cell. Ranked by the centroids' f32 products: which cells are probed needs
-    /// no exact re-ranking, only a fixed order.
+    /// to the lower cell. Ranked by the centroids' f32 products, as faiss ranks them: which
+    /// cells are probed needs a fixed order, not an exact one. It differs from an exact
+    /// ranking only where two centroids lie within f32 rounding of each other.
     fn ranked_cells(&self, queries: &[f32], d1: usize, len: usize) -> Vec<u32> {
         let cells = self.cells();
+        debug_assert!((1..=cells).contains(&len));
         let rows = queries.len() / d1;
         let mut dots = vec![0.0f32; rows * cells];
         products(&mut dots, queries, &self.centroids.augmented, d1);
@@ -238,7 +241,8 @@ impl Ivf {
                 3 => scan_block::<3>,
                 4 => scan_block::<4>,
                 5 => scan_block::<5>,
-                _ => scan_block::<GROUP>,
+                GROUP => scan_block::<GROUP>,
+                _ => unreachable!("groups hold 1 to {GROUP} queries"),
             };
             groups.push((group, scan));
             rest = tail;
@@ -286,7 +290,7 @@ fn scan_block<const Q: usize>(
     out: &mut [Candidates],
 ) {
     let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] as usize * d1..][..d1]);
-    let sums = kernel::block_sums(block, group);
+    let sums = block_sums(block, group);
     for (q, r) in rows.iter().enumerate() {
         let c = &mut out[*r as usize];
         if !kernel::any_within(&sums, q, c.bound) {
@@ -311,10 +315,35 @@ const GROUP: usize = 6;
 type ScanFn = fn(&[f32], &[u32], &[u32], &[f32], usize, usize, &mut [Candidates]);
 
 /// The products of a block (`LANES` items, dimension-major) with a group of queries: one
-/// vector multiply-add per dimension and query, summed in dimension order. Up to 3 queries
-/// hold too few sums to hide the multiply-add's latency, so their even and odd dimensions are
-/// summed apart. Written out in AVX2 (the compiler keeps the generic sums in memory), with a
-/// portable fallback.
+/// vector multiply-add per dimension and query. Groups of 4 or more sum the dimensions in
+/// order; up to 3 queries hold too few sums to hide the multiply-add's latency, so their even
+/// and odd dimensions are summed apart and added at the end. A query's sums therefore round
+/// differently in small and large groups, which the candidates' margin covers.
+#[inline(always)]
+fn block_sums<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> kernel::Sums<Q> {
+    let rows = block.len() / LANES;
+    assert!(block.len() == rows * LANES && queries.iter().all(|q| q.len() >= rows));
+    let mut even = kernel::zero::<Q>();
+    // SAFETY (every `add_row`): j < rows, and the block and the queries hold `rows` rows
+    // (asserted).
+    if Q > 3 {
+        for j in 0..rows {
+            unsafe { kernel::add_row(&mut even, block, &queries, j) };
+        }
+        return even;
+    }
+    let mut odd = even;
+    for j in (0..rows).step_by(2) {
+        unsafe { kernel::add_row(&mut even, block, &queries, j) };
+        if j + 1 < rows {
+            unsafe { kernel::add_row(&mut odd, block, &queries, j + 1) };
+        }
+    }
+    kernel::add_into(&mut even, &odd);
+    even
+}
+
+/// The scan's arithmetic written out in AVX2 (the compiler keeps generic sums in memory).
 #[cfg(all(
     target_arch = "x86_64",
     target_feature = "avx2",
@@ -324,54 +353,57 @@ mod kernel {
     use super::LANES;
     use std::arch::x86_64::*;
 
-    /// Each query's 16 sums, as two 8-lane vectors.
+    /// Each query's 16 sums, as two 8-lane vectors held in registers.
     pub(super) type Sums<const Q: usize> = [[__m256; 2]; Q];
 
     #[inline(always)]
-    pub(super) fn block_sums<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> Sums<Q> {
-        let rows = block.len() / LANES;
-        assert!(block.len() == rows * LANES && queries.iter().all(|q| q.len() >= rows));
-        // SAFETY: the features are enabled at compile time (cfg above); every load reads
-        // LANES values of a row inside `block`, or one value of a query inside it (asserted).
+    pub(super) fn zero<const Q: usize>() -> Sums<Q> {
+        // SAFETY: the features are enabled at compile time (cfg above).
+        [[unsafe { _mm256_setzero_ps() }; 2]; Q]
+    }
+
+    /// Adds row `j` of `block` times each query's value `j` to its sums.
+    ///
+    /// # Safety
+    /// `block` holds at least `j + 1` rows of `LANES` values and every query `j + 1` values
+    /// (unchecked here: a single query's row is two multiply-adds, which checks would double).
+    #[inline(always)]
+    pub(super) unsafe fn add_row<const Q: usize>(
+        sums: &mut Sums<Q>,
+        block: &[f32],
+        queries: &[&[f32]; Q],
+        j: usize,
+    ) {
+        // SAFETY: the features are enabled at compile time (cfg above); the loads read the 16
+        // values of row j and one value of each query, there by the caller's contract.
         unsafe {
-            let p = block.as_ptr();
-            let add_row = |sums: &mut Sums<Q>, j: usize| {
-                let row = p.add(j * LANES);
-                let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
-                for (sum, query) in sums.iter_mut().zip(&queries) {
-                    let x = _mm256_broadcast_ss(&*query.as_ptr().add(j));
-                    sum[0] = _mm256_fmadd_ps(x, lo, sum[0]);
-                    sum[1] = _mm256_fmadd_ps(x, hi, sum[1]);
-                }
-            };
-            let mut even = [[_mm256_setzero_ps(); 2]; Q];
-            if Q > 3 {
-                for j in 0..rows {
-                    add_row(&mut even, j);
-                }
-                return even;
+            let row = block.as_ptr().add(j * LANES);
+            let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
+            for (sum, query) in sums.iter_mut().zip(queries) {
+                let x = _mm256_broadcast_ss(query.get_unchecked(j));
+                sum[0] = _mm256_fmadd_ps(x, lo, sum[0]);
+                sum[1] = _mm256_fmadd_ps(x, hi, sum[1]);
             }
-            let mut odd = even;
-            for j in (0..rows).step_by(2) {
-                add_row(&mut even, j);
-                if j + 1 < rows {
-                    add_row(&mut odd, j + 1);
-                }
-            }
-            for (e, o) in even.iter_mut().zip(&odd) {
-                e[0] = _mm256_add_ps(e[0], o[0]);
-                e[1] = _mm256_add_ps(e[1], o[1]);
-            }
-            even
         }
     }
 
-    /// Asks for `block` in cache, a line (16 values) at a time.
+    #[inline(always)]
+    pub(super) fn add_into<const Q: usize>(sums: &mut Sums<Q>, other: &Sums<Q>) {
+        for (s, o) in sums.iter_mut().zip(other) {
+            // SAFETY: the features are enabled at compile time; register operations only.
+            unsafe {
+                s[0] = _mm256_add_ps(s[0], o[0]);
+                s[1] = _mm256_add_ps(s[1], o[1]);
+            }
+        }
+    }
+
+    /// Asks for `block` in cache, a line (16 values) at a time, and its last value's line.
     #[inline(always)]
     pub(super) fn prefetch(block: &[f32]) {
-        for line in block.chunks(16) {
-            // SAFETY: a prefetch only hints; the address is inside `block`.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(line.as_ptr().cast()) };
+        for value in block.chunks(16).map(|line| &line[0]).chain(block.last()) {
+            // SAFETY: a prefetch only hints; the address is a value of `block`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(std::ptr::from_ref(value).cast()) };
         }
     }
 
@@ -400,6 +432,7 @@ mod kernel {
     }
 }
 
+/// The same arithmetic in portable code (fused multiply-adds, so the sums are the same).
 #[cfg(not(all(
     target_arch = "x86_64",
     target_feature = "avx2",
@@ -410,46 +443,42 @@ mod kernel {
 
     pub(super) type Sums<const Q: usize> = [[f32; LANES]; Q];
 
+    pub(super) fn zero<const Q: usize>() -> Sums<Q> {
+        [[0.0; LANES]; Q]
+    }
+
+    /// Adds row `j` of `block` times each query's value `j` to its sums.
+    ///
+    /// # Safety
+    /// The AVX2 version's contract, so that both have one signature; this one checks its
+    /// indices.
+    pub(super) unsafe fn add_row<const Q: usize>(
+        sums: &mut Sums<Q>,
+        block: &[f32],
+        queries: &[&[f32]; Q],
+        j: usize,
+    ) {
+        let row = &block[j * LANES..][..LANES];
+        for (sum, q) in sums.iter_mut().zip(queries) {
+            for (s, x) in sum.iter_mut().zip(row) {
+                *s = q[j].mul_add(*x, *s);
+            }
+        }
+    }
+
+    pub(super) fn add_into<const Q: usize>(sums: &mut Sums<Q>, other: &Sums<Q>) {
+        for (s, o) in sums.iter_mut().flatten().zip(other.iter().flatten()) {
+            *s += *o;
+        }
+    }
+
     /// No portable prefetch: the hardware's own has to do.
     pub(super) fn prefetch(_block: &[f32]) {}
 
-    #[inline(always)]
-    pub(super) fn block_sums<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> Sums<Q> {
-        let add_row = |sums: &mut Sums<Q>, j: usize| {
-            let row = &block[j * LANES..][..LANES];
-            for (sum, q) in sums.iter_mut().zip(&queries) {
-                for (s, x) in sum.iter_mut().zip(row) {
-                    *s = q[j].mul_add(*x, *s);
-                }
-            }
-        };
-        let rows = block.len() / LANES;
-        let mut even = [[0.0f32; LANES]; Q];
-        if Q > 3 {
-            (0..rows).for_each(|j| add_row(&mut even, j));
-            return even;
-        }
-        let mut odd = even;
-        for j in (0..rows).step_by(2) {
-            add_row(&mut even, j);
-            if j + 1 < rows {
-                add_row(&mut odd, j + 1);
-            }
-        }
-        for (e, o) in even.iter_mut().zip(&odd) {
-            for (a, b) in e.iter_mut().zip(o) {
-                *a += *b;
-            }
-        }
-        even
-    }
-
-    #[inline(always)]
     pub(super) fn any_within<const Q: usize>(sums: &Sums<Q>, q: usize, bound: f32) -> bool {
         sums[q].iter().fold(false, |hit, v| hit | (*v <= bound))
     }
 
-    #[inline(always)]
     pub(super) fn lanes<const Q: usize>(sums: &Sums<Q>, q: usize) -> [f32; LANES] {
         sums[q]
     }
@@ -518,6 +547,7 @@ mod tests {
         }
     }
 
+    /// On data without near-ties (random queries), the f32 ranking is the exact one.
     #[test]
     fn cells_are_ranked_as_the_exact_search_ranks_the_centroids() {
         let set = clustered(5000, 9);
