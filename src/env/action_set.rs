@@ -238,10 +238,7 @@ fn scan(
         products(&mut dots[..m * n], &queries[q0 * d1..][..m * d1], items, d1);
         for (r, row) in dots.chunks_exact(n).take(m).enumerate() {
             let c = &mut out[q0 + r];
-            if k == 1 {
-                // Tighten first with a vectorized minimum: few offers pass the bound.
-                c.bound = c.bound.min(row_min(row) + c.margin);
-            }
+            c.tighten(row);
             for (ci, chunk) in row.chunks(LANES).enumerate() {
                 let bound = c.bound;
                 if chunk.iter().filter(|v| **v <= bound).count() == 0 {
@@ -305,6 +302,15 @@ impl Candidates {
             margin,
             bound: f32::INFINITY,
             items: Vec::new(),
+        }
+    }
+
+    /// For k = 1, first tightens the bound to the minimum of `values` (vectorized), so that
+    /// few of their offers pass it.
+    #[inline]
+    fn tighten(&mut self, values: &[f32]) {
+        if self.k == 1 {
+            self.bound = self.bound.min(row_min(values) + self.margin);
         }
     }
 

@@ -8,7 +8,7 @@
 //! pay for packing its operands, so the cells are stored packed (`LANES` items at a time,
 //! dimension-major) and scanned by a small multiply-add kernel.
 
-use super::{ActionSet, Candidates, products, row_min};
+use super::{ActionSet, Candidates, products};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -163,7 +163,7 @@ impl Ivf {
             .enumerate()
             .filter(|(_, rows)| !rows.is_empty())
             .fold(fresh, |mut out, (cell, rows)| {
-                self.scan(cell, rows, queries, d1, k, &mut out);
+                self.scan(cell, rows, queries, d1, &mut out);
                 out
             })
             .reduce(fresh, |mut all, part| {
@@ -221,15 +221,7 @@ impl Ivf {
     /// Offers the items of `cell` to the candidates of each of `rows` (queries of `d1`), block
     /// by block, each block against groups of up to [`GROUP`] queries, as even as they divide:
     /// each row loaded serves a whole group, and the block stays in cache for the next.
-    fn scan(
-        &self,
-        cell: usize,
-        rows: &[u32],
-        queries: &[f32],
-        d1: usize,
-        k: usize,
-        out: &mut [Candidates],
-    ) {
+    fn scan(&self, cell: usize, rows: &[u32], queries: &[f32], d1: usize, out: &mut [Candidates]) {
         let count = rows.len().div_ceil(GROUP);
         let mut groups: Vec<(&[u32], ScanFn)> = Vec::with_capacity(count);
         let mut rest = rows;
@@ -260,7 +252,7 @@ impl Ivf {
                 kernel::prefetch(next);
             }
             for (group, scan) in &groups {
-                scan(block, ids, group, queries, d1, k, out);
+                scan(block, ids, group, queries, d1, out);
             }
         }
     }
@@ -286,7 +278,6 @@ fn scan_block<const Q: usize>(
     rows: &[u32],
     queries: &[f32],
     d1: usize,
-    k: usize,
     out: &mut [Candidates],
 ) {
     let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] as usize * d1..][..d1]);
@@ -297,10 +288,7 @@ fn scan_block<const Q: usize>(
             continue;
         }
         let values = kernel::lanes(&sums, q);
-        if k == 1 {
-            // Tighten first: few offers then pass the bound. Padding is +inf.
-            c.bound = c.bound.min(row_min(&values) + c.margin);
-        }
+        c.tighten(&values); // padding is +inf
         for (v, id) in values.iter().zip(ids) {
             c.offer(*v, *id);
         }
@@ -312,7 +300,7 @@ fn scan_block<const Q: usize>(
 /// broadcast.
 const GROUP: usize = 6;
 
-type ScanFn = fn(&[f32], &[u32], &[u32], &[f32], usize, usize, &mut [Candidates]);
+type ScanFn = fn(&[f32], &[u32], &[u32], &[f32], usize, &mut [Candidates]);
 
 /// The products of a block (`LANES` items, dimension-major) with a group of queries: one
 /// vector multiply-add per dimension and query. Groups of 4 or more sum the dimensions in
