@@ -23,7 +23,8 @@ use thiserror::Error;
 /// start over) instead of being misread.
 ///
 /// Format 4: the single-actor methods save their actor half as one `TrainedActor`.
-pub const FORMAT_VERSION: u32 = 4;
+/// Format 5: each exploration process saves the noise it applied since the last evaluation.
+pub const FORMAT_VERSION: u32 = 5;
 const MAGIC: &[u8; 8] = b"SAVOCKPT";
 const HASH_LEN: usize = 32;
 

@@ -38,6 +38,19 @@ pub enum NoiseKind {
     Ou,
 }
 
+/// What epsilon (the actor-noise schedule's value) scales in the Ornstein-Uhlenbeck process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OuScale {
+    /// The process runs unscaled and its output is multiplied by epsilon (before release 4's
+    /// option): x += -theta x + sigma N, noise eps x.
+    Output,
+    /// The whole increment is multiplied by epsilon and the state is the noise, as the authors'
+    /// `DDPG_OUNoise.noise(scale)` (`large_rl/policy/arch/ddpg.py`): x += (-theta x + sigma N)
+    /// eps, stationary std sigma sqrt(eps / (theta (2 - theta eps))).
+    Increment,
+}
+
 /// Which definition of Mine World and RecSim a job runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -136,6 +149,8 @@ fields! {
         "Gaussian exploration std, as a fraction of the action range";
     ou_theta: f64 = 0.15, check::non_negative, "Ornstein-Uhlenbeck exploration: mean reversion";
     ou_sigma: f64 = 0.2, check::non_negative, "Ornstein-Uhlenbeck exploration: std";
+    ou_scale: OuScale = OuScale::Output, type_only,
+        "what epsilon scales in the OU process: `\"output\"` (an unscaled process times epsilon) or `\"increment\"` (the whole increment times epsilon, as the authors' `DDPG_OUNoise`, `large_rl/policy/arch/ddpg.py`: its spread stays sigma sqrt(eps / (theta (2 - theta eps))), 0.037 at eps 0.01)";
     eps_start: f64 = 1.0, check::unit,
         "the exploration noise is scaled by epsilon, decaying linearly from `eps_start` to `eps_end` over `eps_decay_steps` transitions after warm-up";
     eps_end: f64 = 1.0, check::unit,
@@ -404,6 +419,10 @@ pub const CANONICAL_ORDER: &[&str] = &[
     "greedy_samples",
     "greedy_rho",
     "greedy_entropy",
+    "ou_scale",
+    "summary_lr",
+    "init_add_scope",
+    "shared_map",
 ];
 
 /// Keys of earlier releases and what replaced them.

@@ -121,6 +121,12 @@ pub const ACTOR_LOSS: Metric = single(
     "the actors' loss at the last actor update (minus the Q they ascend; the greedy methods': their regression or likelihood loss)",
     "every method with an actor (not `cem`)",
 );
+pub const EXPLORATION_NOISE: Metric = single(
+    "exploration_noise",
+    "action units",
+    "mean |change| the exploration noise made to an action coordinate (in [-1, 1], after clipping; every proposal of a list), over the training steps since the previous evaluation: it shows when exploration dies out (absent when no step was perturbed)",
+    "every method with exploration noise (not `greedy-ac`, which samples its policy)",
+);
 pub const SUCCESSIVE_CRITIC_LOSS: Metric = single(
     "successive_critic_loss",
     "squared return",
@@ -188,6 +194,7 @@ pub const REGISTRY: &[Metric] = &[
     CLICK_PROBABILITY,
     CRITIC_LOSS,
     ACTOR_LOSS,
+    EXPLORATION_NOISE,
     SUCCESSIVE_CRITIC_LOSS,
     JOINT_CRITIC_LOSS,
     IMITATION_CRITIC_LOSS,

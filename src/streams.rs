@@ -26,6 +26,8 @@ pub enum Stream {
     Warmup = 7,
     /// Orthogonal initialization (`init = "orthogonal"`).
     InitOrthogonal = 8,
+    /// `init_add_scope = "all"`'s perturbations of actor 0 and the discrete surrogate Q_0.
+    InitAddFirst = 9,
 }
 
 /// The generator of `purpose` for a job seeded `seed`.
@@ -80,6 +82,7 @@ mod tests {
             Stream::Selection,
             Stream::Warmup,
             Stream::InitOrthogonal,
+            Stream::InitAddFirst,
         ];
         let firsts: Vec<u64> = purposes.iter().map(|p| stream(7, *p).next_u64()).collect();
         for (i, a) in firsts.iter().enumerate() {

@@ -607,3 +607,30 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
 fn with(pairs: &[(&str, Value)]) -> Checked {
     TrainConfig::from_overrides(&common::overrides(pairs)).unwrap()
 }
+
+/// `shared_map`: the authors' vector env builds every copy from one seed, so all copies start
+/// in one map (the same direction and open neighbours); by default each copy has its own.
+#[test]
+fn the_authors_mine_copies_share_one_map_with_shared_map() {
+    let starts = |shared: bool| {
+        let config = with(&[
+            ("task_variant", json!("authors")),
+            ("shared_map", json!(shared)),
+        ]);
+        let mut env = env::make("mine", &config, 20).unwrap();
+        let obs = env.reset(3);
+        let d = obs.len() / 20;
+        (0..20)
+            .map(|i| obs[i * d + 2..i * d + 7].to_vec())
+            .collect::<Vec<_>>()
+    };
+    let shared = starts(true);
+    assert!(shared.iter().all(|s| *s == shared[0]), "{shared:?}");
+    let own = starts(false);
+    assert!(own.iter().any(|s| *s != own[0]), "{own:?}");
+    let err = env::make("mine", &with(&[("shared_map", json!(true))]), 1)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("task_variant"), "{err}");
+}

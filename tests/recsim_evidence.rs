@@ -1,5 +1,6 @@
 //! The paper's ordering where it is clear at a small budget (issue 10): on RecSim (10K items)
-//! with the settings of `sweeps/fidelity.toml`, SAVO (K = 3) is ahead of TD3 after 50K steps
+//! with the settings of `sweeps/fidelity-release2.toml` (release 2's fidelity sweep: the paper's
+//! text variant, Gaussian exploration), SAVO (K = 3) is ahead of TD3 after 50K steps
 //! (16 copies, 20 updates every 1000 steps: 980 updates). The sweep's 5 seeds at this step
 //! (README, "The paper's ordering"): SAVO 11.6, 12.7, 12.4, 13.8, 12.8; TD3 10.9, 9.7, 9.8, 9.7,
 //! 9.6. This runs its first two seeds, cut at 50K steps (evaluation draws nothing from training,
@@ -13,9 +14,10 @@ const STEPS: u64 = 50_000;
 
 #[test]
 fn savo_is_ahead_of_td3_on_recsim_with_the_papers_settings() {
-    let sweep =
-        savo::sweep::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/fidelity.toml"))
-            .unwrap();
+    let sweep = savo::sweep::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/fidelity-release2.toml"),
+    )
+    .unwrap();
     let jobs: Vec<JobSpec> = ["td3", "savo"]
         .iter()
         .flat_map(|method| {

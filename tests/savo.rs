@@ -115,33 +115,65 @@ fn q_landscape_probes_cover_every_critic_at_the_configured_steps() {
 
 #[test]
 fn every_summarizer_and_conditioning_trains_deterministically() {
-    let settings = [
-        ("summarizer", json!("lstm")),
-        ("summarizer", json!("transformer")),
-        ("summary_pool", json!("max")),
-        ("conditioning", json!("concat")),
-        ("init_add", json!(true)),
-        ("shared_summarizer", json!(true)),
+    let settings: [&[(&str, serde_json::Value)]; 10] = [
+        &[("summarizer", json!("lstm"))],
+        &[("summarizer", json!("transformer"))],
+        &[("summary_pool", json!("max"))],
+        &[("conditioning", json!("concat"))],
+        &[("init_add", json!(true))],
+        &[("init_add", json!(true)), ("init_add_scope", json!("all"))],
+        &[("shared_summarizer", json!(true))],
+        &[("summary_lr", json!(5e-2))],
+        &[
+            ("summary_lr", json!(5e-2)),
+            ("shared_summarizer", json!(true)),
+        ],
+        &[("noise", json!("ou")), ("ou_scale", json!("increment"))],
     ];
-    for (key, value) in settings {
+    let default = curve(&job("savo", "pendulum", 3, 2));
+    let returns = |c: &[EvalRecord]| c.iter().map(|r| r.return_mean).collect::<Vec<_>>();
+    for pairs in settings {
         let mut overrides = job("savo", "pendulum", 3, 2).config.to_map();
-        overrides.insert(key.to_string(), value.clone());
+        for (key, value) in pairs {
+            overrides.insert(key.to_string(), value.clone());
+        }
         overrides.insert("total_steps".into(), json!(400));
         let j = JobSpec::resolve("savo", "pendulum", 2, &overrides).unwrap();
         let (a, b) = (curve(&j), curve(&j));
-        let returns = |c: &[EvalRecord]| c.iter().map(|r| r.return_mean).collect::<Vec<_>>();
-        assert_eq!(returns(&a), returns(&b), "{key} = {value}");
-        assert!(
-            a.iter().all(|r| r.return_mean.is_finite()),
-            "{key} = {value}"
-        );
-        let default = curve(&job("savo", "pendulum", 3, 2));
+        assert_eq!(returns(&a), returns(&b), "{pairs:?}");
+        assert!(a.iter().all(|r| r.return_mean.is_finite()), "{pairs:?}");
         assert_ne!(
             returns(&a),
             returns(&default[..a.len()]),
-            "{key} = {value} changes the agent"
+            "{pairs:?} changes the agent"
         );
     }
+}
+
+/// `init_add_scope = "all"` perturbs actor 0 too; `"successive"` leaves it as drawn, so
+/// actor 0 alone (`return_actor0`) is the plain one's until learning starts.
+#[test]
+fn init_add_scope_all_perturbs_actor_0_and_successive_leaves_it() {
+    let actor0_at_0 = |pairs: &[(&str, serde_json::Value)]| {
+        let mut overrides = job("savo", "landscape", 3, 4).config.to_map();
+        for (key, value) in pairs {
+            overrides.insert(key.to_string(), value.clone());
+        }
+        let j = JobSpec::resolve("savo", "landscape", 4, &overrides).unwrap();
+        let first = curve(&j).remove(0);
+        assert_eq!(first.step, 0);
+        first
+            .metrics
+            .iter()
+            .find(|(n, _)| n == "return_actor0")
+            .unwrap()
+            .1
+    };
+    let plain = actor0_at_0(&[]);
+    let successive = actor0_at_0(&[("init_add", json!(true))]);
+    let all = actor0_at_0(&[("init_add", json!(true)), ("init_add_scope", json!("all"))]);
+    assert_eq!(plain, successive);
+    assert_ne!(plain, all);
 }
 
 #[test]
@@ -202,5 +234,41 @@ fn selection_epsilon_executes_random_proposals_while_exploring() {
     assert!(
         err.contains("selection_epsilon") && err.contains("[0, 1]"),
         "{err}"
+    );
+}
+
+/// `exploration_noise` shows the noise dying with its schedule: under the authors' process
+/// (OU with the increment scaled by epsilon) it keeps a floor where the output-scaled one
+/// shrinks with epsilon itself.
+#[test]
+fn the_exploration_noise_metric_follows_the_schedule() {
+    let noise_of = |scale: &str| {
+        let overrides = small_overrides(&[
+            ("list_len", json!(3)),
+            ("total_steps", json!(1800)),
+            ("noise", json!("ou")),
+            ("ou_scale", json!(scale)),
+            ("eps_start", json!(1.0)),
+            ("eps_end", json!(0.01)),
+            ("eps_decay_steps", json!(800)),
+        ]);
+        let j = JobSpec::resolve("savo", "pendulum", 1, &overrides).unwrap();
+        curve(&j)
+            .iter()
+            .filter_map(|r| r.metric("exploration_noise"))
+            .collect::<Vec<_>>()
+    };
+    let (output, increment) = (noise_of("output"), noise_of("increment"));
+    // Evaluations at 300 (100 exploring steps at eps near 1) .. 1800 (eps 0.01 for 800 steps).
+    assert_eq!((output.len(), increment.len()), (6, 6));
+    assert!(
+        output[0] > 0.1 && increment[0] > 0.1,
+        "{output:?} {increment:?}"
+    );
+    let (last_output, last_increment) = (output[5], increment[5]);
+    assert!(last_output < 0.03 * output[0], "{output:?}");
+    assert!(
+        last_increment > 2.0 * last_output,
+        "{output:?} {increment:?}"
     );
 }

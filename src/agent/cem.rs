@@ -230,6 +230,7 @@ impl Agent for Cem {
         let mut out = losses(&[(metrics::CRITIC_LOSS, &self.base.primary.last_loss)]);
         let per_step = self.search.population * self.search.iterations;
         out.push(metrics::Q_EVALUATIONS.value(per_step as f64));
+        Exploration::report([&mut self.exploration], &mut out);
         out
     }
 

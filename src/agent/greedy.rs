@@ -355,6 +355,9 @@ impl Agent for Greedy {
             out.push(metrics::PROPOSAL_Q_GAIN.value(improvement));
         }
         out.push(metrics::PROPOSAL_SAMPLES.value(self.samples as f64));
+        if let Policy::Deterministic { exploration, .. } = &mut self.policy {
+            Exploration::report([exploration], &mut out);
+        }
         out
     }
 

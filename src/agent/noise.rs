@@ -1,7 +1,9 @@
-//! Exploration noise: Gaussian (TD3's default) or Ornstein-Uhlenbeck (the paper's Algorithm 1).
+//! Exploration noise: Gaussian (TD3's default) or Ornstein-Uhlenbeck (the paper's Algorithm 1),
+//! and the size of the noise it actually applied (`exploration_noise`).
 
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{NoiseKind, TrainConfig};
+use crate::config::{NoiseKind, OuScale, TrainConfig};
+use crate::metrics;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -47,16 +49,23 @@ impl EpsilonSchedule {
 /// Per-copy exploration noise in the agent's [-1, 1] action space.
 pub struct Exploration {
     kind: NoiseKind,
+    ou_scale: OuScale,
     sigma: f64,
     theta: f64,
     /// OU state, one row per env copy (grown on first use).
     state: Vec<f64>,
     act_dim: usize,
+    /// |change| the noise made to action coordinates (after clipping), and how many
+    /// coordinates it perturbed, since the last `report`.
+    applied: f64,
+    coordinates: u64,
 }
 
 impl Persist for Exploration {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.value(&mut self.state)
+        snapshot.value(&mut self.state)?;
+        snapshot.value(&mut self.applied)?;
+        snapshot.value(&mut self.coordinates)
     }
 }
 
@@ -68,14 +77,17 @@ impl Exploration {
         };
         Self {
             kind: config.noise,
+            ou_scale: config.ou_scale,
             sigma,
             theta: config.ou_theta,
             state: Vec::new(),
             act_dim,
+            applied: 0.0,
+            coordinates: 0,
         }
     }
 
-    /// Adds scaled noise to `actions` (row-major) and clips to [-1, 1].
+    /// Adds noise at epsilon `scale` to `actions` (row-major) and clips to [-1, 1].
     pub fn perturb(&mut self, actions: &mut [f32], scale: f64, rng: &mut ChaCha8Rng) {
         if scale == 0.0 {
             return;
@@ -85,14 +97,37 @@ impl Exploration {
         }
         for (a, x) in actions.iter_mut().zip(self.state.iter_mut()) {
             let z: f64 = rng.sample(StandardNormal);
-            let n = match self.kind {
-                NoiseKind::Gaussian => self.sigma * z,
-                NoiseKind::Ou => {
+            let offset = match (self.kind, self.ou_scale) {
+                (NoiseKind::Gaussian, _) => scale * (self.sigma * z),
+                (NoiseKind::Ou, OuScale::Output) => {
                     *x += -self.theta * *x + self.sigma * z;
+                    scale * *x
+                }
+                (NoiseKind::Ou, OuScale::Increment) => {
+                    *x += (-self.theta * *x + self.sigma * z) * scale;
                     *x
                 }
             };
-            *a = (f64::from(*a) + scale * n).clamp(-1.0, 1.0) as f32;
+            let before = *a;
+            *a = (f64::from(before) + offset).clamp(-1.0, 1.0) as f32;
+            self.applied += f64::from((*a - before).abs());
+        }
+        self.coordinates += actions.len() as u64;
+    }
+
+    /// `exploration_noise`: the mean |change| the processes made to an action coordinate since
+    /// the last report (absent when they perturbed none), and they start counting again.
+    pub fn report<'a>(
+        processes: impl IntoIterator<Item = &'a mut Exploration>,
+        out: &mut Vec<(String, f64)>,
+    ) {
+        let (mut applied, mut coordinates) = (0.0, 0);
+        for p in processes {
+            applied += std::mem::take(&mut p.applied);
+            coordinates += std::mem::take(&mut p.coordinates);
+        }
+        if coordinates > 0 {
+            out.push(metrics::EXPLORATION_NOISE.value(applied / coordinates as f64));
         }
     }
 
@@ -158,5 +193,78 @@ mod tests {
         assert!(lag1 / lag0 > 0.7, "OU autocorrelation {}", lag1 / lag0);
         noise.reset(&[true]);
         assert_eq!(noise.state, vec![0.0]);
+    }
+
+    /// The increment-scaled process x' = x (1 - theta eps) + sigma eps N has the stationary
+    /// variance sigma^2 eps / (theta (2 - theta eps)): 0.380 at eps 1 and 0.0365 at eps 0.01
+    /// (theta 0.15, sigma 0.2), where the output-scaled one keeps sigma / sqrt(theta (2 - theta))
+    /// times eps: 0.0038.
+    #[test]
+    fn increment_scaled_ou_keeps_its_closed_form_spread() {
+        let config = TrainConfig {
+            noise: NoiseKind::Ou,
+            ou_scale: OuScale::Increment,
+            ..TrainConfig::default()
+        };
+        let (theta, sigma) = (config.ou_theta, config.ou_sigma);
+        for eps in [1.0, 0.01] {
+            // 512 independent coordinates, past 5 relaxation times 1 / (theta eps).
+            let chains = 512;
+            let burn_in = (5.0 / (theta * eps)) as usize;
+            let mut noise = Exploration::new(&config, chains);
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let mut a = vec![0.0f32; chains];
+            for _ in 0..burn_in {
+                noise.perturb(&mut a, eps, &mut rng);
+                a.fill(0.0);
+            }
+            let (mut sum_sq, mut n) = (0.0, 0usize);
+            for _ in 0..burn_in {
+                noise.perturb(&mut a, eps, &mut rng);
+                sum_sq += noise.state.iter().map(|x| x * x).sum::<f64>();
+                n += chains;
+                a.fill(0.0);
+            }
+            let measured = (sum_sq / n as f64).sqrt();
+            let closed = sigma * (eps / (theta * (2.0 - theta * eps))).sqrt();
+            assert!(
+                (measured / closed - 1.0).abs() < 0.05,
+                "eps {eps}: std {measured}, closed form {closed}"
+            );
+        }
+        let closed = |eps: f64| sigma * (eps / (theta * (2.0 - theta * eps))).sqrt();
+        assert!((closed(1.0) - 0.380).abs() < 5e-4 && (closed(0.01) - 0.0365).abs() < 5e-4);
+    }
+
+    #[test]
+    fn applied_noise_is_reported_after_clipping_and_then_reset() {
+        let config = TrainConfig {
+            expl_noise: 0.5,
+            ..TrainConfig::default()
+        };
+        let mut noise = Exploration::new(&config, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut out = Vec::new();
+        Exploration::report([&mut noise], &mut out);
+        assert!(out.is_empty(), "nothing perturbed, nothing reported");
+        let mut a = vec![0.0f32, 1.0, 0.0, 1.0];
+        let before = a.clone();
+        noise.perturb(&mut a, 0.5, &mut rng);
+        let expected = a
+            .iter()
+            .zip(&before)
+            .map(|(x, y)| f64::from((x - y).abs()))
+            .sum::<f64>()
+            / 4.0;
+        // Coordinates at the bound moved by at most their distance inside it.
+        assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)));
+        Exploration::report([&mut noise], &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].0, metrics::EXPLORATION_NOISE.name);
+        assert!((out[0].1 - expected).abs() < 1e-12 && expected > 0.0);
+        out.clear();
+        noise.perturb(&mut a, 0.0, &mut rng);
+        Exploration::report([&mut noise], &mut out);
+        assert!(out.is_empty(), "evaluation's zero scale is not exploration");
     }
 }

@@ -61,12 +61,14 @@ const SAVO_DECLARED: &[Key] = &[
     SUCCESSIVE_DATA,
     NOISE_PLACEMENT,
     INIT_ADD,
+    INIT_ADD_SCOPE,
+    SUMMARY_LR,
 ];
 
 /// What the ablations without summaries (`savo-no-link`, `ensemble`) read beyond the TD3 base:
 /// no actor reads the earlier proposals, so `noise_placement` changes nothing for them.
 pub(super) const ABLATION_KEYS: &[&str] = SAVO_KEYS;
-pub(super) const ABLATION_DECLARED: &[Key] = &[SUCCESSIVE_DATA, INIT_ADD];
+pub(super) const ABLATION_DECLARED: &[Key] = &[SUCCESSIVE_DATA, INIT_ADD, INIT_ADD_SCOPE];
 
 const SUMMARIZER: Key = Key {
     name: "summarizer",
@@ -131,6 +133,30 @@ const INIT_ADD: Key = Key {
     check: check::parses::<bool>,
     meaning: "SAVO: successive modules' weights perturbed by 0.5 N(0, 1) after init (paper table \"add\"); as the authors' `init_layer_add_noise`, the weights of the conditioned networks only: biases and summarizers are left as drawn",
 };
+
+const INIT_ADD_SCOPE: Key = Key {
+    name: "init_add_scope",
+    default: || json!("successive"),
+    check: check::parses::<AddScope>,
+    meaning: "SAVO: which modules `init_add` perturbs: `\"successive\"` (actors and critics 1..K-1) or `\"all\"`, actor 0 and the discrete surrogate Q_0 too, as the authors' code applies `init_layer_add_noise` to every cell of its actor and critic lists (`large_rl/policy/arch/arddpg.py`)",
+};
+
+const SUMMARY_LR: Key = Key {
+    name: "summary_lr",
+    default: || json!(0.0),
+    check: check::non_negative,
+    meaning: "SAVO: the summarizers' (list encoders') Adam step size, the paper's table's list-encoder lr (5e-4; the authors' `savo` block forces `WOLP_list_enc_lr = 3e-4`, `large_rl/commons/args.py`); 0: each summarizer trains at its modules' rate (`actor_lr` or `critic_lr`)",
+};
+
+/// Which of SAVO's modules `init_add` perturbs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AddScope {
+    /// Successive actors and critics (i >= 1).
+    Successive,
+    /// Every actor, the successive critics and the discrete surrogate Q_0 (the authors' code).
+    All,
+}
 
 /// How a deep set pools its elements.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -215,6 +241,12 @@ struct Actors {
 }
 
 impl Actors {
+    /// Per actor 0..K-1, whether it has a summarizer of its own.
+    fn owners(&self) -> Vec<bool> {
+        let successive = self.successive.iter().map(|a| a.has_own_summary());
+        std::iter::once(false).chain(successive).collect()
+    }
+
     /// Actor i >= 1 given the previous proposals a_0..a_{i-1}.
     fn nth(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
         self.successive[i - 1].forward(obs, previous, self.summary.as_ref())
@@ -239,6 +271,14 @@ struct Critics {
 }
 
 impl Critics {
+    /// Per successive critic, whether it has a summarizer of its own.
+    fn owners(&self) -> Vec<bool> {
+        self.successive
+            .iter()
+            .map(|c| c.has_own_summary())
+            .collect()
+    }
+
     /// Q_i(s, a_<i, act), i >= 1.
     fn q(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>], act: Tensor<2>) -> Tensor<2> {
         self.successive[i - 1].forward(obs, previous, act, self.summary.as_ref())
@@ -256,10 +296,35 @@ impl Critics {
     }
 }
 
-/// One optimizer per module (each clips its own gradient norm) and one for a shared summarizer.
+/// One optimizer per module (each clips its own gradient norm) and one for a shared summarizer;
+/// with `summary_lr`, one per module's own summarizer too (module i's entry, `None` without).
 struct Optims {
     modules: Vec<Optim>,
     summary: Option<Optim>,
+    own_summaries: Vec<Option<Optim>>,
+}
+
+/// A module's own summarizer, which `summary_lr` steps apart from the rest of the module.
+trait OwnSummary {
+    fn own_summary(&mut self) -> Option<&mut Summary>;
+}
+
+impl OwnSummary for Actor {
+    fn own_summary(&mut self) -> Option<&mut Summary> {
+        None
+    }
+}
+
+impl OwnSummary for SuccessiveActor {
+    fn own_summary(&mut self) -> Option<&mut Summary> {
+        self.summary_mut()
+    }
+}
+
+impl OwnSummary for SuccessiveCritic {
+    fn own_summary(&mut self) -> Option<&mut Summary> {
+        self.summary_mut()
+    }
 }
 
 impl Optims {
@@ -268,20 +333,36 @@ impl Optims {
         self.modules
             .iter()
             .chain(&self.summary)
+            .chain(self.own_summaries.iter().flatten())
             .map(Optim::steps)
             .sum()
     }
 
-    fn new(modules: usize, shared: bool, lr: f64, config: &TrainConfig) -> Self {
-        let adam = || Optim::adam(lr, config.grad_clip);
+    /// `owners[i]`: whether module i has a summarizer of its own.
+    fn new(owners: &[bool], shared: bool, lr: f64, config: &TrainConfig) -> Self {
+        let adam = |lr| Optim::adam(lr, config.grad_clip);
+        let summary_lr: f64 = SUMMARY_LR.read(config);
+        let (own_lr, apart) = if summary_lr > 0.0 {
+            (summary_lr, true)
+        } else {
+            (lr, false)
+        };
         Self {
-            modules: (0..modules).map(|_| adam()).collect(),
-            summary: shared.then(adam),
+            modules: owners.iter().map(|_| adam(lr)).collect(),
+            summary: shared.then(|| adam(own_lr)),
+            own_summaries: owners
+                .iter()
+                .map(|owns| (*owns && apart).then(|| adam(own_lr)))
+                .collect(),
         }
     }
 
-    /// Steps module `i` with its share of `grads`.
-    fn apply<M: Module>(&mut self, i: usize, module: &mut M, grads: &mut Gradients) {
+    /// Steps module `i` with its share of `grads`: its own summarizer first when it has an
+    /// optimizer of its own (which takes the summarizer's gradients), then the rest.
+    fn apply<M: Module + OwnSummary>(&mut self, i: usize, module: &mut M, grads: &mut Gradients) {
+        if let (Some(opt), Some(summary)) = (&mut self.own_summaries[i], module.own_summary()) {
+            *summary = opt.apply(summary.clone(), grads);
+        }
         *module = self.modules[i].apply(module.clone(), grads);
     }
 
@@ -296,7 +377,8 @@ impl Optims {
 impl Persist for Optims {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         self.modules.persist(snapshot)?;
-        self.summary.persist(snapshot)
+        self.summary.persist(snapshot)?;
+        self.own_summaries.persist(snapshot)
     }
 }
 
@@ -486,7 +568,16 @@ impl Savo {
                 reinit(c, o)
             })
             .collect();
-        let (actors, critics) = if INIT_ADD.read(config) {
+        let add = INIT_ADD.read::<bool>(config);
+        let add_all = add && INIT_ADD_SCOPE.read::<AddScope>(config) == AddScope::All;
+        // `init_add_scope = "all"`: actor 0 and Q_0 draw from a stream of their own, so that
+        // the successive modules keep the draws of the default scope.
+        let mut add_first = add_all.then(|| stream(seed, Stream::InitAddFirst));
+        let actor0 = match &mut add_first {
+            Some(noise) => actor0.perturb_weights(0.5, noise),
+            None => actor0,
+        };
+        let (actors, critics) = if add {
             let mut noise = stream(seed, Stream::InitAdd);
             let actors = actors
                 .into_iter()
@@ -525,9 +616,13 @@ impl Savo {
             let hidden = &config.critic_hidden;
             let surrogate =
                 SuccessiveCritic::new(obs_dim, act_dim, hidden, unlinked, &mut init, dev);
+            let surrogate = reinit(surrogate, &mut orthogonal);
             Discrete {
                 set,
-                surrogate: reinit(surrogate, &mut orthogonal),
+                surrogate: match &mut add_first {
+                    Some(noise) => surrogate.perturb_weights(0.5, noise),
+                    None => surrogate,
+                },
                 opt: Optim::adam(config.critic_lr, config.grad_clip),
             }
         });
@@ -547,9 +642,14 @@ impl Savo {
             base: Td3Base::new(&context, critic, discrete.is_none()),
             discrete,
             actors_target: actors.valid(),
-            actor_opts: Optims::new(k, actors.summary.is_some(), config.actor_lr, config),
+            actor_opts: Optims::new(
+                &actors.owners(),
+                actors.summary.is_some(),
+                config.actor_lr,
+                config,
+            ),
             critic_opts: Optims::new(
-                successive_critics,
+                &critics.owners(),
                 critics.summary.is_some(),
                 config.critic_lr,
                 config,
@@ -898,6 +998,7 @@ impl Agent for Savo {
             (metrics::SUCCESSIVE_CRITIC_LOSS, &self.last_successive_loss),
         ]);
         self.selection.drain(&mut out);
+        Exploration::report(&mut self.exploration, &mut out);
         out
     }
 

@@ -183,6 +183,7 @@ impl Agent for SavoJoint {
             (metrics::JOINT_CRITIC_LOSS, &self.last_joint_loss),
         ]);
         self.selection.drain(&mut out);
+        Exploration::report([&mut self.exploration], &mut out);
         out
     }
 

@@ -471,6 +471,38 @@ mod tests {
         );
     }
 
+    /// The authors' SAVO runs without the epsilon critic: at selection epsilon 0, every
+    /// exploring row executes the proposal of highest Q1.
+    #[test]
+    fn selection_epsilon_0_always_executes_the_argmax() {
+        let config = TrainConfig::default();
+        assert_eq!(config.selection_epsilon, 0.0);
+        let device = Device::flex();
+        let critic = TwinCritic::new(3, 2, &[16], &mut ChaCha8Rng::seed_from_u64(2), &device);
+        let rows = 200;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut uniform =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0f32..=1.0)).collect() };
+        let obs_rows = uniform(rows * 3);
+        let proposals: Vec<Vec<f32>> = (0..4).map(|_| uniform(rows * 2)).collect();
+        let obs = matrix(obs_rows, rows, 3, &device);
+        let q: Vec<Vec<f32>> = proposals
+            .iter()
+            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, 2, &device))))
+            .collect();
+        let argmax: Vec<usize> = (0..rows)
+            .map(|r| (0..4).max_by(|x, y| q[*x][r].total_cmp(&q[*y][r])).unwrap())
+            .collect();
+        assert!(
+            argmax.iter().any(|i| *i != 0),
+            "the test needs rows won by later proposals"
+        );
+        let mut selection = Selection::new(4, &config, 0);
+        for _ in 0..5 {
+            assert_eq!(selection.choose(&critic, &obs, &proposals, true), argmax);
+        }
+    }
+
     #[test]
     fn only_training_rows_feed_the_selection_metrics() {
         let device = Device::flex();

@@ -261,6 +261,7 @@ impl Agent for Wolpertinger {
             (metrics::IMITATION_CRITIC_LOSS, &self.last_imitation_loss),
         ]);
         self.selection.drain(&mut out);
+        Exploration::report([&mut self.exploration], &mut out);
         out
     }
 

@@ -14,8 +14,9 @@
 //! the copy's index) and redraws only the mines' types at each reset; 4-dim representations,
 //! moves [1, d/3, 0, 0] and tools [0, 0, start/15, result/15] (a break's result is 15), min-max
 //! scaled, without noise; observations unnormalized (x, y in 0..7, direction in 0..3). Their
-//! code builds every copy from one seed (a late-binding closure), so its copies share one map;
-//! here each copy has its own.
+//! code builds every copy from one seed (a late-binding closure in `create_vector_environment`,
+//! `wrapper_multienvs.py`), so its copies share one map: `shared_map = true` runs that; by
+//! default each copy has its own.
 
 use super::discrete::{DiscreteTask, TASK_SEED, TASK_VARIANT, vectorize};
 use super::vectorized::Outcome;
@@ -39,6 +40,14 @@ const FIXED_LAYOUT: Key = Key {
     meaning: "`mine`: one layout (drawn from `task_seed`) for every episode",
 };
 
+/// The authors' variant as their vector env ran it: one map for every copy.
+const SHARED_MAP: Key = Key {
+    name: "shared_map",
+    default: || serde_json::json!(false),
+    check: check::parses::<bool>,
+    meaning: "`mine` with `task_variant = \"authors\"`: every copy, training and evaluation, keeps one map's mine sites and start direction (copy 0's), redrawing only mine types at each reset, as the authors' vector env builds all copies from one seed (`large_rl/envs/mining/wrapper_multienvs.py`); false: each copy its own map",
+};
+
 pub(super) const ENTRY: EnvEntry = EnvEntry {
     name: "mine",
     discrete: true,
@@ -57,10 +66,20 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         ]
     },
     episode_limit: |_| TIME_LIMIT,
-    keys: &[TASK_SEED, FIXED_LAYOUT, TASK_VARIANT],
+    keys: &[TASK_SEED, FIXED_LAYOUT, TASK_VARIANT, SHARED_MAP],
     make: |config, n| {
         let (variant, seed): (TaskVariant, u64) =
             (TASK_VARIANT.read(config), TASK_SEED.read(config));
+        let shared_map: bool = SHARED_MAP.read(config);
+        if shared_map && variant != TaskVariant::Authors {
+            return Err(super::EnvError::Invalid {
+                env: "mine".into(),
+                message:
+                    "`shared_map` is the authors' variant's (set `task_variant = \"authors\"`; \
+                          the paper's variant has `fixed_layout`)"
+                        .into(),
+            });
+        }
         let rules = Arc::new(Rules::of(seed, variant));
         let layout = FIXED_LAYOUT
             .read::<bool>(config)
@@ -70,7 +89,9 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
                 let world = MineWorld::new(rules.clone(), layout);
                 match variant {
                     TaskVariant::Paper => world,
-                    TaskVariant::Authors => world.with_own_map(copy_seed(seed, i)),
+                    TaskVariant::Authors => {
+                        world.with_own_map(copy_seed(seed, if shared_map { 0 } else { i }))
+                    }
                 }
             })
             .collect();

@@ -30,6 +30,12 @@ impl Actor {
         self
     }
 
+    /// `init_add_scope = "all"`: every weight perturbed, biases left.
+    pub fn perturb_weights(mut self, scale: f32, rng: &mut impl Rng) -> Self {
+        self.net = self.net.perturb_weights(scale, rng);
+        self
+    }
+
     pub fn forward(&self, obs: Tensor<2>) -> Tensor<2> {
         self.net.forward(obs).tanh()
     }

@@ -75,6 +75,18 @@ impl Mlp {
     }
 }
 
+impl Mlp {
+    /// N(0, scale^2) added to every weight, biases left (the authors' `init_layer_add_noise`).
+    pub fn perturb_weights(mut self, scale: f32, rng: &mut impl Rng) -> Self {
+        self.layers = self
+            .layers
+            .into_iter()
+            .map(|l| perturb_weight(l, scale, rng))
+            .collect();
+        self
+    }
+}
+
 impl Orthogonal for Mlp {
     fn orthogonal(mut self, rng: &mut impl Rng) -> Self {
         self.layers = orthogonal_stack(self.layers, rng);

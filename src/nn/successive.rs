@@ -390,6 +390,16 @@ impl SuccessiveActor {
         self
     }
 
+    /// The module's own summarizer (`None` when shared or unlinked), which `summary_lr`
+    /// steps apart.
+    pub fn summary_mut(&mut self) -> Option<&mut Summary> {
+        self.summary.as_mut()
+    }
+
+    pub fn has_own_summary(&self) -> bool {
+        self.summary.is_some()
+    }
+
     /// `shared` is the summarizer of a module built with `Conditioning::shared`.
     pub fn forward(
         &self,
@@ -420,6 +430,15 @@ impl SuccessiveCritic {
     pub fn perturb_weights(mut self, scale: f32, rng: &mut impl Rng) -> Self {
         self.net = self.net.perturb_weights(scale, rng);
         self
+    }
+
+    /// See `SuccessiveActor::summary_mut`.
+    pub fn summary_mut(&mut self) -> Option<&mut Summary> {
+        self.summary.as_mut()
+    }
+
+    pub fn has_own_summary(&self) -> bool {
+        self.summary.is_some()
     }
 
     pub fn forward(
