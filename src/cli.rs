@@ -698,16 +698,22 @@ fn stop_on_signals() -> Result<Arc<AtomicBool>> {
     Ok(STOP.get_or_init(|| stop).clone())
 }
 
-/// 0 when every job ran to its end, 1 when some failed, 130 when the run was stopped.
+/// A run's exit code (README, "Commands"): 0 when every job is done, 1 when some failed (or
+/// the run itself did), 3 when some were left to another live run, 130 when it was stopped.
 fn exit_code(report: &RunReport) -> ExitCode {
     if report.interrupted + report.not_started > 0 {
         ExitCode::from(130)
-    } else if report.failed.is_empty() {
-        ExitCode::SUCCESS
-    } else {
+    } else if !report.failed.is_empty() {
         ExitCode::FAILURE
+    } else if report.elsewhere > 0 {
+        ExitCode::from(LEFT_TO_OTHERS)
+    } else {
+        ExitCode::SUCCESS
     }
 }
+
+/// The exit code of a run that left jobs to another live run.
+pub const LEFT_TO_OTHERS: u8 = 3;
 
 fn print_report(sweep: &str, report: &RunReport) {
     println!(
@@ -721,8 +727,15 @@ fn print_report(sweep: &str, report: &RunReport) {
         println!("  {} job(s) resumed from their checkpoints", report.resumed);
     }
     if report.elsewhere > 0 {
+        let lease = report.elsewhere_lease_left.map_or(String::new(), |s| {
+            format!(
+                "; were that run to have died, its lease runs out in at most {s:.0}s (run \
+                 again then, or with a shorter --lease)"
+            )
+        });
         println!(
-            "  {} job(s) were running in another live run and are left to it",
+            "  {} job(s) are running in another live run and are left to it{lease}: the sweep \
+             is not complete (exit code {LEFT_TO_OTHERS})",
             report.elsewhere
         );
     }
@@ -754,7 +767,7 @@ fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> 
 fn print_cost(sweep: &crate::sweep::Sweep, db: &Path, seconds: Option<f64>) -> Result<()> {
     use crate::sweep::cost;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let host = crate::sweep::runner::host_name();
+    let host = crate::sweep::holder::host_name();
     let (rates, timed) = match seconds {
         Some(seconds) => {
             let rates = cost::measure_all(&sweep.jobs, seconds, cores)?;
@@ -912,6 +925,7 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             "running": running.iter().map(|job| {
                 let mut row = serde_json::to_value(job).expect("serializes");
                 row["eta_seconds"] = serde_json::json!(job.eta_seconds());
+                row["holder_gone"] = serde_json::json!(crate::sweep::holder::gone(&job.worker));
                 row["checkpoint_step"] = serde_json::json!(saved_at(&job.job_key));
                 row
             }).collect::<Vec<_>>(),
@@ -929,9 +943,12 @@ fn status(db: &Path, sweep: Option<&str>, json: bool) -> Result<ExitCode> {
             println!("  {resumable} pending job(s) resume from their checkpoints");
         }
         for job in &running {
-            let eta = job
-                .eta_seconds()
-                .map_or("eta -".into(), |s| format!("eta {}", clock(s)));
+            let eta = match crate::sweep::holder::gone(&job.worker) {
+                Some(why) => format!("holder gone ({why}): the next run claims it at once"),
+                None => job
+                    .eta_seconds()
+                    .map_or("eta -".into(), |s| format!("eta {}", clock(s))),
+            };
             let beat = job
                 .heartbeat_age_seconds
                 .map_or(String::new(), |s| format!(", heartbeat {s:.0}s ago"));

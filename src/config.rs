@@ -13,8 +13,13 @@ use thiserror::Error;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum ConfigError {
-    #[error("unknown hyperparameter `{key}`; known: {known}")]
-    UnknownKey { key: String, known: String },
+    #[error("unknown hyperparameter `{key}`{hint}; known: {known}")]
+    UnknownKey {
+        key: String,
+        /// A "did you mean" for the closest known key, or empty.
+        hint: String,
+        known: String,
+    },
     #[error("hyperparameter `{key}`: {message}")]
     BadValue { key: String, message: String },
 }
@@ -438,9 +443,11 @@ fn unknown(key: &str) -> ConfigError {
             message: format!("was replaced by {now}"),
         };
     }
+    let known = TrainConfig::known_keys();
     ConfigError::UnknownKey {
         key: key.to_string(),
-        known: TrainConfig::known_keys().join(", "),
+        hint: crate::suggest::hint(key, known.iter().map(String::as_str)),
+        known: known.join(", "),
     }
 }
 

@@ -18,5 +18,6 @@ pub mod replay;
 pub mod report;
 pub mod store;
 pub mod streams;
+pub mod suggest;
 pub mod sweep;
 pub mod train;

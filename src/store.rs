@@ -358,7 +358,8 @@ pub struct RunningJob {
     pub env: String,
     pub seed: u64,
     pub worker: String,
-    /// The step of its latest stored evaluation.
+    /// The env step it has reached: its run's last heartbeat's, or its latest stored
+    /// evaluation's when that is later.
     pub step: u64,
     pub total_steps: u64,
     /// Since the attempt started.
@@ -579,7 +580,7 @@ impl Store {
                 .query_row(
                     "UPDATE jobs SET status = 'running', error = NULL, finished_at = NULL,
                      started_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
-                     heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
+                     heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), env_steps = NULL,
                      worker = ?2, device = ?3, git_commit = ?4, attempts = attempts + 1
                      WHERE job_key = ?1
                        AND (status = 'pending'
@@ -677,16 +678,86 @@ impl Store {
             .map_err(|e| self.err(e))
     }
 
-    /// Renews the heartbeat of every job `worker` is running.
-    pub fn heartbeat(&self, worker: &str) -> Result<(), StoreError> {
+    /// Renews the heartbeat of every job `worker` is running, with the env step each of
+    /// `steps` has reached (a running job's `env_steps`).
+    pub fn heartbeat(&mut self, worker: &str, steps: &[(String, u64)]) -> Result<(), StoreError> {
+        self.transaction(|s| {
+            let e = |e| s.err(e);
+            s.conn
+                .execute(
+                    "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+                     WHERE worker = ?1 AND status = 'running'",
+                    [worker],
+                )
+                .map_err(e)?;
+            for (key, step) in steps {
+                s.conn
+                    .execute(
+                        "UPDATE jobs SET env_steps = ?3
+                         WHERE job_key = ?1 AND worker = ?2 AND status = 'running'",
+                        params![key, worker, *step as i64],
+                    )
+                    .map_err(e)?;
+            }
+            Ok(())
+        })
+    }
+
+    /// The runs holding running jobs, each with its jobs' keys.
+    pub fn holders(&self) -> Result<BTreeMap<String, Vec<String>>, StoreError> {
+        let e = |e| self.err(e);
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT worker, job_key FROM jobs
+                 WHERE status = 'running' AND worker IS NOT NULL ORDER BY job_key",
+            )
+            .map_err(e)?;
+        let rows = stmt
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?)))
+            .map_err(e)?;
+        let mut holders: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for row in rows {
+            let (worker, key) = row.map_err(e)?;
+            holders.entry(worker).or_default().push(key);
+        }
+        Ok(holders)
+    }
+
+    /// Lets the next claim take `worker`'s running jobs at once, as if their lease had run out
+    /// (the run is known to be gone); returns how many.
+    pub fn expire(&self, worker: &str) -> Result<usize, StoreError> {
         self.conn
             .execute(
-                "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
-                 WHERE worker = ?1 AND status = 'running'",
+                "UPDATE jobs SET heartbeat_at = NULL WHERE worker = ?1 AND status = 'running'",
                 [worker],
             )
-            .map_err(|e| self.err(e))?;
-        Ok(())
+            .map_err(|e| self.err(e))
+    }
+
+    /// Gives `worker`'s running jobs back (pending, their attempts ended `interrupted`), for a
+    /// run that cannot go on; returns how many.
+    pub fn release(&mut self, worker: &str) -> Result<usize, StoreError> {
+        self.transaction(|s| {
+            let e = |e| s.err(e);
+            s.conn
+                .execute(
+                    "UPDATE attempts SET finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'),
+                     outcome = 'interrupted'
+                     WHERE worker = ?1 AND finished_at IS NULL
+                       AND job_key IN (SELECT job_key FROM jobs
+                                       WHERE worker = ?1 AND status = 'running')",
+                    [worker],
+                )
+                .map_err(e)?;
+            s.conn
+                .execute(
+                    "UPDATE jobs SET status = 'pending', worker = NULL, heartbeat_at = NULL
+                     WHERE worker = ?1 AND status = 'running'",
+                    [worker],
+                )
+                .map_err(e)
+        })
     }
 
     pub fn add_eval(&self, key: &str, record: &EvalRecord) -> Result<(), StoreError> {
@@ -896,7 +967,8 @@ impl Store {
             .prepare(
                 "SELECT j.job_key, j.method, j.env, j.seed, COALESCE(j.worker, ''),
                         json_extract(j.config, '$.total_steps'),
-                        (SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key),
+                        MAX(COALESCE(j.env_steps, 0),
+                            COALESCE((SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key), 0)),
                         (julianday('now') - julianday(j.started_at)) * 86400.0,
                         (julianday('now') - julianday(j.heartbeat_at)) * 86400.0
                  FROM jobs j
@@ -1344,7 +1416,11 @@ mod tests {
             store.claim(&j.key(), &claim("b"), 60.0, None).unwrap(),
             None
         );
-        store.heartbeat("a").unwrap();
+        // The heartbeat carries the live step, which the progress shows past the evaluations.
+        store
+            .heartbeat("a", &[(j.key(), j.config.total_steps / 2)])
+            .unwrap();
+        assert_eq!(progress(&store)[0].step, j.config.total_steps / 2);
         let evals = |store: &Store| -> i64 {
             store
                 .connection()

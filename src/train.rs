@@ -138,6 +138,8 @@ pub trait Recorder {
     fn eval(&mut self, record: EvalRecord);
     /// A Q-landscape probe taken at `step` in state `obs`.
     fn probe(&mut self, _step: u64, _obs: &[f32], _probe: QProbe) {}
+    /// The env step the job has reached, told after every vector step.
+    fn progress(&mut self, _step: u64) {}
     /// Whether the job should stop now (Ctrl-C, Slurm's SIGTERM): `train` then returns
     /// [`Interrupted`].
     fn stop_requested(&self) -> bool {
@@ -357,6 +359,7 @@ pub fn train(
         if p.step >= config.total_steps {
             break;
         }
+        recorder.progress(p.step);
         let stopping = recorder.stop_requested();
         if recorder.checkpoint_due(p.step, stopping) {
             // The saved wall time counts this attempt up to now.

@@ -191,6 +191,44 @@ fn unknown_keys_are_errors_naming_allowed_ones() {
     );
 }
 
+/// A typo gets the likely name before the full list; a name like no other gets the list alone.
+#[test]
+fn typos_get_a_did_you_mean() {
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"sav\"]\nenvs = [\"pendulum\"]\nseeds = 1\n",
+        Some(3),
+        &["unknown name `sav`; did you mean `savo`?; allowed: td3"],
+    );
+    assert_err(
+        "[sweep]\nname = \"t\"\nmethods = [\"td3\"]\nenvs = [\"hoper\"]\nseeds = 1\n",
+        Some(4),
+        &["did you mean `hopper`?"],
+    );
+    assert_err(
+        &format!("{HEADER}[defaults]\ngama = 0.9\n"),
+        Some(7),
+        &["unknown hyperparameter `gama`; did you mean `gamma`?; known: total_steps"],
+    );
+    assert_err(
+        &format!("{HEADER}[[include]]\nmethod = \"wolpertinguer\"\nenv = \"pendulum\"\n"),
+        Some(7),
+        &["unknown name `wolpertinguer`; did you mean `wolpertinger`?"],
+    );
+    let e =
+        err("[sweep]\nname = \"t\"\nmethods = [\"qqqqqq\"]\nenvs = [\"pendulum\"]\nseeds = 1\n");
+    assert!(!e.to_string().contains("did you mean"), "{e}");
+    let e = savo::env::lookup("recsim-50k").err().unwrap().to_string();
+    assert!(
+        e.contains("did you mean `recsim-500k`?") || e.contains("did you mean `recsim-100k`?"),
+        "{e}"
+    );
+    let e = savo::agent::lookup("ensembel").err().unwrap().to_string();
+    assert!(
+        e.starts_with("unknown method `ensembel`; did you mean `ensemble`?; known methods:"),
+        "{e}"
+    );
+}
+
 #[test]
 fn unknown_names_are_errors_listing_allowed_ones() {
     assert_err(

@@ -30,8 +30,13 @@ use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum AgentError {
-    #[error("unknown method `{name}`; known methods: {known}")]
-    Unknown { name: String, known: String },
+    #[error("unknown method `{name}`{hint}; known methods: {known}")]
+    Unknown {
+        name: String,
+        /// A "did you mean" for the closest known method, or empty.
+        hint: String,
+        known: String,
+    },
     #[error("method `{method}`: {}", refusal.message)]
     Invalid { method: String, refusal: Refusal },
     #[error("a method named `{name}` exists already")]
@@ -260,6 +265,7 @@ pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
         .find(|e| e.name == name)
         .ok_or_else(|| AgentError::Unknown {
             name: name.to_string(),
+            hint: crate::suggest::hint(name, names()),
             known: names().join(", "),
         })
 }

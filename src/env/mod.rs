@@ -34,8 +34,13 @@ use thiserror::Error;
 /// Errors from building an environment.
 #[derive(Debug, Error)]
 pub enum EnvError {
-    #[error("unknown env `{name}`; known envs: {known}")]
-    Unknown { name: String, known: String },
+    #[error("unknown env `{name}`{hint}; known envs: {known}")]
+    Unknown {
+        name: String,
+        /// A "did you mean" for the closest known env, or empty.
+        hint: String,
+        known: String,
+    },
     #[error("env `{env}`: {message}")]
     Invalid { env: String, message: String },
     #[error("an env named `{name}` exists already")]
@@ -220,6 +225,7 @@ pub fn lookup(name: &str) -> Result<&'static EnvEntry, EnvError> {
         .find(|e| e.name == name)
         .ok_or_else(|| EnvError::Unknown {
             name: name.to_string(),
+            hint: crate::suggest::hint(name, names()),
             known: names().join(", "),
         })
 }

@@ -6,8 +6,10 @@
 //!
 //! Several runs (processes, machines on one file system's database) may work on one sweep:
 //! each job is claimed atomically before it starts, the writer renews the heartbeat of this
-//! run's jobs, and a job whose heartbeat is older than the lease (its run died) is claimed
-//! again by the next run that reaches it. A live job is never taken, nor its rows deleted.
+//! run's jobs (with the env step each has reached), and a job whose heartbeat is older than the
+//! lease (its run died) is claimed again by the next run that reaches it; so is, at once, a job
+//! whose run was on this host and is gone ([`holder::gone`]). A live job is never taken, nor
+//! its rows deleted. A run whose writes fail (a full disk) stops its jobs and gives them back.
 //!
 //! Jobs save checkpoints beside the database (`checkpoint::dir_of`) on the schedule of
 //! [`CheckpointPolicy`] and when they stop on request. The writer moves a checkpoint into place
@@ -20,17 +22,17 @@ use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
 use crate::store::{Claim, Outcome, PeakMemory, Status, Store, StoreError};
 use crate::train::{EvalRecord, Interrupted, JobSpec, Recorder, TrainSummary, WriteBody, train};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use super::Sweep;
+use super::{Sweep, holder};
 
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -100,6 +102,8 @@ pub struct RunReport {
     pub failed: Vec<(String, String)>,
     /// Jobs another live run was running: left to it.
     pub elsewhere: usize,
+    /// The most seconds left of those jobs' leases, were their run to have died.
+    pub elsewhere_lease_left: Option<f64>,
     /// Jobs stopped on request while running, and jobs not started because of it.
     pub interrupted: usize,
     pub not_started: usize,
@@ -132,9 +136,16 @@ enum Msg {
     },
 }
 
+/// The env step each running job of this run has reached, for the heartbeats.
+type LiveSteps = Arc<Mutex<Vec<(String, Arc<AtomicU64>)>>>;
+
 struct ChannelRecorder<'a> {
     key: &'a str,
     tx: &'a Sender<Msg>,
+    /// This job's entry of the run's `LiveSteps`.
+    live: Arc<AtomicU64>,
+    /// Set when the writer failed: jobs stop as on a stop request.
+    writer_failed: &'a AtomicBool,
     /// The job's own bar: env steps done at each evaluation, its rate and ETA.
     bar: &'a ProgressBar,
     stop: &'a AtomicBool,
@@ -166,8 +177,12 @@ impl Recorder for ChannelRecorder<'_> {
         });
     }
 
+    fn progress(&mut self, step: u64) {
+        self.live.store(step, Ordering::Relaxed);
+    }
+
     fn stop_requested(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
+        self.stop.load(Ordering::Relaxed) || self.writer_failed.load(Ordering::Relaxed)
     }
 
     fn resume(&mut self) -> Option<Checkpoint> {
@@ -245,6 +260,7 @@ where
         .map(|(_, k)| k.to_string())
         .collect();
     store.retry_failed(&failed)?;
+    claim_from_gone_holders(&store, &todo)?;
     let running = todo
         .iter()
         .filter(|(_, k)| statuses.get(*k) == Some(&Status::Running))
@@ -274,7 +290,7 @@ where
     );
 
     let claim = Claim {
-        worker: worker_id(),
+        worker: holder::this_run(),
         device: options.device.to_string(),
         git_commit: git_commit(),
     };
@@ -287,7 +303,16 @@ where
     let checkpoints = checkpoint::dir_of(&options.db);
     let keep = options.checkpoints.keep;
     let dir = checkpoints.clone();
-    let writer = std::thread::spawn(move || write_all(store, rx, &worker, beat, &dir, keep));
+    let live = LiveSteps::default();
+    let writer_failed = Arc::new(AtomicBool::new(false));
+    let writer = {
+        let (live, failed) = (live.clone(), writer_failed.clone());
+        std::thread::spawn(move || {
+            let written = write_all(store, rx, &worker, beat, &dir, keep, &live);
+            failed.store(written.is_err(), Ordering::Relaxed);
+            written
+        })
+    };
     // A sweep total, and under it one bar per running job.
     let bars = MultiProgress::with_draw_target(if options.progress {
         ProgressDrawTarget::stderr()
@@ -309,11 +334,11 @@ where
         .num_threads(options.jobs.max(1))
         .thread_name(|i| format!("savo-job-{i}"))
         .build()?;
-    let outcomes: Vec<(String, Ended)> = pool.install(|| {
+    let outcomes: Result<Vec<(String, Ended)>> = pool.install(|| {
         todo.par_iter()
             .with_max_len(1)
             .map(|(job, key)| -> Result<(String, Ended)> {
-                if options.stop.load(Ordering::Relaxed) {
+                if options.stop.load(Ordering::Relaxed) || writer_failed.load(Ordering::Relaxed) {
                     return Ok((key.to_string(), Ended::NotStarted));
                 }
                 let path = checkpoint::path_of(&checkpoints, key);
@@ -348,6 +373,8 @@ where
                     None => None,
                 };
                 drop(claims);
+                let live_step = Arc::new(AtomicU64::new(resume.as_ref().map_or(0, |c| c.step)));
+                lock(&live).push((key.to_string(), live_step.clone()));
                 let tx = tx.clone();
                 let label = format!("{} {} seed {}", job.method, job.env, job.seed);
                 let bar = bars.add(ProgressBar::new(job.config.total_steps));
@@ -365,6 +392,8 @@ where
                 let mut recorder = ChannelRecorder {
                     key,
                     tx: &tx,
+                    live: live_step,
+                    writer_failed: &writer_failed,
                     bar: &bar,
                     stop: &options.stop,
                     policy: &options.checkpoints,
@@ -373,6 +402,7 @@ where
                     resume,
                 };
                 let outcome = run_one(job, &mut recorder, &execute);
+                lock(&live).retain(|(k, _)| k != *key);
                 bar.finish_and_clear();
                 bars.remove(&bar);
                 let _ = tx.send(Msg::Finish {
@@ -398,13 +428,37 @@ where
                 Ok((key.to_string(), Ended::Ran(outcome, resumed)))
             })
             .collect::<Result<_>>()
-    })?;
+    });
     drop(tx);
     progress.finish_and_clear();
-    writer
+    let written = writer
         .join()
-        .map_err(|_| anyhow::anyhow!("the database writer panicked"))?
-        .context("writing results")?;
+        .map_err(|_| anyhow::anyhow!("the database writer panicked"))?;
+    if let Err(e) = written {
+        return Err(give_back(
+            &options.db,
+            &claim.worker,
+            e.into(),
+            options.lease_seconds,
+        ));
+    }
+    // A claim that could not be written (the writer itself may have had nothing to write).
+    let outcomes =
+        outcomes.map_err(|e| give_back(&options.db, &claim.worker, e, options.lease_seconds))?;
+    let elsewhere: Vec<&String> = outcomes
+        .iter()
+        .filter(|(_, e)| matches!(e, Ended::Elsewhere))
+        .map(|(k, _)| k)
+        .collect();
+    if !elsewhere.is_empty() {
+        report.elsewhere_lease_left = Store::open(&options.db)?
+            .running(None)?
+            .iter()
+            .filter(|r| elsewhere.contains(&&r.job_key))
+            .filter_map(|r| r.heartbeat_age_seconds)
+            .map(|age| (options.lease_seconds - age).max(0.0))
+            .reduce(f64::max);
+    }
     for (key, ended) in outcomes {
         match ended {
             Ended::Elsewhere => report.elsewhere += 1,
@@ -420,6 +474,52 @@ where
         }
     }
     Ok(report)
+}
+
+fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    mutex
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// After writing failed with `error` (a full disk, say; the jobs have stopped): gives the jobs
+/// this run holds back where the database still takes it, and says what is left.
+fn give_back(db: &Path, worker: &str, error: anyhow::Error, lease: f64) -> anyhow::Error {
+    let released = Store::open(db).and_then(|mut store| store.release(worker));
+    match released {
+        Ok(n) => anyhow::anyhow!(
+            "writing to the database failed: {error:#}. The run stopped its jobs and gave {n} of them \
+             back (pending): the next run resumes each from its last saved checkpoint, or \
+             starts it over"
+        ),
+        Err(again) => anyhow::anyhow!(
+            "writing to the database failed: {error:#}. Giving its jobs back failed too ({:#}): they stay \
+             marked running by this run, which has ended, so the next run on this host claims \
+             them at once (a run on another host after the {lease}s lease)",
+            anyhow::Error::from(again)
+        ),
+    }
+}
+
+/// Lets this run claim at once the jobs of `todo` that a gone run of this host holds.
+fn claim_from_gone_holders(store: &Store, todo: &[(&JobSpec, &String)]) -> Result<()> {
+    for (worker, keys) in store.holders()? {
+        let ours = keys
+            .iter()
+            .filter(|k| todo.iter().any(|(_, t)| *t == *k))
+            .count();
+        if ours == 0 {
+            continue;
+        }
+        if let Some(why) = holder::gone(&worker) {
+            tracing::info!(
+                "{ours} job(s) are held by run {worker}, which is gone ({why}): claiming them \
+                 now, as if its lease had run out"
+            );
+            store.expire(&worker)?;
+        }
+    }
+    Ok(())
 }
 
 /// What became of a job this run meant to run.
@@ -455,7 +555,8 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 
 /// The writer: commits whatever has arrived as one transaction, then moves the checkpoints
 /// that came with it into place and removes those of jobs that ended (in `dir`; done jobs'
-/// stay with `keep`); waits for more; renews `worker`'s heartbeats every `beat`.
+/// stay with `keep`); waits for more; renews `worker`'s heartbeats every `beat`, with the
+/// steps of `live`.
 fn write_all(
     mut store: Store,
     rx: Receiver<Msg>,
@@ -463,13 +564,18 @@ fn write_all(
     beat: Duration,
     dir: &Path,
     keep: bool,
+    live: &LiveSteps,
 ) -> Result<(), StoreError> {
     // A checkpoint renamed into place must not outlive, in a crash, the rows it covers.
     store.set_synchronous_full()?;
     let mut last_beat = Instant::now();
     loop {
         if last_beat.elapsed() >= beat {
-            store.heartbeat(worker)?;
+            let steps: Vec<(String, u64)> = lock(live)
+                .iter()
+                .map(|(key, step)| (key.clone(), step.load(Ordering::Relaxed)))
+                .collect();
+            store.heartbeat(worker, &steps)?;
             last_beat = Instant::now();
         }
         let first = match rx.recv_timeout(beat) {
@@ -568,23 +674,6 @@ fn move_files(
         Msg::Eval { .. } | Msg::Probe { .. } => {}
     }
     Ok(())
-}
-
-/// This run's name in claims: host, process and start time, unique across machines.
-fn worker_id() -> String {
-    let host = host_name();
-    let started = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    format!("{host}:{}:{started}", std::process::id())
-}
-
-/// This machine's name (cost rates are per machine).
-pub fn host_name() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|h| h.trim().to_string())
-        .or_else(|_| std::env::var("HOSTNAME"))
-        .unwrap_or_else(|_| "host".into())
 }
 
 /// Peak resident memory of this process (all jobs in it), from /proc on Linux.

@@ -215,8 +215,9 @@ impl Parser<'_> {
                 return Err(self.error(
                     Some(name.span()),
                     format!(
-                        "[sweep] {key}: unknown name `{}`; allowed: {}",
+                        "[sweep] {key}: unknown name `{}`{}; allowed: {}",
                         name.get_ref(),
+                        crate::suggest::hint(name.get_ref(), known.iter().copied()),
                         known.join(", ")
                     ),
                 ));
@@ -283,10 +284,16 @@ impl Parser<'_> {
             .into_iter()
             .map(|v| match v.as_str() {
                 Some(s) if known.contains(&s) => Ok(s.to_string()),
-                _ => Err(self.error(
+                other => Err(self.error(
                     Some(value.span()),
                     format!(
-                        "`{key}` must be one of (or a list of): {}",
+                        "`{key}`{} must be one of (or a list of): {}",
+                        other
+                            .map(|s| format!(
+                                ": unknown name `{s}`{}",
+                                crate::suggest::hint(s, known.iter().copied())
+                            ))
+                            .unwrap_or_default(),
                         known.join(", ")
                     ),
                 )),
