@@ -80,7 +80,7 @@ pub enum InitScheme {
 /// Declares `TrainConfig`'s fields, each once: its name and type, its default, its check
 /// (run after the value parses as the type) and its one-line meaning, which is also the
 /// field's doc. `FIELDS` lists them as [`Key`]s, as methods and tasks declare theirs, so that
-/// validation, `savo-sweep params` and the README's table read one declaration.
+/// validation, `savo-sweep params` and the reference page read one declaration.
 macro_rules! fields {
     ($($name:ident: $ty:ty = $default:expr, $check:expr, $meaning:literal;)*) => {
         /// One job's hyperparameters, unchecked: [`TrainConfig::check`] makes a [`Checked`].

@@ -9,7 +9,7 @@
 //!
 //! Underneath is mimalloc: burn allocates a fresh buffer for every tensor operation, and
 //! mimalloc's thread-local free lists serve those about 10% faster than glibc's malloc for
-//! TD3 updates and 20% for SAVO's many small ones (README, Benchmarks).
+//! TD3 updates and 20% for SAVO's many small ones (docs/performance.md).
 
 use mimalloc::MiMalloc;
 use std::alloc::{GlobalAlloc, Layout};

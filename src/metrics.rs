@@ -1,8 +1,8 @@
 //! Every metric a job stores in `eval_metrics`, declared once: its name, unit, meaning and who
 //! writes it. The trainer, the tasks and the agents write through these declarations
 //! ([`Metric::value`], [`Metric::nth`]), the report reads through them, `savo-sweep metrics`
-//! lists them, and the README's table is `savo-sweep metrics --markdown` (a test keeps the two
-//! equal). A new metric is one constant here and one line of [`REGISTRY`].
+//! lists them, and the book's reference page is `savo-sweep metrics --markdown` (a test keeps
+//! the two equal). A new metric is one constant here and one line of [`REGISTRY`].
 
 use std::fmt::Display;
 
@@ -183,7 +183,7 @@ pub const CHOSEN_SHARE: Metric = Metric {
     writers: "the methods that pick among proposals by Q1",
 };
 
-/// Every metric, in the order of the README's table.
+/// Every metric, in the order of the reference page's table.
 pub const REGISTRY: &[Metric] = &[
     UPDATES,
     TRAIN_RETURN,
@@ -211,7 +211,7 @@ pub fn lookup(stored: &str) -> Option<&'static Metric> {
     REGISTRY.iter().find(|m| m.matches(stored))
 }
 
-/// The README's table of metrics.
+/// The reference page's table of metrics.
 pub fn markdown() -> String {
     let mut out = String::from("| metric | unit | meaning | written by |\n|---|---|---|---|\n");
     for m in REGISTRY {

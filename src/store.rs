@@ -1,4 +1,4 @@
-//! The result database: SQLite, WAL mode, a schema users query directly (see README.md).
+//! The result database: SQLite, WAL mode, a schema users query directly (docs/reference/database.md).
 //!
 //! Opening never drops or rewrites stored rows; the schema is created if missing and its
 //! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.

@@ -1,6 +1,6 @@
 //! The metric registry (`src/metrics.rs`) is the whole truth: every metric any method or task
-//! stores is declared there, every declaration is stored by some job, and the README's table
-//! is `savo-sweep metrics --markdown`.
+//! stores is declared there, every declaration is stored by some job, and the book's metric
+//! reference (`docs/reference/metrics.md`) is `savo-sweep metrics --markdown`.
 
 mod common;
 
@@ -75,15 +75,17 @@ fn every_stored_metric_is_declared_and_every_declaration_is_stored() {
 }
 
 #[test]
-fn the_readme_table_is_the_registrys_markdown() {
+fn the_reference_page_holds_the_registrys_markdown() {
     let dir = tempfile::tempdir().unwrap();
     let listing = finish(spawn(dir.path(), &["metrics"]));
     assert!(listing.contains("chosen_share_<i>"), "{listing}");
     let table = finish(spawn(dir.path(), &["metrics", "--markdown"]));
-    let readme =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let page = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/reference/metrics.md"),
+    )
+    .unwrap();
     assert!(
-        readme.contains(&table),
-        "README.md's metric table is stale: paste `savo-sweep metrics --markdown`"
+        page.contains(&table),
+        "docs/reference/metrics.md is stale: run `savo-sweep docs`"
     );
 }

@@ -477,8 +477,25 @@ fn status_exits_non_zero_when_jobs_failed() {
     );
 }
 
+/// The book's reference pages are what `savo-sweep docs` generates, byte for byte.
 #[test]
-fn params_explains_every_key_and_the_readme_table_is_its_markdown() {
+fn the_committed_reference_pages_are_generated() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, text) = savo(&["docs", "--out", "pages"], dir.path());
+    assert!(ok, "{text}");
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/reference");
+    for name in ["hyperparameters.md", "metrics.md"] {
+        let generated = std::fs::read_to_string(dir.path().join("pages").join(name)).unwrap();
+        let page = std::fs::read_to_string(committed.join(name)).unwrap_or_default();
+        assert!(
+            page == generated,
+            "docs/reference/{name} is stale: run `savo-sweep docs` (cargo run --release -- docs)"
+        );
+    }
+}
+
+#[test]
+fn params_explains_every_key_and_the_reference_page_holds_its_markdown() {
     let dir = tempfile::tempdir().unwrap();
     let (ok, listing) = savo(&["params"], dir.path());
     assert!(ok, "{listing}");
@@ -488,11 +505,13 @@ fn params_explains_every_key_and_the_readme_table_is_its_markdown() {
     );
     let (ok, table) = savo(&["params", "--markdown"], dir.path());
     assert!(ok, "{table}");
-    let readme =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let page = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/reference/hyperparameters.md"),
+    )
+    .unwrap();
     assert!(
-        readme.contains(&table),
-        "README.md's hyperparameter table is stale: paste `savo-sweep params --markdown`"
+        page.contains(&table),
+        "docs/reference/hyperparameters.md is stale: run `savo-sweep docs`"
     );
 }
 

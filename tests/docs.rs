@@ -1,0 +1,91 @@
+//! The book and the front pages hold together: every relative link and image in README.md,
+//! CHANGELOG.md, CONTRIBUTING.md and `docs/` names a file that exists, and every page under
+//! `docs/` is in the book's table of contents (`docs/SUMMARY.md`).
+
+use std::path::{Path, PathBuf};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn pages() -> Vec<PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(&path, out);
+            } else if path.extension().is_some_and(|e| e == "md") {
+                out.push(path);
+            }
+        }
+    }
+    let mut out: Vec<PathBuf> = ["README.md", "CHANGELOG.md", "CONTRIBUTING.md"]
+        .iter()
+        .map(|p| root().join(p))
+        .collect();
+    walk(&root().join("docs"), &mut out);
+    out
+}
+
+/// The text outside code blocks and code spans, where links are links.
+fn prose(text: &str) -> String {
+    let mut out = String::new();
+    for (i, block) in text.split("```").enumerate() {
+        if i % 2 == 0 {
+            for (j, span) in block.split('`').enumerate() {
+                if j % 2 == 0 {
+                    out.push_str(span);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The targets of `[text](target)` and `![alt](target)`.
+fn targets(text: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("](") {
+        rest = &rest[i + 2..];
+        if let Some(end) = rest.find(')') {
+            found.push(rest[..end].trim().to_string());
+            rest = &rest[end..];
+        }
+    }
+    found
+}
+
+#[test]
+fn every_relative_link_and_image_resolves() {
+    let mut broken = Vec::new();
+    let pages = pages();
+    for page in &pages {
+        let text = prose(&std::fs::read_to_string(page).unwrap());
+        for target in targets(&text) {
+            let external = target.contains("://") || target.starts_with('#');
+            let file = target.split('#').next().unwrap_or_default();
+            if !external && !file.is_empty() && !page.parent().unwrap().join(file).exists() {
+                broken.push(format!("{}: {target}", page.display()));
+            }
+        }
+    }
+    assert!(pages.len() > 20, "{} pages", pages.len());
+    assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
+}
+
+#[test]
+fn every_book_page_is_in_the_summary() {
+    let docs = root().join("docs");
+    let summary = std::fs::read_to_string(docs.join("SUMMARY.md")).unwrap();
+    let listed = targets(&summary);
+    let missing: Vec<String> = pages()
+        .into_iter()
+        .filter_map(|p| p.strip_prefix(&docs).ok().map(|r| r.display().to_string()))
+        .filter(|r| r != "SUMMARY.md" && !listed.contains(r))
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "pages missing from docs/SUMMARY.md: {missing:?}"
+    );
+}
