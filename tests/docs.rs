@@ -89,3 +89,48 @@ fn every_book_page_is_in_the_summary() {
         "pages missing from docs/SUMMARY.md: {missing:?}"
     );
 }
+
+/// The README's second command (`cargo test --release`) reuses the first's build
+/// (`cargo run --release`): the dev-dependencies turn on no feature of a crate the program
+/// builds, so no crate of burn's stack is built twice (issue 27; `Cargo.toml` names the two
+/// features `tempfile` would add).
+#[test]
+fn the_tests_build_no_shared_crate_with_other_features() {
+    let tree = |edges: &str| -> std::collections::BTreeSet<String> {
+        let out = std::process::Command::new(env!("CARGO"))
+            .args([
+                "tree",
+                "--offline",
+                "--prefix",
+                "none",
+                "--format",
+                "{p} [{f}]",
+                "-e",
+            ])
+            .arg(edges)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| l.trim_end_matches(" (*)").to_string())
+            .collect()
+    };
+    let program = tree("normal,build");
+    let tests = tree("normal,build,dev");
+    let name = |line: &str| line.split(" [").next().unwrap_or_default().to_string();
+    let differ: Vec<String> = tests
+        .iter()
+        .filter(|t| program.iter().any(|p| name(p) == name(t)) && !program.contains(*t))
+        .cloned()
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "features the tests add to the program's crates: {differ:?}"
+    );
+}

@@ -141,6 +141,8 @@ fn draw(path: &Path, title: &str, lines: &[(String, LineStyle, Vec<AtK>)]) -> Re
             .configure_mesh()
             .x_desc("K (list length)")
             .x_labels(k_max as usize)
+            .x_label_formatter(&super::ticks::integer)
+            .y_label_formatter(&super::ticks::number)
             .draw()?;
         for (label, style, values) in lines {
             let drawn: Vec<&AtK> = values

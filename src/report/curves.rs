@@ -589,6 +589,8 @@ fn draw_panel(
         .x_desc("environment steps")
         .y_desc(format!("{quantity} ({})", band_label(band)))
         .x_labels(5)
+        .x_label_formatter(&super::ticks::count)
+        .y_label_formatter(&super::ticks::number)
         .light_line_style(LIGHT_MESH)
         .draw()?;
     for curve in curves {

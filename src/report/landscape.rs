@@ -154,6 +154,8 @@ fn heatmap(
         .y_desc("action dim 1")
         .x_labels(5)
         .y_labels(5)
+        .x_label_formatter(&super::ticks::number)
+        .y_label_formatter(&super::ticks::number)
         .draw()?;
     let g = probe.grid;
     let half = 1.0 / (g - 1).max(1) as f64;
@@ -185,7 +187,12 @@ fn line(
         .x_label_area_size(30)
         .y_label_area_size(48)
         .build_cartesian_2d(-1.0..1.0, lo..hi)?;
-    chart.configure_mesh().x_desc("action dim 0").draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("action dim 0")
+        .x_label_formatter(&super::ticks::number)
+        .y_label_formatter(&super::ticks::number)
+        .draw()?;
     let g = probe.grid;
     chart.draw_series(LineSeries::new(
         probe

@@ -11,6 +11,7 @@ pub mod rliable;
 pub mod stats;
 pub mod style;
 pub mod table;
+pub mod ticks;
 
 pub use curves::Band;
 

@@ -547,6 +547,8 @@ fn draw_profiles(path: &Path, sets: &[TaskSet]) -> Result<()> {
             .configure_mesh()
             .x_desc("normalized score tau")
             .y_desc("fraction of runs > tau")
+            .x_label_formatter(&super::ticks::number)
+            .y_label_formatter(&super::ticks::number)
             .light_line_style(super::curves::LIGHT_MESH)
             .draw()?;
         let mut legend = Vec::new();
