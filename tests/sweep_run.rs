@@ -535,3 +535,38 @@ fn list_prices_a_sweep_at_the_rates_stored_by_list_cost() {
     };
     assert_eq!(estimate(&timed), estimate(&stored), "the same rates");
 }
+
+/// Typos on the command line get the likely name: `--set` keys, `train`'s method and env, and
+/// (clap's own suggestion) `export`'s table.
+#[test]
+fn command_line_typos_get_a_did_you_mean() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("tiny.toml"), tiny()).unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["run", "tiny.toml", "--dry-run", "--set", "gama=0.9"],
+            "unknown hyperparameter `gama`; did you mean `gamma`?",
+        ),
+        (
+            &[
+                "train", "--method", "td3", "--env", "hoper", "--steps", "10",
+            ],
+            "unknown env `hoper`; did you mean `hopper`?",
+        ),
+        (
+            &[
+                "train", "--method", "savoo", "--env", "pendulum", "--steps", "10",
+            ],
+            "unknown method `savoo`; did you mean `savo`?",
+        ),
+        (
+            &["export", "--table", "eval"],
+            "a similar value exists: 'evals'",
+        ),
+    ];
+    for (args, hint) in cases {
+        let (ok, out) = savo(args, cwd);
+        assert!(!ok && out.contains(hint), "{args:?}: {out}");
+    }
+}
