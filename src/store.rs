@@ -995,6 +995,22 @@ impl Store {
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
 
+    /// The commits the done jobs ran on (`git_commit`), for one sweep or all, sorted.
+    pub fn commits(&self, sweep: Option<&str>) -> Result<Vec<String>, StoreError> {
+        let e = |e| self.err(e);
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT DISTINCT git_commit FROM jobs j
+                 WHERE j.status = 'done' AND git_commit IS NOT NULL
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY git_commit",
+            )
+            .map_err(e)?;
+        let rows = stmt.query_map([sweep], |r| r.get(0)).map_err(e)?;
+        rows.collect::<Result<_, _>>().map_err(e)
+    }
+
     /// Failed jobs with their errors, for one sweep or all.
     pub fn failures(
         &self,

@@ -117,6 +117,15 @@ fn every_figure_and_table_from_a_small_database() {
         );
     }
     let read = |name: &str| std::fs::read_to_string(out.join(name)).unwrap();
+    // index.html shows every figure written, each image a file beside it, with its caption,
+    // and the tables; it loads nothing from elsewhere and runs no script.
+    let index = read("index.html");
+    for name in names.iter().filter(|n| n.ends_with(".svg")) {
+        assert!(index.contains(&format!("<img src=\"{name}\"")), "{name} not shown");
+        assert!(out.join(name).exists());
+    }
+    assert!(index.contains("Fig. 4d: return, wall time") && index.contains("<table>"));
+    assert!(!index.contains("<script") && !index.contains("http"));
     // Fig. 2 shows each method's main setting only; its legend names no key cem-like methods
     // do not read.
     let fig2 = read("fig2_learning_curves.svg");

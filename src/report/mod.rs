@@ -2,10 +2,12 @@
 //!
 //! Every figure is drawn from the jobs it needs; one whose data is missing is skipped with a
 //! line naming what is missing. A method has one colour and line style in every figure.
+//! `index.html` ([`index`]) shows them all with captions, the tables and what was skipped.
 
 pub mod compute;
 pub mod curves;
 pub mod export;
+pub mod index;
 pub mod landscape;
 pub mod rliable;
 pub mod stats;
@@ -107,5 +109,12 @@ pub fn render(
     for path in table::render(&points, &finals, out)? {
         figures.written(path);
     }
+    let origin = index::Origin {
+        db,
+        sweep,
+        commits: store.commits(sweep)?,
+    };
+    let page = index::write(out, &figures, &origin)?;
+    figures.written(page);
     Ok(figures)
 }
