@@ -36,7 +36,7 @@ struct Cli {
 #[derive(clap::Args, Clone)]
 struct Db {
     /// Result database (SQLite), for every command.
-    #[arg(long, global = true, env = "SAVO_DB", default_value = DEFAULT_DB)]
+    #[arg(long, global = true, env = "SAVO_DB", hide_env_values = true, default_value = DEFAULT_DB)]
     db: PathBuf,
 }
 
@@ -291,7 +291,8 @@ enum Command {
         #[arg(long)]
         markdown: bool,
     },
-    /// Writes the book's generated reference pages (hyperparameters, metrics) into DIR.
+    /// Writes the book's generated reference pages (hyperparameters, metrics, the command
+    /// line) into DIR.
     Docs {
         #[arg(long, default_value = "docs/reference")]
         out: PathBuf,
@@ -1094,6 +1095,15 @@ pub fn reference_pages() -> Vec<(&'static str, String)> {
             ),
         ),
         (
+            "cli.md",
+            page(
+                "The command line",
+                "`savo-sweep --help` and each subcommand's `--help`, as the program prints them. \
+                 [The command-line guide](../guide/commands.md) says what they do together.",
+                cli_markdown(),
+            ),
+        ),
+        (
             "metrics.md",
             page(
                 "Metrics",
@@ -1104,6 +1114,24 @@ pub fn reference_pages() -> Vec<(&'static str, String)> {
             ),
         ),
     ]
+}
+
+/// Every subcommand's `--help`, each under its own heading.
+fn cli_markdown() -> String {
+    use clap::CommandFactory;
+    let mut top = Cli::command().term_width(100);
+    // Built, the subcommands carry the binary's name in their usage lines.
+    top.build();
+    let mut out = format!("```text\n{}```\n", top.render_long_help());
+    for sub in top.get_subcommands_mut() {
+        let name = sub.get_name().to_string();
+        if name == "help" {
+            continue;
+        }
+        let help = sub.clone().term_width(100).render_long_help().to_string();
+        out.push_str(&format!("\n## `savo-sweep {name}`\n\n```text\n{help}```\n"));
+    }
+    out
 }
 
 fn params_markdown() -> String {

@@ -121,7 +121,10 @@ fn every_figure_and_table_from_a_small_database() {
     // and the tables; it loads nothing from elsewhere and runs no script.
     let index = read("index.html");
     for name in names.iter().filter(|n| n.ends_with(".svg")) {
-        assert!(index.contains(&format!("<img src=\"{name}\"")), "{name} not shown");
+        assert!(
+            index.contains(&format!("<img src=\"{name}\"")),
+            "{name} not shown"
+        );
         assert!(out.join(name).exists());
     }
     assert!(index.contains("Fig. 4d: return, wall time") && index.contains("<table>"));
