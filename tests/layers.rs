@@ -1,0 +1,155 @@
+//! The crate's layers, declared once, and kept: a module may name (`crate::NAME`) only modules
+//! of its own layer or below, and the modules' imports form no loop. The imports that ran
+//! upward when this test was written are listed as debt (issue 25 removes them); a new one
+//! fails here.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// Bottom first; a module of `src/` is the first name under it (`src/agent/td3.rs`: `agent`).
+const LAYERS: &[&[&str]] = &[
+    &[
+        "config",
+        "streams",
+        "metrics",
+        "checkpoint",
+        "memory",
+        "suggest",
+    ],
+    &["env", "nn"],
+    &["replay"],
+    &["agent"],
+    &["train"],
+    &["store"],
+    &["sweep", "report", "bench"],
+    &["cli"],
+];
+
+/// Imports that run upward today, by importing file and imported module. Each is debt: the
+/// catalog handed down from the top (issue 25, item 1) removes it.
+const KNOWN_UPWARD: &[(&str, &str)] = &[
+    // `declared_keys` reads the method and task registries.
+    ("src/config.rs", "agent"),
+    ("src/config.rs", "env"),
+    // The cost rates live in the sweep layer.
+    ("src/store.rs", "sweep"),
+    // The env copies' seeds.
+    ("src/streams.rs", "env"),
+    // A tensor's values for a snapshot.
+    ("src/checkpoint.rs", "nn"),
+];
+
+fn layer_of(module: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&module))
+}
+
+fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            sources(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+/// (file relative to the crate, its module, the modules it names through `crate::`).
+fn imports() -> Vec<(String, String, BTreeSet<String>)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    sources(&root.join("src"), &mut files);
+    files
+        .into_iter()
+        .filter_map(|path| {
+            let relative = path.strip_prefix(root).unwrap().display().to_string();
+            let under = path.strip_prefix(root.join("src")).unwrap();
+            let first = under.components().next()?.as_os_str().to_string_lossy();
+            let module = first.trim_end_matches(".rs").to_string();
+            if module == "lib" || module == "main" {
+                return None;
+            }
+            let text = std::fs::read_to_string(&path).unwrap();
+            let mut named = BTreeSet::new();
+            let mut rest = text.as_str();
+            while let Some(i) = rest.find("crate::") {
+                rest = &rest[i + "crate::".len()..];
+                let name: String = rest
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                if !name.is_empty() && name != module {
+                    named.insert(name);
+                }
+            }
+            Some((relative, module, named))
+        })
+        .collect()
+}
+
+#[test]
+fn every_module_has_a_layer_and_no_import_runs_upward() {
+    let mut upward = Vec::new();
+    for (file, module, named) in imports() {
+        let own = layer_of(&module).unwrap_or_else(|| panic!("{file}: declare `{module}`'s layer"));
+        for target in named {
+            let Some(theirs) = layer_of(&target) else {
+                panic!("{file} names `crate::{target}`, which has no layer here");
+            };
+            if theirs > own && !KNOWN_UPWARD.contains(&(file.as_str(), target.as_str())) {
+                upward.push(format!("{file} ({module}) -> {target}"));
+            }
+        }
+    }
+    assert!(
+        upward.is_empty(),
+        "imports that run upward:\n{}",
+        upward.join("\n")
+    );
+}
+
+#[test]
+fn the_modules_imports_form_no_loop_but_the_known_debt() {
+    let mut edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (file, module, named) in imports() {
+        for target in named {
+            if !KNOWN_UPWARD.contains(&(file.as_str(), target.as_str())) {
+                edges.entry(module.clone()).or_default().insert(target);
+            }
+        }
+    }
+    // Depth-first search for a back edge.
+    fn visit(
+        node: &str,
+        edges: &BTreeMap<String, BTreeSet<String>>,
+        path: &mut Vec<String>,
+        done: &mut BTreeSet<String>,
+    ) -> Option<Vec<String>> {
+        if let Some(i) = path.iter().position(|p| p == node) {
+            let mut cycle = path[i..].to_vec();
+            cycle.push(node.to_string());
+            return Some(cycle);
+        }
+        if done.contains(node) {
+            return None;
+        }
+        path.push(node.to_string());
+        for next in edges.get(node).into_iter().flatten() {
+            if let Some(cycle) = visit(next, edges, path, done) {
+                return Some(cycle);
+            }
+        }
+        path.pop();
+        done.insert(node.to_string());
+        None
+    }
+    let mut done = BTreeSet::new();
+    for node in edges.keys() {
+        let cycle = visit(node, &edges, &mut Vec::new(), &mut done);
+        assert!(
+            cycle.is_none(),
+            "a loop of imports: {}",
+            cycle.unwrap().join(" -> ")
+        );
+    }
+}
