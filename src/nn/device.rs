@@ -28,6 +28,13 @@ impl fmt::Display for DeviceKind {
 /// x86-64 an operation on a subnormal float takes a slow microcode path, and Adam's second
 /// moments of small gradients are subnormal often enough to cost a quarter of a TD3 job.
 /// Dropping it puts the thread's previous mode back (pool threads run other jobs next).
+///
+/// **Outside Rust's guarantees.** std documents changing MXCSR's FTZ/DAZ bits
+/// (`_mm_setcsr`) as undefined behaviour: the compiler assumes the default float environment
+/// and may fold float operations at compile time under it, so code can see two modes at once.
+/// What it can break here is the value of float arithmetic that meets subnormals, which is why
+/// the option is off by default, documented as changing curves, and off in every committed
+/// sweep; its gain is measured in `savo-sweep bench`.
 pub struct FlushDenormals {
     #[cfg(target_arch = "x86_64")]
     previous: u32,
@@ -45,9 +52,10 @@ impl FlushDenormals {
         #[cfg(target_arch = "x86_64")]
         {
             #[allow(deprecated)] // no stable replacement reaches MXCSR
-            // SAFETY: reading and writing MXCSR changes only this thread's float mode. Rust does
-            // not model that mode: compile-time constant folding ignores it, run-time float
-            // operations honour it, which is all a job needs.
+            // SAFETY (not a proof): MXCSR is this thread's, so no other thread is touched; but Rust
+            // does not model the float mode (std calls changing it undefined behaviour), so
+            // results may mix the two modes where the compiler folded constants. The type's doc
+            // says what that means for a job.
             let previous = unsafe {
                 let previous = std::arch::x86_64::_mm_getcsr();
                 let mode = if flush {
