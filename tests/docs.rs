@@ -2,6 +2,8 @@
 //! CHANGELOG.md, CONTRIBUTING.md and `docs/` names a file that exists, and every page under
 //! `docs/` is in the book's table of contents (`docs/SUMMARY.md`).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 fn root() -> &'static Path {
@@ -9,21 +11,11 @@ fn root() -> &'static Path {
 }
 
 fn pages() -> Vec<PathBuf> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-        for entry in std::fs::read_dir(dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                walk(&path, out);
-            } else if path.extension().is_some_and(|e| e == "md") {
-                out.push(path);
-            }
-        }
-    }
     let mut out: Vec<PathBuf> = ["README.md", "CHANGELOG.md", "CONTRIBUTING.md"]
         .iter()
         .map(|p| root().join(p))
         .collect();
-    walk(&root().join("docs"), &mut out);
+    out.extend(common::files_under(&root().join("docs"), "md"));
     out
 }
 

@@ -3,8 +3,10 @@
 //! upward when this test was written are listed as debt (issue 25 removes them); a new one
 //! fails here.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Bottom first; a module of `src/` is the first name under it (`src/agent/td3.rs`: `agent`).
 const LAYERS: &[&[&str]] = &[
@@ -43,23 +45,10 @@ fn layer_of(module: &str) -> Option<usize> {
     LAYERS.iter().position(|l| l.contains(&module))
 }
 
-fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.is_dir() {
-            sources(&path, out);
-        } else if path.extension().is_some_and(|e| e == "rs") {
-            out.push(path);
-        }
-    }
-}
-
 /// (file relative to the crate, its module, the modules it names through `crate::`).
 fn imports() -> Vec<(String, String, BTreeSet<String>)> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files = Vec::new();
-    sources(&root.join("src"), &mut files);
-    files
+    common::files_under(&root.join("src"), "rs")
         .into_iter()
         .filter_map(|path| {
             let relative = path.strip_prefix(root).unwrap().display().to_string();

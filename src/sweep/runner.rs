@@ -482,18 +482,18 @@ fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
-/// After writing failed with `error` (a full disk, say; the jobs have stopped): gives the jobs
-/// this run holds back where the database still takes it, and says what is left.
+/// After the run failed with `error` (a write to a full disk, say; the jobs have stopped): gives
+/// the jobs it holds back where the database still takes it, and says what is left.
 fn give_back(db: &Path, worker: &str, error: anyhow::Error, lease: f64) -> anyhow::Error {
     let released = Store::open(db).and_then(|mut store| store.release(worker));
     match released {
         Ok(n) => anyhow::anyhow!(
-            "writing to the database failed: {error:#}. The run stopped its jobs and gave {n} of them \
+            "the run could not go on: {error:#}. It stopped its jobs and gave {n} of them \
              back (pending): the next run resumes each from its last saved checkpoint, or \
              starts it over"
         ),
         Err(again) => anyhow::anyhow!(
-            "writing to the database failed: {error:#}. Giving its jobs back failed too ({:#}): they stay \
+            "the run could not go on: {error:#}. Giving its jobs back failed too ({:#}): they stay \
              marked running by this run, which has ended, so the next run on this host claims \
              them at once (a run on another host after the {lease}s lease)",
             anyhow::Error::from(again)
@@ -503,11 +503,9 @@ fn give_back(db: &Path, worker: &str, error: anyhow::Error, lease: f64) -> anyho
 
 /// Lets this run claim at once the jobs of `todo` that a gone run of this host holds.
 fn claim_from_gone_holders(store: &Store, todo: &[(&JobSpec, &String)]) -> Result<()> {
+    let wanted: std::collections::HashSet<&String> = todo.iter().map(|(_, k)| *k).collect();
     for (worker, keys) in store.holders()? {
-        let ours = keys
-            .iter()
-            .filter(|k| todo.iter().any(|(_, t)| *t == *k))
-            .count();
+        let ours = keys.iter().filter(|k| wanted.contains(k)).count();
         if ours == 0 {
             continue;
         }

@@ -181,3 +181,20 @@ pub fn poll<T>(what: &str, every: Duration, mut found: impl FnMut() -> Option<T>
         }
     }
 }
+
+/// Every file below `dir` whose name ends in `.EXT`, in no particular order.
+pub fn files_under(dir: &Path, ext: &str) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(dir) = todo.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                todo.push(path);
+            } else if path.extension().is_some_and(|e| e == ext) {
+                out.push(path);
+            }
+        }
+    }
+    out
+}
