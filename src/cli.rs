@@ -5,6 +5,7 @@
 use crate::bench::{self, BenchOptions};
 use crate::config::parse_cli_value;
 use crate::nn::DeviceKind;
+use crate::report::formats::{Copies, Format};
 use crate::report::{Band, ReportOptions, export};
 use crate::store::{DEFAULT_DB, Status, Store};
 use crate::sweep::runner::CheckpointPolicy;
@@ -126,7 +127,7 @@ struct Exec {
     keep_checkpoints: bool,
 }
 
-#[derive(clap::Args, Clone, Copy)]
+#[derive(clap::Args, Clone)]
 struct Look {
     /// The band around mean curves.
     #[arg(long, value_enum, default_value_t = Band::Ci)]
@@ -135,13 +136,18 @@ struct Look {
     /// reproducing its confidence intervals; the default draws from the crate's generator.
     #[arg(long)]
     rliable_exact: bool,
+    /// The figures' formats, comma-separated: SVG is always written (index.html shows it),
+    /// PNG (at twice the size) and PDF (vector, fonts embedded) are copies of it.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "svg")]
+    format: Vec<Format>,
 }
 
 impl Look {
-    fn options(self) -> ReportOptions {
+    fn options(&self) -> ReportOptions {
         ReportOptions {
             band: self.band,
             rliable_exact: self.rliable_exact,
+            copies: Copies::of(&self.format),
         }
     }
 }

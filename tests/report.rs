@@ -2,6 +2,7 @@
 //! (none skipped), the statistics tables hold every method, and export gives tidy rows.
 
 use savo::report::export::{Format, Table, export};
+use savo::report::formats::{Copies, Format as FigureFormat};
 use savo::report::{Band, ReportOptions, render};
 use savo::store::Store;
 use savo::sweep::{self, RunOptions, run_sweep};
@@ -154,13 +155,28 @@ fn every_figure_and_table_from_a_small_database() {
     }
     // The exact mode is a different draw of the same statistics.
     let exact_out = dir.path().join("exact");
+    // ... drawn with PNG and PDF copies of every SVG, which the index links.
     let options = ReportOptions {
         band: Band::Std,
         rliable_exact: true,
+        copies: Copies::of(&[FigureFormat::Png, FigureFormat::Pdf]),
     };
-    render(&db, Some("paper-tiny"), &exact_out, &options).unwrap();
+    let drawn = render(&db, Some("paper-tiny"), &exact_out, &options).unwrap();
     let exact = std::fs::read_to_string(exact_out.join("aggregates.md")).unwrap();
     assert!(exact.contains("NumPy MT19937"));
+    let names = drawn.names();
+    let index = std::fs::read_to_string(exact_out.join("index.html")).unwrap();
+    for svg in names.iter().filter(|n| n.ends_with(".svg")) {
+        for ext in ["png", "pdf"] {
+            let copy = svg.replace(".svg", &format!(".{ext}"));
+            assert!(names.contains(&copy), "{copy} not written: {names:?}");
+            assert!(exact_out.join(&copy).metadata().unwrap().len() > 1000);
+            assert!(
+                index.contains(&format!("<a href=\"{copy}\">")),
+                "{copy} not linked"
+            );
+        }
+    }
 
     // Export: tidy rows with the varying keys as columns.
     let store = Store::open(&db).unwrap();

@@ -46,15 +46,22 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
         },
         today()
     );
-    for name in figures.names() {
-        if name.ends_with(".svg") {
-            let _ = writeln!(
-                html,
-                "<figure>\n<img src=\"{0}\" alt=\"{0}\">\n<figcaption>{1} (<code>{0}</code>)</figcaption>\n</figure>",
-                escape(&name),
-                escape(&caption(&name))
-            );
-        }
+    let names = figures.names();
+    for name in names.iter().filter(|n| n.ends_with(".svg")) {
+        let stem = name.trim_end_matches(".svg");
+        let copies: String = ["png", "pdf"]
+            .iter()
+            .map(|ext| format!("{stem}.{ext}"))
+            .filter(|copy| names.contains(copy))
+            .map(|copy| format!(", <a href=\"{0}\">{0}</a>", escape(&copy)))
+            .collect();
+        let _ = writeln!(
+            html,
+            "<figure>\n<img src=\"{0}\" alt=\"{0}\">\n<figcaption>{1} (<code>{0}</code>{2})</figcaption>\n</figure>",
+            escape(name),
+            escape(&caption(name)),
+            copies
+        );
     }
     for (name, title) in [
         ("final_returns.md", "Final returns"),

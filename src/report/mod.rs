@@ -1,4 +1,5 @@
-//! Figures (SVG) and tables (Markdown, CSV) from the result database.
+//! Figures (SVG, with PNG and PDF copies on request) and tables (Markdown, CSV) from the
+//! result database.
 //!
 //! Every figure is drawn from the jobs it needs; one whose data is missing is skipped with a
 //! line naming what is missing. A method has one colour and line style in every figure.
@@ -7,6 +8,7 @@
 pub mod compute;
 pub mod curves;
 pub mod export;
+pub mod formats;
 pub mod index;
 pub mod landscape;
 pub mod rliable;
@@ -30,6 +32,8 @@ pub struct ReportOptions {
     /// Bootstrap the aggregate statistics with rliable's own index stream (NumPy's legacy
     /// MT19937 `RandomState`), giving its confidence intervals to the last digit.
     pub rliable_exact: bool,
+    /// PNG and PDF copies of the SVG figures.
+    pub copies: formats::Copies,
 }
 
 /// What a report wrote and what it skipped (with why).
@@ -106,6 +110,7 @@ pub fn render(
     landscape::render(&store.probes(sweep)?, out, &mut figures)?;
     compute::render(&points, &finals, out, &mut figures)?;
     rliable::render(&points, options.rliable_exact, out, &mut figures)?;
+    formats::write_copies(&mut figures, options.copies)?;
     for path in table::render(&points, &finals, out)? {
         figures.written(path);
     }
