@@ -543,11 +543,9 @@ pub fn grid(path: &Path, title: &str, quantity: &str, band: Band, panels: &[Pane
             legend.push((c.label.clone(), c.style));
         }
     }
-    let legend_rows = legend.len().div_ceil(3);
-    let (w, h) = (
-        460 * cols as u32,
-        340 * rows as u32 + 50 + 22 * legend_rows as u32,
-    );
+    let w = 460 * cols as u32;
+    let key_layout = Legend::new(&legend, w);
+    let h = 340 * rows as u32 + 40 + key_layout.height();
     let root = SVGBackend::new(path, (w, h)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
@@ -555,7 +553,7 @@ pub fn grid(path: &Path, title: &str, quantity: &str, band: Band, panels: &[Pane
     for (area, panel) in body.split_evenly((rows, cols)).iter().zip(panels) {
         draw_panel(area, &panel.title, quantity, band, &panel.curves)?;
     }
-    draw_legend(&key, &legend)?;
+    key_layout.draw(&key)?;
     root.present()?;
     Ok(())
 }
@@ -608,28 +606,102 @@ fn draw_panel(
     Ok(())
 }
 
-/// A legend strip: three entries per row, each a line sample in its style and its label.
-pub fn draw_legend(
-    area: &DrawingArea<SVGBackend, Shift>,
-    entries: &[(String, LineStyle)],
-) -> Result<()> {
-    let (w, _) = area.dim_in_pixel();
-    let col = (w as i32 - 20) / 3;
-    for (i, (label, style)) in entries.iter().enumerate() {
-        let (x, y) = (10 + col * (i % 3) as i32, 12 + 22 * (i / 3) as i32);
-        let line = vec![(x, y), (x + 30, y)];
-        let stroke = style.color.stroke_width(3);
-        match style.dash {
-            Some((d, g)) => area.draw(&DashedPathElement::new(line, d, g, stroke))?,
-            None => area.draw(&PathElement::new(line, stroke))?,
+/// Pixels per character of a 14 px sans-serif label, a little over DejaVu Sans's average, so
+/// that a laid-out label never runs into the next column.
+const LEGEND_CHAR_PX: f64 = 8.0;
+/// The line sample and the gap before a label.
+const LEGEND_SAMPLE_PX: i32 = 38;
+const LEGEND_LINE_PX: i32 = 18;
+
+/// A legend's layout for a strip `width` pixels wide: up to three entries per row, fewer when
+/// the longest label would not fit, and a label longer than its column wrapped at spaces.
+pub struct Legend<'a> {
+    entries: &'a [(String, LineStyle)],
+    cols: usize,
+    col_px: i32,
+    lines: Vec<Vec<String>>,
+}
+
+impl<'a> Legend<'a> {
+    pub fn new(entries: &'a [(String, LineStyle)], width: u32) -> Self {
+        let usable = width as i32 - 20;
+        let longest = entries
+            .iter()
+            .map(|(l, _)| l.chars().count())
+            .max()
+            .unwrap_or(0);
+        let entry_px = LEGEND_SAMPLE_PX + (longest as f64 * LEGEND_CHAR_PX) as i32 + 16;
+        let cols = ((usable / entry_px.max(1)) as usize).clamp(1, 3);
+        let col_px = usable / cols as i32;
+        let chars = (((col_px - LEGEND_SAMPLE_PX - 8) as f64 / LEGEND_CHAR_PX) as usize).max(8);
+        let lines = entries.iter().map(|(l, _)| wrap(l, chars)).collect();
+        Self {
+            entries,
+            cols,
+            col_px,
+            lines,
         }
-        area.draw(&Text::new(
-            label.clone(),
-            (x + 38, y - 7),
-            ("sans-serif", 14).into_font(),
-        ))?;
     }
-    Ok(())
+
+    /// Each row's height: its tallest entry's lines.
+    fn row_heights(&self) -> Vec<i32> {
+        self.lines
+            .chunks(self.cols)
+            .map(|row| {
+                let lines = row.iter().map(Vec::len).max().unwrap_or(1) as i32;
+                LEGEND_LINE_PX * lines + 6
+            })
+            .collect()
+    }
+
+    /// The strip's height in pixels.
+    pub fn height(&self) -> u32 {
+        (self.row_heights().iter().sum::<i32>() + 8) as u32
+    }
+
+    pub fn draw(&self, area: &DrawingArea<SVGBackend, Shift>) -> Result<()> {
+        let mut top = 4;
+        for (row, height) in self.row_heights().into_iter().enumerate() {
+            for col in 0..self.cols {
+                let i = row * self.cols + col;
+                let Some((_, style)) = self.entries.get(i) else {
+                    break;
+                };
+                let (x, y) = (10 + self.col_px * col as i32, top + 9);
+                let sample = vec![(x, y), (x + 30, y)];
+                let stroke = style.color.stroke_width(3);
+                match style.dash {
+                    Some((d, g)) => area.draw(&DashedPathElement::new(sample, d, g, stroke))?,
+                    None => area.draw(&PathElement::new(sample, stroke))?,
+                }
+                for (n, line) in self.lines[i].iter().enumerate() {
+                    area.draw(&Text::new(
+                        line.clone(),
+                        (x + LEGEND_SAMPLE_PX, y - 7 + LEGEND_LINE_PX * n as i32),
+                        ("sans-serif", 14).into_font(),
+                    ))?;
+                }
+            }
+            top += height;
+        }
+        Ok(())
+    }
+}
+
+/// `text` in lines of at most `chars` characters, broken at spaces (a word longer than a
+/// line stays whole).
+fn wrap(text: &str, chars: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split(' ') {
+        match lines.last_mut() {
+            Some(line) if line.chars().count() + 1 + word.chars().count() <= chars => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    lines
 }
 
 #[cfg(test)]
@@ -647,6 +719,38 @@ mod tests {
             step,
             return_mean: r,
         }
+    }
+
+    #[test]
+    fn legends_fit_their_labels_in_the_strip() {
+        let style = LineStyle::of_method("td3");
+        let short: Vec<(String, LineStyle)> = ["td3", "savo", "cem", "ensemble"]
+            .map(|m| (m.to_string(), style))
+            .into();
+        let legend = Legend::new(&short, 920);
+        assert_eq!(legend.cols, 3);
+        assert_eq!(legend.row_heights().len(), 2);
+
+        let long =
+            "td3 total_steps=250000 eval_every=25000 update_every=1250 eps_decay_steps=12000";
+        let entries = vec![(long.to_string(), style), ("savo".to_string(), style)];
+        let legend = Legend::new(&entries, 460);
+        assert_eq!(
+            legend.cols, 1,
+            "a label wider than a third of the strip gets a row"
+        );
+        let width =
+            |line: &String| LEGEND_SAMPLE_PX as f64 + line.chars().count() as f64 * LEGEND_CHAR_PX;
+        assert!(legend.lines[0].len() > 1);
+        assert!(
+            legend.lines[0]
+                .iter()
+                .all(|l| width(l) <= legend.col_px as f64),
+            "{:?}",
+            legend.lines[0]
+        );
+        assert_eq!(legend.lines[0].join(" "), long, "wrapping keeps every word");
+        assert!(legend.height() > Legend::new(&short, 920).height());
     }
 
     #[test]

@@ -104,7 +104,7 @@ pub fn caption(name: &str) -> String {
     } else if let Some(what) = rest("q_landscape_") {
         format!("Figs. 3, 10, 11: the critics' Q landscapes over the action space ({what})")
     } else if stem == "fig7_action_set_size" {
-        "Fig. 7: final return against the number of items".into()
+        "Fig. 7: evaluation return through training on RecSim, one panel per number of items".into()
     } else if stem == "fig8_summarizers" {
         "Fig. 8: SAVO's summarizers of the previous actions".into()
     } else if stem == "fig9_conditioning" {

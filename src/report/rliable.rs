@@ -570,7 +570,7 @@ fn draw_profiles(path: &Path, sets: &[TaskSet]) -> Result<()> {
             )?;
             legend.push((method.clone(), style));
         }
-        super::curves::draw_legend(&key, &legend)?;
+        super::curves::Legend::new(&legend, 560).draw(&key)?;
     }
     root.present()?;
     Ok(())
