@@ -10,6 +10,16 @@
 //! Underneath is mimalloc: burn allocates a fresh buffer for every tensor operation, and
 //! mimalloc's thread-local free lists serve those about 10% faster than glibc's malloc for
 //! TD3 updates and 20% for SAVO's many small ones (docs/performance.md).
+//!
+//! The library installs no allocator: a program chooses its own. `savo-sweep` installs this
+//! one (`src/main.rs`):
+//!
+//! ```ignore
+//! #[global_allocator]
+//! static ALLOCATOR: savo::memory::CountingAllocator = savo::memory::CountingAllocator;
+//! ```
+//!
+//! Under any other allocator [`JobMemory::peak_mb`] is `None` and `peak_job_mb` stays NULL.
 
 use mimalloc::MiMalloc;
 use std::alloc::{GlobalAlloc, Layout};
@@ -69,8 +79,23 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 }
 
+// The unit tests' own program, as `src/main.rs` for the binary.
+#[cfg(test)]
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
+
+/// Whether [`CountingAllocator`] is the program's allocator: an allocation moves this thread's
+/// count only then.
+pub fn counting() -> bool {
+    static INSTALLED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *INSTALLED.get_or_init(|| {
+        let before = LIVE.with(Cell::get);
+        let probe = std::hint::black_box(Box::new([0u8; 64]));
+        let after = LIVE.with(Cell::get);
+        drop(probe);
+        after != before
+    })
+}
 
 /// The heap a job has used on its thread, measured from [`JobMemory::start`].
 ///
@@ -92,9 +117,10 @@ impl JobMemory {
         }
     }
 
-    /// Peak live heap of this thread since [`JobMemory::start`], in MiB.
-    pub fn peak_mb(&self) -> f64 {
-        PEAK.with(Cell::get).max(0) as f64 / (1024.0 * 1024.0)
+    /// Peak live heap of this thread since [`JobMemory::start`], in MiB; `None` when the
+    /// program's allocator is not [`CountingAllocator`].
+    pub fn peak_mb(&self) -> Option<f64> {
+        counting().then(|| PEAK.with(Cell::get).max(0) as f64 / (1024.0 * 1024.0))
     }
 }
 
@@ -118,7 +144,7 @@ mod tests {
         drop(big);
         let small = vec![0u8; 1 << 20];
         std::hint::black_box(&small);
-        let peak = memory.peak_mb();
+        let peak = memory.peak_mb().unwrap();
         assert!((8.0..8.5).contains(&peak), "peak {peak} MiB");
         // Another thread's allocations do not count here.
         std::thread::spawn(|| {
@@ -126,17 +152,14 @@ mod tests {
         })
         .join()
         .unwrap();
-        assert_eq!(memory.peak_mb(), peak);
+        assert_eq!(memory.peak_mb(), Some(peak));
         // A nested scope counts its own bytes, and folds them into the outer one's at its end.
         {
             let inner = JobMemory::start();
             std::hint::black_box(vec![0u8; 16 << 20]);
-            assert!((16.0..16.5).contains(&inner.peak_mb()));
+            assert!((16.0..16.5).contains(&inner.peak_mb().unwrap()));
         }
-        assert!(
-            (17.0..17.5).contains(&memory.peak_mb()),
-            "{}",
-            memory.peak_mb()
-        );
+        let outer = memory.peak_mb().unwrap();
+        assert!((17.0..17.5).contains(&outer), "{outer}");
     }
 }

@@ -126,3 +126,99 @@ fn the_tests_build_no_shared_crate_with_other_features() {
         "features the tests add to the program's crates: {differ:?}"
     );
 }
+
+/// The values of every `href="..."` and `src="..."` in `html`.
+fn html_targets(html: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    for attribute in ["href=\"", "src=\""] {
+        let mut rest = html;
+        while let Some(i) = rest.find(attribute) {
+            rest = &rest[i + attribute.len()..];
+            if let Some(end) = rest.find('"') {
+                found.push(rest[..end].to_string());
+                rest = &rest[end..];
+            }
+        }
+    }
+    found
+}
+
+/// `path` with its `.` and `..` components folded away.
+fn normalized(path: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for part in path.components() {
+        match part {
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            std::path::Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    out
+}
+
+/// `mdbook build docs` (mdbook 0.5.4, which `scripts/mdbook.sh` builds when absent) succeeds,
+/// and every internal link and image of the built pages resolves: inside the book, or, for
+/// the figures the pages show from `figures/`, beside it as in `book/` at the repository's
+/// root (`docs/book.toml`'s build folder).
+#[test]
+fn the_book_builds_and_every_internal_link_and_image_resolves() {
+    let script = root().join("scripts/mdbook.sh");
+    let found = std::process::Command::new(&script).output().unwrap();
+    assert!(
+        found.status.success(),
+        "no mdbook: {}",
+        String::from_utf8_lossy(&found.stderr)
+    );
+    let mdbook = String::from_utf8(found.stdout).unwrap().trim().to_string();
+    let out = tempfile::tempdir().unwrap();
+    let book = out.path().join("book");
+    let built = std::process::Command::new(&mdbook)
+        .arg("build")
+        .arg(root().join("docs"))
+        .arg("--dest-dir")
+        .arg(&book)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&built.stderr);
+    assert!(built.status.success(), "mdbook build failed: {log}");
+    assert!(!log.contains("WARN") && !log.contains("ERROR"), "{log}");
+
+    let mut broken = Vec::new();
+    let pages = common::files_under(&book, "html");
+    for page in &pages {
+        // The 404 page's links are rooted at the site's address, not at the page.
+        if page.file_name().is_some_and(|n| n == "404.html") {
+            continue;
+        }
+        let html = std::fs::read_to_string(page).unwrap();
+        for target in html_targets(&html) {
+            let file = target.split(['#', '?']).next().unwrap_or_default();
+            let external = target.contains("://")
+                || ["mailto:", "data:", "javascript:"]
+                    .iter()
+                    .any(|s| target.starts_with(s));
+            if external || file.is_empty() {
+                continue;
+            }
+            let resolved = normalized(&page.parent().unwrap().join(file));
+            let exists = match resolved.strip_prefix(out.path()) {
+                Ok(rest) if resolved.starts_with(&book) => out.path().join(rest).exists(),
+                Ok(rest) => root().join(rest).exists(),
+                Err(_) => false,
+            };
+            if !exists {
+                broken.push(format!("{}: {target}", page.display()));
+            }
+        }
+    }
+    assert!(pages.len() > 20, "{} pages built", pages.len());
+    broken.sort();
+    broken.dedup();
+    assert!(
+        broken.is_empty(),
+        "broken in the built book:\n{}",
+        broken.join("\n")
+    );
+}

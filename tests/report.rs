@@ -1,6 +1,11 @@
 //! The report from a small database with the paper sweep's structure: every figure is written
 //! (none skipped), the statistics tables hold every method, and export gives tidy rows.
 
+// A program built on the crate chooses its allocator; this one counts each job's heap, as
+// `savo-sweep` does, so `peak_job_mb` is recorded.
+#[global_allocator]
+static ALLOCATOR: savo::memory::CountingAllocator = savo::memory::CountingAllocator;
+
 use savo::report::export::{Format, Table, export};
 use savo::report::formats::{Copies, Format as FigureFormat};
 use savo::report::{Band, ReportOptions, render};

@@ -49,6 +49,13 @@ fn second_run_does_no_work_and_adds_no_rows() {
     );
     assert_eq!(rows.0, 4);
     assert_eq!(rows.1, 4 * 3, "evaluations at 0, 200 and 400");
+    // This test program keeps the system allocator: no job's own heap is counted, and none is
+    // made up.
+    assert_eq!(
+        count(&db, "jobs WHERE peak_job_mb IS NULL"),
+        4,
+        "peak_job_mb without the counting allocator"
+    );
 
     let second = run_sweep(&sweep, &options(&db, 2)).unwrap();
     assert_eq!((second.skipped, second.done), (4, 0));

@@ -410,7 +410,7 @@ where
                     outcome: outcome.clone(),
                     memory: PeakMemory {
                         process_mb: peak_rss_mb(),
-                        job_mb: Some(job_memory.peak_mb()),
+                        job_mb: job_memory.peak_mb(),
                     },
                 });
                 match &outcome {
