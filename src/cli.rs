@@ -464,6 +464,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 &std::env::current_exe()?,
                 &workdir,
             );
+            if let Some(warning) = slurm::portability_warning(&slurm::cpu_specific_features()) {
+                eprintln!("{warning}");
+            }
             let folder = scripts.unwrap_or(shards);
             let (array_script, merge_script) = slurm::write(&text, &sweep.name, &options, &folder)?;
             println!(

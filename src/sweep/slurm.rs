@@ -41,6 +41,38 @@ pub struct Scripts {
 /// Seconds of warning Slurm gives before the time limit (SIGTERM), for jobs to stop cleanly.
 const STOP_WARNING_SECONDS: u32 = 120;
 
+/// The instruction-set extensions beyond x86-64's baseline that this binary was compiled to
+/// assume (`-C target-cpu=native`, `.cargo/config.toml`): a node without one of them stops
+/// the program with SIGILL. Empty for a portable build.
+pub fn cpu_specific_features() -> Vec<&'static str> {
+    [
+        ("sse4.2", cfg!(target_feature = "sse4.2")),
+        ("avx", cfg!(target_feature = "avx")),
+        ("avx2", cfg!(target_feature = "avx2")),
+        ("fma", cfg!(target_feature = "fma")),
+        ("bmi2", cfg!(target_feature = "bmi2")),
+        ("avx512f", cfg!(target_feature = "avx512f")),
+    ]
+    .into_iter()
+    .filter_map(|(name, on)| on.then_some(name))
+    .collect()
+}
+
+/// What `slurm` says when the binary the scripts run was built for one CPU.
+pub fn portability_warning(features: &[&str]) -> Option<String> {
+    (!features.is_empty()).then(|| {
+        format!(
+            "warning: this savo-sweep was built for this machine's CPU (it assumes {}: \
+             `-C target-cpu=native` in .cargo/config.toml), and every array task runs it; a \
+             compute node without them stops with SIGILL. For a mixed cluster, build a \
+             portable one (a 400-300 update is about 20% slower; the item search picks its \
+             kernel at run time either way): RUSTFLAGS='-C target-cpu=x86-64-v2' cargo build \
+             --release --target-dir target/portable",
+            features.join(", ")
+        )
+    })
+}
+
 /// The array script and the merge script for `spec`, run by the `savo-sweep` at `exe` from
 /// folder `workdir` (the folder `sbatch` runs in).
 pub fn scripts(
@@ -207,6 +239,22 @@ mod tests {
             report: Some("figures".into()),
             run_args: vec!["--set".into(), "actor_hidden=[64, 64]".into()],
         }
+    }
+
+    #[test]
+    fn a_binary_built_for_one_cpu_is_named_with_its_fix() {
+        assert_eq!(portability_warning(&[]), None);
+        let text = portability_warning(&["avx2", "avx512f"]).unwrap();
+        assert!(
+            text.contains("avx2, avx512f") && text.contains("SIGILL"),
+            "{text}"
+        );
+        assert!(text.contains("target-cpu=x86-64-v2"), "{text}");
+        // This crate's own build (.cargo/config.toml) is for this machine: named.
+        assert_eq!(
+            cpu_specific_features().contains(&"avx2"),
+            cfg!(target_feature = "avx2")
+        );
     }
 
     #[test]

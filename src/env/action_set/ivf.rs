@@ -8,7 +8,10 @@
 //! pay for packing its operands, so the cells are stored packed (`LANES` items at a time,
 //! dimension-major) and scanned by a small multiply-add kernel.
 
+mod kernel;
+
 use super::{ActionSet, Candidates, products};
+use kernel::{Kernel, Portable, block_sums, prefetch};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -223,20 +226,12 @@ impl Ivf {
     /// each row loaded serves a whole group, and the block stays in cache for the next.
     fn scan(&self, cell: usize, rows: &[u32], queries: &[f32], d1: usize, out: &mut [Candidates]) {
         let count = rows.len().div_ceil(GROUP);
+        let table = scan_table();
         let mut groups: Vec<(&[u32], ScanFn)> = Vec::with_capacity(count);
         let mut rest = rows;
         while !rest.is_empty() {
             let (group, tail) = rest.split_at(rest.len().div_ceil(count - groups.len()));
-            let scan: ScanFn = match group.len() {
-                1 => scan_block::<1>,
-                2 => scan_block::<2>,
-                3 => scan_block::<3>,
-                4 => scan_block::<4>,
-                5 => scan_block::<5>,
-                GROUP => scan_block::<GROUP>,
-                _ => unreachable!("groups hold 1 to {GROUP} queries"),
-            };
-            groups.push((group, scan));
+            groups.push((group, table[group.len() - 1]));
             rest = tail;
         }
         let first = self.starts[cell];
@@ -249,7 +244,7 @@ impl Ivf {
             if rows.len() >= GROUP
                 && let Some(next) = self.blocks.get((b + 1) * d1 * LANES..(b + 2) * d1 * LANES)
             {
-                kernel::prefetch(next);
+                prefetch(next);
             }
             for (group, scan) in &groups {
                 scan(block, ids, group, queries, d1, out);
@@ -272,7 +267,9 @@ fn ordered_bits(v: f32) -> u32 {
 /// Offers the items of one block (`ids`, its real items) to the candidates of `Q` queries.
 /// The block's sums stay in registers unless one of them is within a query's bound, which
 /// after the first few blocks is rare.
-fn scan_block<const Q: usize>(
+#[inline(always)]
+fn scan_block<K: Kernel, const Q: usize>(
+    kernel: K,
     block: &[f32],
     ids: &[u32],
     rows: &[u32],
@@ -281,13 +278,13 @@ fn scan_block<const Q: usize>(
     out: &mut [Candidates],
 ) {
     let group: [&[f32]; Q] = std::array::from_fn(|i| &queries[rows[i] as usize * d1..][..d1]);
-    let sums = block_sums(block, group);
+    let sums = block_sums(kernel, block, group);
     for (q, r) in rows.iter().enumerate() {
         let c = &mut out[*r as usize];
-        if !kernel::any_within(&sums, q, c.bound) {
+        if !kernel.any_within(&sums, q, c.bound) {
             continue;
         }
-        let values = kernel::lanes(&sums, q);
+        let values = kernel.lanes(&sums, q);
         c.tighten(&values); // padding is +inf
         for (v, id) in values.iter().zip(ids) {
             c.offer(*v, *id);
@@ -302,174 +299,77 @@ const GROUP: usize = 6;
 
 type ScanFn = fn(&[f32], &[u32], &[u32], &[f32], usize, &mut [Candidates]);
 
-/// The products of a block (`LANES` items, dimension-major) with a group of queries: one
-/// vector multiply-add per dimension and query. Groups of 4 or more sum the dimensions in
-/// order; up to 3 queries hold too few sums to hide the multiply-add's latency, so their even
-/// and odd dimensions are summed apart and added at the end. A query's sums therefore round
-/// differently in small and large groups, which the candidates' margin covers.
-#[inline(always)]
-fn block_sums<const Q: usize>(block: &[f32], queries: [&[f32]; Q]) -> kernel::Sums<Q> {
-    let rows = block.len() / LANES;
-    assert!(block.len() == rows * LANES && queries.iter().all(|q| q.len() >= rows));
-    let mut even = kernel::zero::<Q>();
-    // SAFETY (every `add_row`): j < rows, and the block and the queries hold `rows` rows
-    // (asserted).
-    if Q > 3 {
-        for j in 0..rows {
-            unsafe { kernel::add_row(&mut even, block, &queries, j) };
-        }
-        return even;
+/// The block scans of groups of 1 to [`GROUP`] queries (index: the group's size - 1).
+type ScanTable = [ScanFn; GROUP];
+
+const PORTABLE: ScanTable = [
+    scan_portable::<1>,
+    scan_portable::<2>,
+    scan_portable::<3>,
+    scan_portable::<4>,
+    scan_portable::<5>,
+    scan_portable::<GROUP>,
+];
+
+#[cfg(target_arch = "x86_64")]
+const AVX2: ScanTable = [
+    scan_avx2::<1>,
+    scan_avx2::<2>,
+    scan_avx2::<3>,
+    scan_avx2::<4>,
+    scan_avx2::<5>,
+    scan_avx2::<GROUP>,
+];
+
+/// The scans this CPU runs fastest: AVX2 with FMA where it has them (detected once, at run
+/// time, so one binary serves every x86-64), portable code elsewhere. Both give the same
+/// candidates (`kernel`'s test).
+fn scan_table() -> &'static ScanTable {
+    #[cfg(target_arch = "x86_64")]
+    if kernel::Avx2::detect().is_some() {
+        return &AVX2;
     }
-    let mut odd = even;
-    for j in (0..rows).step_by(2) {
-        unsafe { kernel::add_row(&mut even, block, &queries, j) };
-        if j + 1 < rows {
-            unsafe { kernel::add_row(&mut odd, block, &queries, j + 1) };
-        }
-    }
-    kernel::add_into(&mut even, &odd);
-    even
+    &PORTABLE
 }
 
-/// The scan's arithmetic written out in AVX2 (the compiler keeps generic sums in memory).
-#[cfg(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    target_feature = "fma"
-))]
-mod kernel {
-    use super::LANES;
-    use std::arch::x86_64::*;
-
-    /// Each query's 16 sums, as two 8-lane vectors held in registers.
-    pub(super) type Sums<const Q: usize> = [[__m256; 2]; Q];
-
-    #[inline(always)]
-    pub(super) fn zero<const Q: usize>() -> Sums<Q> {
-        // SAFETY: the features are enabled at compile time (cfg above).
-        [[unsafe { _mm256_setzero_ps() }; 2]; Q]
-    }
-
-    /// Adds row `j` of `block` times each query's value `j` to its sums.
-    ///
-    /// # Safety
-    /// `block` holds at least `j + 1` rows of `LANES` values and every query `j + 1` values
-    /// (unchecked here: a single query's row is two multiply-adds, which checks would double).
-    #[inline(always)]
-    pub(super) unsafe fn add_row<const Q: usize>(
-        sums: &mut Sums<Q>,
-        block: &[f32],
-        queries: &[&[f32]; Q],
-        j: usize,
-    ) {
-        // SAFETY: the features are enabled at compile time (cfg above); the loads read the 16
-        // values of row j and one value of each query, there by the caller's contract.
-        unsafe {
-            let row = block.as_ptr().add(j * LANES);
-            let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
-            for (sum, query) in sums.iter_mut().zip(queries) {
-                let x = _mm256_broadcast_ss(query.get_unchecked(j));
-                sum[0] = _mm256_fmadd_ps(x, lo, sum[0]);
-                sum[1] = _mm256_fmadd_ps(x, hi, sum[1]);
-            }
-        }
-    }
-
-    #[inline(always)]
-    pub(super) fn add_into<const Q: usize>(sums: &mut Sums<Q>, other: &Sums<Q>) {
-        for (s, o) in sums.iter_mut().zip(other) {
-            // SAFETY: the features are enabled at compile time; register operations only.
-            unsafe {
-                s[0] = _mm256_add_ps(s[0], o[0]);
-                s[1] = _mm256_add_ps(s[1], o[1]);
-            }
-        }
-    }
-
-    /// Asks for `block` in cache, a line (16 values) at a time, and its last value's line.
-    #[inline(always)]
-    pub(super) fn prefetch(block: &[f32]) {
-        for value in block.chunks(16).map(|line| &line[0]).chain(block.last()) {
-            // SAFETY: a prefetch only hints; the address is a value of `block`.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(std::ptr::from_ref(value).cast()) };
-        }
-    }
-
-    /// Whether a sum of query `q` is at most `bound`.
-    #[inline(always)]
-    pub(super) fn any_within<const Q: usize>(sums: &Sums<Q>, q: usize, bound: f32) -> bool {
-        // SAFETY: the features are enabled at compile time; register operations only.
-        unsafe {
-            let b = _mm256_set1_ps(bound);
-            let lo = _mm256_cmp_ps::<_CMP_LE_OQ>(sums[q][0], b);
-            let hi = _mm256_cmp_ps::<_CMP_LE_OQ>(sums[q][1], b);
-            _mm256_movemask_ps(_mm256_or_ps(lo, hi)) != 0
-        }
-    }
-
-    #[inline(always)]
-    pub(super) fn lanes<const Q: usize>(sums: &Sums<Q>, q: usize) -> [f32; LANES] {
-        let mut out = [0.0f32; LANES];
-        // SAFETY: the features are enabled at compile time; each store writes 8 of `out`'s
-        // 16 values.
-        unsafe {
-            _mm256_storeu_ps(out.as_mut_ptr(), sums[q][0]);
-            _mm256_storeu_ps(out.as_mut_ptr().add(8), sums[q][1]);
-        }
-        out
-    }
+fn scan_portable<const Q: usize>(
+    block: &[f32],
+    ids: &[u32],
+    rows: &[u32],
+    queries: &[f32],
+    d1: usize,
+    out: &mut [Candidates],
+) {
+    scan_block::<_, Q>(Portable, block, ids, rows, queries, d1, out);
 }
 
-/// The same arithmetic in portable code (fused multiply-adds, so the sums are the same).
-#[cfg(not(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    target_feature = "fma"
-)))]
-mod kernel {
-    use super::LANES;
+#[cfg(target_arch = "x86_64")]
+fn scan_avx2<const Q: usize>(
+    block: &[f32],
+    ids: &[u32],
+    rows: &[u32],
+    queries: &[f32],
+    d1: usize,
+    out: &mut [Candidates],
+) {
+    let kernel = kernel::Avx2::detect().expect("the AVX2 scans run only where AVX2 was found");
+    // SAFETY: the CPU has AVX2 and FMA (`kernel` exists).
+    unsafe { scan_with_avx2::<Q>(kernel, block, ids, rows, queries, d1, out) };
+}
 
-    pub(super) type Sums<const Q: usize> = [[f32; LANES]; Q];
-
-    pub(super) fn zero<const Q: usize>() -> Sums<Q> {
-        [[0.0; LANES]; Q]
-    }
-
-    /// Adds row `j` of `block` times each query's value `j` to its sums.
-    ///
-    /// # Safety
-    /// The AVX2 version's contract, so that both have one signature; this one checks its
-    /// indices.
-    pub(super) unsafe fn add_row<const Q: usize>(
-        sums: &mut Sums<Q>,
-        block: &[f32],
-        queries: &[&[f32]; Q],
-        j: usize,
-    ) {
-        let row = &block[j * LANES..][..LANES];
-        for (sum, q) in sums.iter_mut().zip(queries) {
-            for (s, x) in sum.iter_mut().zip(row) {
-                *s = q[j].mul_add(*x, *s);
-            }
-        }
-    }
-
-    pub(super) fn add_into<const Q: usize>(sums: &mut Sums<Q>, other: &Sums<Q>) {
-        for (s, o) in sums.iter_mut().flatten().zip(other.iter().flatten()) {
-            *s += *o;
-        }
-    }
-
-    /// No portable prefetch: the hardware's own has to do.
-    pub(super) fn prefetch(_block: &[f32]) {}
-
-    pub(super) fn any_within<const Q: usize>(sums: &Sums<Q>, q: usize, bound: f32) -> bool {
-        sums[q].iter().fold(false, |hit, v| hit | (*v <= bound))
-    }
-
-    pub(super) fn lanes<const Q: usize>(sums: &Sums<Q>, q: usize) -> [f32; LANES] {
-        sums[q]
-    }
+/// [`scan_block`] compiled with AVX2 and FMA enabled, so the kernel's intrinsics inline.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn scan_with_avx2<const Q: usize>(
+    kernel: kernel::Avx2,
+    block: &[f32],
+    ids: &[u32],
+    rows: &[u32],
+    queries: &[f32],
+    d1: usize,
+    out: &mut [Candidates],
+) {
+    scan_block::<_, Q>(kernel, block, ids, rows, queries, d1, out);
 }
 
 #[cfg(test)]
