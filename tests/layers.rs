@@ -33,8 +33,6 @@ const KNOWN_UPWARD: &[(&str, &str)] = &[
     // `declared_keys` reads the method and task registries.
     ("src/config.rs", "agent"),
     ("src/config.rs", "env"),
-    // The cost rates live in the sweep layer.
-    ("src/store.rs", "sweep"),
     // The env copies' seeds.
     ("src/streams.rs", "env"),
     // A tensor's values for a snapshot.

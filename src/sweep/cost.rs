@@ -15,19 +15,8 @@ use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-/// Seconds per unit of work of one job shape, measured on one thread.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Rates {
-    /// One transition while learning: acting on every copy and stepping them, per copy.
-    pub transition: f64,
-    /// One gradient update.
-    pub update: f64,
-    /// One evaluation step (a single copy, noise-free).
-    pub eval_step: f64,
-    /// Acting rules evaluated at each evaluation: the agent's own and its variants (SAVO's
-    /// actor 0 alone).
-    pub eval_rules: usize,
-}
+// The rates are stored (`cost_rates`), so their row type lives with the store.
+pub use crate::store::Rates;
 
 /// A job's work: transitions, updates and (upper-bound) evaluation steps per acting rule.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,0 +1,328 @@
+//! The result database: SQLite, WAL mode, a schema users query directly (docs/reference/database.md).
+//!
+//! Opening never drops or rewrites stored rows; the schema is created if missing and its
+//! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.
+
+use crate::agent::QProbe;
+use crate::train::{EvalRecord, JobSpec, TrainSummary};
+use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
+use serde_json::Value;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use thiserror::Error;
+
+mod merge;
+mod queries;
+mod queue;
+mod schema;
+mod writes;
+
+pub use merge::MergeReport;
+use schema::{MIGRATIONS, SCHEMA};
+
+pub const SCHEMA_VERSION: i64 = 6;
+pub const DEFAULT_DB: &str = "results/results.sqlite";
+
+#[derive(Debug, Error)]
+pub enum StoreError {
+    #[error("database {path}")]
+    Sqlite {
+        path: PathBuf,
+        #[source]
+        source: rusqlite::Error,
+    },
+    #[error("cannot create the folder of database {path}")]
+    Folder {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(
+        "database {path} has schema version {found}, newer than this savo's {SCHEMA_VERSION}: upgrade savo"
+    )]
+    NewerSchema { path: PathBuf, found: i64 },
+    #[error("no database at {path}")]
+    Missing { path: PathBuf },
+    #[error("cannot merge {path} into itself")]
+    MergeIntoItself { path: PathBuf },
+    #[error(
+        "{path}: {} job key(s) stored with a different configuration here (nothing was merged): {}",
+        keys.len(),
+        keys.join(", ")
+    )]
+    ConfigConflict { path: PathBuf, keys: Vec<String> },
+}
+
+/// The tables of what a job's attempt produced, cleared when another attempt starts.
+const RESULT_TABLES: [&str; 3] = ["eval_metrics", "q_probes", "evals"];
+
+/// Who claims a job: a worker (one `run` process) and what it runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Claim {
+    /// Unique per process: host, pid and start time.
+    pub worker: String,
+    pub device: String,
+    pub git_commit: String,
+}
+
+/// Seconds per unit of work of one job shape, measured on one thread by `sweep::cost`: a
+/// `cost_rates` row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rates {
+    /// One transition while learning: acting on every copy and stepping them, per copy.
+    pub transition: f64,
+    /// One gradient update.
+    pub update: f64,
+    /// One evaluation step (a single copy, noise-free).
+    pub eval_step: f64,
+    /// Acting rules evaluated at each evaluation: the agent's own and its variants (SAVO's
+    /// actor 0 alone).
+    pub eval_rules: usize,
+}
+
+/// A finished job's peak memory.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PeakMemory {
+    /// The whole process's resident peak (every job in it), where the OS reports it.
+    pub process_mb: Option<f64>,
+    /// The job's own peak heap, counted on its thread ([`crate::memory`]).
+    pub job_mb: Option<f64>,
+}
+
+/// Status of a job row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Status {
+    Pending,
+    Running,
+    Done,
+    Failed,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Pending => "pending",
+            Self::Running => "running",
+            Self::Done => "done",
+            Self::Failed => "failed",
+        }
+    }
+
+    fn parse(text: &str) -> Self {
+        match text {
+            "running" => Self::Running,
+            "done" => Self::Done,
+            "failed" => Self::Failed,
+            _ => Self::Pending,
+        }
+    }
+}
+
+/// How a job's attempt ended.
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    Done(TrainSummary),
+    Failed(String),
+    /// Stopped on request (Ctrl-C, SIGTERM): pending again, for any run to take up.
+    Interrupted,
+}
+
+/// One point of a stored learning curve, with its job's identity (for reports).
+#[derive(Debug, Clone)]
+pub struct CurvePoint {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config: Value,
+    pub step: u64,
+    pub return_mean: f64,
+}
+
+/// What a done job ended with, beside its last return.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct JobFinal {
+    pub wall_seconds: f64,
+    pub env_steps: Option<u64>,
+    pub param_count: Option<u64>,
+    /// The job's own peak heap (`peak_job_mb`), where it was recorded (schema 2 on).
+    pub peak_job_mb: Option<f64>,
+    /// The metrics of its last evaluation.
+    pub metrics: Vec<(String, f64)>,
+}
+
+/// A running job's progress, as its stored evaluations and heartbeat tell it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct RunningJob {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub worker: String,
+    /// The env step it has reached: its run's last heartbeat's, or its latest stored
+    /// evaluation's when that is later.
+    pub step: u64,
+    pub total_steps: u64,
+    /// Since the attempt started.
+    pub elapsed_seconds: f64,
+    /// Since the worker last renewed its claim: past the lease, the worker is gone.
+    pub heartbeat_age_seconds: Option<f64>,
+}
+
+impl RunningJob {
+    /// Seconds left at the pace so far, once an evaluation past step 0 is stored.
+    pub fn eta_seconds(&self) -> Option<f64> {
+        (self.step > 0).then(|| {
+            self.elapsed_seconds * (self.total_steps.saturating_sub(self.step)) as f64
+                / self.step as f64
+        })
+    }
+}
+
+/// One stored Q-landscape probe with its job.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProbeRow {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config: Value,
+    pub step: u64,
+    pub critic: String,
+    pub grid: usize,
+    pub dims: usize,
+    pub baseline: Option<f64>,
+    pub values: Vec<f64>,
+    /// The list's proposals at the probe state (empty in databases from before schema 2).
+    pub proposals: Vec<Vec<f64>>,
+}
+
+pub struct Store {
+    conn: Connection,
+    path: PathBuf,
+}
+
+impl Store {
+    /// Opens (creating if needed) the database at `path`, in WAL mode.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| StoreError::Folder {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        }
+        let sql = |source| StoreError::Sqlite {
+            path: path.to_path_buf(),
+            source,
+        };
+        let conn = Connection::open(path).map_err(sql)?;
+        conn.busy_timeout(Duration::from_secs(60)).map_err(sql)?;
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(sql)?;
+        conn.pragma_update(None, "synchronous", "NORMAL")
+            .map_err(sql)?;
+        conn.pragma_update(None, "foreign_keys", "ON")
+            .map_err(sql)?;
+        // One transaction, so that runs opening a new or old database at once create or
+        // upgrade it once. The version first: a newer database is refused before anything is
+        // written to it.
+        let tx = rusqlite::Transaction::new_unchecked(&conn, TransactionBehavior::Immediate)
+            .map_err(sql)?;
+        let found: Option<i64> = tx
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'schema_version'",
+                [],
+                |r| r.get::<_, String>(0),
+            )
+            .ok()
+            .and_then(|v| v.parse().ok());
+        if let Some(v) = found.filter(|v| *v > SCHEMA_VERSION) {
+            return Err(StoreError::NewerSchema {
+                path: path.to_path_buf(),
+                found: v,
+            });
+        }
+        if found != Some(SCHEMA_VERSION) {
+            tx.execute_batch(SCHEMA).map_err(sql)?;
+            if let Some(v) = found {
+                for migration in &MIGRATIONS[(v - 1) as usize..] {
+                    migration.apply(&tx).map_err(sql)?;
+                }
+            }
+            tx.execute(
+                "INSERT INTO meta (key, value) VALUES ('schema_version', ?1)
+                 ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                [SCHEMA_VERSION.to_string()],
+            )
+            .map_err(sql)?;
+            // Mirrored where SQLite tools look for it.
+            tx.pragma_update(None, "user_version", SCHEMA_VERSION)
+                .map_err(sql)?;
+        }
+        tx.commit().map_err(sql)?;
+        Ok(Self {
+            conn,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// Records a sweep file as run: its name, description, path and text (the latest run's).
+    pub fn record_sweep(
+        &self,
+        name: &str,
+        description: Option<&str>,
+        file: &Path,
+        spec: &str,
+    ) -> Result<(), StoreError> {
+        self.conn
+            .execute(
+                "INSERT INTO sweeps (name, description, file, spec) VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT (name) DO UPDATE SET description = excluded.description,
+                   file = excluded.file, spec = excluded.spec,
+                   updated_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')",
+                params![name, description, file.display().to_string(), spec],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn err(&self, source: rusqlite::Error) -> StoreError {
+        StoreError::Sqlite {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Runs `f` in one transaction (the writer batches many records per commit).
+    pub fn transaction<T>(
+        &mut self,
+        f: impl FnOnce(&Self) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
+        self.conn
+            .execute_batch("BEGIN IMMEDIATE")
+            .map_err(|e| self.err(e))?;
+        match f(self) {
+            Ok(v) => {
+                self.conn.execute_batch("COMMIT").map_err(|e| self.err(e))?;
+                Ok(v)
+            }
+            Err(e) => {
+                let _ = self.conn.execute_batch("ROLLBACK");
+                Err(e)
+            }
+        }
+    }
+
+    /// Raw access for queries the API does not cover (tests, ad-hoc reports).
+    pub fn connection(&self) -> &Connection {
+        &self.conn
+    }
+}
+
+#[cfg(test)]
+mod tests;

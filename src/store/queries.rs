@@ -1,0 +1,270 @@
+//! What reports, `status` and `list` read.
+
+use super::*;
+
+impl Store {
+    /// Job counts per status, for one sweep or all jobs.
+    pub fn summary(&self, sweep: Option<&str>) -> Result<Vec<(String, i64)>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.status, COUNT(*) FROM jobs j
+                 WHERE ?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1)
+                 GROUP BY j.status ORDER BY j.status",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// The cost rates timed on `host` (`list --cost`), by job shape, with the oldest
+    /// measurement's time.
+    pub fn cost_rates(
+        &self,
+        host: &str,
+    ) -> Result<(BTreeMap<String, Rates>, Option<String>), StoreError> {
+        let e = |e| self.err(e);
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT shape, transition, update_step, eval_step, eval_rules FROM cost_rates
+                 WHERE host = ?1",
+            )
+            .map_err(e)?;
+        let rows = stmt
+            .query_map([host], |r| {
+                Ok((
+                    r.get(0)?,
+                    Rates {
+                        transition: r.get(1)?,
+                        update: r.get(2)?,
+                        eval_step: r.get(3)?,
+                        eval_rules: r.get::<_, i64>(4)? as usize,
+                    },
+                ))
+            })
+            .map_err(e)?;
+        let rates = rows.collect::<Result<_, _>>().map_err(e)?;
+        let oldest = self
+            .conn
+            .query_row(
+                "SELECT MIN(measured_at) FROM cost_rates WHERE host = ?1",
+                [host],
+                |r| r.get(0),
+            )
+            .map_err(e)?;
+        Ok((rates, oldest))
+    }
+
+    /// Running jobs with their progress, oldest first, for one sweep or all.
+    pub fn running(&self, sweep: Option<&str>) -> Result<Vec<RunningJob>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, j.seed, COALESCE(j.worker, ''),
+                        json_extract(j.config, '$.total_steps'),
+                        MAX(COALESCE(j.env_steps, 0),
+                            COALESCE((SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key), 0)),
+                        (julianday('now') - julianday(j.started_at)) * 86400.0,
+                        (julianday('now') - julianday(j.heartbeat_at)) * 86400.0
+                 FROM jobs j
+                 WHERE j.status = 'running'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.started_at",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                Ok(RunningJob {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    seed: r.get::<_, i64>(3)? as u64,
+                    worker: r.get(4)?,
+                    total_steps: r.get::<_, Option<i64>>(5)?.unwrap_or(0) as u64,
+                    step: r.get::<_, Option<i64>>(6)?.unwrap_or(0) as u64,
+                    elapsed_seconds: r.get::<_, Option<f64>>(7)?.unwrap_or(0.0),
+                    heartbeat_age_seconds: r.get(8)?,
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// The commits the done jobs ran on (`git_commit`), for one sweep or all, sorted.
+    pub fn commits(&self, sweep: Option<&str>) -> Result<Vec<String>, StoreError> {
+        let e = |e| self.err(e);
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT DISTINCT git_commit FROM jobs j
+                 WHERE j.status = 'done' AND git_commit IS NOT NULL
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY git_commit",
+            )
+            .map_err(e)?;
+        let rows = stmt.query_map([sweep], |r| r.get(0)).map_err(e)?;
+        rows.collect::<Result<_, _>>().map_err(e)
+    }
+
+    /// Failed jobs with their errors, for one sweep or all.
+    pub fn failures(
+        &self,
+        sweep: Option<&str>,
+    ) -> Result<Vec<(String, String, String, String)>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, COALESCE(j.error, '') FROM jobs j
+                 WHERE j.status = 'failed'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.method, j.env, j.seed",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// Every evaluation's metric `name` of finished jobs, as curve points (the value in
+    /// `return_mean`), ordered by env, job and step.
+    pub fn metric_curves(
+        &self,
+        sweep: Option<&str>,
+        name: &str,
+    ) -> Result<Vec<CurvePoint>, StoreError> {
+        self.points(
+            "SELECT j.job_key, j.method, j.env, j.seed, j.config, m.step, m.value
+             FROM jobs j JOIN eval_metrics m ON m.job_key = j.job_key AND m.name = ?2
+             WHERE j.status = 'done'
+               AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+             ORDER BY j.env, j.method, j.job_key, m.step",
+            rusqlite::params![sweep, name],
+        )
+    }
+
+    /// Every evaluation of finished jobs, ordered by env, job and step.
+    pub fn curves(&self, sweep: Option<&str>) -> Result<Vec<CurvePoint>, StoreError> {
+        self.points(
+            "SELECT j.job_key, j.method, j.env, j.seed, j.config, e.step, e.return_mean
+             FROM jobs j JOIN evals e ON e.job_key = j.job_key
+             WHERE j.status = 'done'
+               AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+             ORDER BY j.env, j.method, j.job_key, e.step",
+            rusqlite::params![sweep],
+        )
+    }
+
+    /// Curve points from `sql` (selecting key, method, env, seed, config, step, value).
+    fn points(
+        &self,
+        sql: &str,
+        params: &[&dyn rusqlite::ToSql],
+    ) -> Result<Vec<CurvePoint>, StoreError> {
+        let mut stmt = self.conn.prepare(sql).map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map(params, |r| {
+                let config: String = r.get(4)?;
+                Ok(CurvePoint {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    seed: r.get::<_, i64>(3)? as u64,
+                    config: serde_json::from_str(&config).unwrap_or(Value::Null),
+                    step: r.get::<_, i64>(5)? as u64,
+                    return_mean: r.get(6)?,
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// Per done job: its wall time and the metrics of its last evaluation.
+    pub fn final_metrics(
+        &self,
+        sweep: Option<&str>,
+    ) -> Result<HashMap<String, JobFinal>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.wall_seconds, j.env_steps, j.param_count, j.peak_job_mb,
+                        m.name, m.value
+                 FROM jobs j LEFT JOIN eval_metrics m ON m.job_key = j.job_key
+                   AND m.step = (SELECT MAX(step) FROM evals e WHERE e.job_key = j.job_key)
+                 WHERE j.status = 'done'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))",
+            )
+            .map_err(|e| self.err(e))?;
+        let mut finals: HashMap<String, JobFinal> = HashMap::new();
+        let rows = stmt
+            .query_map([sweep], |r| {
+                let key: String = r.get(0)?;
+                let job = JobFinal {
+                    wall_seconds: r.get::<_, Option<f64>>(1)?.unwrap_or(f64::NAN),
+                    env_steps: r.get::<_, Option<i64>>(2)?.map(|v| v as u64),
+                    param_count: r.get::<_, Option<i64>>(3)?.map(|v| v as u64),
+                    peak_job_mb: r.get(4)?,
+                    metrics: Vec::new(),
+                };
+                Ok((
+                    key,
+                    job,
+                    r.get::<_, Option<String>>(5)?,
+                    r.get::<_, Option<f64>>(6)?,
+                ))
+            })
+            .map_err(|e| self.err(e))?;
+        for row in rows {
+            let (key, job, name, value) = row.map_err(|e| self.err(e))?;
+            let entry = finals.entry(key).or_insert(job);
+            if let (Some(name), Some(value)) = (name, value) {
+                entry.metrics.push((name, value));
+            }
+        }
+        Ok(finals)
+    }
+
+    /// Every Q-landscape probe of finished jobs, ordered by env, job, step and critic.
+    pub fn probes(&self, sweep: Option<&str>) -> Result<Vec<ProbeRow>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, j.method, j.env, j.seed, j.config, p.step, p.critic, p.grid,
+                        p.dims, p.baseline, p.q_values, p.proposals
+                 FROM jobs j JOIN q_probes p ON p.job_key = j.job_key
+                 WHERE j.status = 'done'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.env, j.method, j.job_key, p.step, p.critic",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                let json = |i: usize| -> rusqlite::Result<Option<String>> { r.get(i) };
+                Ok(ProbeRow {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    seed: r.get::<_, i64>(3)? as u64,
+                    config: serde_json::from_str(&r.get::<_, String>(4)?).unwrap_or(Value::Null),
+                    step: r.get::<_, i64>(5)? as u64,
+                    critic: r.get(6)?,
+                    grid: r.get::<_, i64>(7)? as usize,
+                    dims: r.get::<_, i64>(8)? as usize,
+                    baseline: r.get(9)?,
+                    values: json(10)?
+                        .and_then(|s| serde_json::from_str(&s).ok())
+                        .unwrap_or_default(),
+                    proposals: json(11)?
+                        .and_then(|s| serde_json::from_str(&s).ok())
+                        .unwrap_or_default(),
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+}

@@ -1,0 +1,400 @@
+use super::*;
+use serde_json::Map;
+
+fn claim(worker: &str) -> Claim {
+    Claim {
+        worker: worker.into(),
+        device: "flex".into(),
+        git_commit: "abc".into(),
+    }
+}
+
+fn job(seed: u64) -> JobSpec {
+    JobSpec::resolve("td3", "pendulum", seed, &Map::new()).unwrap()
+}
+
+#[test]
+fn round_trips_jobs_evals_and_outcomes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sub/results.sqlite");
+    let mut store = Store::open(&path).unwrap();
+    let jobs = [job(0), job(1)];
+    store.register("s", &jobs).unwrap();
+    store.register("s", &jobs).unwrap();
+    let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
+    assert!(
+        store
+            .statuses(&keys)
+            .unwrap()
+            .values()
+            .all(|s| *s == Status::Pending)
+    );
+
+    assert_eq!(
+        store.claim(&keys[0], &claim("w"), 60.0, None).unwrap(),
+        Some(1)
+    );
+    let record = EvalRecord {
+        step: 10,
+        return_mean: -5.5,
+        return_std: 1.25,
+        wall_seconds: 0.5,
+        metrics: vec![("regret".into(), 0.25)],
+    };
+    store.add_eval(&keys[0], &record).unwrap();
+    let summary = TrainSummary {
+        env_steps: 10,
+        wall_seconds: 1.0,
+        steps_per_second: 10.0,
+        param_count: 7,
+        final_return: -5.5,
+    };
+    store
+        .finish(
+            &keys[0],
+            "w",
+            &Outcome::Done(summary),
+            &PeakMemory {
+                process_mb: Some(12.0),
+                job_mb: Some(3.0),
+            },
+        )
+        .unwrap();
+    assert_eq!(
+        store.claim(&keys[1], &claim("w"), 60.0, None).unwrap(),
+        Some(1)
+    );
+    store
+        .finish(
+            &keys[1],
+            "w",
+            &Outcome::Failed("boom".into()),
+            &PeakMemory::default(),
+        )
+        .unwrap();
+    drop(store);
+
+    let store = Store::open(&path).unwrap();
+    let statuses = store.statuses(&keys).unwrap();
+    assert_eq!(statuses[&keys[0]], Status::Done);
+    assert_eq!(statuses[&keys[1]], Status::Failed);
+    let curves = store.curves(Some("s")).unwrap();
+    assert_eq!(curves.len(), 1);
+    assert_eq!((curves[0].step, curves[0].return_mean), (10, -5.5));
+    assert_eq!(curves[0].config["gamma"], serde_json::json!(0.99));
+    let (name, value): (String, f64) = store
+        .connection()
+        .query_row("SELECT name, value FROM eval_metrics", [], |r| {
+            Ok((r.get(0)?, r.get(1)?))
+        })
+        .unwrap();
+    assert_eq!((name.as_str(), value), ("regret", 0.25));
+    assert_eq!(store.failures(None).unwrap()[0].3, "boom");
+    // A job shared by two sweeps has a final_evals row in each.
+    let mut store = store;
+    store.register("t", &jobs[..1]).unwrap();
+    let sweeps: Vec<String> = store
+        .connection()
+        .prepare("SELECT sweep FROM final_evals ORDER BY sweep")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(sweeps, ["s", "t"]);
+    store
+        .record_sweep("s", Some("d"), Path::new("s.toml"), "[sweep]")
+        .unwrap();
+    store
+        .record_sweep("s", Some("d2"), Path::new("s.toml"), "[sweep]\n")
+        .unwrap();
+    let (description, spec): (String, String) = store
+        .connection()
+        .query_row("SELECT description, spec FROM sweeps", [], |r| {
+            Ok((r.get(0)?, r.get(1)?))
+        })
+        .unwrap();
+    assert_eq!((description.as_str(), spec.as_str()), ("d2", "[sweep]\n"));
+    let version: i64 = store
+        .connection()
+        .query_row("PRAGMA user_version", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(version, SCHEMA_VERSION);
+    let mut summary = store.summary(Some("s")).unwrap();
+    summary.sort();
+    assert_eq!(summary, vec![("done".into(), 1), ("failed".into(), 1)]);
+}
+
+#[test]
+fn a_claim_resuming_from_a_checkpoint_keeps_the_rows_up_to_its_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+    let j = job(0);
+    store.register("s", std::slice::from_ref(&j)).unwrap();
+    store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
+    for step in [0, 100, 200, 300] {
+        let record = EvalRecord {
+            step,
+            return_mean: step as f64,
+            return_std: 0.0,
+            wall_seconds: 0.0,
+            metrics: vec![("updates".into(), 1.0)],
+        };
+        store.add_eval(&j.key(), &record).unwrap();
+    }
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    assert_eq!(
+        store.claim(&j.key(), &claim("b"), 0.0, Some(150)).unwrap(),
+        Some(2)
+    );
+    let steps = |table: &str| -> Vec<i64> {
+        store
+            .connection()
+            .prepare(&format!("SELECT step FROM {table} ORDER BY step"))
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap()
+    };
+    assert_eq!(steps("evals"), [0, 100]);
+    assert_eq!(steps("eval_metrics"), [0, 100]);
+    let resumed: Vec<Option<i64>> = store
+        .connection()
+        .prepare("SELECT resumed_from FROM attempts ORDER BY attempt")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(resumed, [None, Some(150)]);
+}
+
+#[test]
+fn a_version_5_database_gets_the_resumed_from_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.sqlite");
+    let mut store = Store::open(&path).unwrap();
+    let j = job(0);
+    store.register("s", std::slice::from_ref(&j)).unwrap();
+    store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
+    // What a version-5 database looked like.
+    store
+        .connection()
+        .execute_batch(
+            "ALTER TABLE attempts DROP COLUMN resumed_from;
+             UPDATE meta SET value = '5' WHERE key = 'schema_version';
+             PRAGMA user_version = 5;",
+        )
+        .unwrap();
+    drop(store);
+    let store = Store::open(&path).unwrap();
+    let (attempts, resumed): (i64, Option<i64>) = store
+        .connection()
+        .query_row(
+            "SELECT COUNT(*), MAX(resumed_from) FROM attempts",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!((attempts, resumed), (1, None));
+}
+
+#[test]
+fn claims_are_exclusive_until_the_lease_runs_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+    let j = job(0);
+    store.register("s", std::slice::from_ref(&j)).unwrap();
+    assert_eq!(
+        store.claim(&j.key(), &claim("a"), 60.0, None).unwrap(),
+        Some(1)
+    );
+    let record = EvalRecord {
+        step: 0,
+        return_mean: 1.0,
+        return_std: 0.0,
+        wall_seconds: 0.0,
+        metrics: vec![],
+    };
+    store.add_eval(&j.key(), &record).unwrap();
+    let progress = |store: &Store| store.running(Some("s")).unwrap();
+    assert_eq!(
+        progress(&store)[0].eta_seconds(),
+        None,
+        "no step past 0 yet"
+    );
+    store
+        .add_eval(
+            &j.key(),
+            &EvalRecord {
+                step: j.config.total_steps / 4,
+                ..record.clone()
+            },
+        )
+        .unwrap();
+    let running = progress(&store);
+    assert_eq!(
+        (running.len(), running[0].worker.as_str(), running[0].step),
+        (1, "a", j.config.total_steps / 4)
+    );
+    let eta = running[0].eta_seconds().unwrap();
+    assert!(
+        (eta - 3.0 * running[0].elapsed_seconds).abs() < 1e-9,
+        "{eta}"
+    );
+    store
+        .connection()
+        .execute("DELETE FROM evals WHERE step > 0", [])
+        .unwrap();
+    // A live claim is not taken, and its rows stay.
+    assert_eq!(
+        store.claim(&j.key(), &claim("b"), 60.0, None).unwrap(),
+        None
+    );
+    // The heartbeat carries the live step, which the progress shows past the evaluations.
+    store
+        .heartbeat("a", &[(j.key(), j.config.total_steps / 2)])
+        .unwrap();
+    assert_eq!(progress(&store)[0].step, j.config.total_steps / 2);
+    let evals = |store: &Store| -> i64 {
+        store
+            .connection()
+            .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
+            .unwrap()
+    };
+    assert_eq!(evals(&store), 1);
+    // Past the lease (here: a lease of zero), the job is reclaimed and restarted clean.
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    assert_eq!(
+        store.claim(&j.key(), &claim("b"), 0.0, None).unwrap(),
+        Some(2)
+    );
+    assert_eq!(evals(&store), 0);
+    // The first worker's late finish does not overwrite the second's attempt.
+    store
+        .finish(
+            &j.key(),
+            "a",
+            &Outcome::Failed("late".into()),
+            &PeakMemory::default(),
+        )
+        .unwrap();
+    assert_eq!(
+        store.statuses(&[j.key()]).unwrap()[&j.key()],
+        Status::Running
+    );
+    let attempts: Vec<(i64, String)> = store
+        .connection()
+        .prepare("SELECT attempt, worker FROM attempts ORDER BY attempt")
+        .unwrap()
+        .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(attempts, [(1, "a".to_string()), (2, "b".to_string())]);
+}
+
+#[test]
+fn upgrades_a_version_1_database_in_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("old.sqlite");
+    {
+        // Version 1's tables, as release 1 wrote them, with one job.
+        let conn = Connection::open(&path).unwrap();
+        let v1 = SCHEMA
+            .replace(" ON DELETE CASCADE", "")
+            .replace(", 'interrupted'", "")
+            .replace("    peak_job_mb      REAL,\n", "")
+            .replace("    proposals TEXT,\n", "")
+            .replace(
+                "    git_commit       TEXT,\n    worker           TEXT,\n    heartbeat_at     TEXT,\n    attempts         INTEGER NOT NULL DEFAULT 0\n",
+                "    git_commit       TEXT\n",
+            );
+        conn.execute_batch(&v1).unwrap();
+        conn.execute(
+            "INSERT INTO meta (key, value) VALUES ('schema_version', '1')",
+            [],
+        )
+        .unwrap();
+        conn.execute_batch(
+            "INSERT INTO jobs (job_key, sweep, method, env, seed, config) \
+             VALUES ('k', 's', 'td3', 'pendulum', 0, '{}');
+             INSERT INTO sweep_jobs VALUES ('s', 'k');
+             INSERT INTO evals VALUES ('k', 0, -1.5, 0.1, 2.0);
+             INSERT INTO eval_metrics VALUES ('k', 0, 'updates', 0);",
+        )
+        .unwrap();
+    }
+    let store = Store::open(&path).unwrap();
+    let version: String = store
+        .connection()
+        .query_row(
+            "SELECT value FROM meta WHERE key = 'schema_version'",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(version, SCHEMA_VERSION.to_string());
+    let kept: (String, Option<f64>) = store
+        .connection()
+        .query_row("SELECT job_key, peak_job_mb FROM jobs", [], |r| {
+            Ok((r.get(0)?, r.get(1)?))
+        })
+        .unwrap();
+    assert_eq!(kept, ("k".to_string(), None));
+    store
+        .connection()
+        .execute_batch("SELECT proposals FROM q_probes")
+        .unwrap();
+    let count = |store: &Store, table: &str| -> i64 {
+        store
+            .connection()
+            .query_row(&format!("SELECT COUNT(*) FROM {table}"), [], |r| r.get(0))
+            .unwrap()
+    };
+    assert_eq!(
+        ["sweep_jobs", "evals", "eval_metrics"].map(|t| count(&store, t)),
+        [1, 1, 1],
+        "rows kept through the rebuild of version 5"
+    );
+    assert_eq!(
+        count(&store, "final_evals"),
+        0,
+        "the view is back (the job is pending)"
+    );
+    drop(store);
+    let store = Store::open(&path).expect("an upgraded database opens again");
+    store
+        .connection()
+        .execute_batch(
+            "INSERT INTO attempts (job_key, attempt, worker, outcome)
+               VALUES ('k', 1, 'w', 'interrupted');
+             DELETE FROM jobs WHERE job_key = 'k';",
+        )
+        .unwrap();
+    for table in ["sweep_jobs", "evals", "eval_metrics", "attempts"] {
+        assert_eq!(
+            count(&store, table),
+            0,
+            "{table}: a deleted job's rows go with it"
+        );
+    }
+}
+
+#[test]
+fn refuses_a_newer_schema_without_touching_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.sqlite");
+    let store = Store::open(&path).unwrap();
+    store
+        .connection()
+        .execute(
+            "UPDATE meta SET value = '99' WHERE key = 'schema_version'",
+            [],
+        )
+        .unwrap();
+    drop(store);
+    let err = Store::open(&path).err().unwrap();
+    assert!(err.to_string().contains("schema version 99"), "{err}");
+}
