@@ -150,7 +150,11 @@ impl Snapshot {
 
     /// A tensor kept beside the networks for diagnostics (a last loss).
     pub fn tensor(&mut self, tensor: &mut Option<Tensor<1>>) -> Result<(), CheckpointError> {
-        let mut value: Option<Vec<f32>> = tensor.clone().map(crate::nn::values);
+        let mut value: Option<Vec<f32>> = tensor.clone().map(|t| {
+            t.into_data()
+                .try_into_vec::<f32>()
+                .expect("float tensors hold f32")
+        });
         self.value(&mut value)?;
         if let Mode::Load(_, device) = &self.mode {
             *tensor = value.map(|v| {

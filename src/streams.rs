@@ -49,7 +49,7 @@ pub enum EnvStream {
 
 /// The generator of copy `index` of an env reset with `seed` on `stream`.
 pub fn env_copy(seed: u64, index: usize, stream: EnvStream) -> ChaCha8Rng {
-    let mut rng = ChaCha8Rng::seed_from_u64(crate::env::copy_seed(seed, index));
+    let mut rng = ChaCha8Rng::seed_from_u64(copy_seed(seed, index));
     rng.set_stream(stream as u64);
     rng
 }
@@ -64,6 +64,13 @@ pub fn training_env_seed(seed: u64) -> u64 {
 /// training episodes of run seed + 100, which release 2 shared with them.
 pub fn evaluation_env_seed(seed: u64) -> u64 {
     seed + 100
+}
+
+/// Seed of copy `index` of a vector seeded with `seed`: distinct streams, reproducible.
+pub fn copy_seed(seed: u64, index: usize) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index as u64)
+        .rotate_left(17)
 }
 
 #[cfg(test)]
@@ -104,7 +111,7 @@ mod tests {
         // The training stream is what every release so far drew.
         assert_eq!(
             env_copy(3, 1, EnvStream::Training),
-            ChaCha8Rng::seed_from_u64(crate::env::copy_seed(3, 1))
+            ChaCha8Rng::seed_from_u64(copy_seed(3, 1))
         );
     }
 }

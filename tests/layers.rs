@@ -33,10 +33,6 @@ const KNOWN_UPWARD: &[(&str, &str)] = &[
     // `declared_keys` reads the method and task registries.
     ("src/config.rs", "agent"),
     ("src/config.rs", "env"),
-    // The env copies' seeds.
-    ("src/streams.rs", "env"),
-    // A tensor's values for a snapshot.
-    ("src/checkpoint.rs", "nn"),
 ];
 
 fn layer_of(module: &str) -> Option<usize> {

@@ -239,12 +239,8 @@ pub fn make(name: &str, config: &Checked, num_envs: usize) -> Result<Box<dyn Vec
     (lookup(name)?.make)(config, num_envs)
 }
 
-/// Seed of copy `index` of a vector seeded with `seed`: distinct streams, reproducible.
-pub(crate) fn copy_seed(seed: u64, index: usize) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(index as u64)
-        .rotate_left(17)
-}
+// The copies' seeds are one of the crate's random streams.
+pub(crate) use crate::streams::copy_seed;
 
 #[cfg(test)]
 mod tests {
