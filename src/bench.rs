@@ -283,7 +283,9 @@ fn end_to_end(method: &str, list_len: usize, options: &BenchOptions) -> Result<B
     let rates = (0..options.repeats)
         .map(|_| {
             let mut curve: Vec<EvalRecord> = Vec::new();
-            train(&job, options.device, &mut curve).map(|s| s.steps_per_second)
+            train(&job, options.device, &mut curve)?
+                .finished()
+                .map(|s| s.steps_per_second)
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(BenchRow::new(
@@ -589,9 +591,9 @@ fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         written: Vec::new(),
         resume: None,
     };
-    let stopped = train(&job, options.device, &mut recorder);
+    let stopped = train(&job, options.device, &mut recorder)?;
     anyhow::ensure!(
-        stopped.is_err(),
+        matches!(stopped, crate::train::Trained::Stopped { .. }),
         "the benchmark job was meant to stop at its checkpoint"
     );
     // Taken out, so that the resumed run is not asked to stop.

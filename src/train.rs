@@ -141,7 +141,7 @@ pub trait Recorder {
     /// The env step the job has reached, told after every vector step.
     fn progress(&mut self, _step: u64) {}
     /// Whether the job should stop now (Ctrl-C, Slurm's SIGTERM): `train` then returns
-    /// [`Interrupted`].
+    /// [`Trained::Stopped`].
     fn stop_requested(&self) -> bool {
         false
     }
@@ -167,11 +167,25 @@ pub trait Recorder {
 /// Streams a checkpoint's body into a writer.
 pub type WriteBody<'a> = dyn FnMut(&mut dyn Write) -> Result<(), CheckpointError> + 'a;
 
-/// A job stopped on request before its end: not a failure, it runs again later.
-#[derive(Debug, thiserror::Error)]
-#[error("interrupted at env step {step}")]
-pub struct Interrupted {
-    pub step: u64,
+/// How a training run ended, when nothing went wrong.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Trained {
+    /// It ran its whole budget.
+    Finished(TrainSummary),
+    /// It stopped on request (Ctrl-C, Slurm's SIGTERM) at env step `step`, after saving its
+    /// checkpoint: not a failure, it runs again later.
+    Stopped { step: u64 },
+}
+
+impl Trained {
+    /// The summary of a run that finished; a stop, for a caller that never asks for one, is
+    /// an error.
+    pub fn finished(self) -> Result<TrainSummary> {
+        match self {
+            Self::Finished(summary) => Ok(summary),
+            Self::Stopped { step } => bail!("stopped on request at env step {step}"),
+        }
+    }
 }
 
 impl Recorder for Vec<EvalRecord> {
@@ -254,11 +268,7 @@ impl Run<'_> {
 /// Trains `job` on `device`, sending each evaluation to `recorder`, from the checkpoint it
 /// hands over if any, and saving checkpoints when it says. Errors (including divergence to a
 /// non-finite value) end the job; the caller records them.
-pub fn train(
-    job: &JobSpec,
-    device: DeviceKind,
-    recorder: &mut dyn Recorder,
-) -> Result<TrainSummary> {
+pub fn train(job: &JobSpec, device: DeviceKind, recorder: &mut dyn Recorder) -> Result<Trained> {
     let config = &job.config;
     let _denormals = FlushDenormals::set(config.flush_denormals);
     let started = Instant::now();
@@ -383,7 +393,7 @@ pub fn train(
             }
         }
         if stopping {
-            return Err(Interrupted { step: p.step }.into());
+            return Ok(Trained::Stopped { step: p.step });
         }
         let (actions, extras) = if p.step < config.warmup_steps {
             let rng = &mut p.rng;
@@ -429,13 +439,13 @@ pub fn train(
         }
     }
     let wall_seconds = elapsed(p);
-    Ok(TrainSummary {
+    Ok(Trained::Finished(TrainSummary {
         env_steps: p.step,
         wall_seconds,
         steps_per_second: p.step as f64 / wall_seconds.max(1e-9),
         param_count: agent.param_count(),
         final_return: p.last_return,
-    })
+    }))
 }
 
 fn check_finite(record: &EvalRecord) -> Result<()> {

@@ -9,7 +9,7 @@ use rusqlite::{Connection, OpenFlags};
 use savo::agent::{QProbe, names};
 use savo::checkpoint::{self, Checkpoint, CheckpointError};
 use savo::nn::DeviceKind;
-use savo::train::{EvalRecord, Interrupted, JobSpec, Recorder, WriteBody, train};
+use savo::train::{EvalRecord, JobSpec, Recorder, Trained, WriteBody, train};
 use serde_json::json;
 use std::path::Path;
 use std::time::Duration;
@@ -60,8 +60,10 @@ fn resumes_exactly(job: &JobSpec, stop_at: u64) {
         stop_at: Some(stop_at),
         ..Stopping::default()
     };
-    let err = train(job, DeviceKind::Flex, &mut first).unwrap_err();
-    let stopped = err.downcast_ref::<Interrupted>().expect("stopped").step;
+    let Trained::Stopped { step: stopped } = train(job, DeviceKind::Flex, &mut first).unwrap()
+    else {
+        panic!("{} on {}: not stopped", job.method, job.env);
+    };
     let checkpoint = Checkpoint::from_bytes(first.saved.as_ref().unwrap()).unwrap();
     let step = checkpoint.step;
     assert!(step >= stop_at && stopped >= step && stopped < job.config.total_steps);
@@ -151,7 +153,8 @@ fn a_checkpoint_of_another_job_is_refused() {
         stop_at: Some(300),
         ..Stopping::default()
     };
-    train(&a, DeviceKind::Flex, &mut first).unwrap_err();
+    let stopped = train(&a, DeviceKind::Flex, &mut first).unwrap();
+    assert!(matches!(stopped, Trained::Stopped { .. }), "{stopped:?}");
     let mut other = Stopping {
         resume: Some(Checkpoint::from_bytes(first.saved.as_ref().unwrap()).unwrap()),
         ..Stopping::default()

@@ -251,6 +251,7 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
         pairs.push(("total_steps", json!(1)));
         let job = JobSpec::resolve(method, "landscape", 0, &small_overrides(&pairs)).unwrap();
         train(&job, DeviceKind::Flex, &mut Vec::new())
+            .and_then(savo::train::Trained::finished)
             .unwrap()
             .param_count
     };

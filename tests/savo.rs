@@ -184,6 +184,7 @@ fn a_shared_summarizer_is_one_per_kind_of_module() {
         overrides.insert("total_steps".into(), json!(1));
         let j = JobSpec::resolve("savo", "landscape", 0, &overrides).unwrap();
         train(&j, DeviceKind::Flex, &mut Vec::new())
+            .and_then(savo::train::Trained::finished)
             .unwrap()
             .param_count
     };

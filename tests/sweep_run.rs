@@ -160,7 +160,9 @@ fn same_config_and_seed_give_the_same_curve_alone_or_in_parallel() {
     let job = &sweep.jobs[0];
     let run = || {
         let mut curve: Vec<EvalRecord> = Vec::new();
-        let summary: TrainSummary = train(job, DeviceKind::Flex, &mut curve).unwrap();
+        let summary: TrainSummary = train(job, DeviceKind::Flex, &mut curve)
+            .and_then(savo::train::Trained::finished)
+            .unwrap();
         assert_eq!(summary.env_steps, 400);
         curve
             .into_iter()

@@ -23,7 +23,9 @@ fn pendulum_job(seed: u64) -> JobSpec {
 fn td3_learns_pendulum_within_15k_steps() {
     let job = pendulum_job(0);
     let mut curve: Vec<EvalRecord> = Vec::new();
-    let summary = train(&job, DeviceKind::Flex, &mut curve).unwrap();
+    let summary = train(&job, DeviceKind::Flex, &mut curve)
+        .and_then(savo::train::Trained::finished)
+        .unwrap();
     for r in &curve {
         eprintln!(
             "step {:>6}  return {:>9.1} ± {:>6.1}  {:?}",

@@ -21,7 +21,7 @@ use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
 use crate::store::{Claim, Outcome, PeakMemory, Status, Store, StoreError};
-use crate::train::{EvalRecord, Interrupted, JobSpec, Recorder, TrainSummary, WriteBody, train};
+use crate::train::{EvalRecord, JobSpec, Recorder, Trained, WriteBody, train};
 use anyhow::Result;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
@@ -242,7 +242,7 @@ pub fn run_jobs<F>(
     execute: F,
 ) -> Result<RunReport>
 where
-    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
+    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<Trained> + Sync,
 {
     let mut store = Store::open(&options.db)?;
     store.register(sweep, jobs)?;
@@ -533,11 +533,11 @@ enum Ended {
 /// Runs one job, turning an error or a panic into a failed outcome with its message.
 fn run_one<F>(job: &JobSpec, recorder: &mut ChannelRecorder, execute: &F) -> Outcome
 where
-    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<TrainSummary> + Sync,
+    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<Trained> + Sync,
 {
     match catch_unwind(AssertUnwindSafe(|| execute(job, recorder))) {
-        Ok(Ok(summary)) => Outcome::Done(summary),
-        Ok(Err(e)) if e.is::<Interrupted>() => Outcome::Interrupted,
+        Ok(Ok(Trained::Finished(summary))) => Outcome::Done(summary),
+        Ok(Ok(Trained::Stopped { .. })) => Outcome::Interrupted,
         Ok(Err(e)) => Outcome::Failed(format!("{e:#}")),
         Err(panic) => Outcome::Failed(format!("panicked: {}", panic_message(panic.as_ref()))),
     }
