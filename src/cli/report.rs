@@ -1,0 +1,93 @@
+//! `report` and `export`: figures, tables and tidy rows from the database.
+
+use super::*;
+
+#[derive(clap::Args)]
+pub(super) struct ReportArgs {
+    #[arg(long, default_value = "figures")]
+    pub(super) out: PathBuf,
+    /// Only this sweep's jobs.
+    #[arg(long)]
+    pub(super) sweep: Option<String>,
+    #[command(flatten)]
+    pub(super) look: Look,
+}
+
+pub(super) fn report_command(args: ReportArgs, db: Db) -> Result<ExitCode> {
+    let ReportArgs { out, sweep, look } = args;
+    render(&db.db, sweep.as_deref(), &out, look)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args)]
+pub(super) struct ExportArgs {
+    /// Only this sweep's jobs.
+    #[arg(long)]
+    pub(super) sweep: Option<String>,
+    #[arg(long, value_enum, default_value_t = export::Table::Evals)]
+    pub(super) table: export::Table,
+    #[arg(long, value_enum, default_value_t = export::Format::Csv)]
+    pub(super) format: export::Format,
+    /// Write here instead of standard output.
+    #[arg(long)]
+    pub(super) out: Option<PathBuf>,
+}
+
+pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
+    let ExportArgs {
+        sweep,
+        table,
+        format,
+        out,
+    } = args;
+    if !db.db.exists() {
+        bail!("no database at {}", db.db.display());
+    }
+    let store = Store::open(&db.db)?;
+    match out {
+        Some(path) => {
+            let mut file = std::io::BufWriter::new(std::fs::File::create(&path)?);
+            export::export(&store, sweep.as_deref(), table, format, &mut file)?;
+            file.flush()?;
+        }
+        None => {
+            let mut stdout = std::io::stdout().lock();
+            export::export(&store, sweep.as_deref(), table, format, &mut stdout)?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(super) fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> {
+    let figures = crate::report::render(db, sweep, out, &look.options())?;
+    for path in &figures.written {
+        println!("wrote {}", path.display());
+    }
+    for skipped in &figures.skipped {
+        println!("skipped {skipped}");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn export_and_report_name_a_missing_database() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("none.sqlite");
+        for args in [&["export"][..], &["report", "--out", "figs"][..]] {
+            let cli = Cli::try_parse_from(
+                [&["savo-sweep", "--db", db.to_str().unwrap()][..], args].concat(),
+            )
+            .unwrap();
+            let err = super::super::run(cli).unwrap_err().to_string();
+            assert!(
+                err.contains("no database") && err.contains("none.sqlite"),
+                "{args:?}: {err}"
+            );
+        }
+        assert!(!db.exists(), "nothing created");
+    }
+}
