@@ -136,3 +136,18 @@ fn the_modules_imports_form_no_loop_but_the_known_debt() {
         );
     }
 }
+
+/// Only the store speaks SQL: no file outside `src/store/` names rusqlite, so every query
+/// returns the store's named rows (issue 25).
+#[test]
+fn only_the_store_speaks_sql() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut speaking: Vec<String> = common::files_under(&root.join("src"), "rs")
+        .into_iter()
+        .filter(|p| !p.starts_with(root.join("src/store")))
+        .filter(|p| std::fs::read_to_string(p).unwrap().contains("rusqlite"))
+        .map(|p| p.strip_prefix(root).unwrap().display().to_string())
+        .collect();
+    speaking.sort();
+    assert!(speaking.is_empty(), "SQL outside src/store/: {speaking:?}");
+}

@@ -208,8 +208,8 @@ fn every_figure_and_table_from_a_small_database() {
     ] {
         assert!(header.contains(&column), "{column} not in {header:?}");
     }
-    let evals: i64 = store
-        .connection()
+    let evals: i64 = rusqlite::Connection::open(&db)
+        .unwrap()
         .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
         .unwrap();
     assert_eq!(

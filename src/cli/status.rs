@@ -119,67 +119,40 @@ pub(super) fn show(db: &Path, key: &str) -> Result<ExitCode> {
         bail!("no database at {}", db.display());
     }
     let store = Store::open(db)?;
-    let conn = store.connection();
-    let row = conn.query_row(
-        "SELECT method, env, seed, status, config, COALESCE(error, ''), attempts,
-                COALESCE(wall_seconds, 0), COALESCE(worker, '')
-         FROM jobs WHERE job_key = ?1",
-        [key],
-        |r| {
-            Ok((
-                r.get::<_, String>(0)?,
-                r.get::<_, String>(1)?,
-                r.get::<_, i64>(2)?,
-                r.get::<_, String>(3)?,
-                r.get::<_, String>(4)?,
-                r.get::<_, String>(5)?,
-                r.get::<_, i64>(6)?,
-                r.get::<_, f64>(7)?,
-                r.get::<_, String>(8)?,
-            ))
-        },
-    );
-    let (method, env, seed, status, config, error, attempts, wall, worker) = match row {
-        Ok(row) => row,
-        Err(rusqlite::Error::QueryReturnedNoRows) => {
-            bail!(
-                "no job `{key}` in {} (savo-sweep list SPEC shows keys)",
-                db.display()
-            )
-        }
-        Err(e) => return Err(e.into()),
+    let Some(job) = store.job(key)? else {
+        bail!(
+            "no job `{key}` in {} (savo-sweep list SPEC shows keys)",
+            db.display()
+        )
     };
     println!(
-        "job {key}: {method} on {env}, seed {seed}, {status} (attempts: {attempts}, {wall:.1} s)"
+        "job {key}: {} on {}, seed {}, {} (attempts: {}, {:.1} s)",
+        job.method,
+        job.env,
+        job.seed,
+        job.status.as_str(),
+        job.attempts,
+        job.wall_seconds
     );
-    if !worker.is_empty() {
+    if let Some(worker) = job.worker.filter(|w| !w.is_empty()) {
         println!("worker: {worker}");
     }
-    if !error.is_empty() {
+    if let Some(error) = job.error.filter(|e| !e.is_empty()) {
         println!("error: {error}");
     }
-    let config: serde_json::Value = serde_json::from_str(&config)?;
-    println!("config: {config}");
+    println!("config: {}", job.config);
     print_curve(db, key)?;
     Ok(ExitCode::SUCCESS)
 }
 
 pub(super) fn print_curve(db: &Path, key: &str) -> Result<()> {
     let store = Store::open(db)?;
-    let mut stmt = store.connection().prepare(
-        "SELECT step, return_mean, return_std FROM evals WHERE job_key = ?1 ORDER BY step",
-    )?;
-    let rows = stmt.query_map([key], |r| {
-        Ok((
-            r.get::<_, i64>(0)?,
-            r.get::<_, f64>(1)?,
-            r.get::<_, f64>(2)?,
-        ))
-    })?;
     println!("{:>10}  {:>12}  {:>10}", "step", "return", "std");
-    for row in rows {
-        let (step, mean, std) = row?;
-        println!("{step:>10}  {mean:>12.2}  {std:>10.2}");
+    for e in store.evals(key)? {
+        println!(
+            "{:>10}  {:>12.2}  {:>10.2}",
+            e.step, e.return_mean, e.return_std
+        );
     }
     Ok(())
 }

@@ -7,7 +7,7 @@ use super::curves::{setting, varying_keys};
 use super::rliable::{AGGREGATES, task_sets};
 use crate::agent;
 use crate::config::TrainConfig;
-use crate::store::Store;
+use crate::store::{JobValues, Store};
 use anyhow::{Result, bail};
 use serde_json::{Map, Value};
 use std::io::Write;
@@ -74,55 +74,13 @@ pub fn export(
 }
 
 fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
-    let (extra, sql) = match table {
-        Table::Evals => (
-            vec!["step", "return_mean", "return_std", "wall_seconds"],
-            "SELECT e.step, e.return_mean, e.return_std, e.wall_seconds
-             FROM evals e WHERE e.job_key = ?1 ORDER BY e.step",
-        ),
-        Table::Final => (
-            vec![
-                "step",
-                "return_mean",
-                "return_std",
-                "wall_seconds",
-                "env_steps",
-                "steps_per_second",
-                "param_count",
-                "peak_job_mb",
-            ],
-            "SELECT e.step, e.return_mean, e.return_std, j.wall_seconds, j.env_steps,
-                    j.steps_per_second, j.param_count, j.peak_job_mb
-             FROM jobs j JOIN evals e ON e.job_key = j.job_key
-             WHERE j.job_key = ?1 ORDER BY e.step DESC LIMIT 1",
-        ),
-        Table::Metrics => (
-            vec!["step", "metric", "value"],
-            "SELECT m.step, m.name, m.value FROM eval_metrics m WHERE m.job_key = ?1
-             ORDER BY m.step, m.name",
-        ),
+    let values = match table {
+        Table::Evals => JobValues::Evals,
+        Table::Final => JobValues::Final,
+        Table::Metrics => JobValues::Metrics,
         Table::Aggregates => unreachable!("aggregates are not per job"),
     };
-    let conn = store.connection();
-    let mut jobs = conn.prepare(
-        "SELECT j.job_key, COALESCE(?1, j.sweep), j.method, j.env, j.seed, j.config FROM jobs j
-         WHERE j.status = 'done'
-           AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
-         ORDER BY j.env, j.method, j.seed, j.job_key",
-    )?;
-    let jobs: Vec<(Vec<Value>, Value)> = jobs
-        .query_map([sweep], |r| {
-            let ids = vec![
-                Value::from(r.get::<_, String>(0)?),
-                Value::from(r.get::<_, String>(1)?),
-                Value::from(r.get::<_, String>(2)?),
-                Value::from(r.get::<_, String>(3)?),
-                Value::from(r.get::<_, i64>(4)?),
-            ];
-            let config: String = r.get(5)?;
-            Ok((ids, serde_json::from_str(&config).unwrap_or(Value::Null)))
-        })?
-        .collect::<Result<_, _>>()?;
+    let jobs = store.done_jobs(sweep)?;
     if jobs.is_empty() {
         bail!(
             "no done jobs{} in {}",
@@ -132,43 +90,32 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
             store.path().display()
         );
     }
-    let configs: Vec<&Value> = jobs.iter().map(|(_, c)| c).collect();
+    let configs: Vec<&Value> = jobs.iter().map(|j| &j.config).collect();
     let varying = varying_keys(&configs);
     let defaults = TrainConfig::default_map();
     let mut columns: Vec<String> = JOB_COLUMNS.iter().map(|c| c.to_string()).collect();
     columns.extend(varying.iter().cloned());
-    columns.extend(extra.iter().map(|c| c.to_string()));
-    let mut stmt = conn.prepare(sql)?;
+    columns.extend(values.columns().iter().map(|c| c.to_string()));
     let mut rows = Vec::new();
-    for (ids, config) in &jobs {
-        let mut prefix = ids.clone();
+    for job in &jobs {
+        let mut prefix = vec![
+            Value::from(job.job_key.as_str()),
+            Value::from(job.sweep.as_str()),
+            Value::from(job.method.as_str()),
+            Value::from(job.env.as_str()),
+            Value::from(job.seed),
+        ];
         // A key the job's method and task do not read is empty (null), not its unused value.
-        let (method, env) = (ids[2].as_str().unwrap_or(""), ids[3].as_str().unwrap_or(""));
         prefix.extend(varying.iter().map(|k| {
-            if agent::reads_key(method, env, k) {
-                setting(config, k, &defaults)
+            if agent::reads_key(&job.method, &job.env, k) {
+                setting(&job.config, k, &defaults)
             } else {
                 Value::Null
             }
         }));
-        let values = stmt.query_map([ids[0].as_str()], |r| {
-            (0..extra.len())
-                .map(|i| {
-                    Ok(match r.get_ref(i)? {
-                        rusqlite::types::ValueRef::Null => Value::Null,
-                        rusqlite::types::ValueRef::Integer(v) => Value::from(v),
-                        rusqlite::types::ValueRef::Real(v) => Value::from(v),
-                        rusqlite::types::ValueRef::Text(t) => {
-                            Value::from(String::from_utf8_lossy(t).into_owned())
-                        }
-                        rusqlite::types::ValueRef::Blob(_) => Value::Null,
-                    })
-                })
-                .collect::<rusqlite::Result<Vec<Value>>>()
-        })?;
-        for row in values {
+        for row in store.job_values(&job.job_key, values)? {
             let mut full = prefix.clone();
-            full.extend(row?);
+            full.extend(row);
             rows.push(full);
         }
     }

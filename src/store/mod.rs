@@ -19,6 +19,7 @@ mod schema;
 mod writes;
 
 pub use merge::MergeReport;
+pub use queries::{DoneJob, JobRow, JobValues, StoredEval};
 use schema::{MIGRATIONS, SCHEMA};
 
 pub const SCHEMA_VERSION: i64 = 6;
@@ -316,11 +317,6 @@ impl Store {
                 Err(e)
             }
         }
-    }
-
-    /// Raw access for queries the API does not cover (tests, ad-hoc reports).
-    pub fn connection(&self) -> &Connection {
-        &self.conn
     }
 }
 

@@ -267,4 +267,187 @@ impl Store {
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
+
+    /// One job's row, as `show` prints it; `None` when no job has the key.
+    pub fn job(&self, key: &str) -> Result<Option<JobRow>, StoreError> {
+        self.conn
+            .query_row(
+                "SELECT method, env, seed, status, config, error, attempts,
+                        COALESCE(wall_seconds, 0), worker
+                 FROM jobs WHERE job_key = ?1",
+                [key],
+                |r| {
+                    Ok(JobRow {
+                        method: r.get(0)?,
+                        env: r.get(1)?,
+                        seed: r.get::<_, i64>(2)? as u64,
+                        status: Status::parse(&r.get::<_, String>(3)?),
+                        config: serde_json::from_str(&r.get::<_, String>(4)?)
+                            .unwrap_or(Value::Null),
+                        error: r.get(5)?,
+                        attempts: r.get(6)?,
+                        wall_seconds: r.get(7)?,
+                        worker: r.get(8)?,
+                    })
+                },
+            )
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
+    /// A job's evaluations, in step order.
+    pub fn evals(&self, key: &str) -> Result<Vec<StoredEval>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT step, return_mean, return_std, wall_seconds FROM evals
+                 WHERE job_key = ?1 ORDER BY step",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([key], |r| {
+                Ok(StoredEval {
+                    step: r.get::<_, i64>(0)? as u64,
+                    return_mean: r.get(1)?,
+                    return_std: r.get(2)?,
+                    wall_seconds: r.get(3)?,
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// The done jobs of `sweep` (or all), ordered by env, method, seed and key.
+    pub fn done_jobs(&self, sweep: Option<&str>) -> Result<Vec<DoneJob>, StoreError> {
+        let mut stmt = self
+            .conn
+            .prepare(
+                "SELECT j.job_key, COALESCE(?1, j.sweep), j.method, j.env, j.seed, j.config
+                 FROM jobs j
+                 WHERE j.status = 'done'
+                   AND (?1 IS NULL OR j.job_key IN (SELECT job_key FROM sweep_jobs WHERE sweep = ?1))
+                 ORDER BY j.env, j.method, j.seed, j.job_key",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([sweep], |r| {
+                Ok(DoneJob {
+                    job_key: r.get(0)?,
+                    sweep: r.get(1)?,
+                    method: r.get(2)?,
+                    env: r.get(3)?,
+                    seed: r.get::<_, i64>(4)? as u64,
+                    config: serde_json::from_str(&r.get::<_, String>(5)?).unwrap_or(Value::Null),
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// A job's rows of `values`, each value as JSON (SQL NULL as null), in
+    /// [`JobValues::columns`]' order.
+    pub fn job_values(&self, key: &str, values: JobValues) -> Result<Vec<Vec<Value>>, StoreError> {
+        let sql = match values {
+            JobValues::Evals => {
+                "SELECT e.step, e.return_mean, e.return_std, e.wall_seconds
+                 FROM evals e WHERE e.job_key = ?1 ORDER BY e.step"
+            }
+            JobValues::Final => {
+                "SELECT e.step, e.return_mean, e.return_std, j.wall_seconds, j.env_steps,
+                        j.steps_per_second, j.param_count, j.peak_job_mb
+                 FROM jobs j JOIN evals e ON e.job_key = j.job_key
+                 WHERE j.job_key = ?1 ORDER BY e.step DESC LIMIT 1"
+            }
+            JobValues::Metrics => {
+                "SELECT m.step, m.name, m.value FROM eval_metrics m WHERE m.job_key = ?1
+                 ORDER BY m.step, m.name"
+            }
+        };
+        let width = values.columns().len();
+        let mut stmt = self.conn.prepare_cached(sql).map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([key], |r| {
+                (0..width)
+                    .map(|i| {
+                        use rusqlite::types::ValueRef;
+                        Ok(match r.get_ref(i)? {
+                            ValueRef::Null | ValueRef::Blob(_) => Value::Null,
+                            ValueRef::Integer(v) => Value::from(v),
+                            ValueRef::Real(v) => Value::from(v),
+                            ValueRef::Text(t) => {
+                                Value::from(String::from_utf8_lossy(t).into_owned())
+                            }
+                        })
+                    })
+                    .collect::<rusqlite::Result<Vec<Value>>>()
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+}
+
+/// One job's row (`jobs`), as `show` prints it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobRow {
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub status: Status,
+    pub config: Value,
+    pub error: Option<String>,
+    pub attempts: i64,
+    pub wall_seconds: f64,
+    /// The run holding it, while one does.
+    pub worker: Option<String>,
+}
+
+/// One stored evaluation (`evals`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StoredEval {
+    pub step: u64,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub wall_seconds: f64,
+}
+
+/// A done job's identity and configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DoneJob {
+    pub job_key: String,
+    /// The sweep asked for, or the job's first sweep.
+    pub sweep: String,
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config: Value,
+}
+
+/// Which of a job's stored values [`Store::job_values`] reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobValues {
+    /// Every evaluation.
+    Evals,
+    /// The last evaluation with the job's totals.
+    Final,
+    /// Every metric of every evaluation.
+    Metrics,
+}
+
+impl JobValues {
+    pub fn columns(self) -> &'static [&'static str] {
+        match self {
+            Self::Evals => &["step", "return_mean", "return_std", "wall_seconds"],
+            Self::Final => &[
+                "step",
+                "return_mean",
+                "return_std",
+                "wall_seconds",
+                "env_steps",
+                "steps_per_second",
+                "param_count",
+                "peak_job_mb",
+            ],
+            Self::Metrics => &["step", "metric", "value"],
+        }
+    }
 }

@@ -83,7 +83,7 @@ fn round_trips_jobs_evals_and_outcomes() {
     assert_eq!((curves[0].step, curves[0].return_mean), (10, -5.5));
     assert_eq!(curves[0].config["gamma"], serde_json::json!(0.99));
     let (name, value): (String, f64) = store
-        .connection()
+        .conn
         .query_row("SELECT name, value FROM eval_metrics", [], |r| {
             Ok((r.get(0)?, r.get(1)?))
         })
@@ -94,7 +94,7 @@ fn round_trips_jobs_evals_and_outcomes() {
     let mut store = store;
     store.register("t", &jobs[..1]).unwrap();
     let sweeps: Vec<String> = store
-        .connection()
+        .conn
         .prepare("SELECT sweep FROM final_evals ORDER BY sweep")
         .unwrap()
         .query_map([], |r| r.get(0))
@@ -109,14 +109,14 @@ fn round_trips_jobs_evals_and_outcomes() {
         .record_sweep("s", Some("d2"), Path::new("s.toml"), "[sweep]\n")
         .unwrap();
     let (description, spec): (String, String) = store
-        .connection()
+        .conn
         .query_row("SELECT description, spec FROM sweeps", [], |r| {
             Ok((r.get(0)?, r.get(1)?))
         })
         .unwrap();
     assert_eq!((description.as_str(), spec.as_str()), ("d2", "[sweep]\n"));
     let version: i64 = store
-        .connection()
+        .conn
         .query_row("PRAGMA user_version", [], |r| r.get(0))
         .unwrap();
     assert_eq!(version, SCHEMA_VERSION);
@@ -149,7 +149,7 @@ fn a_claim_resuming_from_a_checkpoint_keeps_the_rows_up_to_its_step() {
     );
     let steps = |table: &str| -> Vec<i64> {
         store
-            .connection()
+            .conn
             .prepare(&format!("SELECT step FROM {table} ORDER BY step"))
             .unwrap()
             .query_map([], |r| r.get(0))
@@ -160,7 +160,7 @@ fn a_claim_resuming_from_a_checkpoint_keeps_the_rows_up_to_its_step() {
     assert_eq!(steps("evals"), [0, 100]);
     assert_eq!(steps("eval_metrics"), [0, 100]);
     let resumed: Vec<Option<i64>> = store
-        .connection()
+        .conn
         .prepare("SELECT resumed_from FROM attempts ORDER BY attempt")
         .unwrap()
         .query_map([], |r| r.get(0))
@@ -180,7 +180,7 @@ fn a_version_5_database_gets_the_resumed_from_column() {
     store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
     // What a version-5 database looked like.
     store
-        .connection()
+        .conn
         .execute_batch(
             "ALTER TABLE attempts DROP COLUMN resumed_from;
              UPDATE meta SET value = '5' WHERE key = 'schema_version';
@@ -190,7 +190,7 @@ fn a_version_5_database_gets_the_resumed_from_column() {
     drop(store);
     let store = Store::open(&path).unwrap();
     let (attempts, resumed): (i64, Option<i64>) = store
-        .connection()
+        .conn
         .query_row(
             "SELECT COUNT(*), MAX(resumed_from) FROM attempts",
             [],
@@ -244,7 +244,7 @@ fn claims_are_exclusive_until_the_lease_runs_out() {
         "{eta}"
     );
     store
-        .connection()
+        .conn
         .execute("DELETE FROM evals WHERE step > 0", [])
         .unwrap();
     // A live claim is not taken, and its rows stay.
@@ -259,7 +259,7 @@ fn claims_are_exclusive_until_the_lease_runs_out() {
     assert_eq!(progress(&store)[0].step, j.config.total_steps / 2);
     let evals = |store: &Store| -> i64 {
         store
-            .connection()
+            .conn
             .query_row("SELECT COUNT(*) FROM evals", [], |r| r.get(0))
             .unwrap()
     };
@@ -285,7 +285,7 @@ fn claims_are_exclusive_until_the_lease_runs_out() {
         Status::Running
     );
     let attempts: Vec<(i64, String)> = store
-        .connection()
+        .conn
         .prepare("SELECT attempt, worker FROM attempts ORDER BY attempt")
         .unwrap()
         .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
@@ -328,7 +328,7 @@ fn upgrades_a_version_1_database_in_place() {
     }
     let store = Store::open(&path).unwrap();
     let version: String = store
-        .connection()
+        .conn
         .query_row(
             "SELECT value FROM meta WHERE key = 'schema_version'",
             [],
@@ -337,19 +337,19 @@ fn upgrades_a_version_1_database_in_place() {
         .unwrap();
     assert_eq!(version, SCHEMA_VERSION.to_string());
     let kept: (String, Option<f64>) = store
-        .connection()
+        .conn
         .query_row("SELECT job_key, peak_job_mb FROM jobs", [], |r| {
             Ok((r.get(0)?, r.get(1)?))
         })
         .unwrap();
     assert_eq!(kept, ("k".to_string(), None));
     store
-        .connection()
+        .conn
         .execute_batch("SELECT proposals FROM q_probes")
         .unwrap();
     let count = |store: &Store, table: &str| -> i64 {
         store
-            .connection()
+            .conn
             .query_row(&format!("SELECT COUNT(*) FROM {table}"), [], |r| r.get(0))
             .unwrap()
     };
@@ -366,7 +366,7 @@ fn upgrades_a_version_1_database_in_place() {
     drop(store);
     let store = Store::open(&path).expect("an upgraded database opens again");
     store
-        .connection()
+        .conn
         .execute_batch(
             "INSERT INTO attempts (job_key, attempt, worker, outcome)
                VALUES ('k', 1, 'w', 'interrupted');
@@ -388,7 +388,7 @@ fn refuses_a_newer_schema_without_touching_it() {
     let path = dir.path().join("r.sqlite");
     let store = Store::open(&path).unwrap();
     store
-        .connection()
+        .conn
         .execute(
             "UPDATE meta SET value = '99' WHERE key = 'schema_version'",
             [],
