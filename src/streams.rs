@@ -2,7 +2,7 @@
 //! run seed, so that a change in one purpose's draws (a method drawing one more number, say)
 //! leaves every other purpose's draws, and so the curves of other settings, as they were. The
 //! tasks' own generators (Mine World's layouts, RecSim's items) derive from `task_seed`
-//! instead, which is independent of the run seed (`env/mine.rs`, `env/recsim.rs`).
+//! instead, which is independent of the run seed (`env/mine.rs`, `env/recsim/`).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
