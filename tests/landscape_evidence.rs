@@ -5,7 +5,7 @@
 //! 10 seeds); these are seeds where it does, so a change that loses it fails here. It was
 //! measured with the successive critics on the current proposals, so that is what runs here
 //! (`successive_data = "current"`); with the stored proposals (the default) the same 10 seeds
-//! give no ordering at this budget (docs/results.md, "Release 2").
+//! give no ordering at this budget (docs/results/release2.md).
 
 mod common;
 

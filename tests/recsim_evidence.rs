@@ -2,7 +2,7 @@
 //! with the settings of `sweeps/fidelity-release2.toml` (release 2's fidelity sweep: the paper's
 //! text variant, Gaussian exploration), SAVO (K = 3) is ahead of TD3 after 50K steps
 //! (16 copies, 20 updates every 1000 steps: 980 updates). The sweep's 5 seeds at this step
-//! (docs/results.md, "Release 2"): SAVO 11.6, 12.7, 12.4, 13.8, 12.8; TD3 10.9, 9.7, 9.8, 9.7,
+//! (docs/results/release2.md): SAVO 11.6, 12.7, 12.4, 13.8, 12.8; TD3 10.9, 9.7, 9.8, 9.7,
 //! 9.6. This runs its first two seeds, cut at 50K steps (evaluation draws nothing from training,
 //! so the runs are the sweep's up to that step).
 
