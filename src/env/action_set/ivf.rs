@@ -221,17 +221,54 @@ impl Ivf {
         ranked
     }
 
-    /// Offers the items of `cell` to the candidates of each of `rows` (queries of `d1`), block
-    /// by block, each block against groups of up to [`GROUP`] queries, as even as they divide:
-    /// each row loaded serves a whole group, and the block stays in cache for the next.
+    /// Offers the items of `cell` to the candidates of each of `rows` (queries of `d1`), with
+    /// the fastest kernel this CPU has: AVX2 with FMA where present (detected here, once per
+    /// cell, so one binary serves every x86-64), portable code elsewhere. Both give the same
+    /// candidates (`kernel`'s test).
     fn scan(&self, cell: usize, rows: &[u32], queries: &[f32], d1: usize, out: &mut [Candidates]) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(avx2) = kernel::Avx2::detect() {
+            // SAFETY: the CPU has AVX2 and FMA (`avx2` exists).
+            return unsafe { self.scan_avx2(avx2, cell, rows, queries, d1, out) };
+        }
+        self.scan_with(Portable, cell, rows, queries, d1, out);
+    }
+
+    /// [`Ivf::scan_with`] compiled with AVX2 and FMA enabled, so the whole block loop and the
+    /// kernel's intrinsics inline.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn scan_avx2(
+        &self,
+        kernel: kernel::Avx2,
+        cell: usize,
+        rows: &[u32],
+        queries: &[f32],
+        d1: usize,
+        out: &mut [Candidates],
+    ) {
+        self.scan_with(kernel, cell, rows, queries, d1, out);
+    }
+
+    /// The scan with `kernel`: block by block, each block against groups of up to [`GROUP`]
+    /// queries, as even as they divide: each row loaded serves a whole group, and the block
+    /// stays in cache for the next.
+    #[inline(always)]
+    fn scan_with<K: Kernel>(
+        &self,
+        kernel: K,
+        cell: usize,
+        rows: &[u32],
+        queries: &[f32],
+        d1: usize,
+        out: &mut [Candidates],
+    ) {
         let count = rows.len().div_ceil(GROUP);
-        let table = scan_table();
-        let mut groups: Vec<(&[u32], ScanFn)> = Vec::with_capacity(count);
+        let mut groups: Vec<&[u32]> = Vec::with_capacity(count);
         let mut rest = rows;
         while !rest.is_empty() {
             let (group, tail) = rest.split_at(rest.len().div_ceil(count - groups.len()));
-            groups.push((group, table[group.len() - 1]));
+            groups.push(group);
             rest = tail;
         }
         let first = self.starts[cell];
@@ -246,8 +283,8 @@ impl Ivf {
             {
                 prefetch(next);
             }
-            for (group, scan) in &groups {
-                scan(block, ids, group, queries, d1, out);
+            for group in &groups {
+                scan_group(kernel, block, ids, group, queries, d1, out);
             }
         }
     }
@@ -297,79 +334,27 @@ fn scan_block<K: Kernel, const Q: usize>(
 /// broadcast.
 const GROUP: usize = 6;
 
-type ScanFn = fn(&[f32], &[u32], &[u32], &[f32], usize, &mut [Candidates]);
-
-/// The block scans of groups of 1 to [`GROUP`] queries (index: the group's size - 1).
-type ScanTable = [ScanFn; GROUP];
-
-const PORTABLE: ScanTable = [
-    scan_portable::<1>,
-    scan_portable::<2>,
-    scan_portable::<3>,
-    scan_portable::<4>,
-    scan_portable::<5>,
-    scan_portable::<GROUP>,
-];
-
-#[cfg(target_arch = "x86_64")]
-const AVX2: ScanTable = [
-    scan_avx2::<1>,
-    scan_avx2::<2>,
-    scan_avx2::<3>,
-    scan_avx2::<4>,
-    scan_avx2::<5>,
-    scan_avx2::<GROUP>,
-];
-
-/// The scans this CPU runs fastest: AVX2 with FMA where it has them (detected once, at run
-/// time, so one binary serves every x86-64), portable code elsewhere. Both give the same
-/// candidates (`kernel`'s test).
-fn scan_table() -> &'static ScanTable {
-    #[cfg(target_arch = "x86_64")]
-    if kernel::Avx2::detect().is_some() {
-        return &AVX2;
+/// [`scan_block`] for a group of 1 to [`GROUP`] queries, its size a constant in each arm so
+/// that the sums stay in registers.
+#[inline(always)]
+fn scan_group<K: Kernel>(
+    kernel: K,
+    block: &[f32],
+    ids: &[u32],
+    rows: &[u32],
+    queries: &[f32],
+    d1: usize,
+    out: &mut [Candidates],
+) {
+    match rows.len() {
+        1 => scan_block::<K, 1>(kernel, block, ids, rows, queries, d1, out),
+        2 => scan_block::<K, 2>(kernel, block, ids, rows, queries, d1, out),
+        3 => scan_block::<K, 3>(kernel, block, ids, rows, queries, d1, out),
+        4 => scan_block::<K, 4>(kernel, block, ids, rows, queries, d1, out),
+        5 => scan_block::<K, 5>(kernel, block, ids, rows, queries, d1, out),
+        GROUP => scan_block::<K, GROUP>(kernel, block, ids, rows, queries, d1, out),
+        n => unreachable!("groups hold 1 to {GROUP} queries, not {n}"),
     }
-    &PORTABLE
-}
-
-fn scan_portable<const Q: usize>(
-    block: &[f32],
-    ids: &[u32],
-    rows: &[u32],
-    queries: &[f32],
-    d1: usize,
-    out: &mut [Candidates],
-) {
-    scan_block::<_, Q>(Portable, block, ids, rows, queries, d1, out);
-}
-
-#[cfg(target_arch = "x86_64")]
-fn scan_avx2<const Q: usize>(
-    block: &[f32],
-    ids: &[u32],
-    rows: &[u32],
-    queries: &[f32],
-    d1: usize,
-    out: &mut [Candidates],
-) {
-    let kernel = kernel::Avx2::detect().expect("the AVX2 scans run only where AVX2 was found");
-    // SAFETY: the CPU has AVX2 and FMA (`kernel` exists).
-    unsafe { scan_with_avx2::<Q>(kernel, block, ids, rows, queries, d1, out) };
-}
-
-/// [`scan_block`] compiled with AVX2 and FMA enabled, so the kernel's intrinsics inline.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn scan_with_avx2<const Q: usize>(
-    kernel: kernel::Avx2,
-    block: &[f32],
-    ids: &[u32],
-    rows: &[u32],
-    queries: &[f32],
-    d1: usize,
-    out: &mut [Candidates],
-) {
-    scan_block::<_, Q>(kernel, block, ids, rows, queries, d1, out);
 }
 
 #[cfg(test)]
