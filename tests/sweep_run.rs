@@ -262,6 +262,27 @@ fn cli_list_run_status_report_train() {
         cwd.join("results/results.sqlite").exists(),
         "default database path"
     );
+    // The commit stored is the binary's own build commit, though it runs outside any
+    // checkout (a temporary folder).
+    let head = Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+    let stored: Vec<String> = Connection::open(cwd.join("results/results.sqlite"))
+        .unwrap()
+        .prepare("SELECT DISTINCT git_commit FROM jobs")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(stored.len(), 1, "{stored:?}");
+    assert!(
+        head.len() == 12 && stored[0].trim_end_matches("-dirty") == head,
+        "stored {stored:?}, HEAD {head}"
+    );
     for env in ["pendulum", "landscape"] {
         let svg: PathBuf = cwd.join(format!("figs/learning_curves_{env}.svg"));
         assert!(std::fs::read_to_string(&svg).unwrap().contains("td3"));

@@ -682,25 +682,8 @@ fn peak_rss_mb() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
-/// The commit of the working tree the run starts from (`SAVO_GIT_COMMIT` overrides), with
-/// `-dirty` when it has uncommitted changes.
+/// The commit this binary was built from (`build.rs`; `-dirty` when built from uncommitted
+/// changes), which `SAVO_GIT_COMMIT` overrides.
 fn git_commit() -> String {
-    if let Ok(commit) = std::env::var("SAVO_GIT_COMMIT") {
-        return commit;
-    }
-    let git = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    match git(&["rev-parse", "--short=12", "HEAD"]) {
-        Some(head) => match git(&["status", "--porcelain", "--untracked-files=no"]) {
-            Some(changes) if !changes.is_empty() => format!("{head}-dirty"),
-            _ => head,
-        },
-        None => "unknown".into(),
-    }
+    std::env::var("SAVO_GIT_COMMIT").unwrap_or_else(|_| env!("SAVO_BUILD_COMMIT").to_string())
 }
