@@ -83,7 +83,7 @@ impl JobSpec {
         env_name: &str,
         seed: u64,
         overrides: &Map<String, Value>,
-    ) -> Result<Self> {
+    ) -> Result<Self, ResolveError> {
         let entry = agent::lookup(method)?;
         let env_entry = env::lookup(env_name)?;
         let mut all: Map<String, Value> = (env_entry.defaults)()
@@ -99,6 +99,28 @@ impl JobSpec {
             seed,
             config,
         })
+    }
+}
+
+/// Why a method, env and overrides make no job.
+#[derive(Debug, thiserror::Error)]
+pub enum ResolveError {
+    #[error(transparent)]
+    Method(#[from] agent::AgentError),
+    #[error(transparent)]
+    Env(#[from] env::EnvError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+}
+
+impl ResolveError {
+    /// The hyperparameter at fault, where the error names one (sweep files point at its line).
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            Self::Method(err) => err.key(),
+            Self::Config(err) => Some(err.key()),
+            Self::Env(_) => None,
+        }
     }
 }
 

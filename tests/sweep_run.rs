@@ -299,6 +299,29 @@ fn cli_list_run_status_report_train() {
     assert!(ok && out.matches(" done ").count() == 4, "{out}");
     let (ok, out) = savo(&["status"], cwd);
     assert!(ok && out.contains("done     4"), "{out}");
+    // `show` prints one job, and with --json the same report as data: the row and the curve.
+    let key: String = Connection::open(cwd.join("results/results.sqlite"))
+        .unwrap()
+        .query_row("SELECT job_key FROM jobs LIMIT 1", [], |r| r.get(0))
+        .unwrap();
+    let (ok, out) = savo(&["show", &key], cwd);
+    assert!(ok && out.contains(&format!("job {key}: td3 on")), "{out}");
+    let (ok, out) = savo(&["show", &key, "--json"], cwd);
+    let shown: serde_json::Value =
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert!(ok && shown["job_key"] == key.as_str(), "{out}");
+    assert_eq!(
+        (shown["method"].as_str(), shown["status"].as_str()),
+        (Some("td3"), Some("done"))
+    );
+    let steps: Vec<u64> = shown["evals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [0, 200, 400], "{out}");
+    assert_eq!(shown["config"]["total_steps"], 400, "{out}");
     let (ok, out) = savo(&["run", "tiny.toml", "--quiet"], cwd);
     assert!(ok && out.contains("4 already done, 0 done now"), "{out}");
 

@@ -388,14 +388,6 @@ fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
-/// Seconds as h:mm:ss.
-fn clock(seconds: f64) -> String {
-    let s = seconds.max(0.0).round() as u64;
-    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
-}
-
-/// The hyperparameter reference's table: each key, its default (and the tasks whose own defaults
-/// differ) and its meaning, from its declaration.
 /// The book's generated reference pages: file name and text. A test fails when the committed
 /// pages under `docs/reference/` differ (run `savo-sweep docs` to regenerate them).
 pub fn reference_pages() -> Vec<(&'static str, String)> {

@@ -2,7 +2,6 @@
 
 use super::list::statuses;
 use super::report::render;
-use super::status::print_curve;
 use super::*;
 
 #[derive(clap::Args)]
@@ -110,7 +109,8 @@ pub(super) fn train_command(args: TrainArgs, db: Db) -> Result<ExitCode> {
             db.db.display()
         );
     }
-    print_curve(&db.db, &job.key())?;
+    let curve = crate::store::Store::open(&db.db)?.evals(&job.key())?;
+    print!("{}", crate::sweep::status::Curve(&curve));
     Ok(exit_code(&outcome))
 }
 

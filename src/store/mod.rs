@@ -92,7 +92,8 @@ pub struct PeakMemory {
 }
 
 /// Status of a job row.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Status {
     Pending,
     Running,

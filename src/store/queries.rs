@@ -387,7 +387,7 @@ impl Store {
 }
 
 /// One job's row (`jobs`), as `show` prints it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct JobRow {
     pub method: String,
     pub env: String,
@@ -402,7 +402,7 @@ pub struct JobRow {
 }
 
 /// One stored evaluation (`evals`).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct StoredEval {
     pub step: u64,
     pub return_mean: f64,

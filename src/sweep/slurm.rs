@@ -42,8 +42,8 @@ pub struct Scripts {
 const STOP_WARNING_SECONDS: u32 = 120;
 
 /// The instruction-set extensions beyond x86-64's baseline that this binary was compiled to
-/// assume (`-C target-cpu=native`, `.cargo/config.toml`): a node without one of them stops
-/// the program with SIGILL. Empty for a portable build.
+/// assume (`cargo build-native`, `-C target-cpu=native`): a node without one of them stops
+/// the program with SIGILL. Empty for the default, portable build.
 pub fn cpu_specific_features() -> Vec<&'static str> {
     [
         ("sse4.2", cfg!(target_feature = "sse4.2")),
@@ -62,12 +62,11 @@ pub fn cpu_specific_features() -> Vec<&'static str> {
 pub fn portability_warning(features: &[&str]) -> Option<String> {
     (!features.is_empty()).then(|| {
         format!(
-            "warning: this savo-sweep was built for this machine's CPU (it assumes {}: \
-             `-C target-cpu=native` in .cargo/config.toml), and every array task runs it; a \
-             compute node without them stops with SIGILL. For a mixed cluster, build a \
-             portable one (a 400-300 update is about 20% slower; the item search picks its \
-             kernel at run time either way): RUSTFLAGS='-C target-cpu=x86-64-v2' cargo build \
-             --release --target-dir target/portable",
+            "warning: this savo-sweep was built for one CPU (it assumes {}: `cargo \
+             build-native`, `-C target-cpu=native`), and every array task runs it; a compute \
+             node without them stops with SIGILL. For a mixed cluster, run the default build, \
+             which assumes only x86-64's baseline: cargo build --release (then \
+             target/release/savo-sweep slurm ...)",
             features.join(", ")
         )
     })
@@ -249,11 +248,13 @@ mod tests {
             text.contains("avx2, avx512f") && text.contains("SIGILL"),
             "{text}"
         );
-        assert!(text.contains("target-cpu=x86-64-v2"), "{text}");
-        // This crate's own build (.cargo/config.toml) is for this machine: named.
+        assert!(text.contains("cargo build --release"), "{text}");
+        // The default build, which the tests run on (CI's included), assumes none of them:
+        // its binary runs on every x86-64 (`cargo build-native` is the opt-in).
         assert_eq!(
-            cpu_specific_features().contains(&"avx2"),
-            cfg!(target_feature = "avx2")
+            cpu_specific_features(),
+            Vec::<&str>::new(),
+            "the default build must assume only x86-64's baseline (.cargo/config.toml)"
         );
     }
 

@@ -22,8 +22,8 @@
 //! Keys whose value is itself a list (`actor_hidden = [64, 64]`) form an axis from a list of
 //! lists. Every error names the file, line, column and key.
 
-use crate::agent::{self, AgentError};
-use crate::config::{ConfigError, TrainConfig, same_value};
+use crate::agent;
+use crate::config::{TrainConfig, same_value};
 use crate::env;
 use crate::train::JobSpec;
 use serde::Deserialize;
@@ -508,10 +508,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
                     JobSpec::resolve(&method, &env_name, seed, &overrides).map_err(|err| {
                         let text = err.to_string();
                         // The line of the key at fault, where the error names one.
-                        let key = err
-                            .downcast_ref::<ConfigError>()
-                            .map(ConfigError::key)
-                            .or_else(|| err.downcast_ref::<AgentError>().and_then(AgentError::key));
+                        let key = err.key();
                         let at = axes
                             .iter()
                             .find(|(k, _)| Some(k.as_str()) == key)
