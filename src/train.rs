@@ -6,7 +6,7 @@
 use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::{CANONICAL_ORDER, Checked, TrainConfig};
-use crate::env::{self, VecEnv};
+use crate::env::{self, ActionSet, VecEnv};
 use crate::metrics;
 use crate::nn::{Compute, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
 use std::io::Write;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Version of the crate's hyperparameter defaults, part of every job key: bump it when a
@@ -238,24 +239,283 @@ struct Progress {
     elapsed_before: f64,
 }
 
-/// What a job is made of while it trains: a checkpoint saves and restores all of it.
-struct Run<'a> {
-    progress: &'a mut Progress,
-    agent: &'a mut dyn Agent,
-    env: &'a mut dyn VecEnv,
-    eval_env: &'a mut dyn VecEnv,
-    replay: &'a mut ReplayBuffer,
+/// What a job is made of while it trains: a checkpoint saves and restores `progress`, the
+/// agent, both envs and the replay buffer.
+struct Run<'j> {
+    job: &'j JobSpec,
+    config: &'j TrainConfig,
+    started: Instant,
+    compute: Compute,
+    progress: Progress,
+    agent: Box<dyn Agent>,
+    env: Box<dyn VecEnv>,
+    evaluator: Evaluator,
+    replay: ReplayBuffer,
+    /// Discrete tasks' items, which warm-up actions are drawn among.
+    action_set: Option<Arc<ActionSet>>,
+    /// The actions as the envs take them (`VecEnv::env_actions`), reused every step.
+    env_actions: Vec<f32>,
+    /// The exploration noise's scale over training (epsilon).
+    noise_scale: EpsilonSchedule,
 }
 
-impl Run<'_> {
+/// Trains `job` on `device`, sending each evaluation to `recorder`, from the checkpoint it
+/// hands over if any, and saving checkpoints when it says. Errors (including divergence to a
+/// non-finite value) end the job; the caller records them.
+///
+/// The loop is four phases: evaluate (on schedule, and always at the end, whose return is
+/// the curve's last point), checkpoint (when the recorder says), collect one step of every
+/// env copy, and learn (the update phases that step made due).
+pub fn train(job: &JobSpec, device: DeviceKind, recorder: &mut dyn Recorder) -> Result<Trained> {
+    let _denormals = FlushDenormals::set(job.config.flush_denormals);
+    let mut run = Run::new(job, device)?;
+    if let Some(checkpoint) = recorder.resume() {
+        run.resume(&checkpoint)?;
+    }
+    loop {
+        if run.evaluation_due() {
+            run.evaluate(recorder)?;
+        }
+        if run.finished() {
+            return Ok(Trained::Finished(run.summary()));
+        }
+        let step = run.progress.step;
+        recorder.progress(step);
+        let stopping = recorder.stop_requested();
+        if recorder.checkpoint_due(step, stopping) {
+            run.checkpoint(recorder);
+        }
+        if stopping {
+            return Ok(Trained::Stopped { step });
+        }
+        run.collect();
+        run.learn();
+    }
+}
+
+impl<'j> Run<'j> {
+    /// The job's envs (training and evaluation), agent and replay buffer, at step 0.
+    fn new(job: &'j JobSpec, device: DeviceKind) -> Result<Self> {
+        let config = &job.config;
+        let started = Instant::now();
+        let compute = Compute::new(device)?;
+        let mut env = env::make(&job.env, config, config.num_envs)?;
+        let evaluator = Evaluator::new(
+            env::make(&job.env, config, config.eval_episodes)?,
+            streams::evaluation_env_seed(job.seed),
+        );
+        let obs_dim = env.observation_space().dim();
+        let act_dim = env.action_space().dim();
+        let action_set = env.action_set();
+        let agent = agent::make(
+            &job.method,
+            AgentContext {
+                config,
+                obs_dim,
+                act_dim,
+                compute: compute.clone(),
+                seed: job.seed,
+                action_set: action_set.clone(),
+            },
+        )?;
+        let replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, agent.replay_extras());
+        let n = config.num_envs;
+        let mut probes = config.probe_steps.clone();
+        probes.sort_unstable();
+        let progress = Progress {
+            step: 0,
+            next_eval: 0,
+            since_update: 0,
+            updates: 0,
+            rng: streams::stream(job.seed, Stream::Trainer),
+            obs: env.reset(streams::training_env_seed(job.seed)),
+            episode_return: vec![0.0; n],
+            finished_returns: Vec::new(),
+            last_return: f64::NAN,
+            probes,
+            elapsed_before: 0.0,
+        };
+        Ok(Self {
+            job,
+            config,
+            started,
+            compute,
+            progress,
+            agent,
+            env,
+            evaluator,
+            replay,
+            action_set,
+            env_actions: vec![0.0f32; n * act_dim],
+            noise_scale: EpsilonSchedule::actor_noise(config),
+        })
+    }
+
+    /// Puts the run in the state of `checkpoint`, which must be this job's.
+    fn resume(&mut self, checkpoint: &Checkpoint) -> Result<()> {
+        if checkpoint.key != self.job.key() {
+            bail!(
+                "the checkpoint handed over is job {}'s, not {}'s",
+                checkpoint.key,
+                self.job.key()
+            );
+        }
+        let device = self.compute.plain.clone();
+        self.restore(&checkpoint.body, &device)
+            .with_context(|| format!("resuming from the checkpoint of step {}", checkpoint.step))
+    }
+
+    /// Wall time of this job: the attempts resumed and this one so far.
+    fn elapsed(&self) -> f64 {
+        self.progress.elapsed_before + self.started.elapsed().as_secs_f64()
+    }
+
+    fn finished(&self) -> bool {
+        self.progress.step >= self.config.total_steps
+    }
+
+    fn evaluation_due(&self) -> bool {
+        self.progress.step >= self.progress.next_eval || self.finished()
+    }
+
+    /// Evaluate: the noise-free return and the task's metrics, the agent's evaluation
+    /// variants and diagnostics, training returns since the last evaluation, and the
+    /// Q-landscape probes due; sent to `recorder` unless a value is not finite.
+    fn evaluate(&mut self, recorder: &mut dyn Recorder) -> Result<()> {
+        let step = self.progress.step;
+        let agent = &mut self.agent;
+        let mut record = self
+            .evaluator
+            .run(&mut |obs| agent.act(obs, Acting::Greedy), step);
+        for variant in agent.eval_variants() {
+            let other = self
+                .evaluator
+                .run(&mut |obs| agent.act_variant(obs, variant), step);
+            record
+                .metrics
+                .push(metrics::RETURN_VARIANT.nth(variant, other.return_mean));
+        }
+        let p = &mut self.progress;
+        if p.probes.first().is_some_and(|probe| *probe <= step) {
+            p.probes.retain(|probe| *probe > step);
+            let obs = self.evaluator.probe_obs.clone();
+            for probe in agent.q_landscape(&obs, self.config.probe_grid) {
+                recorder.probe(step, &obs, probe);
+            }
+        }
+        record.wall_seconds = self.elapsed();
+        let p = &mut self.progress;
+        if !p.finished_returns.is_empty() {
+            let returns = &p.finished_returns;
+            let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+            record.metrics.push(metrics::TRAIN_RETURN.value(mean));
+            p.finished_returns.clear();
+        }
+        record
+            .metrics
+            .push(metrics::UPDATES.value(p.updates as f64));
+        record.metrics.extend(self.agent.diagnostics());
+        check_finite(&record)?;
+        p.last_return = record.return_mean;
+        recorder.eval(record);
+        p.next_eval = (step / self.config.eval_every + 1) * self.config.eval_every;
+        Ok(())
+    }
+
+    /// Checkpoint: hands `recorder` the run's state to store. A failure leaves the previous
+    /// checkpoint in place and the job going (a full disk must not end it).
+    fn checkpoint(&mut self, recorder: &mut dyn Recorder) {
+        // The saved wall time counts this attempt up to now.
+        let live = self.progress.elapsed_before;
+        self.progress.elapsed_before = self.elapsed();
+        let step = self.progress.step;
+        let saved = recorder.save_checkpoint(step, &mut |out| self.save(out));
+        self.progress.elapsed_before = live;
+        if let Err(e) = saved {
+            tracing::warn!("job {}: no checkpoint at step {step}: {e}", self.job.key());
+        }
+    }
+
+    /// Collect: one step of every env copy, with uniformly random actions during warm-up and
+    /// the agent's exploring ones after it, into the replay buffer.
+    fn collect(&mut self) {
+        let config = self.config;
+        let p = &mut self.progress;
+        let n = config.num_envs;
+        let (actions, extras) = if p.step < config.warmup_steps {
+            let rng = &mut p.rng;
+            let actions: Vec<f32> = match &self.action_set {
+                // Uniformly random items, as their representations.
+                Some(set) => (0..n)
+                    .flat_map(|_| set.rep(rng.random_range(0..set.len())).to_vec())
+                    .collect(),
+                None => (0..self.env_actions.len())
+                    .map(|_| rng.random_range(-1.0f32..=1.0))
+                    .collect(),
+            };
+            let extras = self.agent.warmup_extras(&actions);
+            (actions, extras)
+        } else {
+            let scale = self
+                .noise_scale
+                .at(p.step.saturating_sub(config.warmup_steps));
+            let actions = self.agent.act(&p.obs, Acting::Explore(scale));
+            (actions, self.agent.take_extras())
+        };
+        self.env.env_actions(&actions, &mut self.env_actions);
+        let out = self.env.step(&self.env_actions);
+        self.replay.push_step(&p.obs, &actions, &out, &extras);
+        let done: Vec<bool> = (0..n).map(|i| out.done(i)).collect();
+        for (i, ret) in p.episode_return.iter_mut().enumerate() {
+            *ret += out.reward[i];
+            if done[i] {
+                p.finished_returns.push(*ret);
+                *ret = 0.0;
+            }
+        }
+        self.agent.observe(&done);
+        p.obs = out.obs;
+        p.step += n as u64;
+    }
+
+    /// Learn: once warm-up is over, `updates_per_phase` updates for every `update_every`
+    /// transitions collected since the last phase, each on a fresh minibatch.
+    fn learn(&mut self) {
+        let config = self.config;
+        let p = &mut self.progress;
+        if p.step < config.warmup_steps {
+            return;
+        }
+        p.since_update += config.num_envs as u64;
+        let phases = p.since_update / config.update_every;
+        p.since_update %= config.update_every;
+        for _ in 0..phases as usize * config.updates_per_phase {
+            let batch = self.replay.sample(config.batch_size, &mut p.rng);
+            self.agent.update(&batch);
+            p.updates += 1;
+        }
+    }
+
+    fn summary(&self) -> TrainSummary {
+        let wall_seconds = self.elapsed();
+        let step = self.progress.step;
+        TrainSummary {
+            env_steps: step,
+            wall_seconds,
+            steps_per_second: step as f64 / wall_seconds.max(1e-9),
+            param_count: self.agent.param_count(),
+            final_return: self.progress.last_return,
+        }
+    }
+
     /// Streams the body of a checkpoint: the progress, then each component's parts, then the
     /// replay buffer (written straight from its rows, never copied).
     fn save(&mut self, out: &mut dyn Write) -> Result<(), CheckpointError> {
-        postcard::to_io(&*self.progress, &mut *out)?;
+        postcard::to_io(&self.progress, &mut *out)?;
         for parts in [
-            Snapshot::save(self.agent)?,
-            Snapshot::save(self.env)?,
-            Snapshot::save(self.eval_env)?,
+            Snapshot::save(self.agent.as_mut())?,
+            Snapshot::save(self.env.as_mut())?,
+            Snapshot::save(self.evaluator.env.as_mut())?,
         ] {
             postcard::to_io(&parts, &mut *out)?;
         }
@@ -267,207 +527,24 @@ impl Run<'_> {
     fn restore(&mut self, body: &[u8], device: &Device) -> Result<(), CheckpointError> {
         let (progress, mut rest): (Progress, _) = postcard::take_from_bytes(body)?;
         for component in [
-            &mut *self.agent as &mut dyn Persist,
-            &mut *self.env,
-            &mut *self.eval_env,
+            self.agent.as_mut() as &mut dyn Persist,
+            self.env.as_mut(),
+            self.evaluator.env.as_mut(),
         ] {
             let (parts, after): (Vec<Vec<u8>>, _) = postcard::take_from_bytes(rest)?;
             Snapshot::restore(component, parts, device)?;
             rest = after;
         }
         let (replay, rest): (ReplayBuffer, _) = postcard::take_from_bytes(rest)?;
-        if !rest.is_empty() || !replay.same_shape(self.replay) {
+        if !rest.is_empty() || !replay.same_shape(&self.replay) {
             return Err(CheckpointError::Invalid(
                 "the checkpoint's replay buffer does not fit this job".into(),
             ));
         }
-        *self.progress = progress;
-        *self.replay = replay;
+        self.progress = progress;
+        self.replay = replay;
         Ok(())
     }
-}
-
-/// Trains `job` on `device`, sending each evaluation to `recorder`, from the checkpoint it
-/// hands over if any, and saving checkpoints when it says. Errors (including divergence to a
-/// non-finite value) end the job; the caller records them.
-pub fn train(job: &JobSpec, device: DeviceKind, recorder: &mut dyn Recorder) -> Result<Trained> {
-    let config = &job.config;
-    let _denormals = FlushDenormals::set(config.flush_denormals);
-    let started = Instant::now();
-    let compute = Compute::new(device)?;
-    let mut env = env::make(&job.env, config, config.num_envs)?;
-    let mut evaluator = Evaluator::new(
-        env::make(&job.env, config, config.eval_episodes)?,
-        streams::evaluation_env_seed(job.seed),
-    );
-    let obs_dim = env.observation_space().dim();
-    let act_dim = env.action_space().dim();
-    let action_set = env.action_set();
-    let mut agent = agent::make(
-        &job.method,
-        AgentContext {
-            config,
-            obs_dim,
-            act_dim,
-            compute: compute.clone(),
-            seed: job.seed,
-            action_set: action_set.clone(),
-        },
-    )?;
-    let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, agent.replay_extras());
-    let rng = streams::stream(job.seed, Stream::Trainer);
-    let n = config.num_envs;
-    let mut probes = config.probe_steps.clone();
-    probes.sort_unstable();
-    let mut progress = Progress {
-        step: 0,
-        next_eval: 0,
-        since_update: 0,
-        updates: 0,
-        rng,
-        obs: env.reset(streams::training_env_seed(job.seed)),
-        episode_return: vec![0.0; n],
-        finished_returns: Vec::new(),
-        last_return: f64::NAN,
-        probes,
-        elapsed_before: 0.0,
-    };
-    if let Some(checkpoint) = recorder.resume() {
-        if checkpoint.key != job.key() {
-            bail!(
-                "the checkpoint handed over is job {}'s, not {}'s",
-                checkpoint.key,
-                job.key()
-            );
-        }
-        Run {
-            progress: &mut progress,
-            agent: agent.as_mut(),
-            env: env.as_mut(),
-            eval_env: evaluator.env.as_mut(),
-            replay: &mut replay,
-        }
-        .restore(&checkpoint.body, &compute.plain)
-        .with_context(|| format!("resuming from the checkpoint of step {}", checkpoint.step))?;
-    }
-    let p = &mut progress;
-    let elapsed = |p: &Progress| p.elapsed_before + started.elapsed().as_secs_f64();
-    let mut env_actions = vec![0.0f32; n * act_dim];
-    let noise_scale = EpsilonSchedule::actor_noise(config);
-    loop {
-        // Evaluate on schedule, and always at the end (the final return is the last point).
-        if p.step >= p.next_eval || p.step >= config.total_steps {
-            let step = p.step;
-            let mut record = evaluator.run(&mut |obs| agent.act(obs, Acting::Greedy), step);
-            for variant in agent.eval_variants() {
-                let other = evaluator.run(&mut |obs| agent.act_variant(obs, variant), step);
-                record
-                    .metrics
-                    .push(metrics::RETURN_VARIANT.nth(variant, other.return_mean));
-            }
-            if p.probes.first().is_some_and(|probe| *probe <= step) {
-                p.probes.retain(|probe| *probe > step);
-                let obs = evaluator.probe_obs.clone();
-                for probe in agent.q_landscape(&obs, config.probe_grid) {
-                    recorder.probe(step, &obs, probe);
-                }
-            }
-            record.wall_seconds = elapsed(p);
-            if !p.finished_returns.is_empty() {
-                let returns = &p.finished_returns;
-                let mean = returns.iter().sum::<f64>() / returns.len() as f64;
-                record.metrics.push(metrics::TRAIN_RETURN.value(mean));
-                p.finished_returns.clear();
-            }
-            record
-                .metrics
-                .push(metrics::UPDATES.value(p.updates as f64));
-            record.metrics.extend(agent.diagnostics());
-            check_finite(&record)?;
-            p.last_return = record.return_mean;
-            recorder.eval(record);
-            p.next_eval = (step / config.eval_every + 1) * config.eval_every;
-        }
-        if p.step >= config.total_steps {
-            break;
-        }
-        recorder.progress(p.step);
-        let stopping = recorder.stop_requested();
-        if recorder.checkpoint_due(p.step, stopping) {
-            // The saved wall time counts this attempt up to now.
-            let live = p.elapsed_before;
-            p.elapsed_before = elapsed(p);
-            let step = p.step;
-            let saved = recorder.save_checkpoint(step, &mut |out| {
-                Run {
-                    progress: &mut *p,
-                    agent: agent.as_mut(),
-                    env: env.as_mut(),
-                    eval_env: evaluator.env.as_mut(),
-                    replay: &mut replay,
-                }
-                .save(out)
-            });
-            p.elapsed_before = live;
-            // The previous checkpoint stays; the job goes on (a full disk must not end it).
-            if let Err(e) = saved {
-                tracing::warn!("job {}: no checkpoint at step {step}: {e}", job.key());
-            }
-        }
-        if stopping {
-            return Ok(Trained::Stopped { step: p.step });
-        }
-        let (actions, extras) = if p.step < config.warmup_steps {
-            let rng = &mut p.rng;
-            let actions: Vec<f32> = match &action_set {
-                // Uniformly random items, as their representations.
-                Some(set) => (0..n)
-                    .flat_map(|_| set.rep(rng.random_range(0..set.len())).to_vec())
-                    .collect(),
-                None => (0..n * act_dim)
-                    .map(|_| rng.random_range(-1.0f32..=1.0))
-                    .collect(),
-            };
-            let extras = agent.warmup_extras(&actions);
-            (actions, extras)
-        } else {
-            let scale = noise_scale.at(p.step.saturating_sub(config.warmup_steps));
-            let actions = agent.act(&p.obs, Acting::Explore(scale));
-            (actions, agent.take_extras())
-        };
-        env.env_actions(&actions, &mut env_actions);
-        let out = env.step(&env_actions);
-        replay.push_step(&p.obs, &actions, &out, &extras);
-        let done: Vec<bool> = (0..n).map(|i| out.done(i)).collect();
-        for (i, ret) in p.episode_return.iter_mut().enumerate() {
-            *ret += out.reward[i];
-            if done[i] {
-                p.finished_returns.push(*ret);
-                *ret = 0.0;
-            }
-        }
-        agent.observe(&done);
-        p.obs = out.obs;
-        p.step += n as u64;
-        if p.step >= config.warmup_steps {
-            p.since_update += n as u64;
-            let phases = p.since_update / config.update_every;
-            p.since_update %= config.update_every;
-            for _ in 0..phases as usize * config.updates_per_phase {
-                let batch = replay.sample(config.batch_size, &mut p.rng);
-                agent.update(&batch);
-                p.updates += 1;
-            }
-        }
-    }
-    let wall_seconds = elapsed(p);
-    Ok(Trained::Finished(TrainSummary {
-        env_steps: p.step,
-        wall_seconds,
-        steps_per_second: p.step as f64 / wall_seconds.max(1e-9),
-        param_count: agent.param_count(),
-        final_return: p.last_return,
-    }))
 }
 
 fn check_finite(record: &EvalRecord) -> Result<()> {
