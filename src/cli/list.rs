@@ -1,6 +1,13 @@
 //! `list`: a sweep's jobs with their status, and what the sweep would cost here.
 
-use super::*;
+use super::{Db, Select};
+use crate::store::{Status, Store};
+use crate::train::JobSpec;
+use anyhow::Result;
+use serde_json::Map;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub(super) struct ListArgs {

@@ -14,19 +14,14 @@ use crate::bench::{self, BenchOptions};
 use crate::config::parse_cli_value;
 use crate::nn::DeviceKind;
 use crate::report::formats::{Copies, Format};
-use crate::report::{Band, ReportOptions, export};
-use crate::store::{DEFAULT_DB, Status, Store};
-use crate::sweep::runner::CheckpointPolicy;
-use crate::sweep::{self, RunOptions, RunReport, Shard};
-use crate::train::JobSpec;
+use crate::report::{Band, ReportOptions};
+use crate::store::DEFAULT_DB;
+use crate::sweep::{self, Shard};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use serde_json::Map;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
 
 #[derive(Parser)]
 #[command(

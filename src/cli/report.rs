@@ -1,6 +1,12 @@
 //! `report` and `export`: figures, tables and tidy rows from the database.
 
-use super::*;
+use super::{Db, Look};
+use crate::report::export;
+use crate::store::Store;
+use anyhow::{Result, bail};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub(super) struct ReportArgs {
@@ -71,7 +77,8 @@ pub(super) fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> 
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use crate::cli::Cli;
+    use clap::Parser;
 
     #[test]
     fn export_and_report_name_a_missing_database() {

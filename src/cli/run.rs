@@ -2,7 +2,16 @@
 
 use super::list::statuses;
 use super::report::render;
-use super::*;
+use super::{Db, Exec, Look, Select, pairs};
+use crate::store::Status;
+use crate::sweep::runner::CheckpointPolicy;
+use crate::sweep::{self, RunOptions, RunReport};
+use crate::train::JobSpec;
+use anyhow::Result;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
 #[derive(clap::Args)]
 pub(super) struct RunArgs {
@@ -210,6 +219,8 @@ pub(super) fn print_report(sweep: &str, report: &RunReport) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::Cli;
+    use clap::Parser;
 
     #[test]
     fn exit_codes_put_a_stop_before_failures_before_jobs_left_to_others() {

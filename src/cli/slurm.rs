@@ -1,7 +1,11 @@
 //! `slurm` and `merge`: job arrays for a cluster, and joining their shard databases.
 
-use super::*;
+use super::{Db, Select};
+use crate::store::Store;
 use crate::sweep::slurm::{self as cluster, SlurmOptions};
+use anyhow::{Result, bail};
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub(super) struct SlurmArgs {
@@ -149,7 +153,8 @@ pub(super) fn merge_command(args: MergeArgs, db: Db) -> Result<ExitCode> {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use crate::cli::Cli;
+    use clap::Parser;
 
     #[test]
     fn wait_needs_submit_and_an_empty_array_is_refused() {

@@ -3,11 +3,9 @@
 //! Opening never drops or rewrites stored rows; the schema is created if missing and its
 //! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.
 
-use crate::agent::QProbe;
-use crate::train::{EvalRecord, JobSpec, TrainSummary};
-use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
+use crate::train::TrainSummary;
+use rusqlite::{Connection, TransactionBehavior, params};
 use serde_json::Value;
-use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use thiserror::Error;

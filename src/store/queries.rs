@@ -1,6 +1,9 @@
 //! What reports, `status` and `list` read.
 
-use super::*;
+use super::{CurvePoint, JobFinal, ProbeRow, Rates, RunningJob, Status, Store, StoreError};
+use rusqlite::OptionalExtension;
+use serde_json::Value;
+use std::collections::{BTreeMap, HashMap};
 
 impl Store {
     /// Job counts per status, for one sweep or all jobs.

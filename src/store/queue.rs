@@ -1,7 +1,10 @@
 //! The job queue: registering a sweep's jobs, claiming them under a lease, heartbeats, and
 //! handing back what a run leaves.
 
-use super::*;
+use super::{Claim, RESULT_TABLES, Status, Store, StoreError};
+use crate::train::JobSpec;
+use rusqlite::{OptionalExtension, params};
+use std::collections::{BTreeMap, HashMap};
 
 impl Store {
     /// Adds every job not yet stored as pending, and links all of them to `sweep`.

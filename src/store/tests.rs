@@ -1,4 +1,5 @@
 use super::*;
+use crate::train::{EvalRecord, JobSpec};
 use serde_json::Map;
 
 fn claim(worker: &str) -> Claim {

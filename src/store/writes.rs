@@ -1,6 +1,10 @@
 //! What a running job writes: evaluations, Q-landscape probes, its end, and cost rates.
 
-use super::*;
+use super::{Outcome, PeakMemory, Rates, Store, StoreError};
+use crate::agent::QProbe;
+use crate::train::EvalRecord;
+use rusqlite::params;
+use std::collections::BTreeMap;
 
 impl Store {
     pub fn add_eval(&self, key: &str, record: &EvalRecord) -> Result<(), StoreError> {

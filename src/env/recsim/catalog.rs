@@ -1,6 +1,14 @@
 //! The items of a simulator: synthetic catalogs and the share cache, with their search index.
 
-use super::*;
+use super::{CATEGORIES, ITEM_SPREAD, IVF_CELLS, IVF_PROBE, KNN_INDEX, KnnIndex};
+use crate::config::TrainConfig;
+use crate::env::action_set::min_max_columns;
+use crate::env::{ActionSet, EnvError};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::sync::{Arc, Mutex, Weak};
 
 /// The items of one simulator: what users respond to and what the agent sees.
 pub struct Catalog {

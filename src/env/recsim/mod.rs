@@ -29,28 +29,18 @@ mod movielens;
 mod simulator;
 
 pub use catalog::Catalog;
-use catalog::*;
+use catalog::{cached, indexed, keyed};
 pub use movielens::MovieLens;
-use movielens::*;
+use movielens::data_error;
 pub use simulator::{RecSim, UserModel};
 
-use super::action_set::min_max_columns;
-use super::discrete::{DiscreteTask, TASK_SEED, TASK_VARIANT, vectorize};
-use super::vectorized::Outcome;
-use super::{ActionSet, EnvEntry, EnvError, copy_seed};
-use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use super::discrete::{TASK_SEED, TASK_VARIANT, vectorize};
+use super::{EnvEntry, EnvError, copy_seed};
 use crate::config::{Key, TaskVariant, TrainConfig, check};
-use crate::metrics;
-use nalgebra::{DMatrix, SymmetricEigen};
-use rand::seq::SliceRandom;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
-use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, Weak};
+use std::path::PathBuf;
+use std::sync::Arc;
 
 pub const CATEGORIES: usize = 30;
 const ITEM_SPREAD: f32 = 0.35;

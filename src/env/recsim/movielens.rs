@@ -1,6 +1,11 @@
 //! MovieLens ratings as a catalog: item embeddings and real users' starting interests.
 
-use super::*;
+use super::Catalog;
+use crate::env::{ActionSet, EnvError};
+use nalgebra::{DMatrix, SymmetricEigen};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
 
 pub(super) fn data_error(message: String) -> EnvError {
     EnvError::Invalid {

@@ -1,6 +1,19 @@
 //! The simulated users: how they click, how their interests move, the authors' budget.
 
-use super::*;
+use super::catalog::centre;
+use super::{
+    CLICK_MODEL, Catalog, ClickModel, EPISODE_LEN, INTEREST_STEP, ITEM_SPREAD, SCORE_SKIP,
+};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::TrainConfig;
+use crate::env::discrete::DiscreteTask;
+use crate::env::vectorized::Outcome;
+use crate::metrics;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// The authors' user: budget 20, 0.5 per skipped item, at most 4 per click.
 pub(super) const BUDGET: f64 = 20.0;
