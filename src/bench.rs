@@ -287,7 +287,7 @@ fn end_to_end(method: &str, list_len: usize, options: &BenchOptions) -> Result<B
                 .finished()
                 .map(|s| s.steps_per_second)
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(BenchRow::new(
         format!("pendulum {method} training, end to end (64-32, K = {list_len})"),
         median(rates),

@@ -8,10 +8,9 @@ use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::{CANONICAL_ORDER, Checked, TrainConfig};
 use crate::env::{self, ActionSet, VecEnv};
 use crate::metrics;
-use crate::nn::{Compute, DeviceKind, FlushDenormals};
+use crate::nn::{Compute, DeviceError, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
 use crate::streams::{self, EnvStream, Stream};
-use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -114,6 +113,31 @@ pub enum ResolveError {
     Config(#[from] crate::config::ConfigError),
 }
 
+/// Why a job could not train to its end.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    #[error(transparent)]
+    Env(#[from] env::EnvError),
+    #[error(transparent)]
+    Method(#[from] agent::AgentError),
+    #[error("the checkpoint handed over is job {found}'s, not {expected}'s")]
+    WrongCheckpoint { found: String, expected: String },
+    #[error("resuming from the checkpoint of step {step}")]
+    Resume {
+        step: u64,
+        #[source]
+        source: CheckpointError,
+    },
+    /// A value went NaN or infinite (`what`: the eval return or a metric's name).
+    #[error("diverged at step {step}: {what} is {value}")]
+    Diverged { step: u64, what: String, value: f64 },
+    /// A stop, to a caller that never asks for one ([`Trained::finished`]).
+    #[error("stopped on request at env step {step}")]
+    Stopped { step: u64 },
+}
+
 impl ResolveError {
     /// The hyperparameter at fault, where the error names one (sweep files point at its line).
     pub fn key(&self) -> Option<&str> {
@@ -203,10 +227,10 @@ pub enum Trained {
 impl Trained {
     /// The summary of a run that finished; a stop, for a caller that never asks for one, is
     /// an error.
-    pub fn finished(self) -> Result<TrainSummary> {
+    pub fn finished(self) -> Result<TrainSummary, TrainError> {
         match self {
             Self::Finished(summary) => Ok(summary),
-            Self::Stopped { step } => bail!("stopped on request at env step {step}"),
+            Self::Stopped { step } => Err(TrainError::Stopped { step }),
         }
     }
 }
@@ -266,7 +290,11 @@ struct Run<'j> {
 /// The loop is four phases: evaluate (on schedule, and always at the end, whose return is
 /// the curve's last point), checkpoint (when the recorder says), collect one step of every
 /// env copy, and learn (the update phases that step made due).
-pub fn train(job: &JobSpec, device: DeviceKind, recorder: &mut dyn Recorder) -> Result<Trained> {
+pub fn train(
+    job: &JobSpec,
+    device: DeviceKind,
+    recorder: &mut dyn Recorder,
+) -> Result<Trained, TrainError> {
     let _denormals = FlushDenormals::set(job.config.flush_denormals);
     let mut run = Run::new(job, device)?;
     if let Some(checkpoint) = recorder.resume() {
@@ -295,7 +323,7 @@ pub fn train(job: &JobSpec, device: DeviceKind, recorder: &mut dyn Recorder) -> 
 
 impl<'j> Run<'j> {
     /// The job's envs (training and evaluation), agent and replay buffer, at step 0.
-    fn new(job: &'j JobSpec, device: DeviceKind) -> Result<Self> {
+    fn new(job: &'j JobSpec, device: DeviceKind) -> Result<Self, TrainError> {
         let config = &job.config;
         let started = Instant::now();
         let compute = Compute::new(device)?;
@@ -352,17 +380,19 @@ impl<'j> Run<'j> {
     }
 
     /// Puts the run in the state of `checkpoint`, which must be this job's.
-    fn resume(&mut self, checkpoint: &Checkpoint) -> Result<()> {
+    fn resume(&mut self, checkpoint: &Checkpoint) -> Result<(), TrainError> {
         if checkpoint.key != self.job.key() {
-            bail!(
-                "the checkpoint handed over is job {}'s, not {}'s",
-                checkpoint.key,
-                self.job.key()
-            );
+            return Err(TrainError::WrongCheckpoint {
+                found: checkpoint.key.clone(),
+                expected: self.job.key(),
+            });
         }
         let device = self.compute.plain.clone();
         self.restore(&checkpoint.body, &device)
-            .with_context(|| format!("resuming from the checkpoint of step {}", checkpoint.step))
+            .map_err(|source| TrainError::Resume {
+                step: checkpoint.step,
+                source,
+            })
     }
 
     /// Wall time of this job: the attempts resumed and this one so far.
@@ -381,7 +411,7 @@ impl<'j> Run<'j> {
     /// Evaluate: the noise-free return and the task's metrics, the agent's evaluation
     /// variants and diagnostics, training returns since the last evaluation, and the
     /// Q-landscape probes due; sent to `recorder` unless a value is not finite.
-    fn evaluate(&mut self, recorder: &mut dyn Recorder) -> Result<()> {
+    fn evaluate(&mut self, recorder: &mut dyn Recorder) -> Result<(), TrainError> {
         let step = self.progress.step;
         let agent = &mut self.agent;
         let mut record = self
@@ -547,18 +577,19 @@ impl<'j> Run<'j> {
     }
 }
 
-fn check_finite(record: &EvalRecord) -> Result<()> {
+fn check_finite(record: &EvalRecord) -> Result<(), TrainError> {
+    let diverged = |what: &str, value: f64| TrainError::Diverged {
+        step: record.step,
+        what: what.to_string(),
+        value,
+    };
     if !record.return_mean.is_finite() {
-        bail!(
-            "diverged at step {}: eval return is {}",
-            record.step,
-            record.return_mean
-        );
+        return Err(diverged("eval return", record.return_mean));
     }
-    if let Some((name, value)) = record.metrics.iter().find(|(_, v)| !v.is_finite()) {
-        bail!("diverged at step {}: {name} is {value}", record.step);
+    match record.metrics.iter().find(|(_, v)| !v.is_finite()) {
+        Some((name, value)) => Err(diverged(name, *value)),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Noise-free evaluation: one episode per copy of a separately seeded env, all copies at once.
@@ -652,6 +683,37 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn divergence_and_a_foreign_checkpoint_are_typed_errors_naming_what() {
+        let record = |return_mean: f64, metric: f64| EvalRecord {
+            step: 7,
+            return_mean,
+            return_std: 0.0,
+            wall_seconds: 0.0,
+            metrics: vec![("critic_loss".into(), metric)],
+        };
+        assert!(check_finite(&record(1.0, 0.5)).is_ok());
+        let err = check_finite(&record(1.0, f64::NAN)).unwrap_err();
+        assert!(
+            matches!(&err, TrainError::Diverged { step: 7, what, .. } if what == "critic_loss"),
+            "{err:?}"
+        );
+        assert_eq!(err.to_string(), "diverged at step 7: critic_loss is NaN");
+        let err = check_finite(&record(f64::INFINITY, f64::NAN)).unwrap_err();
+        assert_eq!(err.to_string(), "diverged at step 7: eval return is inf");
+
+        let job = JobSpec::resolve("td3", "landscape", 0, &Map::new()).unwrap();
+        let mut run = Run::new(&job, DeviceKind::Flex).unwrap();
+        let foreign = Checkpoint {
+            key: "0000000000000000".into(),
+            step: 100,
+            body: Vec::new(),
+        };
+        let err = run.resume(&foreign).unwrap_err();
+        assert!(matches!(err, TrainError::WrongCheckpoint { .. }), "{err:?}");
+        assert!(err.to_string().contains(&job.key()), "{err}");
+    }
 
     #[test]
     fn job_key_depends_on_every_field() {

@@ -99,7 +99,7 @@ fn failing_jobs_are_recorded_and_the_sweep_goes_on() {
         if job.key() == errs {
             bail!("diverged at step 7: critic_loss is NaN");
         }
-        train(job, DeviceKind::Flex, rec)
+        Ok(train(job, DeviceKind::Flex, rec)?)
     })
     .unwrap();
     assert_eq!(report.done, 2);

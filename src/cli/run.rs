@@ -108,7 +108,7 @@ pub(super) fn train_command(args: TrainArgs, db: Db) -> Result<ExitCode> {
         "train",
         std::slice::from_ref(&job),
         &run_options(&db, &exec)?,
-        |job, rec| crate::train::train(job, exec.device, rec),
+        |job, rec| Ok(crate::train::train(job, exec.device, rec)?),
     )?;
     print_report("train", &outcome);
     if outcome.skipped == 1 {

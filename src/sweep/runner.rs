@@ -229,7 +229,7 @@ pub fn run_sweep(sweep: &Sweep, options: &RunOptions) -> Result<RunReport> {
     )?;
     let device = options.device;
     run_jobs(&sweep.name, &sweep.jobs, options, move |job, recorder| {
-        train(job, device, recorder)
+        Ok(train(job, device, recorder)?)
     })
 }
 
