@@ -173,7 +173,7 @@ pub struct AgentEntry {
     /// Whether the method runs on discrete tasks (action sets) as well as continuous ones.
     pub discrete: bool,
     /// Whether the method builds its networks with the authors' options (`init`,
-    /// `actor_final_norm`), as the methods on `savo.rs` do.
+    /// `actor_final_norm`), as the methods on `savo/` do.
     pub authors_init: bool,
     /// The keys beyond the TD3 base that the method reads and shares with other methods,
     /// fields of `TrainConfig` (K and the selection epsilon): the report labels a job by the

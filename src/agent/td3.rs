@@ -5,7 +5,7 @@
 //! twin critic with its target, TD3's critic update (target smoothing, clipped double Q,
 //! truncation bootstrapped), the delay and Polyak averaging (`Td3Base`), selection among
 //! proposals by Q1 (`Selection`, `best_by_q1`) and the plain copies that act (`ActingCache`).
-//! The actor half is each method's own: SAVO's K actors are in `savo.rs`.
+//! The actor half is each method's own: SAVO's K actors are in `savo/`.
 
 use super::savo::{Savo, Variant};
 use super::{AgentContext, AgentEntry, EpsilonSchedule, Stream, stream};

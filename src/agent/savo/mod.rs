@@ -1,4 +1,6 @@
-//! SAVO (the paper's Algorithm 1, SPEC section 1), every detail in this file.
+//! SAVO (the paper's Algorithm 1, SPEC section 1): construction, acting and the update here;
+//! its keys (`keys.rs`), its networks as trained (`modules.rs`), the fitting of the successive
+//! critics (`fitting.rs`) and the stored layout of each transition (`stored.rs`) beside it.
 //!
 //! K actor-critic modules on a TD3 base. Actor 0 sees s; actor i >= 1 also sees a summary of
 //! the previous proposals a_0..a_{i-1} (detached). Q_0 is the primary twin critic, trained by TD3
@@ -22,193 +24,35 @@
 //! given the stored a_<i, and its targets score the stored proposals' items. Actors still ascend
 //! their Q_i at their current outputs, given the current noise-free a_<i (as the authors' code).
 
+mod fitting;
+mod keys;
+mod modules;
+mod stored;
+
+pub(super) use keys::{ABLATION_DECLARED, ABLATION_KEYS, SUCCESSIVE_DATA};
+
+use keys::{
+    AddScope, INIT_ADD, INIT_ADD_SCOPE, NOISE_PLACEMENT, NoisePlacement, SAVO_DECLARED, SAVO_KEYS,
+    SuccessiveData, conditioning_of,
+};
+use modules::{ActingCopies, Actors, Critics, Discrete, Optims};
+use stored::StoredLayout;
+
 use super::candidates::items_of_each;
 use super::td3::{ActingCache, Selection, Td3Base, gather_rows, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{InitScheme, Key, TrainConfig, check};
-use crate::env::ActionSet;
+use crate::config::{InitScheme, TrainConfig};
 use crate::metrics;
 use crate::nn::{
-    Actor, Conditioning, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, Summary,
-    SummaryKind, TwinCritic, matrix, soft_update, values,
+    Actor, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix, soft_update,
+    values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::{Device, Gradients, Int, Tensor, TensorData};
+use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
-use serde_json::json;
-use std::sync::Arc;
-
-/// SAVO's own keys beyond the TD3 base that other methods read too.
-const SAVO_KEYS: &[&str] = &[
-    "list_len",
-    "selection_epsilon",
-    "selection_eps_end",
-    "selection_eps_decay_steps",
-];
-
-/// The keys SAVO declares: its summarizer, conditioning and data.
-const SAVO_DECLARED: &[Key] = &[
-    SUMMARIZER,
-    SUMMARY_HIDDEN,
-    SUMMARY_DIM,
-    SUMMARY_POOL,
-    CONDITIONING,
-    SHARED_SUMMARIZER,
-    SUCCESSIVE_DATA,
-    NOISE_PLACEMENT,
-    INIT_ADD,
-    INIT_ADD_SCOPE,
-    SUMMARY_LR,
-];
-
-/// What the ablations without summaries (`savo-no-link`, `ensemble`) read beyond the TD3 base:
-/// no actor reads the earlier proposals, so `noise_placement` changes nothing for them.
-pub(super) const ABLATION_KEYS: &[&str] = SAVO_KEYS;
-pub(super) const ABLATION_DECLARED: &[Key] = &[SUCCESSIVE_DATA, INIT_ADD, INIT_ADD_SCOPE];
-
-const SUMMARIZER: Key = Key {
-    name: "summarizer",
-    default: || json!("deepset"),
-    check: check::parses::<Summarizer>,
-    meaning: "SAVO's summary of the previous actions: `\"deepset\"`, `\"lstm\"` (bidirectional, outputs averaged) or `\"transformer\"` (one self-attention layer, residual, mean over elements); one per module",
-};
-
-const SUMMARY_HIDDEN: Key = Key {
-    name: "summary_hidden",
-    default: || json!(64),
-    check: check::positive_count,
-    meaning: "SAVO: the width of the summarizer's hidden layers",
-};
-
-const SUMMARY_DIM: Key = Key {
-    name: "summary_dim",
-    default: || json!(32),
-    check: check::positive_count,
-    meaning: "SAVO: the size of the summary z of the previous actions",
-};
-
-const SUMMARY_POOL: Key = Key {
-    name: "summary_pool",
-    default: || json!("mean"),
-    check: check::parses::<Pool>,
-    meaning: "SAVO: the deep set's pooling, `\"mean\"` or `\"max\"`",
-};
-
-const CONDITIONING: Key = Key {
-    name: "conditioning",
-    default: || json!("film"),
-    check: check::parses::<Conditioner>,
-    meaning: "SAVO: how successive modules read the summary, `\"film\"` (h <- h * gamma(z) + beta(z) after each hidden ReLU) or `\"concat\"` (z beside the input)",
-};
-
-const SHARED_SUMMARIZER: Key = Key {
-    name: "shared_summarizer",
-    default: || json!(false),
-    check: check::parses::<bool>,
-    meaning: "SAVO: one summarizer read by all successive actors and one by all successive critics, instead of one per module",
-};
-
-/// Also `td3`'s on discrete tasks, where its surrogate critic is fitted where this says.
-pub(super) const SUCCESSIVE_DATA: Key = Key {
-    name: "successive_data",
-    default: || json!("stored"),
-    check: check::parses::<SuccessiveData>,
-    meaning: "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
-};
-
-const NOISE_PLACEMENT: Key = Key {
-    name: "noise_placement",
-    default: || json!("before_next"),
-    check: check::parses::<NoisePlacement>,
-    meaning: "SAVO: exploration noise on each a_i before the next actor sees it (Algorithm 1 line 10), or `\"after_chain\"`: a noise-free chain, then noise on all K (the authors' code on continuous tasks); the noise draws are the same either way",
-};
-
-const INIT_ADD: Key = Key {
-    name: "init_add",
-    default: || json!(false),
-    check: check::parses::<bool>,
-    meaning: "SAVO: successive modules' weights perturbed by 0.5 N(0, 1) after init (paper table \"add\"); as the authors' `init_layer_add_noise`, the weights of the conditioned networks only: biases and summarizers are left as drawn",
-};
-
-const INIT_ADD_SCOPE: Key = Key {
-    name: "init_add_scope",
-    default: || json!("successive"),
-    check: check::parses::<AddScope>,
-    meaning: "SAVO: which modules `init_add` perturbs: `\"successive\"` (actors and critics 1..K-1) or `\"all\"`, actor 0 and the discrete surrogate Q_0 too, as the authors' code applies `init_layer_add_noise` to every cell of its actor and critic lists (`large_rl/policy/arch/arddpg.py`)",
-};
-
-const SUMMARY_LR: Key = Key {
-    name: "summary_lr",
-    default: || json!(0.0),
-    check: check::non_negative,
-    meaning: "SAVO: the summarizers' (list encoders') Adam step size, the paper's table's list-encoder lr (5e-4; the authors' `savo` block forces `WOLP_list_enc_lr = 3e-4`, `large_rl/commons/args.py`); 0: each summarizer trains at its modules' rate (`actor_lr` or `critic_lr`)",
-};
-
-/// Which of SAVO's modules `init_add` perturbs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum AddScope {
-    /// Successive actors and critics (i >= 1).
-    Successive,
-    /// Every actor, the successive critics and the discrete surrogate Q_0 (the authors' code).
-    All,
-}
-
-/// How a deep set pools its elements.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Pool {
-    Mean,
-    Max,
-}
-
-/// What summarizes the previous actions for SAVO's successive modules.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Summarizer {
-    /// Per-element MLP, pooled, output MLP.
-    Deepset,
-    /// Bidirectional LSTM over the sequence of previous actions.
-    Lstm,
-    /// One self-attention layer over the previous actions.
-    Transformer,
-}
-
-/// How successive modules are conditioned on the summary of previous actions (the key
-/// `conditioning`; `nn::Conditioning` is the whole recipe built from it).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Conditioner {
-    /// h <- h * gamma(z) + beta(z) after each hidden ReLU.
-    Film,
-    /// z concatenated to the input.
-    Concat,
-}
-
-/// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SuccessiveData {
-    /// The proposals as made while acting, noise included, stored with each transition
-    /// (Algorithm 1, line 16; the authors' code).
-    Stored,
-    /// The current noise-free proposals pi_j(s), recomputed at update time.
-    Current,
-}
-
-/// Where SAVO's exploration noise enters the chain of proposals.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum NoisePlacement {
-    /// On each a_i before the next actor sees it (Algorithm 1, line 10).
-    BeforeNext,
-    /// On all K after a noise-free chain (the authors' code on continuous tasks).
-    AfterChain,
-}
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
@@ -230,185 +74,6 @@ pub enum Variant {
     NoLink,
     /// K unlinked actors all ascending the primary critic; no successive critics.
     Ensemble,
-}
-
-/// Actor 0, actors 1..K-1 and, with `shared_summarizer`, the one summarizer they all read.
-#[derive(Module, Debug)]
-struct Actors {
-    first: Actor,
-    successive: Vec<SuccessiveActor>,
-    summary: Option<Summary>,
-}
-
-impl Actors {
-    /// Per actor 0..K-1, whether it has a summarizer of its own.
-    fn owners(&self) -> Vec<bool> {
-        let successive = self.successive.iter().map(|a| a.has_own_summary());
-        std::iter::once(false).chain(successive).collect()
-    }
-
-    /// Actor i >= 1 given the previous proposals a_0..a_{i-1}.
-    fn nth(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
-        self.successive[i - 1].forward(obs, previous, self.summary.as_ref())
-    }
-
-    /// The K successive proposals (noise-free) at `obs`.
-    fn propose(&self, obs: &Tensor<2>) -> Vec<Tensor<2>> {
-        let mut list = vec![self.first.forward(obs.clone())];
-        for i in 1..=self.successive.len() {
-            let next = self.nth(i, obs.clone(), &list);
-            list.push(next);
-        }
-        list
-    }
-}
-
-/// Successive critics Q_1..Q_{K-1} and, with `shared_summarizer`, their one summarizer.
-#[derive(Module, Debug)]
-struct Critics {
-    successive: Vec<SuccessiveCritic>,
-    summary: Option<Summary>,
-}
-
-impl Critics {
-    /// Per successive critic, whether it has a summarizer of its own.
-    fn owners(&self) -> Vec<bool> {
-        self.successive
-            .iter()
-            .map(|c| c.has_own_summary())
-            .collect()
-    }
-
-    /// Q_i(s, a_<i, act), i >= 1.
-    fn q(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>], act: Tensor<2>) -> Tensor<2> {
-        self.successive[i - 1].forward(obs, previous, act, self.summary.as_ref())
-    }
-
-    /// Q_i at each of `acts`, summarizing a_<i once.
-    fn q_each<const N: usize>(
-        &self,
-        i: usize,
-        obs: Tensor<2>,
-        previous: &[Tensor<2>],
-        acts: [Tensor<2>; N],
-    ) -> [Tensor<2>; N] {
-        self.successive[i - 1].forward_each(obs, previous, acts, self.summary.as_ref())
-    }
-}
-
-/// One optimizer per module (each clips its own gradient norm) and one for a shared summarizer;
-/// with `summary_lr`, one per module's own summarizer too (module i's entry, `None` without).
-struct Optims {
-    modules: Vec<Optim>,
-    summary: Option<Optim>,
-    own_summaries: Vec<Option<Optim>>,
-}
-
-/// A module's own summarizer, which `summary_lr` steps apart from the rest of the module.
-trait OwnSummary {
-    fn own_summary(&mut self) -> Option<&mut Summary>;
-}
-
-impl OwnSummary for Actor {
-    fn own_summary(&mut self) -> Option<&mut Summary> {
-        None
-    }
-}
-
-impl OwnSummary for SuccessiveActor {
-    fn own_summary(&mut self) -> Option<&mut Summary> {
-        self.summary_mut()
-    }
-}
-
-impl OwnSummary for SuccessiveCritic {
-    fn own_summary(&mut self) -> Option<&mut Summary> {
-        self.summary_mut()
-    }
-}
-
-impl Optims {
-    /// Steps taken by all of them.
-    fn steps(&self) -> u64 {
-        self.modules
-            .iter()
-            .chain(&self.summary)
-            .chain(self.own_summaries.iter().flatten())
-            .map(Optim::steps)
-            .sum()
-    }
-
-    /// `owners[i]`: whether module i has a summarizer of its own.
-    fn new(owners: &[bool], shared: bool, lr: f64, config: &TrainConfig) -> Self {
-        let adam = |lr| Optim::adam(lr, config.grad_clip);
-        let summary_lr: f64 = SUMMARY_LR.read(config);
-        let (own_lr, apart) = if summary_lr > 0.0 {
-            (summary_lr, true)
-        } else {
-            (lr, false)
-        };
-        Self {
-            modules: owners.iter().map(|_| adam(lr)).collect(),
-            summary: shared.then(|| adam(own_lr)),
-            own_summaries: owners
-                .iter()
-                .map(|owns| (*owns && apart).then(|| adam(own_lr)))
-                .collect(),
-        }
-    }
-
-    /// Steps module `i` with its share of `grads`: its own summarizer first when it has an
-    /// optimizer of its own (which takes the summarizer's gradients), then the rest.
-    fn apply<M: Module + OwnSummary>(&mut self, i: usize, module: &mut M, grads: &mut Gradients) {
-        if let (Some(opt), Some(summary)) = (&mut self.own_summaries[i], module.own_summary()) {
-            *summary = opt.apply(summary.clone(), grads);
-        }
-        *module = self.modules[i].apply(module.clone(), grads);
-    }
-
-    /// Steps the shared summarizer, if there is one, with its share of `grads`.
-    fn apply_summary(&mut self, summary: &mut Option<Summary>, grads: &mut Gradients) {
-        if let (Some(summary), Some(opt)) = (summary, &mut self.summary) {
-            *summary = opt.apply(summary.clone(), grads);
-        }
-    }
-}
-
-impl Persist for Optims {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        self.modules.persist(snapshot)?;
-        self.summary.persist(snapshot)?;
-        self.own_summaries.persist(snapshot)
-    }
-}
-
-/// The plain (no-autodiff) copies used to act: actors and the primary critic that selects.
-struct ActingCopies {
-    actors: Actors,
-    critic: TwinCritic,
-}
-
-impl ActingCopies {
-    fn of(actors: &Actors, critic: &TwinCritic) -> Self {
-        Self {
-            actors: actors.valid(),
-            critic: critic.valid(),
-        }
-    }
-}
-
-/// Discrete tasks: the items and the surrogate Q_0 that actor 0 (and ensemble actors) ascend.
-struct Discrete {
-    set: Arc<ActionSet>,
-    surrogate: SuccessiveCritic,
-    opt: Optim,
-}
-
-impl Persist for Discrete {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.module(&mut self.surrogate)?;
-        self.opt.persist(snapshot)
-    }
 }
 
 pub struct Savo {
@@ -433,89 +98,6 @@ pub struct Savo {
     extras: Vec<f32>,
     /// Draws of the warm-up rows' proposals.
     warmup: ChaCha8Rng,
-}
-
-/// SAVO's replay extras per transition: the K proposals as proposed (K x d; noise included,
-/// before any 1-NN mapping), on discrete tasks the index of each one's nearest item (so that
-/// updates need no search), and the index of the executed proposal (the executed action is
-/// that proposal, or its item: updates take its Qbar from the proposals'). In f32, which holds
-/// item indices exactly up to 2^24.
-#[derive(Debug, Clone, Copy)]
-struct StoredLayout {
-    k: usize,
-    d: usize,
-    discrete: bool,
-}
-
-/// Stored proposals of a minibatch, proposal by proposal, each [n, d] (plain device).
-struct StoredBatch {
-    proposals: Vec<Tensor<2>>,
-    /// Discrete tasks: the proposals' items, which the primary critic scores instead.
-    items: Option<Vec<Tensor<2>>>,
-    /// Per row, the index of the executed proposal [n, 1]: the executed action is that
-    /// proposal (its item on discrete tasks), so its Qbar is one of theirs.
-    chosen: Tensor<2, Int>,
-}
-
-impl StoredLayout {
-    fn width(&self) -> usize {
-        self.k * self.d + if self.discrete { self.k } else { 0 } + 1
-    }
-
-    /// Rows of `proposals` (each row-major over the same rows), their nearest `items`
-    /// (proposal-major, discrete tasks only) and the `chosen` proposal of each row.
-    fn pack(&self, proposals: &[Vec<f32>], items: Option<&[usize]>, chosen: &[usize]) -> Vec<f32> {
-        let (k, d, rows) = (self.k, self.d, chosen.len());
-        let mut out = Vec::with_capacity(rows * self.width());
-        for (r, executed) in chosen.iter().enumerate() {
-            for a in proposals {
-                out.extend_from_slice(&a[r * d..(r + 1) * d]);
-            }
-            if let Some(items) = items {
-                out.extend((0..k).map(|i| items[i * rows + r] as f32));
-            }
-            out.push(*executed as f32);
-        }
-        out
-    }
-
-    fn unpack(
-        &self,
-        extras: &[f32],
-        n: usize,
-        set: Option<&ActionSet>,
-        plain: &Device,
-    ) -> StoredBatch {
-        let (k, d, w) = (self.k, self.d, self.width());
-        debug_assert_eq!(extras.len(), n * w, "a batch of stored proposals");
-        let column = |i: usize| -> Vec<f32> {
-            extras
-                .chunks(w)
-                .flat_map(|row| row[i * d..(i + 1) * d].iter().copied())
-                .collect()
-        };
-        let tensors = |rows: Vec<Vec<f32>>| -> Vec<Tensor<2>> {
-            rows.into_iter().map(|a| matrix(a, n, d, plain)).collect()
-        };
-        let items = set.map(|set| {
-            tensors(
-                (0..k)
-                    .map(|i| {
-                        extras
-                            .chunks(w)
-                            .flat_map(|row| set.rep(row[k * d + i] as usize).iter().copied())
-                            .collect()
-                    })
-                    .collect(),
-            )
-        });
-        let chosen = extras.chunks(w).map(|row| row[w - 1] as i64).collect();
-        StoredBatch {
-            proposals: tensors((0..k).map(column).collect()),
-            items,
-            chosen: Tensor::from_data(TensorData::new(chosen, [n, 1]), plain),
-        }
-    }
 }
 
 impl Savo {
@@ -668,84 +250,6 @@ impl Savo {
         self.actors.successive.len() + 1
     }
 
-    /// Trains Q_1..Q_{K-1} (and the discrete surrogate Q_0) on the pruned targets, at the
-    /// stored proposals or (`successive_data = "current"`) at the current ones, which it then
-    /// returns (detached) for the actors' update.
-    fn update_successive_critics(&mut self, batch: &Batch) -> Option<Vec<Tensor<2>>> {
-        let n = batch.size;
-        let plain = &self.base.compute.plain.clone();
-        let obs_plain = matrix(batch.obs.clone(), n, self.base.obs_dim, plain);
-        let set = self.discrete.as_ref().map(|d| d.set.clone());
-        let (proposals, scored, chosen) = match self.stored {
-            Some(layout) => {
-                let stored = layout.unpack(&batch.extras, n, set.as_deref(), plain);
-                let scored = stored.items.unwrap_or_else(|| stored.proposals.clone());
-                (stored.proposals, scored, Some(stored.chosen))
-            }
-            None => {
-                let proposals = self.acting_copies().actors.propose(&obs_plain);
-                let scored = items_of_each(set.as_deref(), proposals.clone());
-                (proposals, scored, None)
-            }
-        };
-        let current = chosen.is_none();
-        let qbar: Vec<Tensor<2>> = scored
-            .into_iter()
-            .map(|a| self.base.primary.target.min_q(obs_plain.clone(), a))
-            .collect();
-        let qbar_taken = match chosen {
-            Some(chosen) => Tensor::cat(qbar.clone(), 1).gather(1, chosen),
-            None => {
-                let taken = matrix(batch.actions.clone(), n, self.base.act_dim, plain);
-                self.base.primary.target.min_q(obs_plain, taken)
-            }
-        };
-
-        let train = &self.base.compute.train;
-        let obs = matrix(batch.obs.clone(), n, self.base.obs_dim, train);
-        let taken = matrix(batch.actions.clone(), n, self.base.act_dim, train);
-        let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
-        let mut best_before = qbar[0].clone();
-        let mut total: Option<Tensor<1>> = self.discrete.as_ref().map(|d| {
-            let [on_proposal, on_taken] = d.surrogate.forward_each(
-                obs.clone(),
-                &[],
-                [previous[0].clone(), taken.clone()],
-                None,
-            );
-            (on_proposal - qbar[0].clone().autodiff()).square().mean()
-                + (on_taken - qbar_taken.clone().autodiff()).square().mean()
-        });
-        for i in 1..self.critics.successive.len() + 1 {
-            let best = best_before.clone().max_pair(qbar[i].clone());
-            let taken_target = qbar_taken.clone().max_pair(best_before.clone());
-            let prev = &previous[..i];
-            let [on_proposal, on_taken] =
-                self.critics
-                    .q_each(i, obs.clone(), prev, [previous[i].clone(), taken.clone()]);
-            let loss = (on_proposal - best.clone().autodiff()).square().mean()
-                + (on_taken - taken_target.autodiff()).square().mean();
-            // Q_i's loss reaches only Q_i (and a shared summarizer): one backward serves all.
-            total = Some(match total {
-                Some(t) => t + loss,
-                None => loss,
-            });
-            best_before = best;
-        }
-        let total = total.expect("successive critics or a surrogate to train");
-        self.last_successive_loss = Some(total.clone().inner());
-        let mut grads = total.backward();
-        if let Some(d) = &mut self.discrete {
-            d.surrogate = d.opt.apply(d.surrogate.clone(), &mut grads);
-        }
-        let opts = &mut self.critic_opts;
-        for (i, critic) in self.critics.successive.iter_mut().enumerate() {
-            opts.apply(i, critic, &mut grads);
-        }
-        opts.apply_summary(&mut self.critics.summary, &mut grads);
-        current.then_some(proposals)
-    }
-
     /// Moves with every step of the actors' and the primary critic's optimizers.
     fn acting_version(&self) -> u64 {
         self.actor_opts.steps() + self.base.primary.steps()
@@ -773,20 +277,6 @@ fn final_norm(actor: Actor, config: &TrainConfig, device: &Device) -> Actor {
         actor.with_final_norm(device)
     } else {
         actor
-    }
-}
-
-fn conditioning_of(config: &TrainConfig, linked: bool) -> Conditioning {
-    let kind = match SUMMARIZER.read(config) {
-        Summarizer::Deepset => SummaryKind::DeepSet,
-        Summarizer::Lstm => SummaryKind::Lstm,
-        Summarizer::Transformer => SummaryKind::Transformer,
-    };
-    Conditioning {
-        summary: linked.then_some((kind, SUMMARY_HIDDEN.read(config), SUMMARY_DIM.read(config))),
-        max_pool: SUMMARY_POOL.read::<Pool>(config) == Pool::Max,
-        film: CONDITIONING.read::<Conditioner>(config) == Conditioner::Film,
-        shared: SHARED_SUMMARIZER.read(config),
     }
 }
 
