@@ -1,6 +1,6 @@
 //! One look per method across every figure: a colour from a ten-colour palette (Tableau 10,
-//! in registry order) and, for the second five methods, a dashed line, so that ten methods
-//! stay apart in colour and in print.
+//! in registry order) and a dash pattern for each further five methods (solid, dashed, dotted,
+//! long dashes), so that twenty methods stay apart, in colour and in print.
 
 use crate::agent::entries;
 use plotters::prelude::*;
@@ -39,14 +39,21 @@ impl LineStyle {
     /// The style of `method` in every figure; unknown names get a grey dotted line.
     pub fn of_method(method: &str) -> Self {
         match entries().iter().position(|m| m.name == method) {
-            Some(i) => Self {
-                color: PALETTE[i % PALETTE.len()],
-                dash: (i >= 5).then_some((8, 4)),
-            },
+            Some(i) => Self::of_registered(i),
             None => Self {
                 color: RGBColor(90, 90, 90),
                 dash: Some((2, 3)),
             },
+        }
+    }
+
+    /// The look of the `i`th registered method: its colour cycles through the palette and its
+    /// dash pattern changes every five methods, so the first twenty looks all differ.
+    fn of_registered(i: usize) -> Self {
+        const DASHES: [Option<(u32, u32)>; 4] = [None, Some((8, 4)), Some((2, 3)), Some((14, 4))];
+        Self {
+            color: PALETTE[i % PALETTE.len()],
+            dash: DASHES[i / 5 % DASHES.len()],
         }
     }
 
@@ -77,15 +84,22 @@ mod tests {
 
     #[test]
     fn every_method_has_its_own_look() {
-        let looks: Vec<LineStyle> = entries()
-            .into_iter()
-            .map(|m| LineStyle::of_method(m.name))
-            .collect();
+        // The registered methods and those a program adds (`agent::register`), up to twenty.
+        assert!(
+            entries().len() <= 20,
+            "more methods than looks: add dash patterns"
+        );
+        let looks: Vec<LineStyle> = (0..20).map(LineStyle::of_registered).collect();
         for (i, a) in looks.iter().enumerate() {
-            for b in &looks[i + 1..] {
-                assert!(a.color != b.color, "two methods share a colour");
+            for (j, b) in looks.iter().enumerate().skip(i + 1) {
+                assert!(a != b, "methods {i} and {j} share a look: {a:?}");
             }
         }
-        assert_eq!(LineStyle::of_method("savo"), LineStyle::of_method("savo"));
+        // The first ten, the paper's methods, differ in colour alone.
+        for (i, a) in looks[..10].iter().enumerate() {
+            assert!(looks[i + 1..10].iter().all(|b| a.color != b.color));
+        }
+        let savo = entries().iter().position(|m| m.name == "savo").unwrap();
+        assert_eq!(LineStyle::of_method("savo"), LineStyle::of_registered(savo));
     }
 }
