@@ -623,3 +623,49 @@ fn command_line_typos_get_a_did_you_mean() {
         assert!(!ok && out.contains(hint), "{args:?}: {out}");
     }
 }
+
+#[test]
+fn compare_finds_one_changed_number_between_two_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    std::fs::write(cwd.join("tiny.toml"), tiny()).unwrap();
+    for db in ["a.sqlite", "b.sqlite"] {
+        let (ok, out) = savo(&["--db", db, "run", "tiny.toml", "--quiet"], cwd);
+        assert!(ok, "{out}");
+    }
+    // The same jobs run twice give the same numbers, bit for bit (wall times aside).
+    let (ok, out) = savo(&["--db", "a.sqlite", "compare", "b.sqlite"], cwd);
+    assert!(
+        ok && out.contains("4 job(s) done in both, 4 identical"),
+        "{out}"
+    );
+
+    let changed: String = {
+        let b = Connection::open(cwd.join("b.sqlite")).unwrap();
+        b.execute(
+            "UPDATE eval_metrics SET value = value * (1 + 1e-15)
+             WHERE rowid = (SELECT MAX(rowid) FROM eval_metrics WHERE value != 0)",
+            [],
+        )
+        .unwrap();
+        b.query_row(
+            "SELECT job_key FROM eval_metrics WHERE rowid = (SELECT MAX(rowid) FROM eval_metrics WHERE value != 0)",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap()
+    };
+    let (ok, out) = savo(&["--db", "a.sqlite", "compare", "b.sqlite", "--json"], cwd);
+    assert!(!ok, "a changed number must fail the comparison: {out}");
+    let report: serde_json::Value =
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(report["identical"], 3, "{out}");
+    let differing = report["differing"].as_array().unwrap();
+    assert!(
+        differing.len() == 1 && differing[0].as_str().unwrap().starts_with(&changed),
+        "{out}"
+    );
+
+    let (ok, out) = savo(&["--db", "a.sqlite", "compare", "none.sqlite"], cwd);
+    assert!(!ok && out.contains("no database at none.sqlite"), "{out}");
+}

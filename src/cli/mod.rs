@@ -175,6 +175,9 @@ enum Command {
     Train(run::TrainArgs),
     /// One job: its config, status, attempts and curve.
     Show(status::ShowArgs),
+    /// Compare the done jobs of --db and another database by job key, every evaluation and
+    /// metric value bit for bit (exit code 1 when one differs): a build's no-regression check.
+    Compare(status::CompareArgs),
     /// The methods, with their own keys.
     Methods,
     /// The environments, with their own keys.
@@ -271,6 +274,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Merge(args) => slurm::merge_command(args, db),
         Command::Status(args) => status::status_command(args, db),
         Command::Show(args) => status::show_command(args, db),
+        Command::Compare(args) => status::compare_command(args, db),
         Command::Methods => {
             for m in crate::agent::entries() {
                 let tasks = if m.discrete {

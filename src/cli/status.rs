@@ -1,11 +1,13 @@
-//! `status` and `show`: what a database holds, by job status or one job at a time. The
-//! reports are built in `sweep::status`; here they are only rendered, as text or JSON.
+//! `status`, `show` and `compare`: what a database holds, by job status, one job at a time,
+//! or against another database. The reports are built in `sweep::status`; here they are only
+//! rendered, as text or JSON.
 
 use super::Db;
-use crate::sweep::status::{JobReport, StatusReport};
+use crate::sweep::status::{CompareReport, JobReport, StatusReport};
 use anyhow::Result;
 use serde::Serialize;
 use std::fmt::Display;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(clap::Args)]
@@ -39,6 +41,25 @@ pub(super) struct ShowArgs {
 pub(super) fn show_command(args: ShowArgs, db: Db) -> Result<ExitCode> {
     render(&JobReport::of(&db.db, &args.key)?, args.json)?;
     Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args)]
+pub(super) struct CompareArgs {
+    /// The other database (the first is --db).
+    other: PathBuf,
+    /// The comparison as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub(super) fn compare_command(args: CompareArgs, db: Db) -> Result<ExitCode> {
+    let report = CompareReport::of(&db.db, &args.other)?;
+    render(&report, args.json)?;
+    Ok(if report.agrees() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
 }
 
 /// `report` on stdout, as one line of JSON or as its text.

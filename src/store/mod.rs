@@ -17,7 +17,7 @@ mod schema;
 mod writes;
 
 pub use merge::MergeReport;
-pub use queries::{DoneJob, JobRow, JobValues, StoredEval};
+pub use queries::{DoneJob, JobRow, JobValues, StoredEval, StoredNumbers};
 use schema::{MIGRATIONS, SCHEMA};
 
 pub const SCHEMA_VERSION: i64 = 6;

@@ -320,6 +320,82 @@ impl Store {
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
 
+    /// Every done job's stored numbers (evaluations and metrics, without wall times), by job
+    /// key: what two runs of the same jobs must agree on (`compare`).
+    pub fn done_numbers(&self) -> Result<BTreeMap<String, StoredNumbers>, StoreError> {
+        let e = |e| self.err(e);
+        let mut out: BTreeMap<String, StoredNumbers> = BTreeMap::new();
+        let done = "SELECT job_key FROM jobs WHERE status = 'done'";
+        let mut stmt = self
+            .conn
+            .prepare(&format!(
+                "SELECT job_key, method, env FROM jobs WHERE job_key IN ({done})"
+            ))
+            .map_err(e)?;
+        let rows = stmt
+            .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?)))
+            .map_err(e)?;
+        for row in rows {
+            let (key, method, env) = row.map_err(e)?;
+            out.insert(
+                key,
+                StoredNumbers {
+                    method,
+                    env,
+                    evals: Vec::new(),
+                    metrics: Vec::new(),
+                },
+            );
+        }
+        let mut stmt = self
+            .conn
+            .prepare(&format!(
+                "SELECT job_key, step, return_mean, return_std FROM evals
+                 WHERE job_key IN ({done}) ORDER BY job_key, step"
+            ))
+            .map_err(e)?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, i64>(1)? as u64,
+                    r.get(2)?,
+                    r.get(3)?,
+                ))
+            })
+            .map_err(e)?;
+        for row in rows {
+            let (key, step, mean, std) = row.map_err(e)?;
+            if let Some(job) = out.get_mut(&key) {
+                job.evals.push((step, mean, std));
+            }
+        }
+        let mut stmt = self
+            .conn
+            .prepare(&format!(
+                "SELECT job_key, step, name, value FROM eval_metrics
+                 WHERE job_key IN ({done}) ORDER BY job_key, step, name"
+            ))
+            .map_err(e)?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, String>(0)?,
+                    r.get::<_, i64>(1)? as u64,
+                    r.get(2)?,
+                    r.get(3)?,
+                ))
+            })
+            .map_err(e)?;
+        for row in rows {
+            let (key, step, name, value) = row.map_err(e)?;
+            if let Some(job) = out.get_mut(&key) {
+                job.metrics.push((step, name, value));
+            }
+        }
+        Ok(out)
+    }
+
     /// The done jobs of `sweep` (or all), ordered by env, method, seed and key.
     pub fn done_jobs(&self, sweep: Option<&str>) -> Result<Vec<DoneJob>, StoreError> {
         let mut stmt = self
@@ -411,6 +487,35 @@ pub struct StoredEval {
     pub return_mean: f64,
     pub return_std: f64,
     pub wall_seconds: f64,
+}
+
+/// A done job's stored numbers: (step, mean return, its spread) per evaluation and (step,
+/// name, value) per metric value, in step and name order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredNumbers {
+    pub method: String,
+    pub env: String,
+    pub evals: Vec<(u64, f64, f64)>,
+    pub metrics: Vec<(u64, String, f64)>,
+}
+
+impl StoredNumbers {
+    /// Whether `other` holds the same numbers, bit for bit (NaN equal to itself).
+    pub fn same_bits(&self, other: &Self) -> bool {
+        let evals = |n: &Self| -> Vec<(u64, u64, u64)> {
+            n.evals
+                .iter()
+                .map(|(s, m, d)| (*s, m.to_bits(), d.to_bits()))
+                .collect()
+        };
+        let same_metrics = self.metrics.len() == other.metrics.len()
+            && self
+                .metrics
+                .iter()
+                .zip(&other.metrics)
+                .all(|(a, b)| a.0 == b.0 && a.1 == b.1 && a.2.to_bits() == b.2.to_bits());
+        evals(self) == evals(other) && same_metrics
+    }
 }
 
 /// A done job's identity and configuration.

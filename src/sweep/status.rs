@@ -1,8 +1,9 @@
-//! What a database holds, as reports that serialize (`status --json`, `show --json`) and
-//! print (`status`, `show`): the command line only chooses between the two.
+//! What a database holds, as reports that serialize (`status --json`, `show --json`,
+//! `compare --json`) and print (`status`, `show`, `compare`): the command line only chooses
+//! between the two.
 
 use crate::checkpoint::{self, Checkpoint};
-use crate::store::{JobRow, RunningJob, Status, Store, StoredEval};
+use crate::store::{JobRow, RunningJob, Status, Store, StoredEval, StoredNumbers};
 use crate::sweep::holder;
 use anyhow::{Result, bail};
 use serde::Serialize;
@@ -215,6 +216,90 @@ impl fmt::Display for Curve<'_> {
                 "{:>10}  {:>12.2}  {:>10.2}",
                 e.step, e.return_mean, e.return_std
             )?;
+        }
+        Ok(())
+    }
+}
+
+/// Two databases' done jobs compared by key, their numbers bit for bit: what a refactor or
+/// another build must leave unchanged (`sweeps/check.toml` run with each build).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CompareReport {
+    pub database: String,
+    pub other: String,
+    /// Done in both, with the same evaluations and metric values.
+    pub identical: usize,
+    /// Done in both, with some number different: "key (method on env)".
+    pub differing: Vec<String>,
+    /// Done in one database only.
+    pub only_in_database: Vec<String>,
+    pub only_in_other: Vec<String>,
+    /// Evaluations and metric values compared.
+    pub evals: usize,
+    pub metric_values: usize,
+}
+
+impl CompareReport {
+    pub fn of(db: &Path, other: &Path) -> Result<Self> {
+        let (a, b) = (open(db)?.done_numbers()?, open(other)?.done_numbers()?);
+        let label = |key: &str, n: &StoredNumbers| format!("{key} ({} on {})", n.method, n.env);
+        let only = |x: &BTreeMap<String, StoredNumbers>, y: &BTreeMap<String, StoredNumbers>| {
+            x.iter()
+                .filter(|(k, _)| !y.contains_key(*k))
+                .map(|(k, n)| label(k, n))
+                .collect()
+        };
+        let mut report = Self {
+            database: db.display().to_string(),
+            other: other.display().to_string(),
+            identical: 0,
+            differing: Vec::new(),
+            only_in_database: only(&a, &b),
+            only_in_other: only(&b, &a),
+            evals: 0,
+            metric_values: 0,
+        };
+        for (key, numbers) in &a {
+            let Some(theirs) = b.get(key) else { continue };
+            report.evals += numbers.evals.len();
+            report.metric_values += numbers.metrics.len();
+            if numbers.same_bits(theirs) {
+                report.identical += 1;
+            } else {
+                report.differing.push(label(key, numbers));
+            }
+        }
+        Ok(report)
+    }
+
+    /// True when every job done in both holds the same numbers.
+    pub fn agrees(&self) -> bool {
+        self.differing.is_empty()
+    }
+}
+
+impl fmt::Display for CompareReport {
+    fn fmt(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        writeln!(
+            f,
+            "{} against {}: {} job(s) done in both, {} identical bit for bit, {} differing \
+             ({} evaluations and {} metric values compared)",
+            self.database,
+            self.other,
+            self.identical + self.differing.len(),
+            self.identical,
+            self.differing.len(),
+            self.evals,
+            self.metric_values
+        )?;
+        for (what, keys) in [
+            ("differs", &self.differing),
+            ("done only in the first", &self.only_in_database),
+            ("done only in the second", &self.only_in_other),
+        ] {
+            for key in keys {
+                writeln!(f, "  {what}: {key}")?;
+            }
         }
         Ok(())
     }
