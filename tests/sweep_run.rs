@@ -262,14 +262,15 @@ fn cli_list_run_status_report_train() {
         cwd.join("results/results.sqlite").exists(),
         "default database path"
     );
-    // The commit stored is the binary's own build commit, though it runs outside any
-    // checkout (a temporary folder).
-    let head = Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+    // The commit stored is the binary's own build commit (build.rs, which also builds this
+    // test), though it runs outside any checkout (a temporary folder, where asking git at run
+    // time would give nothing).
+    let built = env!("SAVO_BUILD_COMMIT");
+    let commit = built.trim_end_matches("-dirty");
+    assert!(
+        commit.len() == 12 && commit.chars().all(|c| c.is_ascii_hexdigit()),
+        "a build from this checkout names its commit: {built}"
+    );
     let stored: Vec<String> = Connection::open(cwd.join("results/results.sqlite"))
         .unwrap()
         .prepare("SELECT DISTINCT git_commit FROM jobs")
@@ -278,11 +279,7 @@ fn cli_list_run_status_report_train() {
         .unwrap()
         .collect::<Result<_, _>>()
         .unwrap();
-    assert_eq!(stored.len(), 1, "{stored:?}");
-    assert!(
-        head.len() == 12 && stored[0].trim_end_matches("-dirty") == head,
-        "stored {stored:?}, HEAD {head}"
-    );
+    assert_eq!(stored, [built]);
     for env in ["pendulum", "landscape"] {
         let svg: PathBuf = cwd.join(format!("figs/learning_curves_{env}.svg"));
         assert!(std::fs::read_to_string(&svg).unwrap().contains("td3"));
