@@ -2,6 +2,7 @@
 
 use super::{CurvePoint, JobFinal, ProbeRow, Rates, RunningJob, Status, Store, StoreError};
 use rusqlite::OptionalExtension;
+use rusqlite::types::FromSql;
 use serde_json::Value;
 use std::collections::{BTreeMap, HashMap};
 
@@ -347,53 +348,40 @@ impl Store {
                 },
             );
         }
-        let mut stmt = self
-            .conn
-            .prepare(&format!(
-                "SELECT job_key, step, return_mean, return_std FROM evals
-                 WHERE job_key IN ({done}) ORDER BY job_key, step"
-            ))
-            .map_err(e)?;
-        let rows = stmt
-            .query_map([], |r| {
-                Ok((
-                    r.get::<_, String>(0)?,
-                    r.get::<_, i64>(1)? as u64,
-                    r.get(2)?,
-                    r.get(3)?,
-                ))
-            })
-            .map_err(e)?;
-        for row in rows {
-            let (key, step, mean, std) = row.map_err(e)?;
+        let evals = self.keyed_steps::<f64, f64>(&format!(
+            "SELECT job_key, step, return_mean, return_std FROM evals
+             WHERE job_key IN ({done}) ORDER BY job_key, step"
+        ))?;
+        for (key, step, mean, std) in evals {
             if let Some(job) = out.get_mut(&key) {
                 job.evals.push((step, mean, std));
             }
         }
-        let mut stmt = self
-            .conn
-            .prepare(&format!(
-                "SELECT job_key, step, name, value FROM eval_metrics
-                 WHERE job_key IN ({done}) ORDER BY job_key, step, name"
-            ))
-            .map_err(e)?;
-        let rows = stmt
-            .query_map([], |r| {
-                Ok((
-                    r.get::<_, String>(0)?,
-                    r.get::<_, i64>(1)? as u64,
-                    r.get(2)?,
-                    r.get(3)?,
-                ))
-            })
-            .map_err(e)?;
-        for row in rows {
-            let (key, step, name, value) = row.map_err(e)?;
+        let metrics = self.keyed_steps::<String, f64>(&format!(
+            "SELECT job_key, step, name, value FROM eval_metrics
+             WHERE job_key IN ({done}) ORDER BY job_key, step, name"
+        ))?;
+        for (key, step, name, value) in metrics {
             if let Some(job) = out.get_mut(&key) {
                 job.metrics.push((step, name, value));
             }
         }
         Ok(out)
+    }
+
+    /// The rows (job key, step, a, b) that `sql` selects.
+    fn keyed_steps<A: FromSql, B: FromSql>(
+        &self,
+        sql: &str,
+    ) -> Result<Vec<(String, u64, A, B)>, StoreError> {
+        let e = |e| self.err(e);
+        let mut stmt = self.conn.prepare(sql).map_err(e)?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((r.get(0)?, r.get::<_, i64>(1)? as u64, r.get(2)?, r.get(3)?))
+            })
+            .map_err(e)?;
+        rows.collect::<Result<_, _>>().map_err(e)
     }
 
     /// The done jobs of `sweep` (or all), ordered by env, method, seed and key.
