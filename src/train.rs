@@ -267,7 +267,6 @@ struct Progress {
 /// agent, both envs and the replay buffer.
 struct Run<'j> {
     job: &'j JobSpec,
-    config: &'j TrainConfig,
     started: Instant,
     compute: Compute,
     progress: Progress,
@@ -365,7 +364,6 @@ impl<'j> Run<'j> {
         };
         Ok(Self {
             job,
-            config,
             started,
             compute,
             progress,
@@ -401,7 +399,7 @@ impl<'j> Run<'j> {
     }
 
     fn finished(&self) -> bool {
-        self.progress.step >= self.config.total_steps
+        self.progress.step >= self.job.config.total_steps
     }
 
     fn evaluation_due(&self) -> bool {
@@ -429,7 +427,7 @@ impl<'j> Run<'j> {
         if p.probes.first().is_some_and(|probe| *probe <= step) {
             p.probes.retain(|probe| *probe > step);
             let obs = self.evaluator.probe_obs.clone();
-            for probe in agent.q_landscape(&obs, self.config.probe_grid) {
+            for probe in agent.q_landscape(&obs, self.job.config.probe_grid) {
                 recorder.probe(step, &obs, probe);
             }
         }
@@ -448,7 +446,7 @@ impl<'j> Run<'j> {
         check_finite(&record)?;
         p.last_return = record.return_mean;
         recorder.eval(record);
-        p.next_eval = (step / self.config.eval_every + 1) * self.config.eval_every;
+        p.next_eval = (step / self.job.config.eval_every + 1) * self.job.config.eval_every;
         Ok(())
     }
 
@@ -469,7 +467,7 @@ impl<'j> Run<'j> {
     /// Collect: one step of every env copy, with uniformly random actions during warm-up and
     /// the agent's exploring ones after it, into the replay buffer.
     fn collect(&mut self) {
-        let config = self.config;
+        let config = &self.job.config;
         let p = &mut self.progress;
         let n = config.num_envs;
         let (actions, extras) = if p.step < config.warmup_steps {
@@ -511,7 +509,7 @@ impl<'j> Run<'j> {
     /// Learn: once warm-up is over, `updates_per_phase` updates for every `update_every`
     /// transitions collected since the last phase, each on a fresh minibatch.
     fn learn(&mut self) {
-        let config = self.config;
+        let config = &self.job.config;
         let p = &mut self.progress;
         if p.step < config.warmup_steps {
             return;

@@ -329,9 +329,7 @@ impl Store {
         let done = "SELECT job_key FROM jobs WHERE status = 'done'";
         let mut stmt = self
             .conn
-            .prepare(&format!(
-                "SELECT job_key, method, env FROM jobs WHERE job_key IN ({done})"
-            ))
+            .prepare("SELECT job_key, method, env FROM jobs WHERE status = 'done'")
             .map_err(e)?;
         let rows = stmt
             .query_map([], |r| Ok((r.get::<_, String>(0)?, r.get(1)?, r.get(2)?)))
