@@ -134,9 +134,16 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
                 emit(BenchRow::new(name, rate, "updates/s"));
                 savo.push(rate);
             }
-            // K = 1 is TD3 operation for operation.
+            // Over the `td3` agent's own update at the same nets (SAVO's K = 1 path gives the
+            // same numbers, not necessarily at the same speed).
+            let td3 = updates("td3", 1, &[256, 256], options)?;
+            emit(BenchRow::new(
+                "td3 update, 256-256 nets, batch 256",
+                td3,
+                "updates/s",
+            ));
             let name = "savo K = 3 update, cost over td3's (256-256)";
-            emit(BenchRow::new(name, savo[0] / savo[1], "x").at_most(2.5));
+            emit(BenchRow::new(name, td3 / savo[1], "x").at_most(2.5));
         }
         if wanted("pendulum") {
             emit(env_steps(options));

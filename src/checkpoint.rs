@@ -24,7 +24,8 @@ use thiserror::Error;
 ///
 /// Format 4: the single-actor methods save their actor half as one `TrainedActor`.
 /// Format 5: each exploration process saves the noise it applied since the last evaluation.
-pub const FORMAT_VERSION: u32 = 5;
+/// Format 6: `td3` is an agent of its own, no longer SAVO's with K = 1.
+pub const FORMAT_VERSION: u32 = 6;
 const MAGIC: &[u8; 8] = b"SAVOCKPT";
 const HASH_LEN: usize = 32;
 

@@ -101,7 +101,13 @@ fn the_modules_imports_form_no_loop_but_the_known_debt() {
             }
         }
     }
-    // Depth-first search for a back edge.
+    if let Some(cycle) = find_loop(&edges) {
+        panic!("a loop of imports: {}", cycle.join(" -> "));
+    }
+}
+
+/// A loop in `edges`, by depth-first search for a back edge.
+fn find_loop(edges: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
     fn visit(
         node: &str,
         edges: &BTreeMap<String, BTreeSet<String>>,
@@ -127,13 +133,132 @@ fn the_modules_imports_form_no_loop_but_the_known_debt() {
         None
     }
     let mut done = BTreeSet::new();
-    for node in edges.keys() {
-        let cycle = visit(node, &edges, &mut Vec::new(), &mut done);
-        assert!(
-            cycle.is_none(),
-            "a loop of imports: {}",
-            cycle.unwrap().join(" -> ")
-        );
+    edges
+        .keys()
+        .find_map(|node| visit(node, edges, &mut Vec::new(), &mut done))
+}
+
+/// The module path of a file under `src/` (`agent/savo/mod.rs`: `agent::savo`).
+fn module_path(under_src: &Path) -> Vec<String> {
+    let mut path: Vec<String> = under_src
+        .iter()
+        .map(|c| c.to_string_lossy().trim_end_matches(".rs").to_string())
+        .collect();
+    if path.last().is_some_and(|l| l == "mod") {
+        path.pop();
+    }
+    path
+}
+
+/// The paths a `use` tree or an expression names from `text` on (after `super::` or
+/// `crate::`): `a::{b, c::d}` gives a::b and a::c::d.
+fn paths(text: &str) -> Vec<Vec<String>> {
+    let text = text.trim_start();
+    if let Some(inner) = text.strip_prefix('{') {
+        let (mut depth, mut out, mut start) = (0, Vec::new(), 0);
+        for (i, c) in inner.char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' if depth == 0 => {
+                    out.extend(paths(&inner[start..i]));
+                    break;
+                }
+                '}' => depth -= 1,
+                ',' if depth == 0 => {
+                    out.extend(paths(&inner[start..i]));
+                    start = i + 1;
+                }
+                _ => {}
+            }
+        }
+        return out;
+    }
+    let name: String = text
+        .chars()
+        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+        .collect();
+    match text[name.len()..].strip_prefix("::") {
+        Some(rest) if !name.is_empty() => paths(rest)
+            .into_iter()
+            .map(|mut p| {
+                p.insert(0, name.clone());
+                p
+            })
+            .collect(),
+        _ => vec![vec![name]],
+    }
+}
+
+/// Within every folder of `src/`, the files and subfolders import each other without a loop
+/// (the folder's own `mod.rs`, which declares them, aside): no two methods of `src/agent/`
+/// lean on each other, as `td3.rs` and `savo/` once did.
+#[test]
+fn the_files_of_a_folder_import_each_other_without_a_loop() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let files: Vec<(Vec<String>, String)> = common::files_under(&root, "rs")
+        .into_iter()
+        .map(|p| {
+            let text = std::fs::read_to_string(&p).unwrap();
+            (module_path(p.strip_prefix(&root).unwrap()), text)
+        })
+        .collect();
+    let is_module = |m: &[String]| files.iter().any(|(f, _)| f.starts_with(m));
+    // Per folder, which of its children (files or subfolders) name which others.
+    let mut edges: BTreeMap<Vec<String>, BTreeMap<String, BTreeSet<String>>> = BTreeMap::new();
+    for (module, text) in &files {
+        for (at, _) in text
+            .match_indices("super::")
+            .chain(text.match_indices("crate::"))
+        {
+            if at >= 7 && text[..at].ends_with("super::") {
+                continue; // the tail of a `super::super::` chain
+            }
+            let mut rest = &text[at..];
+            let mut base = match rest.strip_prefix("crate::") {
+                Some(after) => {
+                    rest = after;
+                    Vec::new()
+                }
+                None => {
+                    rest = &rest["super::".len()..];
+                    module[..module.len() - 1].to_vec()
+                }
+            };
+            while let Some(more) = rest.strip_prefix("super::") {
+                base.pop();
+                rest = more;
+            }
+            for tail in paths(rest) {
+                let named: Vec<String> = base.iter().cloned().chain(tail).collect();
+                let common = module
+                    .iter()
+                    .zip(&named)
+                    .take_while(|(a, b)| a == b)
+                    .count();
+                let (Some(from), Some(to)) = (module.get(common), named.get(common)) else {
+                    continue;
+                };
+                if is_module(&named[..=common]) {
+                    let folder = edges.entry(module[..common].to_vec()).or_default();
+                    folder.entry(from.clone()).or_default().insert(to.clone());
+                }
+            }
+        }
+    }
+    let agent = &edges[&vec!["agent".to_string()]];
+    assert!(
+        agent["savo"].contains("td3") && agent["td3"].contains("discrete"),
+        "the scan sees the agent folder's imports: {agent:?}"
+    );
+    // The crate's own folder is the modules' test's, with its known debt.
+    for (folder, edges) in edges.iter().filter(|(folder, _)| !folder.is_empty()) {
+        if let Some(cycle) = find_loop(edges) {
+            panic!(
+                "src/{}: a loop of imports: {}",
+                folder.join("/"),
+                cycle.join(" -> ")
+            );
+        }
     }
 }
 

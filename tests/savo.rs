@@ -13,12 +13,40 @@ fn job(method: &str, env: &str, k: usize, seed: u64) -> JobSpec {
     JobSpec::resolve(method, env, seed, &overrides).unwrap()
 }
 
+/// `td3` is its own agent (`agent/td3.rs`); SAVO with K = 1 must still be it draw for draw:
+/// on continuous and discrete tasks, with every option TD3 reads, probes included.
 #[test]
 fn savo_with_k_1_gives_the_same_numbers_as_td3() {
-    for env in ["pendulum", "landscape"] {
-        let td3 = curve(&job("td3", env, 1, 3));
-        let savo = curve(&job("savo", env, 1, 3));
-        assert_eq!(common::points(&td3), common::points(&savo), "{env}");
+    let settings: [&[(&str, serde_json::Value)]; 5] = [
+        &[],
+        &[("successive_data", json!("current"))],
+        &[
+            ("init", json!("orthogonal")),
+            ("actor_final_norm", json!(true)),
+        ],
+        &[("noise", json!("ou")), ("ou_scale", json!("increment"))],
+        &[("probe_steps", json!([300])), ("probe_grid", json!(5))],
+    ];
+    for env in ["pendulum", "landscape", "mine", "recsim"] {
+        for pairs in settings {
+            let mut overrides = small_overrides(pairs);
+            overrides.insert("list_len".into(), json!(1));
+            let resolve = |method| JobSpec::resolve(method, env, 3, &overrides).unwrap();
+            let run = |method| {
+                let mut records = Everything::default();
+                let result = train(&resolve(method), DeviceKind::Flex, &mut records);
+                let trained = result.and_then(savo::train::Trained::finished).unwrap();
+                (
+                    common::points(&records.evals),
+                    records.probes,
+                    trained.param_count,
+                )
+            };
+            let (td3, savo) = (run("td3"), run("savo"));
+            assert_eq!(td3, savo, "{env} {pairs:?}");
+            let probed = pairs.iter().any(|(key, _)| *key == "probe_steps");
+            assert_eq!(!td3.1.is_empty(), probed, "{env} {pairs:?}: probes");
+        }
     }
 }
 
@@ -67,7 +95,23 @@ fn savo_k_3_is_deterministic_and_records_diagnostics() {
     }
 }
 
-/// Keeps probes as well as evaluations.
+/// Keeps every evaluation and every probe.
+#[derive(Default)]
+struct Everything {
+    evals: Vec<EvalRecord>,
+    probes: Vec<(u64, Vec<f32>, QProbe)>,
+}
+
+impl Recorder for Everything {
+    fn eval(&mut self, record: EvalRecord) {
+        self.evals.push(record);
+    }
+    fn probe(&mut self, step: u64, obs: &[f32], probe: QProbe) {
+        self.probes.push((step, obs.to_vec(), probe));
+    }
+}
+
+/// Keeps the probes of the landscape task.
 #[derive(Default)]
 struct Probes(Vec<(u64, QProbe)>);
 

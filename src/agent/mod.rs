@@ -4,6 +4,7 @@
 
 mod candidates;
 mod cem;
+mod discrete;
 mod ensemble;
 mod greedy;
 mod greedy_td3;
@@ -11,6 +12,8 @@ mod noise;
 mod savo;
 mod savo_joint;
 mod savo_no_link;
+mod selection;
+mod stored;
 mod td3;
 mod td3_sampling;
 mod wolpertinger;
@@ -165,6 +168,25 @@ pub struct QProbe {
     pub baseline: Option<f32>,
     /// The list's proposals a_0..a_{K-1} at this state (whole actions, noise-free).
     pub proposals: Vec<Vec<f32>>,
+}
+
+/// The grid of a Q-landscape probe around `a0`: its first two coordinates (the first alone
+/// for 1-D actions) swept over [-1, 1] in `grid` points each, the others held at a0. Returns
+/// the swept dimensions and the grid's actions, row-major.
+pub(crate) fn grid_around(a0: &[f32], grid: usize) -> (usize, Vec<f32>) {
+    let dims = a0.len().min(2);
+    let points = grid.pow(dims as u32);
+    let axis = |i: usize| -1.0 + 2.0 * i as f32 / (grid - 1).max(1) as f32;
+    let mut sweep = Vec::with_capacity(points * a0.len());
+    for p in 0..points {
+        let mut a = a0.to_vec();
+        a[0] = axis(p / grid.pow(dims as u32 - 1));
+        if dims == 2 {
+            a[1] = axis(p % grid);
+        }
+        sweep.extend(a);
+    }
+    (dims, sweep)
 }
 
 pub struct AgentEntry {

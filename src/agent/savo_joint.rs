@@ -3,7 +3,8 @@
 //! the target twin primary critics) and is what the actor ascends. Acting and the primary
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
-use super::td3::{ActingCache, Selection, Td3Base, TrainedActor, losses};
+use super::selection::Selection;
+use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::metrics;

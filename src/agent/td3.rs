@@ -1,21 +1,35 @@
-//! TD3 (Fujimoto et al. 2018): the `td3` method, and the core every method here builds on.
+//! TD3 (Fujimoto et al. 2018), the `td3` method, and the TD3 base every other method builds on.
 //!
-//! `td3` is SAVO with K = 1 (SPEC section 1): the same agent, so `td3` and `savo` with
-//! `list_len = 1` give the same numbers. This file holds what every method shares: the primary
-//! twin critic with its target, TD3's critic update (target smoothing, clipped double Q,
-//! truncation bootstrapped), the delay and Polyak averaging (`Td3Base`), selection among
-//! proposals by Q1 (`Selection`, `best_by_q1`) and the plain copies that act (`ActingCache`).
-//! The actor half is each method's own: SAVO's K actors are in `savo/`.
+//! The agent (`Td3`) is one deterministic actor and a twin critic. Acting: pi(s) plus
+//! exploration noise. Update: the critic regresses to r + gamma (1 - terminated) min(Q1', Q2')
+//! at the target actor's smoothed action (`Primary::update`); every `policy_delay` critic
+//! updates the actor ascends Q1(s, pi(s)) and both targets move at Polyak rate `tau`.
+//! On discrete tasks (SPEC section 1) actions are the nearest item's representation, the target
+//! action is the target actor's item (no smoothing), and the actor ascends a surrogate Q_0
+//! fitted to the critic at the items (`agent::discrete`).
+//!
+//! It is SAVO with K = 1 (SPEC section 1): `savo` with `list_len = 1` gives the same numbers
+//! draw for draw, which a test keeps. The rest of this file is what the methods on the TD3 base
+//! share: the primary critic with its target (`Primary`), the delay (`Delay`), an actor with its
+//! target (`TrainedActor`), the plain copies that act (`ActingCache`) and the init options.
 
-use super::savo::{Savo, Variant};
-use super::{AgentContext, AgentEntry, EpsilonSchedule, Stream, stream};
+use super::candidates::items_of;
+use super::discrete::Discrete;
+use super::stored::{SUCCESSIVE_DATA, StoredLayout};
+use super::{
+    Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Refusal, Stream, grid_around,
+    stream,
+};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::TrainConfig;
+use crate::config::{InitScheme, TrainConfig};
 use crate::metrics::{self, Metric};
-use crate::nn::{Actor, Compute, Optim, TwinCritic, matrix, soft_update, values};
+use crate::nn::{
+    Actor, Compute, Conditioning, Optim, Orthogonal, SuccessiveCritic, TwinCritic, matrix,
+    soft_update, values,
+};
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::{Int, Tensor};
+use burn::tensor::{Device, Int, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -25,14 +39,13 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
     discrete: true,
     authors_init: true,
-    // On discrete tasks TD3's surrogate critic is fitted where `successive_data` says.
-    keys: &[super::savo::SUCCESSIVE_DATA],
+    keys: &[SUCCESSIVE_DATA],
     shared_keys: &[],
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())
         } else {
-            Err(super::Refusal::of(
+            Err(Refusal::of(
                 "list_len",
                 format!(
                     "td3 is SAVO with K = 1, so list_len must be 1 (got {}); set list_len under [method.savo]",
@@ -41,8 +54,240 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
             ))
         }
     },
-    make: |context| Box::new(Savo::new(context, Variant::Savo)),
+    make: |context| Box::new(Td3::new(context)),
 };
+
+pub struct Td3 {
+    /// The twin critic with its target and optimizer, the delay, the exploration and
+    /// smoothing generator.
+    base: Td3Base,
+    actor: TrainedActor,
+    exploration: Exploration,
+    /// The plain copy of the actor that acts.
+    acting: ActingCache<Actor>,
+    discrete: Option<Discrete>,
+    /// Discrete tasks with `successive_data = "stored"`: each transition keeps the proposal as
+    /// proposed (noise included, before the 1-NN) and its item, where Q_0 is fitted.
+    stored: Option<StoredLayout>,
+    /// The last `act` call's rows in that layout, until the trainer takes them.
+    extras: Vec<f32>,
+    last_surrogate_loss: Option<Tensor<1>>,
+}
+
+impl Td3 {
+    pub fn new(context: AgentContext) -> Self {
+        let (config, dev) = (context.config, &context.compute.train);
+        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
+        // Draw order (actor, critic, surrogate) is SAVO's with K = 1.
+        let mut init = stream(context.seed, Stream::Init);
+        let mut orthogonal = orthogonal_init(config, context.seed);
+        let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
+        let actor = final_norm(reinit(actor, &mut orthogonal), config, dev);
+        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
+        let critic = reinit(critic, &mut orthogonal);
+        let discrete = context.action_set.clone().map(|set| {
+            let hidden = &config.critic_hidden;
+            let surrogate =
+                SuccessiveCritic::new(obs_dim, act_dim, hidden, Conditioning::NONE, &mut init, dev);
+            Discrete::new(set, reinit(surrogate, &mut orthogonal), config)
+        });
+        let stored = StoredLayout::of(config, (1, act_dim), true, discrete.is_some());
+        Self {
+            base: Td3Base::new(&context, critic, discrete.is_none()),
+            actor: TrainedActor::new(actor, config),
+            exploration: Exploration::new(config, act_dim),
+            acting: ActingCache::new(),
+            discrete,
+            stored,
+            extras: Vec::new(),
+            last_surrogate_loss: None,
+        }
+    }
+
+    fn acting_actor(&mut self) -> &Actor {
+        let actor = &self.actor.actor;
+        self.acting.get(self.actor.steps(), || actor.valid())
+    }
+
+    /// Discrete tasks: one regression step of Q_0 at the minibatch's proposals (as stored, or
+    /// the current actor's) to Qbar at their items, and at the executed items to their Qbar.
+    fn fit_surrogate(&mut self, batch: &Batch) {
+        let Some(set) = self.discrete.as_ref().map(|d| d.set.clone()) else {
+            return;
+        };
+        let (n, obs_dim, act_dim) = (batch.size, self.base.obs_dim, self.base.act_dim);
+        let plain = self.base.compute.plain.clone();
+        let obs = matrix(batch.obs.clone(), n, obs_dim, &plain);
+        let target = &self.base.primary.target;
+        let (proposal, qbar, qbar_taken) = match self.stored {
+            Some(layout) => {
+                let stored = layout.unpack(&batch.extras, n, Some(&set), &plain);
+                let item = stored.items.expect("discrete").swap_remove(0);
+                let qbar = target.min_q(obs, item);
+                // The executed action is the stored proposal's item.
+                (stored.proposals[0].clone(), qbar.clone(), qbar)
+            }
+            None => {
+                let proposal = self.acting_actor().forward(obs.clone());
+                let target = &self.base.primary.target;
+                let qbar = target.min_q(obs.clone(), items_of(Some(&set), proposal.clone()));
+                let taken = matrix(batch.actions.clone(), n, act_dim, &plain);
+                (proposal, qbar, target.min_q(obs, taken))
+            }
+        };
+        let train = &self.base.compute.train;
+        let obs = matrix(batch.obs.clone(), n, obs_dim, train);
+        let taken = matrix(batch.actions.clone(), n, act_dim, train);
+        let d = self.discrete.as_mut().expect("discrete");
+        let loss = d.loss(obs, [proposal.autodiff(), taken], [qbar, qbar_taken]);
+        self.last_surrogate_loss = Some(loss.clone().inner());
+        d.step(&mut loss.backward());
+    }
+}
+
+impl Persist for Td3 {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        self.base.persist(snapshot)?;
+        self.actor.persist(snapshot)?;
+        self.exploration.persist(snapshot)?;
+        snapshot.value(&mut self.extras)?;
+        snapshot.tensor(&mut self.last_surrogate_loss)?;
+        self.discrete.persist(snapshot)
+    }
+}
+
+impl Agent for Td3 {
+    fn act(&mut self, obs: &[f32], mode: Acting) -> Vec<f32> {
+        let obs = self.base.plain_obs(obs);
+        let mut action = values(self.acting_actor().forward(obs));
+        let scale = mode.noise_scale();
+        self.exploration
+            .perturb(&mut action, scale, &mut self.base.rng);
+        let Some(d) = &self.discrete else {
+            return action;
+        };
+        let items = d.set.nearest(&action, 1);
+        if let Some(layout) = self.stored {
+            self.extras = layout.pack(&[action], Some(&items), &vec![0; items.len()]);
+        }
+        items.iter().flat_map(|i| d.set.rep(*i).to_vec()).collect()
+    }
+
+    fn replay_extras(&self) -> usize {
+        self.stored.map_or(0, |layout| layout.width())
+    }
+
+    fn take_extras(&mut self) -> Vec<f32> {
+        std::mem::take(&mut self.extras)
+    }
+
+    /// A warm-up row's stored proposal is the random action taken, with its item.
+    fn warmup_extras(&mut self, actions: &[f32]) -> Vec<f32> {
+        let (Some(layout), Some(d)) = (self.stored, &self.discrete) else {
+            return Vec::new();
+        };
+        let items: Vec<usize> = actions.chunks(layout.d).map(|a| d.set.item_of(a)).collect();
+        layout.pack(&[actions.to_vec()], Some(&items), &vec![0; items.len()])
+    }
+
+    fn observe(&mut self, done: &[bool]) {
+        self.exploration.reset(done);
+    }
+
+    fn update(&mut self, batch: &Batch) {
+        let target_actor = &self.actor.target;
+        let set = self.discrete.as_ref().map(|d| d.set.clone());
+        self.base.update_critic(batch, |next_obs| {
+            vec![items_of(
+                set.as_deref(),
+                target_actor.forward(next_obs.clone()),
+            )]
+        });
+        self.fit_surrogate(batch);
+        if self.base.delay.tick() {
+            // A no-grad critic passes gradients to the action only, not to its own weights.
+            let obs = self.base.train_obs(batch);
+            let action = self.actor.actor.forward(obs.clone());
+            let q = match &self.discrete {
+                Some(d) => d
+                    .surrogate
+                    .clone()
+                    .no_grad()
+                    .forward(obs, &[], action, None),
+                None => self.base.primary.critic.clone().no_grad().q1(obs, action),
+            };
+            let tau = self.base.delay.tau;
+            self.actor.step(q.mean().neg(), tau);
+            self.base.primary.soft_update(tau);
+        }
+    }
+
+    fn diagnostics(&mut self) -> Vec<(String, f64)> {
+        let mut out = losses(&[
+            (metrics::CRITIC_LOSS, &self.base.primary.last_loss),
+            (metrics::ACTOR_LOSS, &self.actor.last_loss),
+            // As SAVO's with K = 1, whose one "successive" critic is the surrogate.
+            (metrics::SUCCESSIVE_CRITIC_LOSS, &self.last_surrogate_loss),
+        ]);
+        Exploration::report([&mut self.exploration], &mut out);
+        out
+    }
+
+    fn q_landscape(&mut self, obs: &[f32], grid: usize) -> Vec<QProbe> {
+        let (obs_dim, act_dim) = (self.base.obs_dim, self.base.act_dim);
+        let plain = self.base.compute.plain.clone();
+        let one = self.base.plain_obs(obs);
+        let proposal = values(self.acting_actor().forward(one));
+        let (dims, sweep) = grid_around(&proposal, grid);
+        let points = sweep.len() / act_dim;
+        let obs_rows = obs.iter().copied().cycle().take(points * obs_dim).collect();
+        let q = self.base.primary.critic.valid().q1(
+            matrix(obs_rows, points, obs_dim, &plain),
+            matrix(sweep, points, act_dim, &plain),
+        );
+        vec![QProbe {
+            critic: "q0".into(),
+            grid,
+            dims,
+            values: values(q),
+            baseline: None,
+            proposals: vec![proposal],
+        }]
+    }
+
+    fn param_count(&self) -> usize {
+        self.actor.actor.num_params()
+            + self.base.primary.critic.num_params()
+            + self
+                .discrete
+                .as_ref()
+                .map_or(0, |d| d.surrogate.num_params())
+    }
+}
+
+/// The authors' initialization's generator, when `init = "orthogonal"`: each network is redrawn
+/// right after its default draws, from this stream of its own, so that the default draws of the
+/// networks after it stay what they were.
+pub(super) fn orthogonal_init(config: &TrainConfig, seed: u64) -> Option<ChaCha8Rng> {
+    (config.init == InitScheme::Orthogonal).then(|| stream(seed, Stream::InitOrthogonal))
+}
+
+/// `net` redrawn by the authors' initialization when it is on (`rng` is its stream).
+pub(super) fn reinit<N: Orthogonal>(net: N, rng: &mut Option<ChaCha8Rng>) -> N {
+    match rng {
+        Some(rng) => net.orthogonal(rng),
+        None => net,
+    }
+}
+
+/// An actor with the authors' final LayerNorm when `actor_final_norm` is on.
+pub(super) fn final_norm(actor: Actor, config: &TrainConfig, device: &Device) -> Actor {
+    if config.actor_final_norm {
+        actor.with_final_norm(device)
+    } else {
+        actor
+    }
+}
 
 /// What every method on the TD3 base holds besides its actors: the primary critic, the delay,
 /// TD3's generator (exploration and target smoothing noise), the devices and the dimensions.
@@ -302,129 +547,6 @@ impl TrainedActor {
     }
 }
 
-/// Which proposal acting executed, and by how much it beat a_0 under Q1.
-pub(super) struct Selection {
-    q_improvement: f64,
-    rows: u64,
-    chosen: Vec<u64>,
-    epsilon: EpsilonSchedule,
-    /// Rows chosen while exploring: the epsilon schedule's clock (transitions after warm-up).
-    explored: u64,
-    rng: ChaCha8Rng,
-}
-
-/// The epsilon clock, the choice generator and the metrics gathered since the last drain.
-impl Persist for Selection {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.value(&mut self.q_improvement)?;
-        snapshot.value(&mut self.rows)?;
-        snapshot.value(&mut self.chosen)?;
-        snapshot.value(&mut self.explored)?;
-        snapshot.value(&mut self.rng)
-    }
-}
-
-impl Selection {
-    pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
-        Self {
-            q_improvement: 0.0,
-            rows: 0,
-            chosen: vec![0; k],
-            epsilon: EpsilonSchedule::selection(config),
-            explored: 0,
-            rng: stream(seed, Stream::Selection),
-        }
-    }
-
-    /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`,
-    /// recorded. While `exploring`, a row takes a uniformly random proposal instead with
-    /// probability epsilon (`selection_epsilon`, on its schedule).
-    pub fn choose_by_q1(
-        &mut self,
-        critic: &TwinCritic,
-        obs: &Tensor<2>,
-        proposals: &[Vec<f32>],
-        exploring: bool,
-    ) -> Vec<f32> {
-        let chosen = self.choose(critic, obs, proposals, exploring);
-        gather_rows(proposals, &chosen)
-    }
-
-    /// As `choose_by_q1`, but the index of the chosen proposal of each row. Only rows chosen
-    /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`.
-    pub fn choose(
-        &mut self,
-        critic: &TwinCritic,
-        obs: &Tensor<2>,
-        proposals: &[Vec<f32>],
-        exploring: bool,
-    ) -> Vec<usize> {
-        let [rows, _] = obs.dims();
-        let act_dim = proposals[0].len() / rows;
-        let device = obs.device();
-        let q: Vec<Vec<f32>> = proposals
-            .iter()
-            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
-            .collect();
-        let mut chosen = Vec::with_capacity(rows);
-        #[allow(clippy::needless_range_loop)] // q is proposal-major: r indexes each one's rows
-        for r in 0..rows {
-            let epsilon = if exploring {
-                self.explored += 1;
-                self.epsilon.at(self.explored - 1)
-            } else {
-                0.0
-            };
-            let random = epsilon > 0.0 && self.rng.random_bool(epsilon);
-            let best = if random {
-                self.rng.random_range(0..proposals.len())
-            } else {
-                (0..proposals.len())
-                    .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
-                    .expect("at least one proposal")
-            };
-            if exploring {
-                self.q_improvement += f64::from(q[best][r] - q[0][r]);
-                self.chosen[best] += 1;
-            }
-            chosen.push(best);
-        }
-        if exploring {
-            self.rows += rows as u64;
-        }
-        chosen
-    }
-
-    /// `q_improvement` and `chosen_share_i` since the last call, then starts over.
-    pub fn drain(&mut self, out: &mut Vec<(String, f64)>) {
-        if self.rows == 0 {
-            return;
-        }
-        let rows = self.rows as f64;
-        out.push(metrics::Q_IMPROVEMENT.value(self.q_improvement / rows));
-        let k = self.chosen.len();
-        out.push(metrics::Q_EVALUATIONS.value(k as f64));
-        // Many candidates (k-NN over a fraction of the items): only how often the first wins.
-        let shown = if k <= 16 { k } else { 1 };
-        for (i, c) in self.chosen.iter().take(shown).enumerate() {
-            out.push(metrics::CHOSEN_SHARE.nth(i, *c as f64 / rows));
-        }
-        self.q_improvement = 0.0;
-        self.rows = 0;
-        self.chosen.fill(0);
-    }
-}
-
-/// Row r of the result is row r of `proposals[chosen[r]]` (each proposal row-major).
-pub(super) fn gather_rows(proposals: &[Vec<f32>], chosen: &[usize]) -> Vec<f32> {
-    let d = proposals[0].len() / chosen.len();
-    chosen
-        .iter()
-        .enumerate()
-        .flat_map(|(r, i)| proposals[*i][r * d..(r + 1) * d].iter().copied())
-        .collect()
-}
-
 /// The losses that have been computed, read back as numbers.
 pub(super) fn losses(named: &[(Metric, &Option<Tensor<1>>)]) -> Vec<(String, f64)> {
     named
@@ -439,109 +561,12 @@ pub(super) fn losses(named: &[(Metric, &Option<Tensor<1>>)]) -> Vec<(String, f64
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::Device;
     use rand::SeedableRng;
-
-    #[test]
-    fn the_epsilon_critic_decays_to_q1s_choice() {
-        let config = TrainConfig {
-            selection_epsilon: 1.0,
-            selection_eps_end: 0.0,
-            selection_eps_decay_steps: 100,
-            ..TrainConfig::default()
-        };
-        let device = Device::flex();
-        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(0), &device);
-        let obs = matrix(vec![0.3, -0.2], 1, 2, &device);
-        let proposals = vec![vec![-0.9], vec![0.1], vec![0.8]];
-        let mut selection = Selection::new(3, &config, 0);
-        // Not exploring: Q1's choice, without drawing or advancing the schedule.
-        let greedy = selection.choose(&critic, &obs, &proposals, false)[0];
-        let chosen: Vec<usize> = (0..300)
-            .map(|_| selection.choose(&critic, &obs, &proposals, true)[0])
-            .collect();
-        let random_early = chosen[..50].iter().filter(|c| **c != greedy).count();
-        assert!(
-            random_early > 5,
-            "{random_early} of the first 50 off Q1's choice"
-        );
-        assert!(
-            chosen[100..].iter().all(|c| *c == greedy),
-            "epsilon 0 after 100 rows"
-        );
-    }
-
-    /// The authors' SAVO runs without the epsilon critic: at selection epsilon 0, every
-    /// exploring row executes the proposal of highest Q1.
-    #[test]
-    fn selection_epsilon_0_always_executes_the_argmax() {
-        let config = TrainConfig::default();
-        assert_eq!(config.selection_epsilon, 0.0);
-        let device = Device::flex();
-        let critic = TwinCritic::new(3, 2, &[16], &mut ChaCha8Rng::seed_from_u64(2), &device);
-        let rows = 200;
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let mut uniform =
-            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0f32..=1.0)).collect() };
-        let obs_rows = uniform(rows * 3);
-        let proposals: Vec<Vec<f32>> = (0..4).map(|_| uniform(rows * 2)).collect();
-        let obs = matrix(obs_rows, rows, 3, &device);
-        let q: Vec<Vec<f32>> = proposals
-            .iter()
-            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, 2, &device))))
-            .collect();
-        let argmax: Vec<usize> = (0..rows)
-            .map(|r| (0..4).max_by(|x, y| q[*x][r].total_cmp(&q[*y][r])).unwrap())
-            .collect();
-        assert!(
-            argmax.iter().any(|i| *i != 0),
-            "the test needs rows won by later proposals"
-        );
-        let mut selection = Selection::new(4, &config, 0);
-        for _ in 0..5 {
-            assert_eq!(selection.choose(&critic, &obs, &proposals, true), argmax);
-        }
-    }
-
-    #[test]
-    fn only_training_rows_feed_the_selection_metrics() {
-        let device = Device::flex();
-        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(1), &device);
-        let obs = matrix(vec![0.3, -0.2, 0.5, 0.1], 2, 2, &device);
-        let proposals = vec![vec![-0.9, 0.4], vec![0.1, -0.6], vec![0.8, 0.0]];
-        let config = TrainConfig {
-            selection_epsilon: 0.0,
-            selection_eps_end: 0.0,
-            ..TrainConfig::default()
-        };
-        let drained = |selection: &mut Selection| {
-            let mut out = Vec::new();
-            selection.drain(&mut out);
-            out
-        };
-        let mut selection = Selection::new(3, &config, 0);
-        selection.choose(&critic, &obs, &proposals, false);
-        assert!(drained(&mut selection).is_empty(), "evaluation rows only");
-        selection.choose(&critic, &obs, &proposals, true);
-        let training = drained(&mut selection);
-        selection.choose(&critic, &obs, &proposals, true);
-        selection.choose(&critic, &obs, &proposals, false);
-        assert_eq!(drained(&mut selection), training, "an evaluation between");
-        let share: f64 = training
-            .iter()
-            .filter(|(name, _)| name.starts_with("chosen_share_"))
-            .map(|(_, v)| v)
-            .sum();
-        assert!(
-            (share - 1.0).abs() < 1e-12,
-            "shares of training rows: {share}"
-        );
-    }
 
     #[test]
     fn acting_copies_follow_every_critic_step() {
         // With K = 1 the first update of each delay trains the critic alone; the copy that
-        // probes Q0 must see it (it used to wait for the next actor update).
+        // probes Q0 must see it (SAVO's copy used to wait for the next actor update).
         let config = TrainConfig {
             actor_hidden: vec![8],
             critic_hidden: vec![8],
@@ -550,32 +575,38 @@ mod tests {
         }
         .check()
         .unwrap();
-        let context = AgentContext {
-            config: &config,
-            obs_dim: 2,
-            act_dim: 1,
-            compute: Compute::new(crate::nn::DeviceKind::Flex).unwrap(),
-            seed: 0,
-            action_set: None,
-        };
-        let mut agent = crate::agent::make("td3", context).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let mut replay = crate::replay::ReplayBuffer::new(16, 2, 1, 0);
-        for _ in 0..16 {
-            let mut draw =
-                |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
-            let (obs, action, next) = (draw(2), draw(1), draw(2));
-            replay.push(&obs, &action, 1.0, &next, false, &[]);
+        for method in ["td3", "savo"] {
+            let context = AgentContext {
+                config: &config,
+                obs_dim: 2,
+                act_dim: 1,
+                compute: Compute::new(crate::nn::DeviceKind::Flex).unwrap(),
+                seed: 0,
+                action_set: None,
+            };
+            let mut agent = crate::agent::make(method, context).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let mut replay = crate::replay::ReplayBuffer::new(16, 2, 1, 0);
+            for _ in 0..16 {
+                let mut draw = |n: usize| -> Vec<f32> {
+                    (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
+                };
+                let (obs, action, next) = (draw(2), draw(1), draw(2));
+                replay.push(&obs, &action, 1.0, &next, false, &[]);
+            }
+            let obs = [0.3, -0.2];
+            let before = agent.q_landscape(&obs, 5);
+            let batch = replay.sample(4, &mut rng);
+            agent.update(&batch);
+            let after = agent.q_landscape(&obs, 5);
+            assert_eq!(
+                before[0].proposals, after[0].proposals,
+                "{method}: the actor has not moved"
+            );
+            assert_ne!(
+                before[0].values, after[0].values,
+                "{method}: the critic has"
+            );
         }
-        let obs = [0.3, -0.2];
-        let before = agent.q_landscape(&obs, 5);
-        let batch = replay.sample(4, &mut rng);
-        agent.update(&batch);
-        let after = agent.q_landscape(&obs, 5);
-        assert_eq!(
-            before[0].proposals, after[0].proposals,
-            "the actor has not moved"
-        );
-        assert_ne!(before[0].values, after[0].values, "the critic has");
     }
 }

@@ -8,7 +8,8 @@
 //! the selection will lead, not the critic's local slope.
 
 use super::candidates::{around, count};
-use super::td3::{ActingCache, Selection, Td3Base, TrainedActor, losses};
+use super::selection::Selection;
+use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{Key, check};

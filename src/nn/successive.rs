@@ -312,6 +312,15 @@ pub enum SummaryKind {
 }
 
 impl Conditioning {
+    /// No summary: the module sees the state (and the action) alone, an MLP drawn as SAVO's
+    /// unlinked modules are.
+    pub const NONE: Self = Self {
+        summary: None,
+        max_pool: false,
+        film: false,
+        shared: false,
+    };
+
     /// A summarizer of previous actions (`None` when not linked).
     pub fn summarizer(
         self,

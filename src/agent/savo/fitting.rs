@@ -47,14 +47,8 @@ impl Savo {
         let previous: Vec<Tensor<2>> = proposals.iter().map(|a| a.clone().autodiff()).collect();
         let mut best_before = qbar[0].clone();
         let mut total: Option<Tensor<1>> = self.discrete.as_ref().map(|d| {
-            let [on_proposal, on_taken] = d.surrogate.forward_each(
-                obs.clone(),
-                &[],
-                [previous[0].clone(), taken.clone()],
-                None,
-            );
-            (on_proposal - qbar[0].clone().autodiff()).square().mean()
-                + (on_taken - qbar_taken.clone().autodiff()).square().mean()
+            let at = [previous[0].clone(), taken.clone()];
+            d.loss(obs.clone(), at, [qbar[0].clone(), qbar_taken.clone()])
         });
         for i in 1..self.critics.successive.len() + 1 {
             let best = best_before.clone().max_pair(qbar[i].clone());
@@ -76,7 +70,7 @@ impl Savo {
         self.last_successive_loss = Some(total.clone().inner());
         let mut grads = total.backward();
         if let Some(d) = &mut self.discrete {
-            d.surrogate = d.opt.apply(d.surrogate.clone(), &mut grads);
+            d.step(&mut grads);
         }
         let opts = &mut self.critic_opts;
         for (i, critic) in self.critics.successive.iter_mut().enumerate() {

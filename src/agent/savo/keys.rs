@@ -2,6 +2,7 @@
 //! noise placement, the authors' `add` init, the list encoder's learning rate), their values,
 //! and the conditioning they make.
 
+use crate::agent::stored::SUCCESSIVE_DATA;
 use crate::config::{Key, TrainConfig, check};
 use crate::nn::{Conditioning, SummaryKind};
 use serde::{Deserialize, Serialize};
@@ -77,14 +78,6 @@ pub(super) const SHARED_SUMMARIZER: Key = Key {
     meaning: "SAVO: one summarizer read by all successive actors and one by all successive critics, instead of one per module",
 };
 
-/// Also `td3`'s on discrete tasks, where its surrogate critic is fitted where this says.
-pub(in crate::agent) const SUCCESSIVE_DATA: Key = Key {
-    name: "successive_data",
-    default: || json!("stored"),
-    check: check::parses::<SuccessiveData>,
-    meaning: "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
-};
-
 pub(super) const NOISE_PLACEMENT: Key = Key {
     name: "noise_placement",
     default: || json!("before_next"),
@@ -152,17 +145,6 @@ pub enum Conditioner {
     Film,
     /// z concatenated to the input.
     Concat,
-}
-
-/// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SuccessiveData {
-    /// The proposals as made while acting, noise included, stored with each transition
-    /// (Algorithm 1, line 16; the authors' code).
-    Stored,
-    /// The current noise-free proposals pi_j(s), recomputed at update time.
-    Current,
 }
 
 /// Where SAVO's exploration noise enters the chain of proposals.

@@ -1,6 +1,7 @@
 //! SAVO (the paper's Algorithm 1, SPEC section 1): construction, acting and the update here;
-//! its keys (`keys.rs`), its networks as trained (`modules.rs`), the fitting of the successive
-//! critics (`fitting.rs`) and the stored layout of each transition (`stored.rs`) beside it.
+//! its keys (`keys.rs`), its networks as trained (`modules.rs`) and the fitting of the successive
+//! critics (`fitting.rs`) beside it. The stored layout of each transition (`agent/stored.rs`)
+//! and the discrete surrogate Q_0 (`agent/discrete.rs`) it shares with `td3`.
 //!
 //! K actor-critic modules on a TD3 base. Actor 0 sees s; actor i >= 1 also sees a summary of
 //! the previous proposals a_0..a_{i-1} (detached). Q_0 is the primary twin critic, trained by TD3
@@ -8,8 +9,8 @@
 //! Q_i regress, without bootstrapping, to the pruned target max_{j<=i} Qbar(s, a_j) (Qbar = min of
 //! the target twin critics), and on the executed action to max(Qbar(a_taken), max_{j<i} Qbar(a_j)).
 //! Actor i ascends its own Q_i. Acting proposes all K actions (noise on each, before the next
-//! actor sees it) and executes the one with the highest primary Q1. With K = 1 this is TD3,
-//! operation for operation and draw for draw.
+//! actor sees it) and executes the one with the highest primary Q1. With K = 1 this is TD3
+//! (`td3.rs`'s agent), operation for operation and draw for draw, as a test keeps.
 //!
 //! Discrete tasks: proposals live in the representation space and are mapped to their nearest
 //! items (1-NN) wherever the primary critic scores them, which only ever sees item
@@ -27,30 +28,31 @@
 mod fitting;
 mod keys;
 mod modules;
-mod stored;
 
-pub(super) use keys::{ABLATION_DECLARED, ABLATION_KEYS, SUCCESSIVE_DATA};
+pub(super) use keys::{ABLATION_DECLARED, ABLATION_KEYS};
 
 use keys::{
     AddScope, INIT_ADD, INIT_ADD_SCOPE, NOISE_PLACEMENT, NoisePlacement, SAVO_DECLARED, SAVO_KEYS,
-    SuccessiveData, conditioning_of,
+    conditioning_of,
 };
-use modules::{ActingCopies, Actors, Critics, Discrete, Optims};
-use stored::StoredLayout;
+use modules::{ActingCopies, Actors, Critics, Optims};
 
 use super::candidates::items_of_each;
-use super::td3::{ActingCache, Selection, Td3Base, gather_rows, losses};
-use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, stream};
+use super::discrete::Discrete;
+use super::selection::{Selection, gather_rows};
+use super::stored::StoredLayout;
+use super::td3::{ActingCache, Td3Base, final_norm, losses, orthogonal_init, reinit};
+use super::{
+    Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, grid_around, stream,
+};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{InitScheme, TrainConfig};
 use crate::metrics;
 use crate::nn::{
-    Actor, Optim, Orthogonal, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix, soft_update,
-    values,
+    Actor, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix, soft_update, values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -65,7 +67,8 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };
 
-/// SAVO and the ablations that share its machinery.
+/// SAVO and the ablations that share its machinery. Each differs in two rules, named below:
+/// whether successive modules read the earlier proposals, and what actors 1..K-1 ascend.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
     /// Successive modules see a summary of the previous actions.
@@ -76,7 +79,21 @@ pub enum Variant {
     Ensemble,
 }
 
+impl Variant {
+    /// Whether actors and critics i >= 1 read a summary of a_0..a_{i-1} (SAVO's link).
+    fn links_proposals(self) -> bool {
+        self == Self::Savo
+    }
+
+    /// Whether actor i >= 1 ascends a successive critic Q_i fitted to the pruned targets
+    /// (else what actor 0 ascends, and no Q_i exists).
+    fn ascends_successive_critics(self) -> bool {
+        self != Self::Ensemble
+    }
+}
+
 pub struct Savo {
+    variant: Variant,
     base: Td3Base,
     discrete: Option<Discrete>,
     actors: Actors,
@@ -113,21 +130,17 @@ impl Savo {
         let k = config.list_len;
         let mut init = stream(seed, Stream::Init);
         let dev = &compute.train;
-        // `init = "orthogonal"` redraws each network right after its default draws, from a
-        // stream of its own, so that the default draws stay what they were.
-        let mut orthogonal =
-            (config.init == InitScheme::Orthogonal).then(|| stream(seed, Stream::InitOrthogonal));
+        let mut orthogonal = orthogonal_init(config, seed);
         let o = &mut orthogonal;
         let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
         let actor0 = final_norm(reinit(actor0, o), config, dev);
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let critic = reinit(critic, o);
-        let linked = variant == Variant::Savo;
-        let conditioning = conditioning_of(config, linked);
-        let successive_critics = if variant == Variant::Ensemble {
-            0
-        } else {
+        let conditioning = conditioning_of(config, variant.links_proposals());
+        let successive_critics = if variant.ascends_successive_critics() {
             k - 1
+        } else {
+            0
         };
         let actors: Vec<SuccessiveActor> = (1..k)
             .map(|_| {
@@ -199,24 +212,17 @@ impl Savo {
             let surrogate =
                 SuccessiveCritic::new(obs_dim, act_dim, hidden, unlinked, &mut init, dev);
             let surrogate = reinit(surrogate, &mut orthogonal);
-            Discrete {
-                set,
-                surrogate: match &mut add_first {
-                    Some(noise) => surrogate.perturb_weights(0.5, noise),
-                    None => surrogate,
-                },
-                opt: Optim::adam(config.critic_lr, config.grad_clip),
-            }
+            let surrogate = match &mut add_first {
+                Some(noise) => surrogate.perturb_weights(0.5, noise),
+                None => surrogate,
+            };
+            Discrete::new(set, surrogate, config)
         });
         // The surrogate Q_0 (discrete) and Q_1.. are what the stored proposals feed.
         let fits_proposals = successive_critics > 0 || discrete.is_some();
-        let data: SuccessiveData = SUCCESSIVE_DATA.read(config);
-        let stored = (data == SuccessiveData::Stored && fits_proposals).then_some(StoredLayout {
-            k,
-            d: act_dim,
-            discrete: discrete.is_some(),
-        });
+        let stored = StoredLayout::of(config, (k, act_dim), discrete.is_some(), fits_proposals);
         Self {
+            variant,
             noise_placement: NOISE_PLACEMENT.read(config),
             stored,
             extras: Vec::new(),
@@ -260,23 +266,6 @@ impl Savo {
         let (actors, critic) = (&self.actors, &self.base.primary.critic);
         self.acting
             .get(version, || ActingCopies::of(actors, critic))
-    }
-}
-
-/// `net` redrawn by the authors' initialization when it is on (`rng` is its stream).
-fn reinit<N: Orthogonal>(net: N, rng: &mut Option<ChaCha8Rng>) -> N {
-    match rng {
-        Some(rng) => net.orthogonal(rng),
-        None => net,
-    }
-}
-
-/// Actor 0 with the authors' final LayerNorm when `actor_final_norm` is on.
-fn final_norm(actor: Actor, config: &TrainConfig, device: &Device) -> Actor {
-    if config.actor_final_norm {
-        actor.with_final_norm(device)
-    } else {
-        actor
     }
 }
 
@@ -452,7 +441,7 @@ impl Agent for Savo {
             }
             let mut actor_loss = q0(first).mean().neg();
             for i in 1..self.k() {
-                let q = if critics.successive.is_empty() {
+                let q = if !self.variant.ascends_successive_critics() {
                     // Ensemble: unlinked actors, each ascending what actor 0 ascends.
                     q0(self.actors.nth(i, obs.clone(), &[]))
                 } else {
@@ -515,8 +504,6 @@ impl Agent for Savo {
     fn q_landscape(&mut self, obs: &[f32], grid: usize) -> Vec<QProbe> {
         let plain = self.base.compute.plain.clone();
         let (od, ad) = (self.base.obs_dim, self.base.act_dim);
-        let dims = ad.min(2);
-        let points = grid.pow(dims as u32);
         let one = matrix(obs.to_vec(), 1, od, &plain);
         let acting = self.acting_copies();
         let proposals: Vec<Vec<f32>> = acting
@@ -525,6 +512,8 @@ impl Agent for Savo {
             .into_iter()
             .map(values)
             .collect();
+        let (dims, sweep) = grid_around(&proposals[0], grid);
+        let points = sweep.len() / ad;
         let repeat = |v: &[f32], width: usize| {
             matrix(
                 v.iter().copied().cycle().take(points * width).collect(),
@@ -534,17 +523,6 @@ impl Agent for Savo {
             )
         };
         let obs_rows = repeat(obs, od);
-        // Grid actions: a_0 with its first `dims` coordinates swept over [-1, 1].
-        let axis = |i: usize| -1.0 + 2.0 * i as f32 / (grid - 1).max(1) as f32;
-        let mut sweep = Vec::with_capacity(points * ad);
-        for p in 0..points {
-            let mut a = proposals[0].clone();
-            a[0] = axis(p / grid.pow(dims as u32 - 1));
-            if dims == 2 {
-                a[1] = axis(p % grid);
-            }
-            sweep.extend(a);
-        }
         let sweep = matrix(sweep, points, ad, &plain);
         let qbar: Vec<f32> = proposals
             .iter()

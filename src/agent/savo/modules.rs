@@ -1,15 +1,12 @@
 //! SAVO's networks grouped as it trains them: the actors, the successive critics, their
-//! optimizers (one per module, one for a shared summarizer), the plain copies that act, and
-//! on discrete tasks the items with the surrogate Q_0.
+//! optimizers (one per module, one for a shared summarizer) and the plain copies that act.
 
 use super::keys::SUMMARY_LR;
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
-use crate::env::ActionSet;
 use crate::nn::{Actor, Optim, SuccessiveActor, SuccessiveCritic, Summary, TwinCritic};
 use burn::module::Module;
 use burn::tensor::{Gradients, Tensor};
-use std::sync::Arc;
 
 /// Actor 0, actors 1..K-1 and, with `shared_summarizer`, the one summarizer they all read.
 #[derive(Module, Debug)]
@@ -184,19 +181,5 @@ impl ActingCopies {
             actors: actors.valid(),
             critic: critic.valid(),
         }
-    }
-}
-
-/// Discrete tasks: the items and the surrogate Q_0 that actor 0 (and ensemble actors) ascend.
-pub(super) struct Discrete {
-    pub(super) set: Arc<ActionSet>,
-    pub(super) surrogate: SuccessiveCritic,
-    pub(super) opt: Optim,
-}
-
-impl Persist for Discrete {
-    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
-        snapshot.module(&mut self.surrogate)?;
-        self.opt.persist(snapshot)
     }
 }

@@ -1,9 +1,32 @@
-//! The stored layout: what each transition keeps of SAVO's acting (the K proposals as
-//! proposed, their items, the executed index), packed into the replay buffer's extras.
+//! What each transition keeps of SAVO's (and TD3's) acting, packed into the replay buffer's
+//! extras: the K proposals as proposed, their items, the executed index; and the key that
+//! switches it on (`successive_data`).
 
+use crate::config::{Key, TrainConfig, check};
 use crate::env::ActionSet;
 use crate::nn::matrix;
 use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+/// Read by `td3` too: on discrete tasks its surrogate Q_0 is fitted where this says.
+pub(in crate::agent) const SUCCESSIVE_DATA: Key = Key {
+    name: "successive_data",
+    default: || json!("stored"),
+    check: check::parses::<SuccessiveData>,
+    meaning: "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
+};
+
+/// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SuccessiveData {
+    /// The proposals as made while acting, noise included, stored with each transition
+    /// (Algorithm 1, line 16; the authors' code).
+    Stored,
+    /// The current noise-free proposals pi_j(s), recomputed at update time.
+    Current,
+}
 
 /// SAVO's replay extras per transition: the K proposals as proposed (K x d; noise included,
 /// before any 1-NN mapping), on discrete tasks the index of each one's nearest item (so that
@@ -11,30 +34,43 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 /// that proposal, or its item: updates take its Qbar from the proposals'). In f32, which holds
 /// item indices exactly up to 2^24.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct StoredLayout {
-    pub(super) k: usize,
-    pub(super) d: usize,
-    pub(super) discrete: bool,
+pub(in crate::agent) struct StoredLayout {
+    pub(in crate::agent) k: usize,
+    pub(in crate::agent) d: usize,
+    pub(in crate::agent) discrete: bool,
 }
 
 /// Stored proposals of a minibatch, proposal by proposal, each [n, d] (plain device).
-pub(super) struct StoredBatch {
-    pub(super) proposals: Vec<Tensor<2>>,
+pub(in crate::agent) struct StoredBatch {
+    pub(in crate::agent) proposals: Vec<Tensor<2>>,
     /// Discrete tasks: the proposals' items, which the primary critic scores instead.
-    pub(super) items: Option<Vec<Tensor<2>>>,
+    pub(in crate::agent) items: Option<Vec<Tensor<2>>>,
     /// Per row, the index of the executed proposal [n, 1]: the executed action is that
     /// proposal (its item on discrete tasks), so its Qbar is one of theirs.
-    pub(super) chosen: Tensor<2, Int>,
+    pub(in crate::agent) chosen: Tensor<2, Int>,
 }
 
 impl StoredLayout {
-    pub(super) fn width(&self) -> usize {
+    /// The layout of K proposals of d coordinates (and, `discrete`, their items) when
+    /// `successive_data` is `"stored"` and the method `fits_proposals` (successive critics or a
+    /// surrogate Q_0 to train); `None` when nothing is stored.
+    pub(in crate::agent) fn of(
+        config: &TrainConfig,
+        (k, d): (usize, usize),
+        discrete: bool,
+        fits_proposals: bool,
+    ) -> Option<Self> {
+        let data: SuccessiveData = SUCCESSIVE_DATA.read(config);
+        (data == SuccessiveData::Stored && fits_proposals).then_some(Self { k, d, discrete })
+    }
+
+    pub(in crate::agent) fn width(&self) -> usize {
         self.k * self.d + if self.discrete { self.k } else { 0 } + 1
     }
 
     /// Rows of `proposals` (each row-major over the same rows), their nearest `items`
     /// (proposal-major, discrete tasks only) and the `chosen` proposal of each row.
-    pub(super) fn pack(
+    pub(in crate::agent) fn pack(
         &self,
         proposals: &[Vec<f32>],
         items: Option<&[usize]>,
@@ -54,7 +90,7 @@ impl StoredLayout {
         out
     }
 
-    pub(super) fn unpack(
+    pub(in crate::agent) fn unpack(
         &self,
         extras: &[f32],
         n: usize,

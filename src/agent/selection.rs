@@ -1,0 +1,237 @@
+//! Choosing among proposals by Q1: SAVO's selection (the executed action is the proposal of
+//! highest primary Q1), the paper's epsilon critic, and the metrics of what was chosen.
+
+use super::{EpsilonSchedule, Stream, stream};
+use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::TrainConfig;
+use crate::metrics;
+use crate::nn::{TwinCritic, matrix, values};
+use burn::tensor::Tensor;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+/// Which proposal acting executed, and by how much it beat a_0 under Q1.
+pub(super) struct Selection {
+    q_improvement: f64,
+    rows: u64,
+    chosen: Vec<u64>,
+    epsilon: EpsilonSchedule,
+    /// Rows chosen while exploring: the epsilon schedule's clock (transitions after warm-up).
+    explored: u64,
+    rng: ChaCha8Rng,
+}
+
+/// The epsilon clock, the choice generator and the metrics gathered since the last drain.
+impl Persist for Selection {
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.q_improvement)?;
+        snapshot.value(&mut self.rows)?;
+        snapshot.value(&mut self.chosen)?;
+        snapshot.value(&mut self.explored)?;
+        snapshot.value(&mut self.rng)
+    }
+}
+
+impl Selection {
+    pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
+        Self {
+            q_improvement: 0.0,
+            rows: 0,
+            chosen: vec![0; k],
+            epsilon: EpsilonSchedule::selection(config),
+            explored: 0,
+            rng: stream(seed, Stream::Selection),
+        }
+    }
+
+    /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`,
+    /// recorded. While `exploring`, a row takes a uniformly random proposal instead with
+    /// probability epsilon (`selection_epsilon`, on its schedule).
+    pub fn choose_by_q1(
+        &mut self,
+        critic: &TwinCritic,
+        obs: &Tensor<2>,
+        proposals: &[Vec<f32>],
+        exploring: bool,
+    ) -> Vec<f32> {
+        let chosen = self.choose(critic, obs, proposals, exploring);
+        gather_rows(proposals, &chosen)
+    }
+
+    /// As `choose_by_q1`, but the index of the chosen proposal of each row. Only rows chosen
+    /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`.
+    pub fn choose(
+        &mut self,
+        critic: &TwinCritic,
+        obs: &Tensor<2>,
+        proposals: &[Vec<f32>],
+        exploring: bool,
+    ) -> Vec<usize> {
+        let [rows, _] = obs.dims();
+        let act_dim = proposals[0].len() / rows;
+        let device = obs.device();
+        let q: Vec<Vec<f32>> = proposals
+            .iter()
+            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
+            .collect();
+        let mut chosen = Vec::with_capacity(rows);
+        #[allow(clippy::needless_range_loop)] // q is proposal-major: r indexes each one's rows
+        for r in 0..rows {
+            let epsilon = if exploring {
+                self.explored += 1;
+                self.epsilon.at(self.explored - 1)
+            } else {
+                0.0
+            };
+            let random = epsilon > 0.0 && self.rng.random_bool(epsilon);
+            let best = if random {
+                self.rng.random_range(0..proposals.len())
+            } else {
+                (0..proposals.len())
+                    .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
+                    .expect("at least one proposal")
+            };
+            if exploring {
+                self.q_improvement += f64::from(q[best][r] - q[0][r]);
+                self.chosen[best] += 1;
+            }
+            chosen.push(best);
+        }
+        if exploring {
+            self.rows += rows as u64;
+        }
+        chosen
+    }
+
+    /// `q_improvement` and `chosen_share_i` since the last call, then starts over.
+    pub fn drain(&mut self, out: &mut Vec<(String, f64)>) {
+        if self.rows == 0 {
+            return;
+        }
+        let rows = self.rows as f64;
+        out.push(metrics::Q_IMPROVEMENT.value(self.q_improvement / rows));
+        let k = self.chosen.len();
+        out.push(metrics::Q_EVALUATIONS.value(k as f64));
+        // Many candidates (k-NN over a fraction of the items): only how often the first wins.
+        let shown = if k <= 16 { k } else { 1 };
+        for (i, c) in self.chosen.iter().take(shown).enumerate() {
+            out.push(metrics::CHOSEN_SHARE.nth(i, *c as f64 / rows));
+        }
+        self.q_improvement = 0.0;
+        self.rows = 0;
+        self.chosen.fill(0);
+    }
+}
+
+/// Row r of the result is row r of `proposals[chosen[r]]` (each proposal row-major).
+pub(super) fn gather_rows(proposals: &[Vec<f32>], chosen: &[usize]) -> Vec<f32> {
+    let d = proposals[0].len() / chosen.len();
+    chosen
+        .iter()
+        .enumerate()
+        .flat_map(|(r, i)| proposals[*i][r * d..(r + 1) * d].iter().copied())
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Device;
+    use rand::SeedableRng;
+
+    #[test]
+    fn the_epsilon_critic_decays_to_q1s_choice() {
+        let config = TrainConfig {
+            selection_epsilon: 1.0,
+            selection_eps_end: 0.0,
+            selection_eps_decay_steps: 100,
+            ..TrainConfig::default()
+        };
+        let device = Device::flex();
+        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(0), &device);
+        let obs = matrix(vec![0.3, -0.2], 1, 2, &device);
+        let proposals = vec![vec![-0.9], vec![0.1], vec![0.8]];
+        let mut selection = Selection::new(3, &config, 0);
+        // Not exploring: Q1's choice, without drawing or advancing the schedule.
+        let greedy = selection.choose(&critic, &obs, &proposals, false)[0];
+        let chosen: Vec<usize> = (0..300)
+            .map(|_| selection.choose(&critic, &obs, &proposals, true)[0])
+            .collect();
+        let random_early = chosen[..50].iter().filter(|c| **c != greedy).count();
+        assert!(
+            random_early > 5,
+            "{random_early} of the first 50 off Q1's choice"
+        );
+        assert!(
+            chosen[100..].iter().all(|c| *c == greedy),
+            "epsilon 0 after 100 rows"
+        );
+    }
+
+    /// The authors' SAVO runs without the epsilon critic: at selection epsilon 0, every
+    /// exploring row executes the proposal of highest Q1.
+    #[test]
+    fn selection_epsilon_0_always_executes_the_argmax() {
+        let config = TrainConfig::default();
+        assert_eq!(config.selection_epsilon, 0.0);
+        let device = Device::flex();
+        let critic = TwinCritic::new(3, 2, &[16], &mut ChaCha8Rng::seed_from_u64(2), &device);
+        let rows = 200;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut uniform =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0f32..=1.0)).collect() };
+        let obs_rows = uniform(rows * 3);
+        let proposals: Vec<Vec<f32>> = (0..4).map(|_| uniform(rows * 2)).collect();
+        let obs = matrix(obs_rows, rows, 3, &device);
+        let q: Vec<Vec<f32>> = proposals
+            .iter()
+            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, 2, &device))))
+            .collect();
+        let argmax: Vec<usize> = (0..rows)
+            .map(|r| (0..4).max_by(|x, y| q[*x][r].total_cmp(&q[*y][r])).unwrap())
+            .collect();
+        assert!(
+            argmax.iter().any(|i| *i != 0),
+            "the test needs rows won by later proposals"
+        );
+        let mut selection = Selection::new(4, &config, 0);
+        for _ in 0..5 {
+            assert_eq!(selection.choose(&critic, &obs, &proposals, true), argmax);
+        }
+    }
+
+    #[test]
+    fn only_training_rows_feed_the_selection_metrics() {
+        let device = Device::flex();
+        let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(1), &device);
+        let obs = matrix(vec![0.3, -0.2, 0.5, 0.1], 2, 2, &device);
+        let proposals = vec![vec![-0.9, 0.4], vec![0.1, -0.6], vec![0.8, 0.0]];
+        let config = TrainConfig {
+            selection_epsilon: 0.0,
+            selection_eps_end: 0.0,
+            ..TrainConfig::default()
+        };
+        let drained = |selection: &mut Selection| {
+            let mut out = Vec::new();
+            selection.drain(&mut out);
+            out
+        };
+        let mut selection = Selection::new(3, &config, 0);
+        selection.choose(&critic, &obs, &proposals, false);
+        assert!(drained(&mut selection).is_empty(), "evaluation rows only");
+        selection.choose(&critic, &obs, &proposals, true);
+        let training = drained(&mut selection);
+        selection.choose(&critic, &obs, &proposals, true);
+        selection.choose(&critic, &obs, &proposals, false);
+        assert_eq!(drained(&mut selection), training, "an evaluation between");
+        let share: f64 = training
+            .iter()
+            .filter(|(name, _)| name.starts_with("chosen_share_"))
+            .map(|(_, v)| v)
+            .sum();
+        assert!(
+            (share - 1.0).abs() < 1e-12,
+            "shares of training rows: {share}"
+        );
+    }
+}
