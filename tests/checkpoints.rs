@@ -104,7 +104,7 @@ fn every_method_resumes_bit_for_bit_mid_training() {
 
 #[test]
 fn every_task_family_resumes_bit_for_bit() {
-    for (method, env) in [
+    let mut jobs = vec![
         ("savo", "landscape"),
         ("td3", "hopper"),
         ("savo", "hopper-hard"),
@@ -113,7 +113,17 @@ fn every_task_family_resumes_bit_for_bit() {
         ("savo", "mine"),
         ("wolpertinger", "recsim"),
         ("savo", "recsim"),
-    ] {
+    ];
+    // A family none of those covers (a new one) resumes with its first task.
+    for family in savo::env::families() {
+        if !jobs
+            .iter()
+            .any(|(_, env)| family.iter().any(|e| e.name == *env))
+        {
+            jobs.push(("savo", family[0].name));
+        }
+    }
+    for (method, env) in jobs {
         resumes_exactly(&job(method, env, &[]), 437);
     }
 }

@@ -11,19 +11,21 @@ use serde_json::json;
 use std::collections::BTreeSet;
 use std::path::Path;
 
-/// Every method on a continuous and a discrete task (where it runs), and td3 on the tasks
-/// whose metrics the first two lack.
+/// Every method on a continuous and a discrete task (where it runs), and td3 on the first task
+/// of every family of tasks (`env::families`), so that a new family's metrics are seen too.
 fn jobs() -> Vec<JobSpec> {
+    let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
     let mut jobs = Vec::new();
     for method in savo::agent::names() {
         let k = if method == "td3" { 1 } else { 3 };
         let overrides = small_overrides(&[("list_len", json!(k)), ("items", json!(300))]);
-        for env in ["landscape", "mine", "recsim", "hopper-hard"] {
-            let runs_here = match env {
-                "landscape" | "mine" => true,
-                _ => method == "td3",
-            };
-            if let (true, Ok(job)) = (runs_here, JobSpec::resolve(method, env, 0, &overrides)) {
+        let envs: Vec<&str> = if method == "td3" {
+            families.clone()
+        } else {
+            vec!["landscape", "mine"]
+        };
+        for env in envs {
+            if let Ok(job) = JobSpec::resolve(method, env, 0, &overrides) {
                 jobs.push(job);
             }
         }

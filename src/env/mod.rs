@@ -187,6 +187,11 @@ fn built_in() -> impl Iterator<Item = &'static EnvEntry> {
     FAMILIES.iter().flat_map(|family| family.iter())
 }
 
+/// The built-in families of tasks, each a file of `src/env/` (tests run one task of each).
+pub fn families() -> impl Iterator<Item = &'static [EnvEntry]> {
+    FAMILIES.iter().copied()
+}
+
 /// Every task: the built-in families, then those added by `register`.
 pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
     let added = ADDED.read().unwrap_or_else(PoisonError::into_inner);
