@@ -79,13 +79,8 @@ pub struct Cem {
 
 impl Cem {
     pub fn new(context: AgentContext) -> Self {
-        let AgentContext {
-            config,
-            obs_dim,
-            act_dim,
-            seed,
-            ..
-        } = context;
+        let (config, seed) = (context.config, context.seed);
+        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
         let mut init = stream(seed, Stream::Init);
         let dev = &context.compute.train;
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);

@@ -105,13 +105,8 @@ pub struct Greedy {
 
 impl Greedy {
     pub fn new(context: AgentContext, deterministic: bool) -> Self {
-        let AgentContext {
-            config,
-            obs_dim,
-            act_dim,
-            seed,
-            ..
-        } = context;
+        let (config, seed) = (context.config, context.seed);
+        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
         let mut init = stream(seed, Stream::Init);
         let dev = &context.compute.train;
         let hidden = &config.actor_hidden;

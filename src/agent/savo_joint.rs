@@ -46,13 +46,8 @@ pub struct SavoJoint {
 
 impl SavoJoint {
     pub fn new(context: AgentContext) -> Self {
-        let AgentContext {
-            config,
-            obs_dim,
-            act_dim,
-            seed,
-            ..
-        } = context;
+        let (config, seed) = (context.config, context.seed);
+        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
         let k = config.list_len;
         let mut init = stream(seed, Stream::Init);
         let dev = &context.compute.train;

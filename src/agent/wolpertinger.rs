@@ -99,13 +99,8 @@ pub struct Wolpertinger {
 
 impl Wolpertinger {
     pub fn new(context: AgentContext, imitate: bool) -> Self {
-        let AgentContext {
-            config,
-            obs_dim,
-            act_dim,
-            seed,
-            ..
-        } = context;
+        let (config, seed) = (context.config, context.seed);
+        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
         let mut init = stream(seed, Stream::Init);
         let dev = &context.compute.train;
         let actor = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);

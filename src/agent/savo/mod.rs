@@ -119,13 +119,8 @@ pub struct Savo {
 
 impl Savo {
     pub fn new(context: AgentContext, variant: Variant) -> Self {
-        let AgentContext {
-            config,
-            obs_dim,
-            act_dim,
-            seed,
-            ..
-        } = context;
+        let (config, seed) = (context.config, context.seed);
+        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
         let (compute, action_set) = (&context.compute, context.action_set.clone());
         let k = config.list_len;
         let mut init = stream(seed, Stream::Init);
