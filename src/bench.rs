@@ -655,7 +655,7 @@ fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
 /// of [`PROBE_LADDER`] that reach recall 0.99 (the target). That operating point is
 /// chosen on those queries, so its recall is measured again on 4096 fresh ones.
 fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
-    let config = TrainConfig::from_overrides(
+    let config = crate::catalog::schema().resolve(
         &(env::lookup(env_name)?.defaults)()
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
@@ -665,8 +665,9 @@ fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let exact = env.action_set().expect("a discrete task").exact();
     let (n, d, batch) = (exact.len(), exact.dim(), 256);
     let started = Instant::now();
-    let probe: usize = config.declared("ivf_probe");
-    let mut approximate = exact.exact().with_ivf(config.declared("ivf_cells"), probe);
+    let knn = env::KnnParams::of(&config);
+    let probe = knn.ivf_probe;
+    let mut approximate = exact.exact().with_ivf(knn.ivf_cells, probe);
     let build = started.elapsed().as_secs_f64();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut near_items = || -> Vec<f32> {

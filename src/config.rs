@@ -1,11 +1,13 @@
 //! Hyperparameters of one training job, with SPEC defaults.
 //!
-//! Sweep files, `--set key=value` and the database all speak this one flat namespace. The
-//! struct's serialized default lists the known keys, their types (a key whose default is a
-//! list takes list values) and their defaults: its fields are the run keys, the TD3 base and
-//! the keys several methods share; methods and tasks declare their own keys (`Key`) in their
-//! files. A `TrainConfig` is unchecked; [`TrainConfig::check`] turns it into a [`Checked`],
-//! the only kind the trainer, the agents and the tasks take.
+//! Sweep files, `--set key=value` and the database all speak this one flat namespace. Every
+//! key is declared once, with its type, default, check and meaning: `TrainConfig`'s fields
+//! (the run keys, the TD3 base and the keys several methods share) in `fields!` here, and each
+//! method's and task's own in its file, as a typed struct made by [`params!`]. A [`Schema`]
+//! lists them all; the top of the crate builds it from the registries (`catalog::schema`), so
+//! this module, at the bottom, knows none. A `TrainConfig` is unchecked; [`Schema::resolve`]
+//! and [`TrainConfig::check`] turn one into a [`Checked`], the only kind the trainer, the
+//! agents and the tasks take.
 
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -90,37 +92,110 @@ macro_rules! fields {
         #[serde(default)]
         pub struct TrainConfig {
             $(#[doc = $meaning] pub $name: $ty,)*
-            /// The keys that methods and tasks declare in their own files (`Key`), by name:
-            /// read with `Key::read`. A job's canonical JSON orders them by
-            /// `CANONICAL_ORDER`, where the keys that were fields before keep their place.
+            /// The keys that methods and tasks declare in their own files ([`params!`]), by
+            /// name: read as their typed structs (`of`). A key left out reads as its default;
+            /// a config that [`Schema::resolve`] made sets every key. A job's canonical JSON
+            /// orders them by `CANONICAL_ORDER`, where the keys that were fields before keep
+            /// their place.
             #[serde(flatten)]
             pub declared: Map<String, Value>,
         }
 
+        /// The fields' defaults, and no declared key: each reads as its own default.
         impl Default for TrainConfig {
             fn default() -> Self {
                 Self {
                     $($name: $default,)*
-                    declared: declared_keys()
-                        .into_iter()
-                        .map(|key| (key.name.to_string(), (key.default)()))
-                        .collect(),
+                    declared: Map::new(),
                 }
             }
         }
 
         /// The run keys, the TD3 base and the keys several methods share, in field order.
-        pub const FIELDS: &[Key] = &[$(Key {
-            name: stringify!($name),
-            default: || serde_json::to_value::<$ty>($default).expect("a default serializes"),
-            check: |value| {
-                serde_json::from_value::<$ty>(value.clone()).map_err(|e| e.to_string())?;
-                ($check)(value)
-            },
-            meaning: $meaning,
-        }),*];
+        pub const FIELDS: &[Key] = &[$($crate::config::key!($name: $ty = $default, $check, $meaning)),*];
     };
 }
+
+/// One [`Key`] from a declaration: its name, its type (a value must parse as it before its
+/// check runs), its default, its check and its meaning.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __config_key {
+    ($name:ident: $ty:ty = $default:expr, $check:expr, $meaning:literal) => {
+        $crate::config::Key {
+            name: stringify!($name),
+            default: || {
+                let default: $ty = $default;
+                $crate::config::__json::to_value(default).expect("a default serializes")
+            },
+            check: |value| {
+                $crate::config::__json::from_value::<$ty>(value.clone())
+                    .map_err(|e| e.to_string())?;
+                let check: fn(&$crate::config::__json::Value) -> Result<(), String> = $check;
+                check(value)
+            },
+            meaning: $meaning,
+        }
+    };
+}
+#[doc(inline)]
+pub use super::__config_key as key;
+#[doc(hidden)]
+pub use serde_json as __json;
+
+/// Declares a method's or a task's parameters once: a typed struct whose fields are named as
+/// the keys in sweep files, its defaults, its [`Key`]s (`KEYS`: name, type, default, check and
+/// meaning, for validation, `savo-sweep params` and the reference page) and `of`, which reads
+/// the struct from a config (a key the job leaves out reads as its default). Each field is
+/// `name: type = default, check, "meaning";`, as `TrainConfig`'s own.
+///
+/// ```
+/// savo::config::params! {
+///     /// The search's settings.
+///     pub struct SearchParams {
+///         search_width: usize = 8, savo::config::check::positive_count, "candidates per step";
+///     }
+/// }
+/// let config = savo::config::TrainConfig::default();
+/// assert_eq!(SearchParams::of(&config).search_width, 8);
+/// assert_eq!(SearchParams::KEYS[0].name, "search_width");
+/// ```
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __config_params {
+    (
+        $(#[$attr:meta])*
+        $vis:vis struct $params:ident {
+            $($name:ident: $ty:ty = $default:expr, $check:expr, $meaning:literal;)*
+        }
+    ) => {
+        $(#[$attr])*
+        #[derive(Debug, Clone, PartialEq)]
+        $vis struct $params {
+            $(#[doc = $meaning] pub $name: $ty,)*
+        }
+
+        impl Default for $params {
+            fn default() -> Self {
+                Self { $($name: $default,)* }
+            }
+        }
+
+        impl $params {
+            /// The declarations of these parameters' keys, in field order.
+            pub const KEYS: &'static [$crate::config::Key] =
+                &[$($crate::config::key!($name: $ty = $default, $check, $meaning)),*];
+
+            /// These parameters as `config` sets them (a key it leaves out reads as its
+            /// default).
+            pub fn of(config: &$crate::config::TrainConfig) -> Self {
+                Self { $($name: config.declared_or(stringify!($name), || $default),)* }
+            }
+        }
+    };
+}
+#[doc(inline)]
+pub use super::__config_params as params;
 
 fields! {
     total_steps: u64 = 100_000, check::positive_count,
@@ -148,13 +223,13 @@ fields! {
         "TD3's target policy smoothing: noise std, as a fraction of the action range";
     noise_clip: f64 = 0.5, check::non_negative,
         "TD3's target policy smoothing: the noise is clipped to +-this";
-    noise: NoiseKind = NoiseKind::Gaussian, type_only,
+    noise: NoiseKind = NoiseKind::Gaussian, check::type_only,
         "exploration noise: `\"gaussian\"` (std `expl_noise`) or `\"ou\"` (Ornstein-Uhlenbeck, `ou_theta` and `ou_sigma`, as the paper's Algorithm 1)";
     expl_noise: f64 = 0.1, check::non_negative,
         "Gaussian exploration std, as a fraction of the action range";
     ou_theta: f64 = 0.15, check::non_negative, "Ornstein-Uhlenbeck exploration: mean reversion";
     ou_sigma: f64 = 0.2, check::non_negative, "Ornstein-Uhlenbeck exploration: std";
-    ou_scale: OuScale = OuScale::Output, type_only,
+    ou_scale: OuScale = OuScale::Output, check::type_only,
         "what epsilon scales in the OU process: `\"output\"` (an unscaled process times epsilon) or `\"increment\"` (the whole increment times epsilon, as the authors' `DDPG_OUNoise`, `large_rl/policy/arch/ddpg.py`: its spread stays sigma sqrt(eps / (theta (2 - theta eps))), 0.037 at eps 0.01)";
     eps_start: f64 = 1.0, check::unit,
         "the exploration noise is scaled by epsilon, decaying linearly from `eps_start` to `eps_end` over `eps_decay_steps` transitions after warm-up";
@@ -176,18 +251,13 @@ fields! {
         "the selection epsilon after its decay (0 or `selection_epsilon` when it does not decay)";
     selection_eps_decay_steps: u64 = 0, check::count,
         "acting transitions after warm-up over which the selection epsilon decays linearly to `selection_eps_end` (0: constant)";
-    init: InitScheme = InitScheme::Pytorch, type_only,
+    init: InitScheme = InitScheme::Pytorch, check::type_only,
         "weight init of the SAVO family (`td3`, `savo`, `savo-no-link`, `ensemble`; the others refuse other values): PyTorch's `nn.Linear` default, or `\"orthogonal\"` as the authors' code (`init_layer.py`, `mlp.py`): orthogonal hidden and FiLM weights with the ReLU gain and zero biases, output layers orthogonal with gain 0.001 (bias left at the default); summarizers keep the default, as the authors' list encoders do";
-    actor_final_norm: bool = false, type_only,
+    actor_final_norm: bool = false, check::type_only,
         "the SAVO family: a LayerNorm (gain 1, bias 0) on each actor's last hidden layer before its output layer, the one normalization the authors' actors apply (their gain starts at U(0, 1) and their std is unbiased; ours is burn's)";
-    probe_steps: Vec<u64> = Vec::new(), type_only,
+    probe_steps: Vec<u64> = Vec::new(), check::type_only,
         "Q-landscape probes are taken at the first evaluation at or after each of these steps";
     probe_grid: usize = 41, probe_grid_check, "grid points per action axis of a probe (2 to 201)";
-}
-
-/// A field whose type is its whole check (a field's check parses its type first).
-fn type_only(_: &Value) -> Result<(), String> {
-    Ok(())
 }
 
 fn flush_denormals_check(value: &Value) -> Result<(), String> {
@@ -205,63 +275,27 @@ fn probe_grid_check(value: &Value) -> Result<(), String> {
 }
 
 impl TrainConfig {
-    /// The defaults as a JSON object, in declaration order.
-    pub fn default_map() -> Map<String, Value> {
-        match serde_json::to_value(Self::default()) {
-            Ok(Value::Object(map)) => map,
-            _ => unreachable!("TrainConfig serializes to an object"),
-        }
-    }
-
-    pub fn known_keys() -> Vec<String> {
-        Self::default_map().keys().cloned().collect()
-    }
-
-    /// Whether `key` is known and takes a list as one value (so a list of lists is a grid).
-    pub fn list_valued(key: &str) -> Result<bool, ConfigError> {
-        Self::default_map()
-            .get(key)
-            .map(Value::is_array)
-            .ok_or_else(|| unknown(key))
-    }
-
-    /// The value of a key a method or task declared (`Key`), as its type.
+    /// The value of a key a method or task declared, as its type: the job's, or `default`
+    /// where the job leaves it out.
     ///
-    /// Panics when `key` is not declared or its value is not a `T`: both are errors of the
-    /// declaring code, since every value was checked against its declaration.
-    pub fn declared<T: serde::de::DeserializeOwned>(&self, key: &str) -> T {
-        let value = self
-            .declared
-            .get(key)
-            .unwrap_or_else(|| panic!("`{key}` is not a declared key"));
-        serde_json::from_value(value.clone())
-            .unwrap_or_else(|e| panic!("declared key `{key}`: {e}"))
-    }
-
-    /// Checks one key's value alone, so that an error names the key it comes from.
-    pub fn check_value(key: &str, value: &Value) -> Result<(), ConfigError> {
-        let declaration = key_named(key).ok_or_else(|| unknown(key))?;
-        (declaration.check)(value).map_err(|message| bad(key, &message))
-    }
-
-    /// Builds a config from defaults overridden by `overrides`, checking every key.
-    pub fn from_overrides(overrides: &Map<String, Value>) -> Result<Checked, ConfigError> {
-        let mut map = Self::default_map();
-        for (key, value) in overrides {
-            Self::check_value(key, value)?;
-            let default = &map[key]; // known: `check_value` passed
-            let value = like_default(default, value);
-            map.insert(key.clone(), value);
+    /// Panics when the value is not a `T`: an error of the declaring code, since every value
+    /// entering a config is checked against its declaration ([`Schema`]) and an agent or a
+    /// task is built only after its own keys' values passed their checks.
+    pub fn declared_or<T: serde::de::DeserializeOwned>(
+        &self,
+        key: &str,
+        default: impl FnOnce() -> T,
+    ) -> T {
+        match self.declared.get(key) {
+            None => default(),
+            Some(value) => serde_json::from_value(value.clone())
+                .unwrap_or_else(|e| panic!("declared key `{key}`: {e}")),
         }
-        let config: Self =
-            serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
-                key: "?".into(),
-                message: e.to_string(),
-            })?;
-        config.check()
     }
 
-    /// The config checked: every key in its range, and the rules between keys.
+    /// The config checked: every field in its range, and the rules between fields. The
+    /// declared keys' values are checked where they enter ([`Schema::check`]) and again by
+    /// their method or task before it is built ([`check_declared`]).
     pub fn check(self) -> Result<Checked, ConfigError> {
         self.validate()?;
         Ok(Checked(self))
@@ -274,17 +308,11 @@ impl TrainConfig {
         }
     }
 
-    /// Every key's own check, then the rules between keys.
+    /// Every field's own check, then the rules between fields.
     fn validate(&self) -> Result<(), ConfigError> {
         let values = self.to_map();
-        for key in all_keys() {
-            let value = values.get(key.name).ok_or_else(|| {
-                bad(
-                    key.name,
-                    "is declared but has no value (registered after the config was made)",
-                )
-            })?;
-            (key.check)(value).map_err(|message| bad(key.name, &message))?;
+        for key in FIELDS {
+            (key.check)(&values[key.name]).map_err(|message| bad(key.name, &message))?;
         }
         if self.buffer_size < self.batch_size {
             return Err(bad("buffer_size", "must be at least batch_size"));
@@ -305,6 +333,129 @@ impl TrainConfig {
             ));
         }
         Ok(())
+    }
+}
+
+/// Checks the values `config` sets for `keys` (a method's or a task's own): the first refused
+/// is named with why.
+pub fn check_declared(config: &TrainConfig, keys: &[Key]) -> Result<(), ConfigError> {
+    for key in keys {
+        if let Some(value) = config.declared.get(key.name) {
+            (key.check)(value).map_err(|message| bad(key.name, &message))?;
+        }
+    }
+    Ok(())
+}
+
+/// Every hyperparameter a job can set: `TrainConfig`'s fields and the keys the registered
+/// methods and tasks declare. The top of the crate composes it from the registries
+/// (`catalog::schema`) and hands it down, so that this module knows no registry.
+#[derive(Debug, Clone)]
+pub struct Schema {
+    /// The fields, then the declared keys, each name once.
+    keys: Vec<Key>,
+}
+
+impl Schema {
+    /// The fields and `declared` (a name declared twice, by two entries sharing a key, counts
+    /// once: the first declaration).
+    pub fn new(declared: impl IntoIterator<Item = Key>) -> Self {
+        let mut keys: Vec<Key> = FIELDS.to_vec();
+        for key in declared {
+            if keys.iter().all(|k| k.name != key.name) {
+                keys.push(key);
+            }
+        }
+        Self { keys }
+    }
+
+    /// Every key, the fields first.
+    pub fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+
+    pub fn key(&self, name: &str) -> Option<&Key> {
+        self.keys.iter().find(|k| k.name == name)
+    }
+
+    /// The meaning of `key`, from its declaration.
+    pub fn meaning(&self, name: &str) -> Option<&'static str> {
+        self.key(name).map(|k| k.meaning)
+    }
+
+    /// Every key's default, in declaration order.
+    pub fn default_map(&self) -> Map<String, Value> {
+        self.keys
+            .iter()
+            .map(|k| (k.name.to_string(), (k.default)()))
+            .collect()
+    }
+
+    pub fn known_keys(&self) -> Vec<String> {
+        self.keys.iter().map(|k| k.name.to_string()).collect()
+    }
+
+    /// Whether `key` is known and takes a list as one value (so a list of lists is a grid).
+    pub fn list_valued(&self, name: &str) -> Result<bool, ConfigError> {
+        self.key(name)
+            .map(|k| (k.default)().is_array())
+            .ok_or_else(|| self.unknown(name))
+    }
+
+    /// Checks one key's value alone, so that an error names the key it comes from.
+    pub fn check_value(&self, name: &str, value: &Value) -> Result<(), ConfigError> {
+        let key = self.key(name).ok_or_else(|| self.unknown(name))?;
+        (key.check)(value).map_err(|message| bad(name, &message))
+    }
+
+    /// Builds a config from the defaults overridden by `overrides`, checking every key. Every
+    /// declared key is set (to its default where `overrides` leaves it out), so that a stored
+    /// config lists every key.
+    pub fn resolve(&self, overrides: &Map<String, Value>) -> Result<Checked, ConfigError> {
+        let mut map = self.default_map();
+        for (key, value) in overrides {
+            self.check_value(key, value)?;
+            let value = like_default(&map[key], value); // known: `check_value` passed
+            map.insert(key.clone(), value);
+        }
+        let config: TrainConfig =
+            serde_json::from_value(Value::Object(map)).map_err(|e| ConfigError::BadValue {
+                key: "?".into(),
+                message: e.to_string(),
+            })?;
+        config.check()
+    }
+
+    /// `config` checked against every declaration: no unknown key, every declared value
+    /// accepted, then the fields and their rules.
+    pub fn check(&self, config: TrainConfig) -> Result<Checked, ConfigError> {
+        for (name, value) in &config.declared {
+            self.check_value(name, value)?;
+        }
+        config.check()
+    }
+
+    /// The first of `keys` whose name is known here already, or that `keys` repeats.
+    pub fn taken(&self, keys: &[Key]) -> Option<&'static str> {
+        keys.iter().enumerate().find_map(|(i, key)| {
+            let repeated = keys[..i].iter().any(|k| k.name == key.name);
+            (repeated || self.key(key.name).is_some()).then_some(key.name)
+        })
+    }
+
+    fn unknown(&self, key: &str) -> ConfigError {
+        if let Some((_, now)) = RENAMED.iter().find(|(old, _)| *old == key) {
+            return ConfigError::BadValue {
+                key: key.to_string(),
+                message: format!("was replaced by {now}"),
+            };
+        }
+        let known = self.known_keys();
+        ConfigError::UnknownKey {
+            key: key.to_string(),
+            hint: crate::suggest::hint(key, known.iter().map(String::as_str)),
+            known: known.join(", "),
+        }
     }
 }
 
@@ -436,21 +587,6 @@ const RENAMED: &[(&str, &str)] = &[(
     "`updates_per_phase` (updates per phase, one phase every `update_every` transitions)",
 )];
 
-fn unknown(key: &str) -> ConfigError {
-    if let Some((_, now)) = RENAMED.iter().find(|(old, _)| *old == key) {
-        return ConfigError::BadValue {
-            key: key.to_string(),
-            message: format!("was replaced by {now}"),
-        };
-    }
-    let known = TrainConfig::known_keys();
-    ConfigError::UnknownKey {
-        key: key.to_string(),
-        hint: crate::suggest::hint(key, known.iter().map(String::as_str)),
-        known: known.join(", "),
-    }
-}
-
 fn bad(key: &str, message: &str) -> ConfigError {
     ConfigError::BadValue {
         key: key.to_string(),
@@ -472,15 +608,11 @@ pub fn same_value(a: &Value, b: &Value) -> bool {
     }
 }
 
-/// The meaning of `key`, from its declaration.
-pub fn meaning(key: &str) -> Option<&'static str> {
-    key_named(key).map(|k| k.meaning)
-}
-
 /// A hyperparameter's one declaration: its name in sweep files, its default, its check and its
-/// one-line meaning. Methods and tasks declare theirs in their own files, in their registry
-/// entries' `keys` (read with `Key::read`); `TrainConfig`'s fields are declared in `fields!`
-/// (`FIELDS`). Validation, `savo-sweep params` and the report's labels all come from these.
+/// one-line meaning. Methods and tasks declare theirs in their own files with [`params!`]
+/// (their structs' `KEYS`, listed in their registry entries); `TrainConfig`'s fields are
+/// declared in `fields!` (`FIELDS`). Validation, `savo-sweep params` and the report's labels
+/// all come from these, through a [`Schema`].
 #[derive(Debug, Clone, Copy)]
 pub struct Key {
     pub name: &'static str,
@@ -488,14 +620,6 @@ pub struct Key {
     /// Ok, or why a value is refused (the error names the key).
     pub check: fn(&Value) -> Result<(), String>,
     pub meaning: &'static str,
-}
-
-impl Key {
-    /// This declared key's value in `config`, as its type (`TrainConfig`'s fields, also
-    /// `Key`s in `FIELDS`, are read as fields).
-    pub fn read<T: serde::de::DeserializeOwned>(&self, config: &TrainConfig) -> T {
-        config.declared(self.name)
-    }
 }
 
 /// The checks keys share, each with the message a refused value gets.
@@ -536,11 +660,10 @@ pub mod check {
         }
     }
 
-    /// A value of `T` (an enum's name, a bool).
-    pub fn parses<T: serde::de::DeserializeOwned>(value: &Value) -> Result<(), String> {
-        serde_json::from_value::<T>(value.clone())
-            .map(drop)
-            .map_err(|e| e.to_string())
+    /// Any value of the key's type (an enum's name, a bool): a declaration parses its type
+    /// before its check runs.
+    pub fn type_only(_: &Value) -> Result<(), String> {
+        Ok(())
     }
 
     /// A number in [0, 1].
@@ -576,19 +699,6 @@ pub mod check {
     }
 }
 
-/// Every key the registered methods and tasks declare, once each (entries may share one).
-pub fn declared_keys() -> Vec<Key> {
-    let methods = crate::agent::entries().into_iter().flat_map(|m| m.keys);
-    let envs = crate::env::registry().flat_map(|e| e.keys);
-    let mut keys: Vec<Key> = Vec::new();
-    for key in methods.chain(envs) {
-        if keys.iter().all(|k| k.name != key.name) {
-            keys.push(*key);
-        }
-    }
-    keys
-}
-
 /// `value` in its default's JSON type where the two differ only in it: a float key given as an
 /// integer (`k_frac = 0`) is stored as a float, as a float field would store it, so that it
 /// equals the default (job keys) and exclude rules match it.
@@ -599,38 +709,49 @@ fn like_default(default: &Value, value: &Value) -> Value {
     }
 }
 
-/// The first of `keys` whose name a hyperparameter already has, or that `keys` repeats.
-pub fn taken(keys: &[Key]) -> Option<&'static str> {
-    let known = TrainConfig::known_keys();
-    keys.iter()
-        .enumerate()
-        .map(|(i, k)| (i, k.name))
-        .find_map(|(i, name)| {
-            let repeated = keys[..i].iter().any(|k| k.name == name);
-            (repeated || known.iter().any(|k| k == name)).then_some(name)
-        })
-}
-
-/// Every key: `TrainConfig`'s fields, then the keys methods and tasks declare.
-pub fn all_keys() -> Vec<Key> {
-    FIELDS.iter().copied().chain(declared_keys()).collect()
-}
-
-fn key_named(name: &str) -> Option<Key> {
-    all_keys().into_iter().find(|k| k.name == name)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use serde_json::json;
 
+    params! {
+        /// A component's parameters, as a method or a task declares them.
+        struct Probe {
+            probe_width: usize = 4, check::positive_count, "a width";
+            probe_rate: f64 = 0.5, check::unit, "a rate";
+        }
+    }
+
+    /// The fields and `Probe`'s keys: what the catalog composes from the registries.
+    fn schema() -> Schema {
+        Schema::new(Probe::KEYS.iter().copied())
+    }
+
     #[test]
     fn defaults_round_trip_and_validate() {
-        let config = TrainConfig::from_overrides(&Map::new()).unwrap();
-        assert_eq!(config.into_inner(), TrainConfig::default());
+        let resolved = schema().resolve(&Map::new()).unwrap().into_inner();
+        assert_eq!(resolved.declared["probe_width"], json!(4));
+        assert_eq!(Probe::of(&resolved), Probe::default());
+        let fields_only = Schema::new([]).resolve(&Map::new()).unwrap();
+        assert_eq!(fields_only.into_inner(), TrainConfig::default());
         assert_eq!(Checked::default(), TrainConfig::default().check().unwrap());
-        assert!(TrainConfig::known_keys().contains(&"list_len".to_string()));
+        assert!(schema().known_keys().contains(&"list_len".to_string()));
+    }
+
+    #[test]
+    fn declared_parameters_read_as_their_struct_with_defaults_for_keys_left_out() {
+        assert_eq!(Probe::of(&TrainConfig::default()), Probe::default());
+        let mut config = TrainConfig::default();
+        config.declared.insert("probe_rate".into(), json!(0.25));
+        let read = Probe::of(&config);
+        assert_eq!((read.probe_width, read.probe_rate), (4, 0.25));
+        // Defaults keep their JSON type: a float default stays a float (job keys hash it).
+        assert_eq!((Probe::KEYS[1].default)(), json!(0.5));
+        assert!((Probe::KEYS[0].default)().is_u64());
+        let err = schema()
+            .check_value("probe_width", &json!(1.5))
+            .unwrap_err();
+        assert_eq!(err.key(), "probe_width", "{err}");
     }
 
     #[test]
@@ -640,30 +761,41 @@ mod tests {
         let err = config.with(|c| c.gamma = 1.5).unwrap_err();
         assert_eq!(err.to_string(), "hyperparameter `gamma`: must be in [0, 1]");
         let mut unchecked = TrainConfig::default();
-        unchecked.declared.insert("summarizer".into(), json!("rnn"));
-        let err = unchecked.check().unwrap_err();
-        assert_eq!(err.key(), "summarizer", "{err}");
+        unchecked.declared.insert("probe_width".into(), json!(0));
+        let err = schema().check(unchecked.clone()).unwrap_err();
+        assert_eq!(err.key(), "probe_width", "{err}");
+        // Its component refuses it too before it is built (`agent::validate`, `env::make`).
+        let err = check_declared(&unchecked, Probe::KEYS).unwrap_err();
+        assert_eq!(err.key(), "probe_width", "{err}");
+        unchecked.declared.insert("probe_size".into(), json!(1));
+        unchecked.declared.remove("probe_width");
+        let err = schema().check(unchecked).unwrap_err();
+        assert!(matches!(&err, ConfigError::UnknownKey { key, .. } if key == "probe_size"));
     }
 
     #[test]
     fn errors_name_the_key() {
-        let err = TrainConfig::check_value("gamma", &json!("high")).unwrap_err();
+        let schema = schema();
+        let err = schema.check_value("gamma", &json!("high")).unwrap_err();
         assert!(matches!(&err, ConfigError::BadValue { key, .. } if key == "gamma"));
-        let err = TrainConfig::check_value("gamma", &json!(1.5)).unwrap_err();
+        let err = schema.check_value("gamma", &json!(1.5)).unwrap_err();
         assert_eq!(err.to_string(), "hyperparameter `gamma`: must be in [0, 1]");
-        let err = TrainConfig::check_value("lr", &json!(1)).unwrap_err();
+        let err = schema.check_value("lr", &json!(1)).unwrap_err();
         assert!(err.to_string().contains("known: total_steps"), "{err}");
-        let err = TrainConfig::check_value("updates_per_step", &json!(2)).unwrap_err();
+        let err = schema
+            .check_value("updates_per_step", &json!(2))
+            .unwrap_err();
         assert!(err.to_string().contains("`updates_per_phase`"), "{err}");
-        let err = TrainConfig::check_value("noise", &json!("pink")).unwrap_err();
+        let err = schema.check_value("noise", &json!("pink")).unwrap_err();
         assert!(err.to_string().contains("`gaussian`"), "{err}");
     }
 
     #[test]
     fn list_valued_keys_come_from_defaults() {
-        assert!(TrainConfig::list_valued("actor_hidden").unwrap());
-        assert!(!TrainConfig::list_valued("list_len").unwrap());
-        assert!(TrainConfig::list_valued("nope").is_err());
+        let schema = schema();
+        assert!(schema.list_valued("actor_hidden").unwrap());
+        assert!(!schema.list_valued("list_len").unwrap());
+        assert!(schema.list_valued("nope").is_err());
     }
 
     #[test]
@@ -674,40 +806,28 @@ mod tests {
     }
 
     #[test]
-    fn every_key_is_declared_once_with_a_meaning_and_a_default_it_accepts() {
-        let mut declared: Vec<&str> = all_keys().iter().map(|k| k.name).collect();
-        declared.sort();
-        let mut keys = TrainConfig::known_keys();
-        keys.sort();
-        assert_eq!(
-            declared, keys,
-            "the declarations list each key, and only keys"
-        );
-        for key in all_keys() {
-            assert!(!key.meaning.is_empty(), "{}", key.name);
-            assert_eq!(
-                (key.check)(&(key.default)()),
-                Ok(()),
-                "{}'s default",
-                key.name
-            );
-        }
-        for key in declared_keys() {
-            assert!(
-                FIELDS.iter().all(|f| f.name != key.name),
-                "{} is a field and a declaration",
-                key.name
-            );
-        }
-        let defaults = TrainConfig::default_map();
+    fn a_key_declared_twice_counts_once_and_registration_sees_it_taken() {
+        let twice = Schema::new(Probe::KEYS.iter().chain(Probe::KEYS).copied());
+        assert_eq!(twice.keys().len(), FIELDS.len() + 2);
+        assert_eq!(twice.taken(Probe::KEYS), Some("probe_width"));
+        assert_eq!(Schema::new([]).taken(Probe::KEYS), None);
+        assert_eq!(Schema::new([]).taken(&[FIELDS[0]]), Some("total_steps"));
+    }
+
+    #[test]
+    fn every_field_has_a_meaning_and_a_default_it_accepts() {
+        let defaults = TrainConfig::default().to_map();
         for field in FIELDS {
+            assert!(!field.meaning.is_empty(), "{}", field.name);
+            assert_eq!((field.check)(&(field.default)()), Ok(()), "{}", field.name);
             assert_eq!(defaults[field.name], (field.default)(), "{}", field.name);
         }
     }
 
     #[test]
     fn a_field_value_of_the_wrong_type_or_range_is_refused_by_its_declaration() {
-        let refused = |key: &str, value: Value| TrainConfig::check_value(key, &value).unwrap_err();
+        let schema = schema();
+        let refused = |key: &str, value: Value| schema.check_value(key, &value).unwrap_err();
         assert!(
             refused("batch_size", json!(-1))
                 .to_string()
@@ -725,18 +845,20 @@ mod tests {
         );
         assert!(refused("actor_lr", json!(0.0)).to_string().contains("> 0"));
         assert!(refused("tau", json!(0)).to_string().contains("(0, 1]"));
-        let err = TrainConfig::from_overrides(&Map::from_iter([
-            ("batch_size".to_string(), json!(512)),
-            ("buffer_size".to_string(), json!(100)),
-        ]))
-        .unwrap_err();
+        let err = schema
+            .resolve(&Map::from_iter([
+                ("batch_size".to_string(), json!(512)),
+                ("buffer_size".to_string(), json!(100)),
+            ]))
+            .unwrap_err();
         assert_eq!(err.key(), "buffer_size", "{err}");
         // The rule reads the job's own batch size, not the default's.
-        let small = TrainConfig::from_overrides(&Map::from_iter([
-            ("batch_size".to_string(), json!(64)),
-            ("buffer_size".to_string(), json!(100)),
-        ]))
-        .unwrap();
+        let small = schema
+            .resolve(&Map::from_iter([
+                ("batch_size".to_string(), json!(64)),
+                ("buffer_size".to_string(), json!(100)),
+            ]))
+            .unwrap();
         assert_eq!((small.batch_size, small.buffer_size), (64, 100));
         // A key checked beside others is named itself.
         let err = Checked::default().with(|c| c.ou_sigma = -1.0).unwrap_err();

@@ -7,6 +7,7 @@
 
 pub mod agent;
 pub mod bench;
+pub mod catalog;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;

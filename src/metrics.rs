@@ -1,8 +1,14 @@
-//! Every metric a job stores in `eval_metrics`, declared once: its name, unit, meaning and who
-//! writes it. The trainer, the tasks and the agents write through these declarations
-//! ([`Metric::value`], [`Metric::nth`]), the report reads through them, `savo-sweep metrics`
-//! lists them, and the book's reference page is `savo-sweep metrics --markdown` (a test keeps
-//! the two equal). A new metric is one constant here and one line of [`REGISTRY`].
+//! Every metric a job stores in `eval_metrics`, declared once: its name, unit and meaning. The
+//! trainer, the tasks and the agents write through these declarations ([`Metric::value`],
+//! [`Metric::nth`]), the report reads through them, `savo-sweep metrics` lists them, and the
+//! book's reference page is `savo-sweep metrics --markdown` (a test keeps the two equal).
+//!
+//! Who writes a metric is not written here: each method's and task's registry entry lists the
+//! metrics it writes ([`Writes`]), and the catalog derives the "written by" column from the
+//! entries (a test checks every job against its entries). Only the trainer's own metrics,
+//! which every job stores, say so here ([`Writers::EveryJob`]). A built-in metric is one
+//! constant here and one line of [`REGISTRY`]; a method or task added from outside the crate
+//! declares its own in its entry.
 
 use std::fmt::Display;
 
@@ -15,8 +21,34 @@ pub struct Metric {
     pub suffix: Option<&'static str>,
     pub unit: &'static str,
     pub meaning: &'static str,
-    /// Which jobs write it.
-    pub writers: &'static str,
+    pub writers: Writers,
+}
+
+/// Which jobs write a metric.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Writers {
+    /// The trainer, for every job.
+    EveryJob,
+    /// The methods and tasks whose registry entries list it ([`Writes`]).
+    Entries,
+}
+
+/// A metric a method or a task writes, and when, where not always (`"K > 1"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Writes {
+    pub metric: Metric,
+    /// The condition, or empty for every job of the entry.
+    pub when: &'static str,
+}
+
+impl Writes {
+    pub const fn always(metric: Metric) -> Self {
+        Self { metric, when: "" }
+    }
+
+    pub const fn when(metric: Metric, when: &'static str) -> Self {
+        Self { metric, when }
+    }
 }
 
 impl Metric {
@@ -56,132 +88,134 @@ impl Metric {
     }
 }
 
-const fn single(
-    name: &'static str,
-    unit: &'static str,
-    meaning: &'static str,
-    writers: &'static str,
-) -> Metric {
-    Metric {
-        name,
-        suffix: None,
-        unit,
-        meaning,
-        writers,
+impl Metric {
+    /// A single metric that the entries listing it write.
+    pub const fn single(name: &'static str, unit: &'static str, meaning: &'static str) -> Self {
+        Self {
+            name,
+            suffix: None,
+            unit,
+            meaning,
+            writers: Writers::Entries,
+        }
+    }
+
+    /// A family of metrics (`name` + suffix) that the entries listing it write.
+    pub const fn family(
+        name: &'static str,
+        suffix: &'static str,
+        unit: &'static str,
+        meaning: &'static str,
+    ) -> Self {
+        Self {
+            suffix: Some(suffix),
+            ..Self::single(name, unit, meaning)
+        }
+    }
+
+    /// This metric, written by the trainer for every job.
+    const fn every_job(self) -> Self {
+        Self {
+            writers: Writers::EveryJob,
+            ..self
+        }
     }
 }
 
-pub const UPDATES: Metric = single("updates", "count", "gradient updates so far", "every job");
-pub const TRAIN_RETURN: Metric = single(
+pub const UPDATES: Metric =
+    Metric::single("updates", "count", "gradient updates so far").every_job();
+pub const TRAIN_RETURN: Metric = Metric::single(
     "train_return",
     "return",
     "mean return of the training episodes finished since the previous evaluation (absent when none finished)",
-    "every job",
+).every_job();
+pub const RETURN_VARIANT: Metric = Metric::family(
+    "return_",
+    "variant",
+    "return",
+    "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b)",
 );
-pub const RETURN_VARIANT: Metric = Metric {
-    name: "return_",
-    suffix: Some("variant"),
-    unit: "return",
-    meaning: "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b)",
-    writers: "`savo`, `savo-no-link`, `ensemble` with K > 1",
-};
-pub const REGRET: Metric = single(
+pub const REGRET: Metric = Metric::single(
     "regret",
     "fraction",
     "normalized regret (best - reached) / best of the evaluation's actions, averaged over its steps",
-    "`landscape`",
 );
-pub const VALID_ACTION: Metric = single(
+pub const VALID_ACTION: Metric = Metric::single(
     "valid_action",
     "fraction",
     "evaluation steps whose action fell inside the valid regions",
-    "`*-hard`",
 );
-pub const SUCCESS: Metric = single(
+pub const SUCCESS: Metric = Metric::single(
     "success",
     "fraction",
     "evaluation episodes that reached the goal",
-    "`mine`",
 );
-pub const CLICK_PROBABILITY: Metric = single(
+pub const CLICK_PROBABILITY: Metric = Metric::single(
     "click_probability",
     "probability",
     "mean probability that the user clicks the recommended item, over evaluation steps",
-    "`recsim*`",
 );
-pub const CRITIC_LOSS: Metric = single(
+pub const CRITIC_LOSS: Metric = Metric::single(
     "critic_loss",
     "squared return",
     "the primary twin critic's TD loss, (Q1 - y)^2 + (Q2 - y)^2, at the last update",
-    "every method",
 );
-pub const ACTOR_LOSS: Metric = single(
+pub const ACTOR_LOSS: Metric = Metric::single(
     "actor_loss",
     "Q value",
     "the actors' loss at the last actor update (minus the Q they ascend; the greedy methods': their regression or likelihood loss)",
-    "every method with an actor (not `cem`)",
 );
-pub const EXPLORATION_NOISE: Metric = single(
+pub const EXPLORATION_NOISE: Metric = Metric::single(
     "exploration_noise",
     "action units",
     "mean |change| the exploration noise made to an action coordinate (in [-1, 1], after clipping; every proposal of a list), over the training steps since the previous evaluation: it shows when exploration dies out (absent when no step was perturbed)",
-    "every method with exploration noise (not `greedy-ac`, which samples its policy)",
 );
-pub const SUCCESSIVE_CRITIC_LOSS: Metric = single(
+pub const SUCCESSIVE_CRITIC_LOSS: Metric = Metric::single(
     "successive_critic_loss",
     "squared return",
     "the successive critics' (and the discrete surrogate Q_0's) regression loss to the pruned targets, summed, at the last update",
-    "`savo`, `savo-no-link`; `td3` and `ensemble` on discrete tasks (the surrogate's)",
 );
-pub const JOINT_CRITIC_LOSS: Metric = single(
+pub const JOINT_CRITIC_LOSS: Metric = Metric::single(
     "joint_critic_loss",
     "squared return",
     "the joint critic's regression loss to max_i Qbar(s, a_i)",
-    "`savo-joint`",
 );
-pub const IMITATION_CRITIC_LOSS: Metric = single(
+pub const IMITATION_CRITIC_LOSS: Metric = Metric::single(
     "imitation_critic_loss",
     "squared return",
     "the imitation twin critic's loss to the best candidate's Qbar",
-    "`td3-sampling`",
 );
-pub const PROPOSAL_LOSS: Metric = single(
+pub const PROPOSAL_LOSS: Metric = Metric::single(
     "proposal_loss",
     "log-likelihood",
     "the proposal policy's loss: minus the log-likelihood of the top samples, minus its entropy bonus",
-    "`greedy-ac`, `greedy-td3`",
 );
-pub const PROPOSAL_Q_GAIN: Metric = single(
+pub const PROPOSAL_Q_GAIN: Metric = Metric::single(
     "proposal_q_gain",
     "Q value",
     "mean Q1 of the best proposal sample over Q1 of the actor's action, at the last actor update (stored as `q_improvement` before it was renamed)",
-    "`greedy-ac`, `greedy-td3`",
 );
-pub const PROPOSAL_SAMPLES: Metric = single(
+pub const PROPOSAL_SAMPLES: Metric = Metric::single(
     "proposal_samples",
     "count",
     "proposal samples scored by Q1 per state in an update (stored as `q_evaluations` before it was renamed)",
-    "`greedy-ac`, `greedy-td3`",
 );
-pub const Q_IMPROVEMENT: Metric = single(
+pub const Q_IMPROVEMENT: Metric = Metric::single(
     "q_improvement",
     "Q value",
     "mean Q1(s, executed) - Q1(s, a_0) over the training actions chosen since the previous evaluation (the paper's Fig. 4a)",
-    "the methods that pick among proposals by Q1: `savo`, `savo-no-link`, `ensemble`, `savo-joint`, `wolpertinger`, `td3-sampling`",
 );
-pub const Q_EVALUATIONS: Metric = single(
+pub const Q_EVALUATIONS: Metric = Metric::single(
     "q_evaluations",
     "count",
     "actions scored by Q1 per acting step (K, the candidates, or CEM's population x iterations)",
-    "the methods that pick by Q1, and `cem`",
 );
-pub const CHOSEN_SHARE: Metric = Metric {
-    name: "chosen_share_",
-    suffix: Some("i"),
-    unit: "fraction",
-    meaning: "how often proposal i was executed, over the training actions chosen since the previous evaluation (only i = 0 beyond 16 candidates)",
-    writers: "the methods that pick among proposals by Q1",
-};
+pub const CHOSEN_SHARE: Metric = Metric::family(
+    "chosen_share_",
+    "i",
+    "fraction",
+    "how often proposal i was executed, over the training actions chosen since the previous evaluation (only i = 0 beyond 16 candidates)",
+);
 
 /// Every metric, in the order of the reference page's table.
 pub const REGISTRY: &[Metric] = &[
@@ -206,21 +240,16 @@ pub const REGISTRY: &[Metric] = &[
     CHOSEN_SHARE,
 ];
 
-/// The declaration of a stored name.
-pub fn lookup(stored: &str) -> Option<&'static Metric> {
-    REGISTRY.iter().find(|m| m.matches(stored))
-}
-
-/// The reference page's table of metrics.
-pub fn markdown() -> String {
+/// The reference page's table of `metrics`, each with who writes it (`catalog::metrics`).
+pub fn markdown(metrics: &[(Metric, String)]) -> String {
     let mut out = String::from("| metric | unit | meaning | written by |\n|---|---|---|---|\n");
-    for m in REGISTRY {
+    for (m, writers) in metrics {
         out.push_str(&format!(
             "| `{}` | {} | {} | {} |\n",
             m.display_name(),
             m.unit,
             m.meaning,
-            m.writers
+            writers
         ));
     }
     out
@@ -229,6 +258,11 @@ pub fn markdown() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The declaration of a stored name.
+    fn lookup(stored: &str) -> Option<&'static Metric> {
+        REGISTRY.iter().find(|m| m.matches(stored))
+    }
 
     #[test]
     fn names_and_families_are_found_and_unambiguous() {

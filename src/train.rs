@@ -5,7 +5,7 @@
 
 use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
-use crate::config::{CANONICAL_ORDER, Checked, TrainConfig};
+use crate::config::{CANONICAL_ORDER, Checked};
 use crate::env::{self, ActionSet, VecEnv};
 use crate::metrics;
 use crate::nn::{Compute, DeviceError, DeviceKind, FlushDenormals};
@@ -50,7 +50,7 @@ impl JobSpec {
     /// default must reproduce the old behaviour); changing a default's meaning, or what a job
     /// computes, bumps `DEFAULTS_VERSION` instead, which changes every key.
     pub fn canonical_json(&self) -> String {
-        let defaults = TrainConfig::default_map();
+        let defaults = crate::catalog::schema().default_map();
         let mut changed: Vec<(String, Value)> = self
             .config
             .to_map()
@@ -91,7 +91,7 @@ impl JobSpec {
             .map(|(k, v)| (k.to_string(), v))
             .collect();
         all.extend(overrides.clone());
-        let config = TrainConfig::from_overrides(&all)?;
+        let config = crate::catalog::schema().resolve(&all)?;
         agent::validate(entry, &config, env_entry.discrete)?;
         Ok(Self {
             method: method.to_string(),

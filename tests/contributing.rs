@@ -6,68 +6,103 @@ mod common;
 
 use common::query;
 use rand::Rng;
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use savo::agent::{Acting, Agent, AgentEntry};
 use savo::checkpoint::{CheckpointError, Persist, Snapshot};
-use savo::config::Key;
+use savo::config::{Key, check, params};
 use savo::env::{BoxSpace, EnvCopy, EnvEntry, Outcome, Vectorized};
+use savo::metrics::{Metric, Writes};
 use savo::replay::Batch;
 use serde_json::json;
 use std::path::Path;
 
 // [contributing:method]
-/// Acts with the middle of the action space, moved by `centre_offset`, whatever it observes.
+/// Acts with the middle of the action space, moved by `centre_offset`, whatever it observes;
+/// while training, plus uniform noise of half-width `centre_noise`.
 struct Centre {
     obs_dim: usize,
     act_dim: usize,
-    offset: f32,
+    params: CentreParams,
+    rng: ChaCha8Rng,
+    /// The sum of |noise| over the coordinates acted since the last evaluation, and their count.
+    spread: (f64, usize),
 }
 
-/// Nothing to save: a checkpoint of it is empty.
+/// Saves what later actions and metrics depend on: the noise's generator and the spread.
 impl Persist for Centre {
-    fn persist(&mut self, _: &mut Snapshot) -> Result<(), CheckpointError> {
-        Ok(())
+    fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
+        snapshot.value(&mut self.rng)?;
+        snapshot.value(&mut self.spread)
     }
 }
 
 impl Agent for Centre {
-    fn act(&mut self, obs: &[f32], _: Acting) -> Vec<f32> {
-        vec![self.offset; obs.len() / self.obs_dim * self.act_dim]
+    fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
+        let rows = obs.len() / self.obs_dim;
+        let (offset, width) = (self.params.centre_offset, self.params.centre_noise);
+        (0..rows * self.act_dim)
+            .map(|_| {
+                if !acting.exploring() || width == 0.0 {
+                    return offset as f32;
+                }
+                let noise = self.rng.random_range(-width..=width);
+                self.spread = (self.spread.0 + noise.abs(), self.spread.1 + 1);
+                (offset + noise).clamp(-1.0, 1.0) as f32
+            })
+            .collect()
     }
     fn observe(&mut self, _: &[bool]) {}
     fn update(&mut self, _: &Batch) {}
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
-        Vec::new()
+        let (sum, count) = std::mem::take(&mut self.spread);
+        (count > 0)
+            .then(|| SPREAD.value(sum / count as f64))
+            .into_iter()
+            .collect()
     }
     fn param_count(&self) -> usize {
         0
     }
 }
 
-/// The method's own hyperparameter, declared once: its default, check and meaning.
-const OFFSET: Key = Key {
-    name: "centre_offset",
-    default: || json!(0.0),
-    check: |value| match value.as_f64() {
-        Some(x) if (-1.0..=1.0).contains(&x) => Ok(()),
-        _ => Err("must be a number in [-1, 1]".into()),
-    },
-    meaning: "`centre`: where in [-1, 1] it acts",
-};
+params! {
+    /// The method's own hyperparameters, each declared once: name, type, default, check and
+    /// meaning. `CentreParams::of(config)` reads them as this struct.
+    struct CentreParams {
+        centre_offset: f64 = 0.0, |value| match value.as_f64() {
+            Some(x) if (-1.0..=1.0).contains(&x) => Ok(()),
+            _ => Err("must be a number in [-1, 1]".into()),
+        }, "`centre`: where in [-1, 1] it acts";
+        centre_noise: f64 = 0.0, check::unit,
+            "`centre`: the half-width of its uniform exploration noise";
+    }
+}
+
+/// The method's own metric: its entry lists it, and the metric reference names `centre` as
+/// its writer.
+const SPREAD: Metric = Metric::single(
+    "centre_spread",
+    "action units",
+    "`centre`: mean |noise| of the training actions since the previous evaluation",
+);
 
 const CENTRE: AgentEntry = AgentEntry {
     name: "centre",
     summary: "the middle of the action space (or `centre_offset`), always",
     discrete: false,
     authors_init: false,
-    keys: &[OFFSET],
+    keys: &[CentreParams::KEYS],
     shared_keys: &[],
+    metrics: &[&[Writes::always(SPREAD)]],
     validate: |_, _| Ok(()),
     make: |context| {
         Box::new(Centre {
             obs_dim: context.obs_dim,
             act_dim: context.act_dim,
-            offset: context.config.declared("centre_offset"),
+            params: CentreParams::of(context.config),
+            rng: ChaCha8Rng::seed_from_u64(context.seed),
+            spread: (0.0, 0),
         })
     },
 };
@@ -114,16 +149,12 @@ impl EnvCopy for Line {
     }
 }
 
-/// The task's own hyperparameter, declared as a method's is.
-const SHIFT: Key = Key {
-    name: "line_shift",
-    default: || json!(0.0),
-    check: |value| match value.as_f64() {
-        Some(x) if x.is_finite() => Ok(()),
-        _ => Err("must be a finite number".into()),
-    },
-    meaning: "`line`: how far the best action lies from x",
-};
+params! {
+    /// The task's own hyperparameter, declared as a method's are.
+    struct LineParams {
+        line_shift: f64 = 0.0, check::finite, "`line`: how far the best action lies from x";
+    }
+}
 
 const LINE: EnvEntry = EnvEntry {
     name: "line",
@@ -131,11 +162,12 @@ const LINE: EnvEntry = EnvEntry {
     summary: "one step: observe x, be paid -(a - x - line_shift)^2",
     defaults: Vec::new,
     episode_limit: |_| 1,
-    keys: &[SHIFT],
+    keys: &[LineParams::KEYS],
+    metrics: &[],
     make: |config, n| {
         let line = Line {
             x: 0.0,
-            shift: SHIFT.read(config),
+            shift: LineParams::of(config).line_shift as f32,
         };
         Ok(Box::new(Vectorized::new(vec![line; n])))
     },
@@ -152,11 +184,11 @@ fn a_method_and_a_task_added_outside_the_crate_run_through_the_command_line() {
     assert!(taken.contains("exists already"), "{taken}");
     const GAMMA: &[Key] = &[Key {
         name: "gamma",
-        ..OFFSET
+        ..CentreParams::KEYS[0]
     }];
     let clash = AgentEntry {
         name: "other",
-        keys: GAMMA,
+        keys: &[GAMMA],
         ..CENTRE
     };
     let taken = savo::agent::register(clash).unwrap_err().to_string();
@@ -189,6 +221,7 @@ critic_hidden = [16]
 method = "centre"
 env = "line"
 centre_offset = 0.5
+centre_noise = 0.2
 line_shift = [0.0, 0.5]
 "#,
     )
@@ -229,6 +262,22 @@ line_shift = [0.0, 0.5]
             "centre_offset {offset}, line_shift {shift}: {measured} against {expected}"
         );
     }
+    // Its metric is stored: |U(-0.2, 0.2)| averages 0.1 (std about 0.004 over 300 actions).
+    let spread: f64 = query(
+        &db,
+        "SELECT AVG(value) FROM eval_metrics WHERE name = 'centre_spread' AND step > 0",
+    );
+    assert!((spread - 0.1).abs() < 0.02, "centre_spread {spread}");
+    // Its keys and its metric are listed with the built-in ones, its metric as its own.
+    let keys = savo::catalog::schema();
+    assert!(keys.key("centre_noise").is_some() && keys.key("line_shift").is_some());
+    let listed = savo::catalog::metrics();
+    let (_, writers) = listed
+        .iter()
+        .find(|(m, _)| m.name == "centre_spread")
+        .unwrap();
+    assert_eq!(writers, "`centre`");
+    assert_eq!(savo::catalog::metric("centre_spread"), Some(SPREAD));
     // A value out of its declared range is refused, naming the key.
     let overrides = [("centre_offset".to_string(), json!(2.0))]
         .into_iter()

@@ -5,7 +5,7 @@ mod common;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use savo::config::{Checked, TaskVariant, TrainConfig};
+use savo::config::{Checked, TaskVariant};
 use savo::env::Catalog;
 
 use savo::env::{
@@ -605,7 +605,9 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
 
 /// The defaults with `pairs` over them, checked as a sweep file's are.
 fn with(pairs: &[(&str, Value)]) -> Checked {
-    TrainConfig::from_overrides(&common::overrides(pairs)).unwrap()
+    savo::catalog::schema()
+        .resolve(&common::overrides(pairs))
+        .unwrap()
 }
 
 /// `shared_map`: the authors' vector env builds every copy from one seed, so all copies start

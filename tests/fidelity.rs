@@ -6,7 +6,7 @@ mod common;
 
 use common::{curve, points, small_overrides};
 use savo::agent::{self, Acting, Agent, AgentContext};
-use savo::config::{Checked, TrainConfig};
+use savo::config::Checked;
 use savo::env::ActionSet;
 use savo::nn::{Compute, DeviceKind};
 use savo::train::{EvalRecord, JobSpec, train};
@@ -17,7 +17,9 @@ const OBS: usize = 4;
 const ACT: usize = 2;
 
 fn config(pairs: &[(&str, Value)]) -> Checked {
-    TrainConfig::from_overrides(&small_overrides(pairs)).unwrap()
+    savo::catalog::schema()
+        .resolve(&small_overrides(pairs))
+        .unwrap()
 }
 
 fn make(method: &str, config: &Checked, set: Option<Arc<ActionSet>>) -> Box<dyn Agent> {
@@ -284,11 +286,12 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
 
 #[test]
 fn the_epsilon_critic_follows_its_schedule() {
-    let err = TrainConfig::from_overrides(&small_overrides(&[
-        ("selection_epsilon", json!(0.5)),
-        ("selection_eps_end", json!(0.1)),
-    ]))
-    .unwrap_err()
-    .to_string();
+    let err = savo::catalog::schema()
+        .resolve(&small_overrides(&[
+            ("selection_epsilon", json!(0.5)),
+            ("selection_eps_end", json!(0.1)),
+        ]))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("selection_eps_decay_steps"), "{err}");
 }

@@ -2,7 +2,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use savo::config::{Checked, TrainConfig};
+use savo::config::Checked;
 use savo::env::{self, Mujoco, Regions, Task, VecEnv, volume_multiplier};
 use serde_json::{Value, json};
 
@@ -75,12 +75,13 @@ fn regions_match_numpy_and_valid_fraction_matches_monte_carlo() {
 
 #[test]
 fn an_invalid_action_steps_zero_control_and_pays_invalid_reward() {
-    let config = TrainConfig::from_overrides(
-        &[("invalid_reward".into(), json!(-7.5))]
-            .into_iter()
-            .collect(),
-    )
-    .unwrap();
+    let config = savo::catalog::schema()
+        .resolve(
+            &[("invalid_reward".into(), json!(-7.5))]
+                .into_iter()
+                .collect(),
+        )
+        .unwrap();
     let mut hard = env::make("hopper-hard", &config, 1).unwrap();
     let mut plain = Mujoco::vectorized(Task::Hopper, 1).unwrap();
     let regions = Regions::new(3, volume_multiplier(Task::Hopper));

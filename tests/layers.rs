@@ -21,19 +21,15 @@ const LAYERS: &[&[&str]] = &[
     &["env", "nn"],
     &["replay"],
     &["agent"],
-    &["train"],
+    &["train", "catalog"],
     &["store"],
     &["sweep", "report", "bench"],
     &["cli"],
 ];
 
-/// Imports that run upward today, by importing file and imported module. Each is debt: the
-/// catalog handed down from the top (issue 25, item 1) removes it.
-const KNOWN_UPWARD: &[(&str, &str)] = &[
-    // `declared_keys` reads the method and task registries.
-    ("src/config.rs", "agent"),
-    ("src/config.rs", "env"),
-];
+/// Imports allowed to run upward, by importing file and imported module: none now that the
+/// catalog composes the registries' keys at the top (issue 25). An entry here is debt.
+const KNOWN_UPWARD: &[(&str, &str)] = &[];
 
 fn layer_of(module: &str) -> Option<usize> {
     LAYERS.iter().position(|l| l.contains(&module))

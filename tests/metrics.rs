@@ -5,7 +5,7 @@
 mod common;
 
 use common::{curve, finish, small_overrides, spawn};
-use savo::metrics::{self, REGISTRY};
+use savo::metrics::Writers;
 use savo::train::JobSpec;
 use serde_json::json;
 use std::collections::BTreeSet;
@@ -36,7 +36,7 @@ fn jobs() -> Vec<JobSpec> {
 #[test]
 fn every_stored_metric_is_declared_and_every_declaration_is_stored() {
     let jobs = jobs();
-    let stored: Vec<(String, BTreeSet<String>)> = std::thread::scope(|scope| {
+    let stored: Vec<(String, String, BTreeSet<String>)> = std::thread::scope(|scope| {
         let handles: Vec<_> = jobs
             .chunks(jobs.len().div_ceil(2))
             .map(|chunk| {
@@ -48,7 +48,7 @@ fn every_stored_metric_is_declared_and_every_declaration_is_stored() {
                                 .into_iter()
                                 .flat_map(|r| r.metrics.into_iter().map(|(name, _)| name))
                                 .collect();
-                            (format!("{} on {}", job.method, job.env), names)
+                            (job.method.clone(), job.env.clone(), names)
                         })
                         .collect::<Vec<_>>()
                 })
@@ -60,14 +60,28 @@ fn every_stored_metric_is_declared_and_every_declaration_is_stored() {
             .collect()
     });
     let mut written = BTreeSet::new();
-    for (job, names) in &stored {
+    for (method, env, names) in &stored {
+        let job = format!("{method} on {env}");
+        // What the job's method and task say they write, beside the trainer's own.
+        let method_writes = savo::agent::lookup(method).unwrap().metrics.iter();
+        let env_writes = savo::env::lookup(env).unwrap().metrics.iter();
+        let declared: Vec<&str> = method_writes
+            .flat_map(|group| group.iter())
+            .chain(env_writes)
+            .map(|w| w.metric.name)
+            .collect();
         for name in names {
-            let metric = metrics::lookup(name)
-                .unwrap_or_else(|| panic!("{job} stores `{name}`, which src/metrics.rs lacks"));
+            let metric = savo::catalog::metric(name)
+                .unwrap_or_else(|| panic!("{job} stores `{name}`, which no declaration names"));
+            assert!(
+                metric.writers == Writers::EveryJob || declared.contains(&metric.name),
+                "{job} stores `{name}`, which neither `{method}`'s nor `{env}`'s entry lists in `metrics`"
+            );
             written.insert(metric.name);
         }
     }
-    for metric in REGISTRY {
+    for (metric, writers) in savo::catalog::metrics() {
+        assert!(!writers.is_empty(), "nobody writes `{}`", metric.name);
         assert!(
             written.contains(metric.name),
             "no job stored `{}`: a stale declaration, or a job missing from this test",

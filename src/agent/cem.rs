@@ -7,7 +7,7 @@ use super::candidates::nearest_item_reps;
 use super::td3::{ActingCache, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Refusal, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, check};
+use crate::config::{check, params};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{TwinCritic, matrix, values};
@@ -17,7 +17,6 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde_json::json;
 use std::sync::Arc;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
@@ -25,45 +24,33 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "CEM actor: cross-entropy maximization of Q1 (64 samples, 6 elites, 2 rounds)",
     discrete: true,
     authors_init: false,
-    keys: &[POPULATION, ELITES, ITERATIONS],
+    keys: &[CemParams::KEYS],
     shared_keys: &[],
+    metrics: &[
+        &[metrics::Writes::always(metrics::CRITIC_LOSS), metrics::Writes::always(metrics::Q_EVALUATIONS)],
+        Exploration::METRICS,
+    ],
     validate: |config, _| {
-        if ELITES.read::<usize>(config) <= POPULATION.read::<usize>(config) {
+        let search = CemParams::of(config);
+        if search.cem_elites <= search.cem_population {
             Ok(())
         } else {
-            Err(Refusal::of(ELITES.name, "must be at most cem_population"))
+            Err(Refusal::of("cem_elites", "must be at most cem_population"))
         }
     },
     make: |context| Box::new(Cem::new(context)),
 };
 
-const POPULATION: Key = Key {
-    name: "cem_population",
-    default: || json!(64),
-    check: check::positive_count,
-    meaning: "`cem`: samples per round of the cross-entropy method",
-};
-
-const ELITES: Key = Key {
-    name: "cem_elites",
-    default: || json!(6),
-    check: check::positive_count,
-    meaning: "`cem`: the best samples each round refits the mean and std to (at most `cem_population`)",
-};
-
-const ITERATIONS: Key = Key {
-    name: "cem_iterations",
-    default: || json!(2),
-    check: check::positive_count,
-    meaning: "`cem`: rounds of the search per action",
-};
-
-/// The cross-entropy method's settings.
-#[derive(Debug, Clone, Copy)]
-struct Search {
-    population: usize,
-    elites: usize,
-    iterations: usize,
+params! {
+    /// The cross-entropy method's settings.
+    #[derive(Copy)]
+    pub struct CemParams {
+        cem_population: usize = 64, check::positive_count,
+            "`cem`: samples per round of the cross-entropy method";
+        cem_elites: usize = 6, check::positive_count,
+            "`cem`: the best samples each round refits the mean and std to (at most `cem_population`)";
+        cem_iterations: usize = 2, check::positive_count, "`cem`: rounds of the search per action";
+    }
 }
 
 pub struct Cem {
@@ -71,7 +58,7 @@ pub struct Cem {
     /// The plain copy of the primary critic that acting searches over.
     acting: ActingCache<TwinCritic>,
     set: Option<Arc<ActionSet>>,
-    search: Search,
+    search: CemParams,
     exploration: Exploration,
     /// The search's own draws.
     sampling: ChaCha8Rng,
@@ -89,11 +76,7 @@ impl Cem {
             base: Td3Base::new(&context, critic, smooth),
             acting: ActingCache::new(),
             set: context.action_set,
-            search: Search {
-                population: POPULATION.read(config),
-                elites: ELITES.read(config),
-                iterations: ITERATIONS.read(config),
-            },
+            search: CemParams::of(config),
             exploration: Exploration::new(config, act_dim),
             sampling: stream(seed, Stream::Sampling),
         }
@@ -107,12 +90,12 @@ fn maximize(
     q: impl Fn(Tensor<2>, Tensor<2>) -> Tensor<2>,
     obs: &Tensor<2>,
     act_dim: usize,
-    search: Search,
+    search: CemParams,
     set: Option<&ActionSet>,
     rng: &mut ChaCha8Rng,
 ) -> Vec<f32> {
     let [n, obs_dim] = obs.dims();
-    let (p, d) = (search.population, act_dim);
+    let (p, d) = (search.cem_population, act_dim);
     let device = obs.device();
     let obs_rows = obs
         .clone()
@@ -123,7 +106,7 @@ fn maximize(
     let mut std = vec![1.0f32; n * d];
     let mut best = vec![0.0f32; n * d];
     let mut best_q = vec![f32::NEG_INFINITY; n];
-    for _ in 0..search.iterations {
+    for _ in 0..search.cem_iterations {
         let mut samples = Vec::with_capacity(n * p * d);
         for r in 0..n {
             for _ in 0..p {
@@ -149,7 +132,7 @@ fn maximize(
                 best[r * d..(r + 1) * d]
                     .copy_from_slice(&samples[(r * p + top) * d..(r * p + top + 1) * d]);
             }
-            let elites = &order[..search.elites];
+            let elites = &order[..search.cem_elites];
             for j in 0..d {
                 let of = |e: &usize| samples[(r * p + e) * d + j];
                 let m = elites.iter().map(of).sum::<f32>() / elites.len() as f32;
@@ -223,7 +206,7 @@ impl Agent for Cem {
 
     fn diagnostics(&mut self) -> Vec<(String, f64)> {
         let mut out = losses(&[(metrics::CRITIC_LOSS, &self.base.primary.last_loss)]);
-        let per_step = self.search.population * self.search.iterations;
+        let per_step = self.search.cem_population * self.search.cem_iterations;
         out.push(metrics::Q_EVALUATIONS.value(per_step as f64));
         Exploration::report([&mut self.exploration], &mut out);
         out

@@ -14,7 +14,7 @@ use super::candidates::{items_of, nearest_item_reps};
 use super::td3::{Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, check};
+use crate::config::{check, params};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{Actor, GaussianPolicy, Optim, TwinCritic, matrix, values};
@@ -24,40 +24,37 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde_json::json;
 use std::sync::Arc;
 
-/// The keys of both greedy methods.
-pub(super) const GREEDY_KEYS: &[Key] = &[SAMPLES, RHO, ENTROPY];
+params! {
+    /// The keys of both greedy methods: how many samples, how many kept, and the entropy bonus.
+    pub struct GreedyParams {
+        greedy_samples: usize = 30, check::positive_count,
+            "`greedy-ac`, `greedy-td3`: actions sampled from the proposal policy per state (N)";
+        greedy_rho: f64 = 0.1, check::fraction,
+            "`greedy-ac`, `greedy-td3`: the top fraction of the samples by Q1 both policies move to";
+        greedy_entropy: f64 = 0.01, check::non_negative,
+            "`greedy-ac`, `greedy-td3`: the proposal policy's entropy bonus";
+    }
+}
 
-const SAMPLES: Key = Key {
-    name: "greedy_samples",
-    default: || json!(30),
-    check: check::positive_count,
-    meaning: "`greedy-ac`, `greedy-td3`: actions sampled from the proposal policy per state (N)",
-};
-
-const RHO: Key = Key {
-    name: "greedy_rho",
-    default: || json!(0.1),
-    check: check::fraction,
-    meaning: "`greedy-ac`, `greedy-td3`: the top fraction of the samples by Q1 both policies move to",
-};
-
-const ENTROPY: Key = Key {
-    name: "greedy_entropy",
-    default: || json!(0.01),
-    check: check::non_negative,
-    meaning: "`greedy-ac`, `greedy-td3`: the proposal policy's entropy bonus",
-};
+/// What both greedy methods write (Greedy-TD3 explores with TD3's noise besides).
+pub(super) const GREEDY_METRICS: &[metrics::Writes] = &[
+    metrics::Writes::always(metrics::CRITIC_LOSS),
+    metrics::Writes::always(metrics::ACTOR_LOSS),
+    metrics::Writes::always(metrics::PROPOSAL_LOSS),
+    metrics::Writes::always(metrics::PROPOSAL_Q_GAIN),
+    metrics::Writes::always(metrics::PROPOSAL_SAMPLES),
+];
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-ac",
     summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
     discrete: false,
     authors_init: false,
-    keys: GREEDY_KEYS,
+    keys: &[GreedyParams::KEYS],
     shared_keys: &[],
+    metrics: &[GREEDY_METRICS],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, false)),
 };
@@ -125,7 +122,8 @@ impl Greedy {
         };
         let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
         let proposal = GaussianPolicy::new(obs_dim, act_dim, hidden, &mut init, dev);
-        let samples: usize = SAMPLES.read(config);
+        let greedy = GreedyParams::of(config);
+        let samples = greedy.greedy_samples;
         Self {
             policy,
             proposal,
@@ -138,8 +136,8 @@ impl Greedy {
             ),
             set: context.action_set,
             samples,
-            top: ((RHO.read::<f64>(config) * samples as f64).ceil() as usize).clamp(1, samples),
-            entropy: ENTROPY.read(config),
+            top: ((greedy.greedy_rho * samples as f64).ceil() as usize).clamp(1, samples),
+            entropy: greedy.greedy_entropy,
             sampling: stream(seed, Stream::Sampling),
             last_proposal_loss: None,
             last_improvement: None,

@@ -9,8 +9,9 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "Greedy-TD3: a TD3 actor regressed onto the top rho of N proposal samples by Q1",
     discrete: true,
     authors_init: false,
-    keys: super::greedy::GREEDY_KEYS,
+    keys: &[super::greedy::GreedyParams::KEYS],
     shared_keys: &[],
+    metrics: &[super::greedy::GREEDY_METRICS, super::Exploration::METRICS],
     validate: |_, _| Ok(()),
     make: |context| Box::new(Greedy::new(context, true)),
 };

@@ -2,30 +2,47 @@
 //!
 //! Agents act in [-1, 1]^act_dim; the trainer maps actions onto the env's own bounds.
 
+// The parts that several methods share; the methods themselves are declared by `methods!`.
 mod candidates;
-mod cem;
 mod discrete;
-mod ensemble;
-mod greedy;
-mod greedy_td3;
 mod noise;
-mod savo;
-mod savo_joint;
-mod savo_no_link;
 mod selection;
 mod stored;
-mod td3;
-mod td3_sampling;
-mod wolpertinger;
+
+/// Declares each method's module (a file or folder of `src/agent/` whose `ENTRY` is the
+/// method) and lists the entries in [`REGISTRY`], in the order of their looks in figures.
+macro_rules! methods {
+    ($($method:ident,)*) => {
+        $(mod $method;)*
+
+        /// Every method of the crate.
+        pub const REGISTRY: &[AgentEntry] = &[$($method::ENTRY),*];
+    };
+}
+
+// Every method of the crate: a new method is one file plus one line here.
+methods! {
+    td3,
+    savo,
+    savo_no_link,
+    savo_joint,
+    ensemble,
+    wolpertinger,
+    td3_sampling,
+    cem,
+    greedy,
+    greedy_td3,
+}
 
 pub(crate) use crate::streams::{Stream, stream};
 
+pub use self::savo::Savo;
 pub use noise::{EpsilonSchedule, Exploration};
-pub use savo::Savo;
 
 use crate::checkpoint::Persist;
-use crate::config::{Checked, InitScheme, TrainConfig};
-use crate::env::ActionSet;
+use crate::config::{self, Checked, InitScheme, Key, Schema, TrainConfig};
+use crate::env::{ActionSet, EnvEntry};
+use crate::metrics::Writes;
 use crate::nn::Compute;
 use crate::replay::Batch;
 use std::sync::{Arc, PoisonError, RwLock};
@@ -201,9 +218,13 @@ pub struct AgentEntry {
     /// fields of `TrainConfig` (K and the selection epsilon): the report labels a job by the
     /// keys its method and task read.
     pub shared_keys: &'static [&'static str],
-    /// The method's own keys, declared in its file (default, check, meaning) and read with
-    /// `Key::read`.
-    pub keys: &'static [crate::config::Key],
+    /// The method's own keys, declared in its file (or a file it shares them with) as typed
+    /// parameters (`config::params!`, whose `KEYS` these are) and read as them.
+    pub keys: &'static [&'static [Key]],
+    /// The metrics the method writes (grouped by the part of it that writes them, as
+    /// `Exploration::METRICS`): the metric reference's "written by" column comes from these,
+    /// and a test checks every method's stored metrics against them.
+    pub metrics: &'static [&'static [Writes]],
     /// Method-specific checks of a resolved config, for a discrete task or a continuous one.
     pub validate: fn(&TrainConfig, bool) -> Result<(), Refusal>,
     pub make: fn(AgentContext) -> Box<dyn Agent>,
@@ -212,8 +233,13 @@ pub struct AgentEntry {
 impl AgentEntry {
     /// The keys the method reads beyond the TD3 base: its `shared_keys` and its declared `keys`.
     pub fn key_names(&self) -> Vec<&'static str> {
-        let declared = self.keys.iter().map(|k| k.name);
+        let declared = self.declared().map(|k| k.name);
         self.shared_keys.iter().copied().chain(declared).collect()
+    }
+
+    /// The declarations of the method's own keys.
+    pub fn declared(&self) -> impl Iterator<Item = Key> + '_ {
+        self.keys.iter().flat_map(|group| group.iter().copied())
     }
 }
 
@@ -233,20 +259,6 @@ pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
             .any(|(name, _)| *name == method || *name == env)
 }
 
-/// Every method of the crate: a new method is one file plus one line here.
-pub const REGISTRY: &[AgentEntry] = &[
-    td3::ENTRY,
-    savo::ENTRY,
-    savo_no_link::ENTRY,
-    savo_joint::ENTRY,
-    ensemble::ENTRY,
-    wolpertinger::ENTRY,
-    td3_sampling::ENTRY,
-    cem::ENTRY,
-    greedy::ENTRY,
-    greedy_td3::ENTRY,
-];
-
 /// Methods that a program built on the crate added (`register`), after the built-in ones.
 static ADDED: RwLock<Vec<&'static AgentEntry>> = RwLock::new(Vec::new());
 
@@ -260,7 +272,9 @@ pub fn entries() -> Vec<&'static AgentEntry> {
 /// (CONTRIBUTING.md); a name already taken is refused.
 pub fn register(entry: AgentEntry) -> Result<(), AgentError> {
     // Before the lock: the known keys are read through the registries.
-    let key_taken = crate::config::taken(entry.keys);
+    let methods = entries().into_iter().flat_map(AgentEntry::declared);
+    let known = Schema::new(methods.chain(crate::env::registry().flat_map(EnvEntry::declared)));
+    let key_taken = known.taken(&entry.declared().collect::<Vec<_>>());
     let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
     if REGISTRY
         .iter()
@@ -337,7 +351,14 @@ pub fn validate(
     } else {
         Ok(())
     };
+    let declared = entry.declared().collect::<Vec<_>>();
     supported
+        .and_then(|()| {
+            config::check_declared(config, &declared).map_err(|e| Refusal {
+                key: entry.declared().map(|k| k.name).find(|k| *k == e.key()),
+                message: e.to_string(),
+            })
+        })
         .and_then(|()| (entry.validate)(config, discrete))
         .map_err(|refusal| AgentError::Invalid {
             method: entry.name.to_string(),

@@ -70,6 +70,10 @@ impl Persist for Exploration {
 }
 
 impl Exploration {
+    /// What exploration writes at each evaluation.
+    pub const METRICS: &'static [metrics::Writes] =
+        &[metrics::Writes::always(metrics::EXPLORATION_NOISE)];
+
     pub fn new(config: &TrainConfig, act_dim: usize) -> Self {
         let sigma = match config.noise {
             NoiseKind::Gaussian => config.expl_noise,

@@ -25,6 +25,15 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
         "selection_eps_end",
         "selection_eps_decay_steps",
     ],
+    metrics: &[
+        &[
+            metrics::Writes::always(metrics::CRITIC_LOSS),
+            metrics::Writes::always(metrics::ACTOR_LOSS),
+            metrics::Writes::always(metrics::JOINT_CRITIC_LOSS),
+        ],
+        Selection::METRICS,
+        Exploration::METRICS,
+    ],
     validate: |_, _| Ok(()),
     make: |context| Box::new(SavoJoint::new(context)),
 };

@@ -33,6 +33,13 @@ impl Persist for Selection {
 }
 
 impl Selection {
+    /// What picking among proposals writes at each evaluation.
+    pub(super) const METRICS: &'static [metrics::Writes] = &[
+        metrics::Writes::always(metrics::Q_IMPROVEMENT),
+        metrics::Writes::always(metrics::Q_EVALUATIONS),
+        metrics::Writes::always(metrics::CHOSEN_SHARE),
+    ];
+
     pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
         Self {
             q_improvement: 0.0,

@@ -2,20 +2,20 @@
 //! extras: the K proposals as proposed, their items, the executed index; and the key that
 //! switches it on (`successive_data`).
 
-use crate::config::{Key, TrainConfig, check};
+use crate::config::{TrainConfig, check, params};
 use crate::env::ActionSet;
 use crate::nn::matrix;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
-use serde_json::json;
 
-/// Read by `td3` too: on discrete tasks its surrogate Q_0 is fitted where this says.
-pub(in crate::agent) const SUCCESSIVE_DATA: Key = Key {
-    name: "successive_data",
-    default: || json!("stored"),
-    check: check::parses::<SuccessiveData>,
-    meaning: "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)",
-};
+params! {
+    /// What the successive critics and the discrete surrogate are fitted at: read by `td3`
+    /// too, whose surrogate Q_0 on discrete tasks is fitted where this says.
+    pub struct StoredParams {
+        successive_data: SuccessiveData = SuccessiveData::Stored, check::type_only,
+            "SAVO: what the successive critics Q_i (and the discrete surrogate Q_0) are fitted at: the proposals as made while acting, noise included and before any 1-NN mapping, stored with each transition (Algorithm 1 line 16, the authors' `mu_list_eps`), given the stored a_<i; or `\"current\"`, the current noise-free pi_j(s) recomputed at update time (before release 2)";
+    }
+}
 
 /// What SAVO's successive critics (and the discrete surrogate Q_0) are fitted at.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -60,7 +60,7 @@ impl StoredLayout {
         discrete: bool,
         fits_proposals: bool,
     ) -> Option<Self> {
-        let data: SuccessiveData = SUCCESSIVE_DATA.read(config);
+        let data = StoredParams::of(config).successive_data;
         (data == SuccessiveData::Stored && fits_proposals).then_some(Self { k, d, discrete })
     }
 

@@ -15,7 +15,7 @@
 
 use super::candidates::items_of;
 use super::discrete::Discrete;
-use super::stored::{SUCCESSIVE_DATA, StoredLayout};
+use super::stored::{StoredLayout, StoredParams};
 use super::{
     Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Refusal, Stream, grid_around,
     stream,
@@ -39,8 +39,16 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
     discrete: true,
     authors_init: true,
-    keys: &[SUCCESSIVE_DATA],
+    keys: &[StoredParams::KEYS],
     shared_keys: &[],
+    metrics: &[
+        &[
+            metrics::Writes::always(metrics::CRITIC_LOSS),
+            metrics::Writes::always(metrics::ACTOR_LOSS),
+            metrics::Writes::when(metrics::SUCCESSIVE_CRITIC_LOSS, "on discrete tasks: the surrogate Q_0's"),
+        ],
+        Exploration::METRICS,
+    ],
     validate: |config, _| {
         if config.list_len == 1 {
             Ok(())

@@ -2,6 +2,8 @@
 //! the best candidate's value training the actor (the machinery is in `wolpertinger.rs`).
 
 use super::AgentEntry;
+use super::selection::Selection;
+use crate::metrics;
 use super::wolpertinger::{Wolpertinger, validate_k};
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
@@ -9,8 +11,17 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     summary: "TD3+Sampling: Wolpertinger whose actor ascends a critic of the best candidate",
     discrete: true,
     authors_init: false,
-    keys: super::wolpertinger::CANDIDATE_DRAWS,
+    keys: &[super::wolpertinger::CandidateParams::KEYS],
     shared_keys: super::wolpertinger::CANDIDATE_KEYS,
+    metrics: &[
+        &[
+            metrics::Writes::always(metrics::CRITIC_LOSS),
+            metrics::Writes::always(metrics::ACTOR_LOSS),
+            metrics::Writes::always(metrics::IMITATION_CRITIC_LOSS),
+        ],
+        Selection::METRICS,
+        super::Exploration::METRICS,
+    ],
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, true)),
 };

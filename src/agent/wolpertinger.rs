@@ -12,7 +12,7 @@ use super::selection::Selection;
 use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, check};
+use crate::config::{check, params};
 use crate::env::ActionSet;
 use crate::metrics;
 use crate::nn::{Actor, Optim, TwinCritic, matrix, values};
@@ -22,7 +22,6 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde_json::json;
 use std::sync::Arc;
 
 /// The keys of both candidate methods: how many candidates, and how they are chosen.
@@ -33,32 +32,28 @@ pub(super) const CANDIDATE_KEYS: &[&str] = &[
     "selection_eps_decay_steps",
 ];
 
-/// Discrete tasks: candidates as a fraction of the items.
-pub(super) const K_FRAC: Key = Key {
-    name: "k_frac",
-    default: || json!(0.0),
-    check: check::unit,
-    meaning: "`wolpertinger`, `td3-sampling` on discrete tasks: candidates as a fraction of the items (0: `list_len` candidates, as many Q evaluations as SAVO's)",
-};
-
-/// Continuous tasks: how far the Gaussian candidates lie from the actor's action.
-pub(super) const SAMPLE_SIGMA: Key = Key {
-    name: "sample_sigma",
-    default: || json!(0.1),
-    check: check::non_negative,
-    meaning: "`wolpertinger`, `td3-sampling` on continuous tasks: the std of the Gaussian candidates around the actor's action",
-};
-
-/// How both candidate methods draw their candidates.
-pub(super) const CANDIDATE_DRAWS: &[Key] = &[K_FRAC, SAMPLE_SIGMA];
+params! {
+    /// How both candidate methods draw their candidates.
+    pub struct CandidateParams {
+        k_frac: f64 = 0.0, check::unit,
+            "`wolpertinger`, `td3-sampling` on discrete tasks: candidates as a fraction of the items (0: `list_len` candidates, as many Q evaluations as SAVO's)";
+        sample_sigma: f64 = 0.1, check::non_negative,
+            "`wolpertinger`, `td3-sampling` on continuous tasks: the std of the Gaussian candidates around the actor's action";
+    }
+}
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "wolpertinger",
     summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
     discrete: true,
     authors_init: false,
-    keys: CANDIDATE_DRAWS,
+    keys: &[CandidateParams::KEYS],
     shared_keys: CANDIDATE_KEYS,
+    metrics: &[
+        &[metrics::Writes::always(metrics::CRITIC_LOSS), metrics::Writes::always(metrics::ACTOR_LOSS)],
+        Selection::METRICS,
+        Exploration::METRICS,
+    ],
     validate: validate_k,
     make: |context| Box::new(Wolpertinger::new(context, false)),
 };
@@ -68,7 +63,7 @@ pub(super) fn validate_k(
     config: &crate::config::TrainConfig,
     discrete: bool,
 ) -> Result<(), super::Refusal> {
-    if K_FRAC.read::<f64>(config) > 0.0 && !discrete {
+    if CandidateParams::of(config).k_frac > 0.0 && !discrete {
         return Err(super::Refusal::of(
             "k_frac",
             "k_frac is a fraction of the items: it needs a discrete task (continuous tasks \
@@ -111,9 +106,10 @@ impl Wolpertinger {
                 Optim::adam(config.critic_lr, config.grad_clip),
             )
         });
+        let draws = CandidateParams::of(config);
         let k = count(
             config.list_len,
-            K_FRAC.read(config),
+            draws.k_frac,
             context.action_set.as_deref(),
         );
         let smooth = context.action_set.is_none();
@@ -124,7 +120,7 @@ impl Wolpertinger {
             acting: ActingCache::new(),
             set: context.action_set,
             k,
-            sigma: SAMPLE_SIGMA.read(config),
+            sigma: draws.sample_sigma,
             expl_noise: config.expl_noise,
             exploration: Exploration::new(config, act_dim),
             selection: Selection::new(k, config, seed),

@@ -300,16 +300,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Metrics { markdown } => {
+            let metrics = crate::catalog::metrics();
             if markdown {
-                print!("{}", crate::metrics::markdown());
+                print!("{}", crate::metrics::markdown(&metrics));
                 return Ok(ExitCode::SUCCESS);
             }
-            for m in crate::metrics::REGISTRY {
+            for (m, writers) in &metrics {
                 println!(
                     "{:<26} {:<16} written by: {}",
                     m.display_name(),
                     m.unit,
-                    m.writers
+                    writers
                 );
                 println!("{:<26} {}", "", m.meaning);
             }
@@ -331,7 +332,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 print!("{}", params_markdown());
                 return Ok(ExitCode::SUCCESS);
             }
-            for (key, default) in crate::config::TrainConfig::default_map() {
+            for (key, default) in crate::catalog::schema().default_map() {
                 let owners: Vec<&str> = crate::agent::entries()
                     .into_iter()
                     .filter(|m| m.key_names().contains(&key.as_str()))
@@ -348,7 +349,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     owners.join(", ")
                 };
                 println!("{key:<26} {:<22} read by: {read_by}", default.to_string());
-                if let Some(meaning) = crate::config::meaning(&key) {
+                if let Some(meaning) = crate::catalog::schema().meaning(&key) {
                     println!("{:<26} {meaning}", "");
                 }
             }
@@ -420,10 +421,11 @@ pub fn reference_pages() -> Vec<(&'static str, String)> {
             "metrics.md",
             page(
                 "Metrics",
-                "Every name a job stores in `eval_metrics`, declared once in `src/metrics.rs`. \
-                 Task metrics are per-step averages over an evaluation episode (`success`: per \
+                "Every name a job stores in `eval_metrics`, declared once in `src/metrics.rs`; \
+                 who writes each comes from the methods' and tasks' registry entries. Task \
+                 metrics are per-step averages over an evaluation episode (`success`: per \
                  episode), then averaged over the evaluation's episodes.",
-                crate::metrics::markdown(),
+                crate::metrics::markdown(&crate::catalog::metrics()),
             ),
         ),
     ]
@@ -448,7 +450,7 @@ fn cli_markdown() -> String {
 }
 
 fn params_markdown() -> String {
-    let defaults = crate::config::TrainConfig::default_map();
+    let defaults = crate::catalog::schema().default_map();
     let show = |v: &serde_json::Value| match v {
         serde_json::Value::String(s) => format!("`\"{s}\"`"),
         serde_json::Value::Array(items) => format!(
@@ -486,7 +488,7 @@ fn params_markdown() -> String {
         }
     };
     let mut out = String::from("| key | default | meaning |\n|---|---|---|\n");
-    for key in crate::config::all_keys() {
+    for key in crate::catalog::schema().keys().iter().copied() {
         out.push_str(&format!(
             "| `{}` | {} | {} |\n",
             key.name,

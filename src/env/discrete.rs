@@ -4,26 +4,20 @@
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{ActionSet, BoxSpace};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, TaskVariant, check};
+use crate::config::{TaskVariant, check, params};
 use rand_chacha::ChaCha8Rng;
-use serde_json::json;
 use std::sync::Arc;
 
-/// The seed of a discrete task itself, which both families read.
-pub(super) const TASK_SEED: Key = Key {
-    name: "task_seed",
-    default: || json!(0),
-    check: check::count,
-    meaning: "discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the representations' noise), independent of the run seed",
-};
-
-/// Which definition of the task a job runs: the paper's or the authors' code.
-pub(super) const TASK_VARIANT: Key = Key {
-    name: "task_variant",
-    default: || json!("paper"),
-    check: check::parses::<TaskVariant>,
-    meaning: "`mine` and the synthetic `recsim*` tasks: the paper's text (SPEC section 3), or `\"authors\"`, the authors' code (below)",
-};
+params! {
+    /// What both discrete families read: the seed of the task itself, and whose definition of
+    /// it a job runs (the paper's or the authors' code).
+    pub struct TaskParams {
+        task_seed: u64 = 0, check::count,
+            "discrete tasks: seed of the task itself (Mine World's tools, RecSim's items, the representations' noise), independent of the run seed";
+        task_variant: TaskVariant = TaskVariant::Paper, check::type_only,
+            "`mine` and the synthetic `recsim*` tasks: the paper's text (SPEC section 3), or `\"authors\"`, the authors' code (below)";
+    }
+}
 
 /// One copy of a discrete-action task; `Persist` saves its episode's state.
 pub trait DiscreteTask: Send + Persist {

@@ -10,11 +10,10 @@ use super::mujoco::{Mujoco, Task, defaults_of, outcome};
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{BoxSpace, EnvEntry, EnvError, VecEnv};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, check};
+use crate::config::{check, params};
 use crate::metrics;
 use rand_chacha::ChaCha8Rng;
 use rand_mt::Mt;
-use serde_json::json;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
@@ -174,13 +173,13 @@ fn make(name: &str, num_envs: usize, invalid_reward: f64) -> Result<Box<dyn VecE
     Ok(Box::new(Hard::vectorized(task, num_envs, invalid_reward)?))
 }
 
-/// What a step whose action was invalid pays.
-const INVALID_REWARD: Key = Key {
-    name: "invalid_reward",
-    default: || json!(-10.0),
-    check: check::finite,
-    meaning: "`*-hard` tasks: the reward of a step whose action was invalid",
-};
+params! {
+    /// What a step whose action was invalid pays.
+    pub struct HardParams {
+        invalid_reward: f64 = -10.0, check::finite,
+            "`*-hard` tasks: the reward of a step whose action was invalid";
+    }
+}
 
 macro_rules! entries {
     ($($name:literal),* $(,)?) => {
@@ -191,8 +190,9 @@ macro_rules! entries {
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
                 defaults: || defaults_of($name),
                 episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,
-                keys: &[INVALID_REWARD],
-                make: |config, n| make($name, n, INVALID_REWARD.read(config)),
+                keys: &[HardParams::KEYS],
+                metrics: &[metrics::Writes::always(metrics::VALID_ACTION)],
+                make: |config, n| make($name, n, HardParams::of(config).invalid_reward),
             },
         )*];
     };

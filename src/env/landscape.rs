@@ -8,7 +8,7 @@
 use super::vectorized::{EnvCopy, Outcome, Vectorized};
 use super::{BoxSpace, EnvEntry, EnvError};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, TrainConfig, check};
+use crate::config::{TrainConfig, check, params};
 use crate::metrics;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -16,40 +16,37 @@ use rand_distr::{Distribution, Normal};
 use serde_json::json;
 use std::sync::Arc;
 
-pub(super) const ENTRY: EnvEntry = EnvEntry {
+/// The family's one task.
+pub(super) const ENTRIES: &[EnvEntry] = &[ENTRY];
+
+const ENTRY: EnvEntry = EnvEntry {
     name: "landscape",
     discrete: false,
     summary: "one-step multimodal reward with a known optimum; records normalized regret",
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     episode_limit: |_| 1,
-    keys: &[SEED, DIM, BUMPS],
+    keys: &[LandscapeSettings::KEYS],
+    metrics: &[metrics::Writes::always(metrics::REGRET)],
     make: |config, n| Ok(Box::new(Landscape::vectorized(params_of(config)?, n))),
 };
 
-/// The seed of the reward function, independent of the run seed.
-const SEED: Key = Key {
-    name: "landscape_seed",
-    default: || json!(0),
-    check: check::count,
-    meaning: "`landscape`: the seed of the reward function (independent of the run seed)",
-};
+params! {
+    /// What draws the landscape: its seed, its action dimension and its bumps.
+    pub struct LandscapeSettings {
+        landscape_seed: u64 = 0, check::count,
+            "`landscape`: the seed of the reward function (independent of the run seed)";
+        landscape_dim: usize = 2, check::positive_count, "`landscape`: the action dimension";
+        landscape_bumps: usize = 8, bumps_check,
+            "`landscape`: the reward's bumps (one narrow and high, the others wide and low)";
+    }
+}
 
-const DIM: Key = Key {
-    name: "landscape_dim",
-    default: || json!(2),
-    check: check::positive_count,
-    meaning: "`landscape`: the action dimension",
-};
-
-const BUMPS: Key = Key {
-    name: "landscape_bumps",
-    default: || json!(8),
-    check: |value| match value.as_u64() {
+fn bumps_check(value: &serde_json::Value) -> Result<(), String> {
+    match value.as_u64() {
         Some(n) if (6..=10).contains(&n) => Ok(()),
         _ => Err("must be in 6..=10".into()),
-    },
-    meaning: "`landscape`: the reward's bumps (one narrow and high, the others wide and low)",
-};
+    }
+}
 
 pub const STATE_DIM: usize = 4;
 const CENTRE_SCALE: f64 = 0.85;
@@ -248,7 +245,12 @@ impl EnvCopy for Landscape {
 
 /// Builds the landscape of a resolved config (for probes and tests).
 pub fn params_of(config: &TrainConfig) -> Result<LandscapeParams, EnvError> {
-    LandscapeParams::generate(SEED.read(config), DIM.read(config), BUMPS.read(config))
+    let settings = LandscapeSettings::of(config);
+    LandscapeParams::generate(
+        settings.landscape_seed,
+        settings.landscape_dim,
+        settings.landscape_bumps,
+    )
 }
 
 #[cfg(test)]

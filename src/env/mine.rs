@@ -18,11 +18,11 @@
 //! `wrapper_multienvs.py`), so its copies share one map: `shared_map = true` runs that; by
 //! default each copy has its own.
 
-use super::discrete::{DiscreteTask, TASK_SEED, TASK_VARIANT, vectorize};
+use super::discrete::{DiscreteTask, TaskParams, vectorize};
 use super::vectorized::Outcome;
 use super::{ActionSet, EnvEntry, copy_seed};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::{Key, TaskVariant, check};
+use crate::config::{TaskVariant, check, params};
 use crate::metrics;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -32,23 +32,20 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::sync::Arc;
 
-/// The same layout, drawn from `task_seed`, in every episode.
-const FIXED_LAYOUT: Key = Key {
-    name: "fixed_layout",
-    default: || serde_json::json!(false),
-    check: check::parses::<bool>,
-    meaning: "`mine`: one layout (drawn from `task_seed`) for every episode",
-};
+params! {
+    /// Mine World's own options, beside the discrete tasks' `TaskParams`.
+    pub struct MineParams {
+        fixed_layout: bool = false, check::type_only,
+            "`mine`: one layout (drawn from `task_seed`) for every episode";
+        shared_map: bool = false, check::type_only,
+            "`mine` with `task_variant = \"authors\"`: every copy, training and evaluation, keeps one map's mine sites and start direction (copy 0's), redrawing only mine types at each reset, as the authors' vector env builds all copies from one seed (`large_rl/envs/mining/wrapper_multienvs.py`); false: each copy its own map";
+    }
+}
 
-/// The authors' variant as their vector env ran it: one map for every copy.
-const SHARED_MAP: Key = Key {
-    name: "shared_map",
-    default: || serde_json::json!(false),
-    check: check::parses::<bool>,
-    meaning: "`mine` with `task_variant = \"authors\"`: every copy, training and evaluation, keeps one map's mine sites and start direction (copy 0's), redrawing only mine types at each reset, as the authors' vector env builds all copies from one seed (`large_rl/envs/mining/wrapper_multienvs.py`); false: each copy its own map",
-};
+/// The family's one task.
+pub(super) const ENTRIES: &[EnvEntry] = &[ENTRY];
 
-pub(super) const ENTRY: EnvEntry = EnvEntry {
+const ENTRY: EnvEntry = EnvEntry {
     name: "mine",
     discrete: true,
     summary: "Mine World: 8x8 grid, 15 mine types in two layers, 54 actions (4 moves, 50 tools)",
@@ -66,11 +63,17 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
         ]
     },
     episode_limit: |_| TIME_LIMIT,
-    keys: &[TASK_SEED, FIXED_LAYOUT, TASK_VARIANT, SHARED_MAP],
+    keys: &[TaskParams::KEYS, MineParams::KEYS],
+    metrics: &[metrics::Writes::always(metrics::SUCCESS)],
     make: |config, n| {
-        let (variant, seed): (TaskVariant, u64) =
-            (TASK_VARIANT.read(config), TASK_SEED.read(config));
-        let shared_map: bool = SHARED_MAP.read(config);
+        let TaskParams {
+            task_seed: seed,
+            task_variant: variant,
+        } = TaskParams::of(config);
+        let MineParams {
+            fixed_layout,
+            shared_map,
+        } = MineParams::of(config);
         if shared_map && variant != TaskVariant::Authors {
             return Err(super::EnvError::Invalid {
                 env: "mine".into(),
@@ -81,9 +84,7 @@ pub(super) const ENTRY: EnvEntry = EnvEntry {
             });
         }
         let rules = Arc::new(Rules::of(seed, variant));
-        let layout = FIXED_LAYOUT
-            .read::<bool>(config)
-            .then(|| Layout::draw(&mut ChaCha8Rng::seed_from_u64(seed)));
+        let layout = fixed_layout.then(|| Layout::draw(&mut ChaCha8Rng::seed_from_u64(seed)));
         let copies = (0..n)
             .map(|i| {
                 let world = MineWorld::new(rules.clone(), layout);

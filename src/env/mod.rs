@@ -4,28 +4,48 @@
 //! reset themselves when an episode ends; the observation that ended the episode is handed back
 //! separately so that a replay buffer can store the true final state of a truncated episode.
 
+// The parts the families share; the families themselves are declared by `families!`.
 mod action_set;
 mod discrete;
-mod hard;
-mod landscape;
-mod mine;
-mod mujoco;
-mod pendulum;
-mod recsim;
 mod vectorized;
 
+/// Declares each family's module (a file or folder of `src/env/` whose `ENTRIES` are its
+/// tasks) and lists them in `FAMILIES`.
+macro_rules! families {
+    ($($family:ident,)*) => {
+        $(mod $family;)*
+
+        /// Every task of the crate, by family.
+        const FAMILIES: &[&[EnvEntry]] = &[$($family::ENTRIES),*];
+    };
+}
+
+// Every family of tasks of the crate: a new family is one file plus one line here.
+families! {
+    pendulum,
+    landscape,
+    mujoco,
+    hard,
+    mine,
+    recsim,
+}
+
 pub use action_set::ActionSet;
-pub use discrete::{DiscreteEnv, DiscreteTask, Items};
-pub use hard::{Hard, Regions, volume_multiplier};
-pub use landscape::{Landscape, LandscapeParams};
-pub use mine::{Layout, MineWorld, Rewards, Rules, Tool};
+pub use discrete::{DiscreteEnv, DiscreteTask, Items, TaskParams};
+pub use hard::{Hard, HardParams, Regions, volume_multiplier};
+pub use landscape::{Landscape, LandscapeParams, LandscapeSettings};
+pub use mine::{Layout, MineParams, MineWorld, Rewards, Rules, Tool};
 pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
-pub use recsim::{Catalog, ClickModel, KnnIndex, MovieLens, RecSim, UserModel};
+pub use recsim::{
+    Catalog, ClickModel, KnnIndex, KnnParams, MovieLens, MovieLensParams, RecSim, SyntheticParams,
+    UserModel, UserParams,
+};
 pub use vectorized::{EnvCopy, Outcome, Vectorized};
 
 use crate::checkpoint::Persist;
-use crate::config::{Checked, TrainConfig};
+use crate::config::{self, Checked, Key, Schema, TrainConfig};
+use crate::metrics::Writes;
 use crate::streams::EnvStream;
 use serde_json::Value;
 use std::sync::{Arc, PoisonError, RwLock};
@@ -154,31 +174,30 @@ pub struct EnvEntry {
     pub defaults: fn() -> Vec<(&'static str, Value)>,
     /// The most steps an episode of this task can last under `config` (cost estimates).
     pub episode_limit: fn(&TrainConfig) -> usize,
-    /// The task's own keys, declared in its file (default, check, meaning) and read with
-    /// `Key::read`: the report labels a job by the keys its method and task read.
-    pub keys: &'static [crate::config::Key],
+    /// The task's own keys, declared in its file as typed parameters (`config::params!`,
+    /// whose `KEYS` these are) and read as them: the report labels a job by the keys its
+    /// method and task read.
+    pub keys: &'static [&'static [Key]],
+    /// The metrics the task writes at every evaluation (`metric_names`): the metric
+    /// reference's "written by" column comes from these.
+    pub metrics: &'static [Writes],
     pub make: MakeEnv,
 }
 
 impl EnvEntry {
     /// The keys the task reads beyond the run and TD3 base keys.
     pub fn key_names(&self) -> Vec<&'static str> {
-        self.keys.iter().map(|k| k.name).collect()
+        self.declared().map(|k| k.name).collect()
+    }
+
+    /// The declarations of the task's own keys.
+    pub fn declared(&self) -> impl Iterator<Item = Key> + '_ {
+        self.keys.iter().flat_map(|group| group.iter().copied())
     }
 }
 
 /// Builds `n` copies of a task from a resolved config.
 pub type MakeEnv = fn(&TrainConfig, usize) -> Result<Box<dyn VecEnv>, EnvError>;
-
-/// Every task of the crate, by family: a new family is one file plus one line here.
-const FAMILIES: &[&[EnvEntry]] = &[
-    &[pendulum::ENTRY],
-    &[landscape::ENTRY],
-    mujoco::ENTRIES,
-    hard::ENTRIES,
-    &[mine::ENTRY],
-    recsim::ENTRIES,
-];
 
 /// Tasks that a program built on the crate added (`register`), after the built-in ones.
 static ADDED: RwLock<Vec<&'static EnvEntry>> = RwLock::new(Vec::new());
@@ -204,8 +223,10 @@ pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
 /// Adds a task beside the built-in ones, for a program built on the crate
 /// (CONTRIBUTING.md); a name already taken is refused.
 pub fn register(entry: EnvEntry) -> Result<(), EnvError> {
-    // Before the lock: the known keys are read through the registries.
-    let key_taken = crate::config::taken(entry.keys);
+    // Before the lock: the known keys are read through the registry. (A method's keys are the
+    // method registry's to check, above this one: `agent::register`.)
+    let known = Schema::new(registry().flat_map(EnvEntry::declared));
+    let key_taken = known.taken(&entry.declared().collect::<Vec<_>>());
     let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
     if built_in()
         .chain(added.iter().copied())
@@ -241,7 +262,14 @@ pub fn names() -> Vec<&'static str> {
 
 /// Builds `num_envs` copies of the task `name` configured by `config`.
 pub fn make(name: &str, config: &Checked, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
-    (lookup(name)?.make)(config, num_envs)
+    let entry = lookup(name)?;
+    config::check_declared(config, &entry.declared().collect::<Vec<_>>()).map_err(|e| {
+        EnvError::Invalid {
+            env: name.to_string(),
+            message: e.to_string(),
+        }
+    })?;
+    (entry.make)(config, num_envs)
 }
 
 // The copies' seeds are one of the crate's random streams.

@@ -536,6 +536,7 @@ macro_rules! entries {
                 defaults: || defaults_of($task),
                 episode_limit: |_| MAX_EPISODE_STEPS as usize,
                 keys: &[],
+                metrics: &[],
                 make: |_, n| make($task, n),
             },
         )*];

@@ -15,13 +15,17 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::f64::consts::PI;
 
-pub(super) const ENTRY: EnvEntry = EnvEntry {
+/// The family's one task.
+pub(super) const ENTRIES: &[EnvEntry] = &[ENTRY];
+
+const ENTRY: EnvEntry = EnvEntry {
     name: "pendulum",
     discrete: false,
     summary: "Gymnasium Pendulum-v1 (swing-up, 200 steps, 1-D torque)",
     defaults: || vec![("warmup_steps", json!(1000))],
     episode_limit: |_| MAX_EPISODE_STEPS as usize,
     keys: &[],
+    metrics: &[],
     make: |_, n| Ok(Box::new(Pendulum::vectorized(n))),
 };
 

@@ -7,7 +7,6 @@ use super::stats::mean_ci;
 use super::style::LineStyle;
 use super::{Figures, band_label};
 use crate::agent::reads_key;
-use crate::config::TrainConfig;
 use crate::store::CurvePoint;
 use anyhow::Result;
 use plotters::coord::Shift;
@@ -60,7 +59,7 @@ pub struct Group<'a> {
 impl Group<'_> {
     /// The value of `key` this group ran with.
     pub fn setting(&self, key: &str) -> Value {
-        setting(&self.config, key, &TrainConfig::default_map())
+        setting(&self.config, key, &crate::catalog::schema().default_map())
     }
 
     /// The last value of each job.
@@ -140,7 +139,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
             jobs,
         })
         .collect();
-    let defaults = TrainConfig::default_map();
+    let defaults = crate::catalog::schema().default_map();
     let labels: Vec<String> = groups
         .iter()
         .map(|g| {
@@ -171,7 +170,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
 /// most common values in the fewest keys the method reads (a sweep's [[include]] variants
 /// such as other K lose to the grid's own job). Methods in registry order.
 pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
-    let defaults = TrainConfig::default_map();
+    let defaults = crate::catalog::schema().default_map();
     let keys = varying_keys(&groups.iter().map(|g| &g.config).collect::<Vec<_>>());
     let mode = |key: &str| {
         let mut counts: Vec<(Value, usize)> = Vec::new();
@@ -223,7 +222,7 @@ pub fn method_rank(method: &str) -> usize {
 /// `key` alone, the primary included, ordered by the key's value. Only where there are two
 /// or more.
 pub fn variants<'g, 'a>(groups: &'g [Group<'a>], key: &str) -> Vec<Vec<&'g Group<'a>>> {
-    let defaults = TrainConfig::default_map();
+    let defaults = crate::catalog::schema().default_map();
     let mut out = Vec::new();
     for base in primary(groups) {
         let mut same: Vec<&Group> = groups
@@ -264,7 +263,7 @@ pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Valu
 /// Hyperparameters whose value differs between the given configs (a missing key counting as
 /// its default), in the order of the defaults.
 pub fn varying_keys(configs: &[&Value]) -> Vec<String> {
-    let defaults = TrainConfig::default_map();
+    let defaults = crate::catalog::schema().default_map();
     let value = |c: &Value, k: &str| setting(c, k, &defaults);
     let Some(first) = configs.first() else {
         return Vec::new();

@@ -6,7 +6,6 @@
 use super::curves::{setting, varying_keys};
 use super::rliable::{AGGREGATES, task_sets};
 use crate::agent;
-use crate::config::TrainConfig;
 use crate::store::{JobValues, Store};
 use anyhow::{Result, bail};
 use serde_json::{Map, Value};
@@ -92,7 +91,7 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
     }
     let configs: Vec<&Value> = jobs.iter().map(|j| &j.config).collect();
     let varying = varying_keys(&configs);
-    let defaults = TrainConfig::default_map();
+    let defaults = crate::catalog::schema().default_map();
     let mut columns: Vec<String> = JOB_COLUMNS.iter().map(|c| c.to_string()).collect();
     columns.extend(varying.iter().cloned());
     columns.extend(values.columns().iter().map(|c| c.to_string()));

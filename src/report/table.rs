@@ -4,7 +4,6 @@
 
 use super::curves::{Group, by_env, groups_of, setting, varying_keys};
 use super::stats::{Estimate, difference_ci, mean_ci};
-use crate::config::TrainConfig;
 use crate::metrics;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::{Context, Result};
@@ -51,7 +50,7 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
         // Each group is compared with the TD3 group that shares the settings TD3 is swept over.
         let td3_configs: Vec<&Value> = td3.iter().map(|g| &g.config).collect();
         let td3_axes = varying_keys(&td3_configs);
-        let defaults = TrainConfig::default_map();
+        let defaults = crate::catalog::schema().default_map();
         let baseline_of = |group: &Group| -> Option<Vec<f64>> {
             let value = |g: &Group, k: &str| setting(&g.config, k, &defaults);
             let same = |t: &&&Group| td3_axes.iter().all(|k| value(t, k) == value(group, k));

@@ -23,7 +23,7 @@
 //! lists. Every error names the file, line, column and key.
 
 use crate::agent;
-use crate::config::{TrainConfig, same_value};
+use crate::config::same_value;
 use crate::env;
 use crate::train::JobSpec;
 use serde::Deserialize;
@@ -145,7 +145,8 @@ impl Parser<'_> {
                     format!("`{name}` cannot be set in [{table}]; use [sweep] or [[include]]"),
                 ));
             }
-            let list_valued = TrainConfig::list_valued(name)
+            let list_valued = crate::catalog::schema()
+                .list_valued(name)
                 .map_err(|e| self.error(Some(key.span()), format!("in [{table}]: {e}")))?;
             axes.insert(
                 name.to_string(),
@@ -180,7 +181,8 @@ impl Parser<'_> {
             ));
         }
         for v in &values {
-            TrainConfig::check_value(key, v)
+            crate::catalog::schema()
+                .check_value(key, v)
                 .map_err(|e| self.error(Some(value.span()), format!("in [{table}]: {e}")))?;
         }
         Ok(Axis {
@@ -324,7 +326,9 @@ impl Sweep {
     pub fn filtered(mut self, filter: &[(String, Value)]) -> anyhow::Result<Self> {
         for (key, _) in filter {
             if !JOB_FIELDS.contains(&key.as_str()) {
-                TrainConfig::list_valued(key).map_err(|e| anyhow::anyhow!("--filter: {e}"))?;
+                crate::catalog::schema()
+                    .list_valued(key)
+                    .map_err(|e| anyhow::anyhow!("--filter: {e}"))?;
             }
         }
         self.jobs.retain(|job| {
@@ -663,7 +667,8 @@ fn exclude_rule(p: &Parser, entry: &Params) -> Result<ExcludeRule, SpecError> {
                 })
             }
             name => {
-                let list_valued = TrainConfig::list_valued(name)
+                let list_valued = crate::catalog::schema()
+                    .list_valued(name)
                     .map_err(|e| p.error(Some(key.span()), format!("in [[exclude]]: {e}")))?;
                 let axis = p.axis(name, value, list_valued, "exclude")?;
                 let canonical = axis.values.iter().map(|v| canonical(name, v)).collect();
@@ -678,7 +683,8 @@ fn exclude_rule(p: &Parser, entry: &Params) -> Result<ExcludeRule, SpecError> {
 fn canonical(key: &str, value: &Value) -> Value {
     let mut map = Map::new();
     map.insert(key.to_string(), value.clone());
-    TrainConfig::from_overrides(&map)
+    crate::catalog::schema()
+        .resolve(&map)
         .map(|c| c.to_map()[key].clone())
         .unwrap_or_else(|_| value.clone())
 }

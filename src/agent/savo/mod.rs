@@ -32,7 +32,7 @@ mod modules;
 pub(super) use keys::{ABLATION_DECLARED, ABLATION_KEYS};
 
 use keys::{
-    AddScope, INIT_ADD, INIT_ADD_SCOPE, NOISE_PLACEMENT, NoisePlacement, SAVO_DECLARED, SAVO_KEYS,
+    AddScope, ChainParams, InitAddParams, NoisePlacement, SAVO_DECLARED, SAVO_KEYS,
     conditioning_of,
 };
 use modules::{ActingCopies, Actors, Critics, Optims};
@@ -56,6 +56,42 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
+/// What SAVO and `savo-no-link` write: with K = 1 they are TD3, and write what it writes.
+pub(super) const SAVO_METRICS: &[&[metrics::Writes]] = &[
+    &[
+        metrics::Writes::always(metrics::CRITIC_LOSS),
+        metrics::Writes::always(metrics::ACTOR_LOSS),
+        metrics::Writes::when(
+            metrics::SUCCESSIVE_CRITIC_LOSS,
+            "K > 1, or on discrete tasks",
+        ),
+    ],
+    LIST_METRICS,
+    Exploration::METRICS,
+];
+
+/// What `ensemble` writes: no successive critics, but the discrete surrogate.
+pub(super) const ENSEMBLE_METRICS: &[&[metrics::Writes]] = &[
+    &[
+        metrics::Writes::always(metrics::CRITIC_LOSS),
+        metrics::Writes::always(metrics::ACTOR_LOSS),
+        metrics::Writes::when(
+            metrics::SUCCESSIVE_CRITIC_LOSS,
+            "on discrete tasks: the surrogate Q_0's",
+        ),
+    ],
+    LIST_METRICS,
+    Exploration::METRICS,
+];
+
+/// What a list of K > 1 proposals writes: the selection's metrics and actor 0's return alone.
+const LIST_METRICS: &[metrics::Writes] = &[
+    metrics::Writes::when(metrics::Q_IMPROVEMENT, "K > 1"),
+    metrics::Writes::when(metrics::Q_EVALUATIONS, "K > 1"),
+    metrics::Writes::when(metrics::CHOSEN_SHARE, "K > 1"),
+    metrics::Writes::when(metrics::RETURN_VARIANT, "K > 1"),
+];
+
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
@@ -63,6 +99,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     authors_init: true,
     keys: SAVO_DECLARED,
     shared_keys: SAVO_KEYS,
+    metrics: SAVO_METRICS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::Savo)),
 };
@@ -158,8 +195,9 @@ impl Savo {
                 reinit(c, o)
             })
             .collect();
-        let add = INIT_ADD.read::<bool>(config);
-        let add_all = add && INIT_ADD_SCOPE.read::<AddScope>(config) == AddScope::All;
+        let init_add = InitAddParams::of(config);
+        let add = init_add.init_add;
+        let add_all = add && init_add.init_add_scope == AddScope::All;
         // `init_add_scope = "all"`: actor 0 and Q_0 draw from a stream of their own, so that
         // the successive modules keep the draws of the default scope.
         let mut add_first = add_all.then(|| stream(seed, Stream::InitAddFirst));
@@ -218,7 +256,7 @@ impl Savo {
         let stored = StoredLayout::of(config, (k, act_dim), discrete.is_some(), fits_proposals);
         Self {
             variant,
-            noise_placement: NOISE_PLACEMENT.read(config),
+            noise_placement: ChainParams::of(config).noise_placement,
             stored,
             extras: Vec::new(),
             warmup: stream(seed, Stream::Warmup),

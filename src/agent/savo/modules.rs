@@ -1,7 +1,7 @@
 //! SAVO's networks grouped as it trains them: the actors, the successive critics, their
 //! optimizers (one per module, one for a shared summarizer) and the plain copies that act.
 
-use super::keys::SUMMARY_LR;
+use super::keys::SummaryParams;
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::TrainConfig;
 use crate::nn::{Actor, Optim, SuccessiveActor, SuccessiveCritic, Summary, TwinCritic};
@@ -123,7 +123,7 @@ impl Optims {
     /// `owners[i]`: whether module i has a summarizer of its own.
     pub(super) fn new(owners: &[bool], shared: bool, lr: f64, config: &TrainConfig) -> Self {
         let adam = |lr| Optim::adam(lr, config.grad_clip);
-        let summary_lr: f64 = SUMMARY_LR.read(config);
+        let summary_lr = SummaryParams::of(config).summary_lr;
         let (own_lr, apart) = if summary_lr > 0.0 {
             (summary_lr, true)
         } else {

@@ -1,7 +1,7 @@
 //! The items of a simulator: synthetic catalogs and the share cache, with their search index.
 
-use super::{CATEGORIES, ITEM_SPREAD, IVF_CELLS, IVF_PROBE, KNN_INDEX, KnnIndex};
-use crate::config::TrainConfig;
+use super::{CATEGORIES, ITEM_SPREAD, KnnIndex};
+use crate::config::{TrainConfig, check, params};
 use crate::env::action_set::min_max_columns;
 use crate::env::{ActionSet, EnvError};
 use rand::seq::SliceRandom;
@@ -9,6 +9,37 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::sync::{Arc, Mutex, Weak};
+
+params! {
+    /// The synthetic catalogs' items: how many, and how noisy their representations are.
+    pub struct SyntheticParams {
+        items: usize = 10_000, items_check,
+            "RecSim's number of items (the env names set 10K, 100K and 500K)";
+        item_noise: f64 = 1.0, check::non_negative,
+            "RecSim: std of the per-item noise on the true embedding in the representation";
+        extra_dims: usize = 15, check::count,
+            "RecSim: random N(0, 1) dimensions appended to the representation";
+    }
+}
+
+fn items_check(value: &serde_json::Value) -> Result<(), String> {
+    match value.as_u64() {
+        Some(n) if n >= CATEGORIES as u64 => Ok(()),
+        _ => Err("must be an integer of at least 30 (one item per category)".into()),
+    }
+}
+
+params! {
+    /// How a catalog's items are searched for the nearest to a vector.
+    pub struct KnnParams {
+        knn_index: KnnIndex = KnnIndex::Exact, check::type_only,
+            "RecSim: nearest-item search, `\"exact\"` or the approximate `\"ivf\"` (k-means cells, `ivf_cells` and `ivf_probe`)";
+        ivf_cells: usize = 0, check::count,
+            "RecSim with `knn_index = \"ivf\"`: k-means cells (0: sqrt(items))";
+        ivf_probe: usize = 48, check::positive_count,
+            "RecSim with `knn_index = \"ivf\"`: the cells each query scans";
+    }
+}
 
 /// The items of one simulator: what users respond to and what the agent sees.
 pub struct Catalog {
@@ -148,8 +179,8 @@ pub(super) fn cached(
 
 /// The IVF index's cells and probes, where `config` asks for one.
 pub(super) fn ivf_of(config: &TrainConfig) -> Option<(usize, usize)> {
-    (KNN_INDEX.read::<KnnIndex>(config) == KnnIndex::Ivf)
-        .then(|| (IVF_CELLS.read(config), IVF_PROBE.read(config)))
+    let knn = KnnParams::of(config);
+    (knn.knn_index == KnnIndex::Ivf).then_some((knn.ivf_cells, knn.ivf_probe))
 }
 
 /// The catalog's key in the cache, with the search its items are indexed for.

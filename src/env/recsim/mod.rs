@@ -28,15 +28,16 @@ mod catalog;
 mod movielens;
 mod simulator;
 
-pub use catalog::Catalog;
+pub use catalog::{Catalog, KnnParams, SyntheticParams};
 use catalog::{cached, indexed, keyed};
-pub use movielens::MovieLens;
+pub use movielens::{MovieLens, MovieLensParams};
 use movielens::data_error;
-pub use simulator::{RecSim, UserModel};
+pub use simulator::{RecSim, UserModel, UserParams};
 
-use super::discrete::{TASK_SEED, TASK_VARIANT, vectorize};
+use super::discrete::{TaskParams, vectorize};
 use super::{EnvEntry, EnvError, copy_seed};
-use crate::config::{Key, TaskVariant, TrainConfig, check};
+use crate::config::{Key, TaskVariant, TrainConfig};
+use crate::metrics;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -76,119 +77,18 @@ pub enum KnnIndex {
     Ivf,
 }
 
-pub const ITEMS: Key = Key {
-    name: "items",
-    default: || json!(10_000),
-    check: |value| match value.as_u64() {
-        Some(n) if n >= CATEGORIES as u64 => Ok(()),
-        _ => Err("must be an integer of at least 30 (one item per category)".into()),
-    },
-    meaning: "RecSim's number of items (the env names set 10K, 100K and 500K)",
-};
-
-pub const ITEM_NOISE: Key = Key {
-    name: "item_noise",
-    default: || json!(1.0),
-    check: check::non_negative,
-    meaning: "RecSim: std of the per-item noise on the true embedding in the representation",
-};
-
-pub const EXTRA_DIMS: Key = Key {
-    name: "extra_dims",
-    default: || json!(15),
-    check: check::count,
-    meaning: "RecSim: random N(0, 1) dimensions appended to the representation",
-};
-
-pub const CLICK_MODEL: Key = Key {
-    name: "click_model",
-    default: || json!("softmax"),
-    check: check::parses::<ClickModel>,
-    meaning: "RecSim: softmax over [<e_u, e_i>, score_skip], or `\"proportional\"` (softplus(s) / (softplus(s) + 2), the authors' code)",
-};
-
-pub const SCORE_SKIP: Key = Key {
-    name: "score_skip",
-    default: || json!(0.0),
-    check: check::finite,
-    meaning: "RecSim: the skip option's score in the softmax click model",
-};
-
-pub const INTEREST_STEP: Key = Key {
-    name: "interest_step",
-    default: || json!(0.3),
-    check: check::unit,
-    meaning: "RecSim: the interest dynamics' step y",
-};
-
-pub const EPISODE_LEN: Key = Key {
-    name: "episode_len",
-    default: || json!(20),
-    check: check::positive_count,
-    meaning: "RecSim: steps per episode",
-};
-
-pub const KNN_INDEX: Key = Key {
-    name: "knn_index",
-    default: || json!("exact"),
-    check: check::parses::<KnnIndex>,
-    meaning: "RecSim: nearest-item search, `\"exact\"` or the approximate `\"ivf\"` (k-means cells, `ivf_cells` and `ivf_probe`)",
-};
-
-pub const IVF_CELLS: Key = Key {
-    name: "ivf_cells",
-    default: || json!(0),
-    check: check::count,
-    meaning: "RecSim with `knn_index = \"ivf\"`: k-means cells (0: sqrt(items))",
-};
-
-pub const IVF_PROBE: Key = Key {
-    name: "ivf_probe",
-    default: || json!(48),
-    check: check::positive_count,
-    meaning: "RecSim with `knn_index = \"ivf\"`: the cells each query scans",
-};
-
-pub const DATA_DIR: Key = Key {
-    name: "data_dir",
-    default: || json!(""),
-    check: check::parses::<String>,
-    meaning: "`recsim-data`: the MovieLens directory (ml-100k or ml-latest-small layout)",
-};
-
-pub const FACTOR_RANK: Key = Key {
-    name: "factor_rank",
-    default: || json!(16),
-    check: check::positive_count,
-    meaning: "`recsim-data`: the rank of the ratings factorization (the item and user embeddings)",
-};
-
 /// The keys of the synthetic catalogs, and of the MovieLens one.
-const SYNTHETIC_KEYS: &[Key] = &[
-    TASK_SEED,
-    TASK_VARIANT,
-    ITEMS,
-    ITEM_NOISE,
-    EXTRA_DIMS,
-    CLICK_MODEL,
-    SCORE_SKIP,
-    INTEREST_STEP,
-    EPISODE_LEN,
-    KNN_INDEX,
-    IVF_CELLS,
-    IVF_PROBE,
+const SYNTHETIC_KEYS: &[&[Key]] = &[
+    TaskParams::KEYS,
+    SyntheticParams::KEYS,
+    UserParams::KEYS,
+    KnnParams::KEYS,
 ];
-const DATA_KEYS: &[Key] = &[
-    TASK_SEED,
-    CLICK_MODEL,
-    SCORE_SKIP,
-    INTEREST_STEP,
-    EPISODE_LEN,
-    DATA_DIR,
-    FACTOR_RANK,
-    KNN_INDEX,
-    IVF_CELLS,
-    IVF_PROBE,
+const DATA_KEYS: &[&[Key]] = &[
+    TaskParams::KEYS,
+    UserParams::KEYS,
+    MovieLensParams::KEYS,
+    KnnParams::KEYS,
 ];
 
 pub(super) const ENTRIES: &[EnvEntry] = &[
@@ -197,8 +97,9 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
         defaults: || defaults(10_000),
-        episode_limit: |config| EPISODE_LEN.read(config),
+        episode_limit: |config| UserParams::of(config).episode_len,
         keys: SYNTHETIC_KEYS,
+        metrics: &[metrics::Writes::always(metrics::CLICK_PROBABILITY)],
         make: make_synthetic,
     },
     EnvEntry {
@@ -206,8 +107,9 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim with 100K items",
         defaults: || defaults(100_000),
-        episode_limit: |config| EPISODE_LEN.read(config),
+        episode_limit: |config| UserParams::of(config).episode_len,
         keys: SYNTHETIC_KEYS,
+        metrics: &[metrics::Writes::always(metrics::CLICK_PROBABILITY)],
         make: make_synthetic,
     },
     EnvEntry {
@@ -215,8 +117,9 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim with 500K items",
         defaults: || defaults(500_000),
-        episode_limit: |config| EPISODE_LEN.read(config),
+        episode_limit: |config| UserParams::of(config).episode_len,
         keys: SYNTHETIC_KEYS,
+        metrics: &[metrics::Writes::always(metrics::CLICK_PROBABILITY)],
         make: make_synthetic,
     },
     EnvEntry {
@@ -224,8 +127,9 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
         discrete: true,
         summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
         defaults: || defaults(10_000),
-        episode_limit: |config| EPISODE_LEN.read(config),
+        episode_limit: |config| UserParams::of(config).episode_len,
         keys: DATA_KEYS,
+        metrics: &[metrics::Writes::always(metrics::CLICK_PROBABILITY)],
         make: make_data,
     },
 ];
@@ -233,7 +137,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
 fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
     let model = UserModel::of(config);
     let authors = !catalog.quality.is_empty();
-    let task_seed: u64 = TASK_SEED.read(config);
+    let task_seed = TaskParams::of(config).task_seed;
     let copies = (0..n)
         .map(|i| {
             let copy = RecSim::new(catalog.clone(), model);
@@ -248,37 +152,40 @@ fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn supe
 }
 
 fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
-    let (items, noise, extra_dims): (usize, f64, usize) = (
-        ITEMS.read(config),
-        ITEM_NOISE.read(config),
-        EXTRA_DIMS.read(config),
-    );
+    let SyntheticParams {
+        items,
+        item_noise: noise,
+        extra_dims,
+    } = SyntheticParams::of(config);
+    let task = TaskParams::of(config);
     let key = format!(
         "synthetic {items} {noise} {extra_dims} {} {:?}",
-        TASK_SEED.read::<u64>(config),
-        TASK_VARIANT.read::<TaskVariant>(config)
+        task.task_seed, task.task_variant
     );
     let catalog = cached(keyed(key, config), || {
-        let build = match TASK_VARIANT.read::<TaskVariant>(config) {
+        let build = match task.task_variant {
             TaskVariant::Paper => Catalog::synthetic,
             TaskVariant::Authors => Catalog::synthetic_authors,
         };
-        let catalog = build(items, noise, extra_dims, TASK_SEED.read::<u64>(config));
+        let catalog = build(items, noise, extra_dims, task.task_seed);
         Ok(indexed(catalog, config))
     })?;
     Ok(env_of(catalog, config, n))
 }
 
 fn make_data(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEnv>, EnvError> {
-    if TASK_VARIANT.read::<TaskVariant>(config) == TaskVariant::Authors {
+    if TaskParams::of(config).task_variant == TaskVariant::Authors {
         return Err(data_error(
             "task_variant = \"authors\" is defined for the synthetic catalogs (recsim, \
              recsim-100k, recsim-500k) only"
                 .into(),
         ));
     }
-    let dir = PathBuf::from(DATA_DIR.read::<String>(config));
-    let rank: usize = FACTOR_RANK.read(config);
+    let MovieLensParams {
+        data_dir,
+        factor_rank: rank,
+    } = MovieLensParams::of(config);
+    let dir = PathBuf::from(data_dir);
     let key = format!("movielens {} {rank}", dir.display());
     let catalog = cached(keyed(key, config), || {
         let data = MovieLens::load(&dir)?;

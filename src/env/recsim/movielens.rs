@@ -1,11 +1,22 @@
 //! MovieLens ratings as a catalog: item embeddings and real users' starting interests.
 
 use super::Catalog;
+use crate::config::{check, params};
 use crate::env::{ActionSet, EnvError};
 use nalgebra::{DMatrix, SymmetricEigen};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
+
+params! {
+    /// Where the MovieLens data lies, and the rank its ratings are factorized at.
+    pub struct MovieLensParams {
+        data_dir: String = String::new(), check::type_only,
+            "`recsim-data`: the MovieLens directory (ml-100k or ml-latest-small layout)";
+        factor_rank: usize = 16, check::positive_count,
+            "`recsim-data`: the rank of the ratings factorization (the item and user embeddings)";
+    }
+}
 
 pub(super) fn data_error(message: String) -> EnvError {
     EnvError::Invalid {

@@ -1,11 +1,9 @@
 //! The simulated users: how they click, how their interests move, the authors' budget.
 
 use super::catalog::centre;
-use super::{
-    CLICK_MODEL, Catalog, ClickModel, EPISODE_LEN, INTEREST_STEP, ITEM_SPREAD, SCORE_SKIP,
-};
+use super::{Catalog, ClickModel, ITEM_SPREAD};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::TrainConfig;
+use crate::config::{TrainConfig, check, params};
 use crate::env::discrete::DiscreteTask;
 use crate::env::vectorized::Outcome;
 use crate::metrics;
@@ -20,6 +18,18 @@ pub(super) const BUDGET: f64 = 20.0;
 pub(super) const SKIP_COST: f64 = 0.5;
 pub(super) const CLICK_COST: f64 = 4.0;
 
+params! {
+    /// The simulated users' keys: how they click and how their interests move.
+    pub struct UserParams {
+        click_model: ClickModel = ClickModel::Softmax, check::type_only,
+            "RecSim: softmax over [<e_u, e_i>, score_skip], or `\"proportional\"` (softplus(s) / (softplus(s) + 2), the authors' code)";
+        score_skip: f64 = 0.0, check::finite,
+            "RecSim: the skip option's score in the softmax click model";
+        interest_step: f64 = 0.3, check::unit, "RecSim: the interest dynamics' step y";
+        episode_len: usize = 20, check::positive_count, "RecSim: steps per episode";
+    }
+}
+
 /// How a user responds to a recommendation.
 #[derive(Debug, Clone, Copy)]
 pub struct UserModel {
@@ -31,11 +41,12 @@ pub struct UserModel {
 
 impl UserModel {
     pub(super) fn of(config: &TrainConfig) -> Self {
+        let users = UserParams::of(config);
         Self {
-            click_model: CLICK_MODEL.read(config),
-            score_skip: SCORE_SKIP.read(config),
-            interest_step: INTEREST_STEP.read::<f64>(config) as f32,
-            episode_len: EPISODE_LEN.read(config),
+            click_model: users.click_model,
+            score_skip: users.score_skip,
+            interest_step: users.interest_step as f32,
+            episode_len: users.episode_len,
         }
     }
 
