@@ -90,6 +90,7 @@ const SPREAD: Metric = Metric::single(
 const CENTRE: AgentEntry = AgentEntry {
     name: "centre",
     summary: "the middle of the action space (or `centre_offset`), always",
+    docs: "",
     discrete: false,
     authors_init: false,
     keys: &[CentreParams::KEYS],
@@ -159,6 +160,7 @@ params! {
 const LINE: EnvEntry = EnvEntry {
     name: "line",
     discrete: false,
+    docs: "",
     summary: "one step: observe x, be paid -(a - x - line_shift)^2",
     defaults: Vec::new,
     episode_limit: |_| 1,

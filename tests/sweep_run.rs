@@ -534,7 +534,10 @@ fn the_committed_reference_pages_are_generated() {
     let (ok, text) = savo(&["docs", "--out", "pages"], dir.path());
     assert!(ok, "{text}");
     let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/reference");
-    for name in ["hyperparameters.md", "metrics.md", "cli.md"] {
+    let names = savo::cli::reference_pages()
+        .into_iter()
+        .map(|(name, _)| name);
+    for name in names {
         let generated = std::fs::read_to_string(dir.path().join("pages").join(name)).unwrap();
         let page = std::fs::read_to_string(committed.join(name)).unwrap_or_default();
         assert!(

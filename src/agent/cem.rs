@@ -22,6 +22,7 @@ use std::sync::Arc;
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "cem",
     summary: "CEM actor: cross-entropy maximization of Q1 (64 samples, 6 elites, 2 rounds)",
+    docs: "methods/cem.md",
     discrete: true,
     authors_init: false,
     keys: &[CemParams::KEYS],

@@ -7,6 +7,7 @@ use super::savo::{Savo, Variant};
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "ensemble",
     summary: "K independent actors on the primary critic, the best by Q1 executed",
+    docs: "methods/ensemble.md",
     discrete: true,
     authors_init: true,
     keys: super::savo::ABLATION_DECLARED,

@@ -50,6 +50,7 @@ pub(super) const GREEDY_METRICS: &[metrics::Writes] = &[
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-ac",
     summary: "Greedy Actor-Critic: Gaussian actor and proposal, both moved to the top rho of N samples",
+    docs: "methods/greedy-ac.md",
     discrete: false,
     authors_init: false,
     keys: &[GreedyParams::KEYS],

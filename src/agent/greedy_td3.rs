@@ -7,6 +7,7 @@ use super::greedy::Greedy;
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "greedy-td3",
     summary: "Greedy-TD3: a TD3 actor regressed onto the top rho of N proposal samples by Q1",
+    docs: "methods/greedy-td3.md",
     discrete: true,
     authors_init: false,
     keys: &[super::greedy::GreedyParams::KEYS],

@@ -209,6 +209,9 @@ pub(crate) fn grid_around(a0: &[f32], grid: usize) -> (usize, Vec<f32>) {
 pub struct AgentEntry {
     pub name: &'static str,
     pub summary: &'static str,
+    /// The method's page in the book, relative to `docs/` (`methods/NAME.md`), or empty: the
+    /// generated registry page links it.
+    pub docs: &'static str,
     /// Whether the method runs on discrete tasks (action sets) as well as continuous ones.
     pub discrete: bool,
     /// Whether the method builds its networks with the authors' options (`init`,

@@ -16,6 +16,7 @@ use burn::tensor::Tensor;
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-joint",
     summary: "SAVO ablation: one joint actor of K actions, a joint critic of the best one's value",
+    docs: "methods/savo-joint.md",
     discrete: false,
     authors_init: false,
     keys: &[],

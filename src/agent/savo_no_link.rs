@@ -7,6 +7,7 @@ use super::savo::{Savo, Variant};
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo-no-link",
     summary: "SAVO ablation: successive modules see only the state (no summary of previous actions)",
+    docs: "methods/savo-no-link.md",
     discrete: true,
     authors_init: true,
     keys: super::savo::ABLATION_DECLARED,

@@ -37,6 +37,7 @@ use rand_distr::StandardNormal;
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3",
     summary: "TD3: one deterministic actor, twin critics (SAVO with K = 1)",
+    docs: "methods/td3.md",
     discrete: true,
     authors_init: true,
     keys: &[StoredParams::KEYS],

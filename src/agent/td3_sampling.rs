@@ -9,6 +9,7 @@ use super::wolpertinger::{Wolpertinger, validate_k};
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3-sampling",
     summary: "TD3+Sampling: Wolpertinger whose actor ascends a critic of the best candidate",
+    docs: "methods/td3-sampling.md",
     discrete: true,
     authors_init: false,
     keys: &[super::wolpertinger::CandidateParams::KEYS],

@@ -45,6 +45,7 @@ params! {
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "wolpertinger",
     summary: "Wolpertinger: k nearest items (or k Gaussian samples) of one actor, best by Q1",
+    docs: "methods/wolpertinger.md",
     discrete: true,
     authors_init: false,
     keys: &[CandidateParams::KEYS],

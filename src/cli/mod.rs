@@ -428,7 +428,76 @@ pub fn reference_pages() -> Vec<(&'static str, String)> {
                 crate::metrics::markdown(&crate::catalog::metrics()),
             ),
         ),
+        (
+            "registry.md",
+            page(
+                "Methods and tasks",
+                "Every method and task of the registries, from its entry: what it is, the keys it \
+                 declares (and, for a method, the shared keys it reads beyond the TD3 base), the \
+                 metrics it writes beyond the trainer's own, and its page in this book.",
+                registry_markdown(),
+            ),
+        ),
     ]
+}
+
+/// The registry page: every method and every task, from its entry (what it is, its own keys,
+/// the metrics it writes, its page).
+fn registry_markdown() -> String {
+    let names = |names: Vec<String>| {
+        let mut unique: Vec<String> = Vec::new();
+        for name in names {
+            if !unique.contains(&name) {
+                unique.push(name);
+            }
+        }
+        unique
+            .iter()
+            .map(|n| format!("`{n}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let page = |docs: &str| match docs {
+        "" => String::new(),
+        docs => format!("[{docs}](../{docs})"),
+    };
+    let tasks = |discrete: bool| if discrete { "discrete" } else { "continuous" };
+    let mut out = String::from(
+        "## Methods\n\n| method | what it does | tasks | keys | metrics | page |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for m in crate::agent::entries() {
+        let metrics = m.metrics.iter().flat_map(|group| group.iter());
+        out.push_str(&format!(
+            "| `{}` | {} | {} | {} | {} | {} |\n",
+            m.name,
+            m.summary,
+            if m.discrete {
+                "continuous, discrete"
+            } else {
+                "continuous"
+            },
+            names(m.key_names().into_iter().map(String::from).collect()),
+            names(metrics.map(|w| w.metric.display_name()).collect()),
+            page(m.docs),
+        ));
+    }
+    out.push_str(
+        "\n## Tasks\n\n| task | what it is | actions | keys | metrics | page |\n\
+         |---|---|---|---|---|---|\n",
+    );
+    for e in crate::env::registry() {
+        out.push_str(&format!(
+            "| `{}` | {} | {} | {} | {} | {} |\n",
+            e.name,
+            e.summary,
+            tasks(e.discrete),
+            names(e.key_names().into_iter().map(String::from).collect()),
+            names(e.metrics.iter().map(|w| w.metric.display_name()).collect()),
+            page(e.docs),
+        ));
+    }
+    out
 }
 
 /// Every subcommand's `--help`, each under its own heading.

@@ -187,6 +187,7 @@ macro_rules! entries {
             EnvEntry {
                 name: $name,
                 discrete: false,
+                docs: "environments/mujoco.md",
                 summary: "Hard variant: actions outside the valid regions become zero control, reward invalid_reward",
                 defaults: || defaults_of($name),
                 episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,

@@ -22,6 +22,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[ENTRY];
 const ENTRY: EnvEntry = EnvEntry {
     name: "landscape",
     discrete: false,
+    docs: "environments/analytic.md",
     summary: "one-step multimodal reward with a known optimum; records normalized regret",
     defaults: || vec![("warmup_steps", json!(1000)), ("eval_episodes", json!(200))],
     episode_limit: |_| 1,

@@ -48,6 +48,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[ENTRY];
 const ENTRY: EnvEntry = EnvEntry {
     name: "mine",
     discrete: true,
+    docs: "environments/mine.md",
     summary: "Mine World: 8x8 grid, 15 mine types in two layers, 54 actions (4 moves, 50 tools)",
     defaults: || {
         vec![

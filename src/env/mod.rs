@@ -169,6 +169,9 @@ pub struct EnvEntry {
     pub name: &'static str,
     /// Whether the task has a discrete action set (`VecEnv::action_set`).
     pub discrete: bool,
+    /// The family's page in the book, relative to `docs/` (`environments/NAME.md`), or empty:
+    /// the generated registry page links it.
+    pub docs: &'static str,
     pub summary: &'static str,
     /// Hyperparameter defaults of this task, over the global ones (e.g. a shorter warm-up).
     pub defaults: fn() -> Vec<(&'static str, Value)>,

@@ -532,6 +532,7 @@ macro_rules! entries {
             EnvEntry {
                 name: $task,
                 discrete: false,
+                docs: "environments/mujoco.md",
                 summary: $summary,
                 defaults: || defaults_of($task),
                 episode_limit: |_| MAX_EPISODE_STEPS as usize,

@@ -21,6 +21,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[ENTRY];
 const ENTRY: EnvEntry = EnvEntry {
     name: "pendulum",
     discrete: false,
+    docs: "environments/analytic.md",
     summary: "Gymnasium Pendulum-v1 (swing-up, 200 steps, 1-D torque)",
     defaults: || vec![("warmup_steps", json!(1000))],
     episode_limit: |_| MAX_EPISODE_STEPS as usize,

@@ -95,6 +95,7 @@ const LIST_METRICS: &[metrics::Writes] = &[
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "savo",
     summary: "SAVO: K successive actor-critic modules, deep-set summaries, FiLM or concat",
+    docs: "methods/savo.md",
     discrete: true,
     authors_init: true,
     keys: SAVO_DECLARED,

@@ -95,6 +95,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
     EnvEntry {
         name: "recsim",
         discrete: true,
+        docs: "environments/recsim.md",
         summary: "RecSim: 10K items in 30 categories, 45-dim noisy representations, 20 steps",
         defaults: || defaults(10_000),
         episode_limit: |config| UserParams::of(config).episode_len,
@@ -105,6 +106,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
     EnvEntry {
         name: "recsim-100k",
         discrete: true,
+        docs: "environments/recsim.md",
         summary: "RecSim with 100K items",
         defaults: || defaults(100_000),
         episode_limit: |config| UserParams::of(config).episode_len,
@@ -115,6 +117,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
     EnvEntry {
         name: "recsim-500k",
         discrete: true,
+        docs: "environments/recsim.md",
         summary: "RecSim with 500K items",
         defaults: || defaults(500_000),
         episode_limit: |config| UserParams::of(config).episode_len,
@@ -125,6 +128,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
     EnvEntry {
         name: "recsim-data",
         discrete: true,
+        docs: "environments/recsim.md",
         summary: "RecSim on MovieLens movies (--set data_dir=PATH: ml-100k or ml-latest-small)",
         defaults: || defaults(10_000),
         episode_limit: |config| UserParams::of(config).episode_len,
