@@ -124,6 +124,7 @@ macro_rules! __config_key {
     ($name:ident: $ty:ty = $default:expr, $check:expr, $meaning:literal) => {
         $crate::config::Key {
             name: stringify!($name),
+            ty: stringify!($ty),
             default: || {
                 let default: $ty = $default;
                 $crate::config::__json::to_value(default).expect("a default serializes")
@@ -616,10 +617,27 @@ pub fn same_value(a: &Value, b: &Value) -> bool {
 #[derive(Debug, Clone, Copy)]
 pub struct Key {
     pub name: &'static str,
+    /// The Rust type a value parses as (`usize`, `Vec<usize>`, an enum's name).
+    pub ty: &'static str,
     pub default: fn() -> Value,
     /// Ok, or why a value is refused (the error names the key).
     pub check: fn(&Value) -> Result<(), String>,
     pub meaning: &'static str,
+}
+
+impl Key {
+    /// What a value is, in sweep files' terms: `integer`, `number`, `bool`, `string`, `list`,
+    /// or `name` (one of an enum's names, which the meaning lists).
+    pub fn kind(&self) -> &'static str {
+        match self.ty {
+            "usize" | "u64" => "integer",
+            "f64" => "number",
+            "bool" => "bool",
+            "String" => "string",
+            ty if ty.starts_with("Vec<") => "list",
+            _ => "name",
+        }
+    }
 }
 
 /// The checks keys share, each with the message a refused value gets.
@@ -812,6 +830,16 @@ mod tests {
         assert_eq!(twice.taken(Probe::KEYS), Some("probe_width"));
         assert_eq!(Schema::new([]).taken(Probe::KEYS), None);
         assert_eq!(Schema::new([]).taken(&[FIELDS[0]]), Some("total_steps"));
+    }
+
+    #[test]
+    fn a_keys_kind_comes_from_its_type() {
+        let kind = |name| schema().key(name).unwrap().kind();
+        assert_eq!(kind("probe_width"), "integer");
+        assert_eq!(kind("probe_rate"), "number");
+        assert_eq!(kind("actor_hidden"), "list");
+        assert_eq!(kind("noise"), "name");
+        assert_eq!(kind("flush_denormals"), "bool");
     }
 
     #[test]

@@ -332,7 +332,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 print!("{}", params_markdown());
                 return Ok(ExitCode::SUCCESS);
             }
-            for (key, default) in crate::catalog::schema().default_map() {
+            let schema = crate::catalog::schema();
+            for (key, default) in schema.default_map() {
                 let owners: Vec<&str> = crate::agent::entries()
                     .into_iter()
                     .filter(|m| m.key_names().contains(&key.as_str()))
@@ -348,10 +349,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 } else {
                     owners.join(", ")
                 };
-                println!("{key:<26} {:<22} read by: {read_by}", default.to_string());
-                if let Some(meaning) = crate::catalog::schema().meaning(&key) {
-                    println!("{:<26} {meaning}", "");
-                }
+                let declared = schema.key(&key).expect("a key of the schema");
+                println!(
+                    "{key:<26} {:<8} {:<22} read by: {read_by}",
+                    declared.kind(),
+                    default.to_string()
+                );
+                println!("{:<26} {}", "", declared.meaning);
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -556,11 +560,12 @@ fn params_markdown() -> String {
             format!("{} ({})", show(default), own.join("; "))
         }
     };
-    let mut out = String::from("| key | default | meaning |\n|---|---|---|\n");
+    let mut out = String::from("| key | type | default | meaning |\n|---|---|---|---|\n");
     for key in crate::catalog::schema().keys().iter().copied() {
         out.push_str(&format!(
-            "| `{}` | {} | {} |\n",
+            "| `{}` | {} | {} | {} |\n",
             key.name,
+            key.kind(),
             default_of(key.name),
             key.meaning
         ));
