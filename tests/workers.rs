@@ -29,6 +29,70 @@ actor_hidden = [64, 64]
 critic_hidden = [64, 64]
 "#;
 
+/// A run resumes the jobs it finds checkpointed before it starts any other, and claims the rest
+/// in the sweep's order, so that a run cut short finishes what was started.
+#[test]
+fn a_run_resumes_checkpointed_jobs_first_and_claims_the_others_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let cwd = dir.path();
+    let three = TWO_LONG_JOBS.replace("seeds = 2", "seeds = 3");
+    std::fs::write(cwd.join("long.toml"), three).unwrap();
+    let db = cwd.join("r.sqlite");
+    let args = [
+        "run",
+        "long.toml",
+        "--db",
+        "r.sqlite",
+        "--quiet",
+        "--jobs",
+        "1",
+    ];
+    // The last job alone, killed once it has a checkpoint.
+    let mut first = spawn(
+        cwd,
+        &[
+            &args[..],
+            &["--filter", "seed=2", "--checkpoint-every", "1000"],
+        ]
+        .concat(),
+    );
+    common::poll("a checkpoint", Duration::from_millis(50), || {
+        let saved = std::fs::read_dir(cwd.join("r.checkpoints"))
+            .map(|d| {
+                d.filter_map(Result::ok)
+                    .filter(|e| e.path().extension().is_some_and(|x| x == "ckpt"))
+                    .count()
+            })
+            .unwrap_or(0);
+        (saved >= 1).then_some(())
+    });
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let (status, text) = wait(spawn(cwd, &args));
+    assert_eq!(status.code(), Some(0), "{text}");
+    assert!(text.contains("1 job(s) resumed"), "{text}");
+    let order: Vec<i64> = {
+        let conn = Connection::open_with_flags(&db, OpenFlags::SQLITE_OPEN_READ_ONLY).unwrap();
+        let mut stmt = conn
+            .prepare(
+                "SELECT j.seed FROM attempts a JOIN jobs j USING (job_key)
+                 WHERE a.attempt = (SELECT MAX(attempt) FROM attempts b
+                                    WHERE b.job_key = a.job_key)
+                 ORDER BY a.rowid",
+            )
+            .unwrap();
+        stmt.query_map([], |r| r.get(0))
+            .unwrap()
+            .map(Result::unwrap)
+            .collect()
+    };
+    assert_eq!(
+        order,
+        [2, 0, 1],
+        "the checkpointed job first, then sweep order"
+    );
+}
+
 #[test]
 fn four_runs_on_one_database_run_each_job_once() {
     let dir = tempfile::tempdir().unwrap();

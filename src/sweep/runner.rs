@@ -248,11 +248,22 @@ where
     store.register(sweep, jobs)?;
     let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
     let statuses = store.statuses(&keys)?;
-    let todo: Vec<(&JobSpec, &String)> = jobs
+    let checkpoints = checkpoint::dir_of(&options.db);
+    let mut todo: Vec<(&JobSpec, &String)> = jobs
         .iter()
         .zip(&keys)
         .filter(|(_, k)| statuses.get(*k) != Some(&Status::Done))
         .collect();
+    // Jobs with checkpoints first, the furthest along first: a run cut short (a session's end,
+    // a wall-clock limit) finishes what it started before it starts anything new.
+    let steps: Vec<Option<u64>> = todo
+        .iter()
+        .map(|(_, key)| {
+            let path = checkpoint::path_of(&checkpoints, key);
+            Checkpoint::step_of(&path, key).ok().flatten()
+        })
+        .collect();
+    todo = resume_first(&steps).into_iter().map(|i| todo[i]).collect();
     // Failed jobs run again; each run gives them one attempt.
     let failed: Vec<String> = todo
         .iter()
@@ -300,7 +311,6 @@ where
         claim.worker.clone(),
         Duration::from_secs_f64(options.lease_seconds / 4.0),
     );
-    let checkpoints = checkpoint::dir_of(&options.db);
     let keep = options.checkpoints.keep;
     let dir = checkpoints.clone();
     let live = LiveSteps::default();
@@ -335,11 +345,15 @@ where
         .thread_name(|i| format!("savo-job-{i}"))
         .build()?;
     let outcomes: Result<Vec<(String, Ended)>> = pool.install(|| {
-        todo.par_iter()
-            .with_max_len(1)
-            .map(|(job, key)| -> Result<(String, Ended)> {
+        // Claimed in `todo`'s order, each by the next free thread (`par_bridge` pulls items one at
+        // a time); the outcomes are put back in that order below.
+        let ended: Result<Vec<(usize, (String, Ended))>> = todo
+            .iter()
+            .enumerate()
+            .par_bridge()
+            .map(|(i, (job, key))| -> Result<(usize, (String, Ended))> {
                 if options.stop.load(Ordering::Relaxed) || writer_failed.load(Ordering::Relaxed) {
-                    return Ok((key.to_string(), Ended::NotStarted));
+                    return Ok((i, (key.to_string(), Ended::NotStarted)));
                 }
                 let path = checkpoint::path_of(&checkpoints, key);
                 let stored = Checkpoint::step_of(&path, key);
@@ -350,7 +364,7 @@ where
                 let attempt = claims.claim(key, &claim, options.lease_seconds, resume_from)?;
                 if attempt.is_none() {
                     progress.inc(1);
-                    return Ok((key.to_string(), Ended::Elsewhere));
+                    return Ok((i, (key.to_string(), Ended::Elsewhere)));
                 }
                 // Ours now: the temporary files a dead holder left half-written go, and so does
                 // a checkpoint that cannot be read.
@@ -425,9 +439,12 @@ where
                     }
                 }
                 progress.inc(1);
-                Ok((key.to_string(), Ended::Ran(outcome, resumed)))
+                Ok((i, (key.to_string(), Ended::Ran(outcome, resumed))))
             })
-            .collect::<Result<_>>()
+            .collect();
+        let mut ended = ended?;
+        ended.sort_by_key(|(i, _)| *i);
+        Ok(ended.into_iter().map(|(_, outcome)| outcome).collect())
     });
     drop(tx);
     progress.finish_and_clear();
@@ -528,6 +545,16 @@ enum Ended {
     NotStarted,
     /// It ran (resuming from a checkpoint or not) to this outcome.
     Ran(Outcome, bool),
+}
+
+/// The order to run jobs in, as indices into `steps` (each job's checkpointed step, if it has
+/// one): jobs with checkpoints first, the furthest along first, then the others in their
+/// sweep order.
+fn resume_first(steps: &[Option<u64>]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..steps.len()).collect();
+    // Stable: ties keep the sweep's order.
+    order.sort_by_key(|&i| std::cmp::Reverse(steps[i].map_or(0, |s| s + 1)));
+    order
 }
 
 /// Runs one job, turning an error or a panic into a failed outcome with its message.
@@ -686,4 +713,16 @@ fn peak_rss_mb() -> Option<f64> {
 /// changes), which `SAVO_GIT_COMMIT` overrides.
 fn git_commit() -> String {
     std::env::var("SAVO_GIT_COMMIT").unwrap_or_else(|_| env!("SAVO_BUILD_COMMIT").to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::resume_first;
+
+    #[test]
+    fn checkpointed_jobs_run_first_the_furthest_first_then_the_sweeps_order() {
+        let steps = [None, Some(500), None, Some(0), Some(2000), None];
+        assert_eq!(resume_first(&steps), [4, 1, 3, 0, 2, 5]);
+        assert_eq!(resume_first(&[None, None]), [0, 1]);
+    }
 }
