@@ -29,6 +29,17 @@ actor_hidden = [64, 64]
 critic_hidden = [64, 64]
 "#;
 
+/// How many checkpoints the runs of `r.sqlite` in `cwd` have saved.
+fn checkpoints_saved(cwd: &Path) -> usize {
+    std::fs::read_dir(cwd.join("r.checkpoints"))
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.path().extension().is_some_and(|x| x == "ckpt"))
+                .count()
+        })
+        .unwrap_or(0)
+}
+
 /// A run resumes the jobs it finds checkpointed before it starts any other, and claims the rest
 /// in the sweep's order, so that a run cut short finishes what was started.
 #[test]
@@ -57,14 +68,7 @@ fn a_run_resumes_checkpointed_jobs_first_and_claims_the_others_in_order() {
         .concat(),
     );
     common::poll("a checkpoint", Duration::from_millis(50), || {
-        let saved = std::fs::read_dir(cwd.join("r.checkpoints"))
-            .map(|d| {
-                d.filter_map(Result::ok)
-                    .filter(|e| e.path().extension().is_some_and(|x| x == "ckpt"))
-                    .count()
-            })
-            .unwrap_or(0);
-        (saved >= 1).then_some(())
+        (checkpoints_saved(cwd) >= 1).then_some(())
     });
     first.kill().unwrap();
     first.wait().unwrap();
@@ -225,16 +229,7 @@ fn a_killed_run_on_this_host_is_picked_up_at_once_from_its_checkpoints() {
     common::poll(
         "a checkpoint of each job",
         Duration::from_millis(50),
-        || {
-            let saved = std::fs::read_dir(cwd.join("r.checkpoints"))
-                .map(|d| {
-                    d.filter_map(Result::ok)
-                        .filter(|e| e.path().extension().is_some_and(|x| x == "ckpt"))
-                        .count()
-                })
-                .unwrap_or(0);
-            (saved >= 2).then_some(())
-        },
+        || (checkpoints_saved(cwd) >= 2).then_some(()),
     );
     first.kill().unwrap();
     first.wait().unwrap();
