@@ -29,6 +29,17 @@ actor_hidden = [64, 64]
 critic_hidden = [64, 64]
 "#;
 
+/// `long.toml` into `r.sqlite`, one job at a time.
+const ONE_WORKER: [&str; 7] = [
+    "run",
+    "long.toml",
+    "--db",
+    "r.sqlite",
+    "--quiet",
+    "--jobs",
+    "1",
+];
+
 /// How many checkpoints the runs of `r.sqlite` in `cwd` have saved.
 fn checkpoints_saved(cwd: &Path) -> usize {
     std::fs::read_dir(cwd.join("r.checkpoints"))
@@ -49,15 +60,7 @@ fn a_run_resumes_checkpointed_jobs_first_and_claims_the_others_in_order() {
     let three = TWO_LONG_JOBS.replace("seeds = 2", "seeds = 3");
     std::fs::write(cwd.join("long.toml"), three).unwrap();
     let db = cwd.join("r.sqlite");
-    let args = [
-        "run",
-        "long.toml",
-        "--db",
-        "r.sqlite",
-        "--quiet",
-        "--jobs",
-        "1",
-    ];
+    let args = ONE_WORKER;
     // The last job alone, killed once it has a checkpoint.
     let mut first = spawn(
         cwd,
@@ -336,15 +339,7 @@ fn stops_cleanly_on(signal: libc::c_int) {
     let cwd = dir.path();
     std::fs::write(cwd.join("long.toml"), TWO_LONG_JOBS).unwrap();
     let db = cwd.join("r.sqlite");
-    let args = [
-        "run",
-        "long.toml",
-        "--db",
-        "r.sqlite",
-        "--quiet",
-        "--jobs",
-        "1",
-    ];
+    let args = ONE_WORKER;
     let run = spawn(cwd, &args);
     wait_for_progress(&db, 1);
     // SAFETY: signalling a child process this test started and still owns.
