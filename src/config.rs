@@ -630,8 +630,10 @@ impl Key {
     /// or `name` (one of an enum's names, which the meaning lists).
     pub fn kind(&self) -> &'static str {
         match self.ty {
-            "usize" | "u64" => "integer",
-            "f64" => "number",
+            "usize" | "u64" | "u32" | "u16" | "u8" | "isize" | "i64" | "i32" | "i16" | "i8" => {
+                "integer"
+            }
+            "f64" | "f32" => "number",
             "bool" => "bool",
             "String" => "string",
             ty if ty.starts_with("Vec<") => "list",
