@@ -1,6 +1,7 @@
 //! The book and the front pages hold together: every relative link and image in README.md,
 //! CHANGELOG.md, CONTRIBUTING.md and `docs/` names a file that exists, and every page under
-//! `docs/` is in the book's table of contents (`docs/SUMMARY.md`).
+//! `docs/` is in the book's table of contents (`docs/SUMMARY.md`), and the hand-written method
+//! tables follow the registry.
 
 mod common;
 
@@ -221,4 +222,79 @@ fn the_book_builds_and_every_internal_link_and_image_resolves() {
         "broken in the built book:\n{}",
         broken.join("\n")
     );
+}
+
+/// The rows of the first table in `text` under the heading `heading` whose first cell is a
+/// code span: (the name in it, every cell).
+fn method_rows(text: &str, heading: &str) -> Vec<(String, Vec<String>)> {
+    let section = text
+        .split(heading)
+        .nth(1)
+        .expect("the heading is on the page");
+    section
+        .lines()
+        .skip_while(|line| !line.starts_with('|'))
+        .take_while(|line| line.starts_with('|'))
+        .filter_map(|line| {
+            let cells: Vec<String> = line.split('|').map(|c| c.trim().to_string()).collect();
+            let name = cells
+                .get(1)?
+                .strip_prefix('`')?
+                .strip_suffix('`')?
+                .to_string();
+            Some((name, cells))
+        })
+        .collect()
+}
+
+/// The hand-written method tables of the README and of `docs/methods/index.md` list the
+/// registry's methods, in its order, with the registry's task flag and each method's own page.
+#[test]
+fn the_method_tables_follow_the_registry() {
+    let registry = savo::agent::REGISTRY;
+    let names: Vec<&str> = registry.iter().map(|m| m.name).collect();
+    let read = |page: &str| std::fs::read_to_string(root().join(page)).unwrap();
+
+    let index = method_rows(&read("docs/methods/index.md"), "# Methods");
+    let listed: Vec<&str> = index.iter().map(|(name, _)| name.as_str()).collect();
+    assert_eq!(
+        listed, names,
+        "docs/methods/index.md's table against agent::REGISTRY"
+    );
+    for ((_, cells), entry) in index.iter().zip(registry) {
+        let tasks = if entry.discrete {
+            "continuous, discrete"
+        } else {
+            "continuous only"
+        };
+        assert_eq!(
+            cells[3], tasks,
+            "{}: its tasks in docs/methods/index.md",
+            entry.name
+        );
+        let page = entry.docs.strip_prefix("methods/").unwrap();
+        assert!(
+            cells[4].contains(&format!("({page})")),
+            "{}: {}",
+            entry.name,
+            cells[4]
+        );
+    }
+
+    let readme = method_rows(&read("README.md"), "## Methods");
+    let listed: Vec<&str> = readme.iter().map(|(name, _)| name.as_str()).collect();
+    assert_eq!(
+        listed, names,
+        "README.md's table of methods against agent::REGISTRY"
+    );
+    for ((_, cells), entry) in readme.iter().zip(registry) {
+        let page = format!("(docs/{})", entry.docs);
+        assert!(cells[3].contains(&page), "{}: {}", entry.name, cells[3]);
+        let continuous_only = cells[2].contains("continuous only");
+        assert_eq!(
+            continuous_only, !entry.discrete,
+            "{}: README says {}",
+            entry.name, cells[2]
+        );
+    }
 }
