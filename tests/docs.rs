@@ -224,14 +224,15 @@ fn the_book_builds_and_every_internal_link_and_image_resolves() {
     );
 }
 
-/// The rows of the first table in `text` under the heading `heading` whose first cell is a
-/// code span: (the name in it, every cell).
-fn method_rows(text: &str, heading: &str) -> Vec<(String, Vec<String>)> {
+/// The cells of the rows of the first table under `heading` in `page` whose first cell is a
+/// code span, once their names are checked to be the registry's methods in its order.
+fn method_table(page: &str, heading: &str) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(root().join(page)).unwrap();
     let section = text
         .split(heading)
         .nth(1)
         .expect("the heading is on the page");
-    section
+    let rows: Vec<(String, Vec<String>)> = section
         .lines()
         .skip_while(|line| !line.starts_with('|'))
         .take_while(|line| line.starts_with('|'))
@@ -244,7 +245,14 @@ fn method_rows(text: &str, heading: &str) -> Vec<(String, Vec<String>)> {
                 .to_string();
             Some((name, cells))
         })
-        .collect()
+        .collect();
+    let listed: Vec<&str> = rows.iter().map(|(name, _)| name.as_str()).collect();
+    let names: Vec<&str> = savo::agent::REGISTRY.iter().map(|m| m.name).collect();
+    assert_eq!(
+        listed, names,
+        "{page}'s table of methods against agent::REGISTRY"
+    );
+    rows.into_iter().map(|(_, cells)| cells).collect()
 }
 
 /// The hand-written method tables of the README and of `docs/methods/index.md` list the
@@ -252,16 +260,10 @@ fn method_rows(text: &str, heading: &str) -> Vec<(String, Vec<String>)> {
 #[test]
 fn the_method_tables_follow_the_registry() {
     let registry = savo::agent::REGISTRY;
-    let names: Vec<&str> = registry.iter().map(|m| m.name).collect();
-    let read = |page: &str| std::fs::read_to_string(root().join(page)).unwrap();
-
-    let index = method_rows(&read("docs/methods/index.md"), "# Methods");
-    let listed: Vec<&str> = index.iter().map(|(name, _)| name.as_str()).collect();
-    assert_eq!(
-        listed, names,
-        "docs/methods/index.md's table against agent::REGISTRY"
-    );
-    for ((_, cells), entry) in index.iter().zip(registry) {
+    for (cells, entry) in method_table("docs/methods/index.md", "# Methods")
+        .iter()
+        .zip(registry)
+    {
         let tasks = if entry.discrete {
             "continuous, discrete"
         } else {
@@ -280,14 +282,7 @@ fn the_method_tables_follow_the_registry() {
             cells[4]
         );
     }
-
-    let readme = method_rows(&read("README.md"), "## Methods");
-    let listed: Vec<&str> = readme.iter().map(|(name, _)| name.as_str()).collect();
-    assert_eq!(
-        listed, names,
-        "README.md's table of methods against agent::REGISTRY"
-    );
-    for ((_, cells), entry) in readme.iter().zip(registry) {
+    for (cells, entry) in method_table("README.md", "## Methods").iter().zip(registry) {
         let page = format!("(docs/{})", entry.docs);
         assert!(cells[3].contains(&page), "{}: {}", entry.name, cells[3]);
         let continuous_only = cells[2].contains("continuous only");
