@@ -158,6 +158,18 @@ fn every_figure_and_table_from_a_small_database() {
     ] {
         assert!(aggregates.contains(method), "{method}: {aggregates}");
     }
+    // SAVO ran in several settings on landscape: the table names the one it holds, the grid's.
+    let taken = aggregates
+        .lines()
+        .find(|l| l.starts_with("On landscape a method ran in several settings"))
+        .unwrap_or_else(|| panic!("no note of the groups taken: {aggregates}"));
+    assert!(
+        taken.contains("savo ") && taken.contains("list_len=2"),
+        "{taken}"
+    );
+    for other in ["list_len=3", "summarizer=lstm", "conditioning=concat"] {
+        assert!(!taken.contains(other), "{taken}");
+    }
     // The exact mode is a different draw of the same statistics.
     let exact_out = dir.path().join("exact");
     // ... drawn with PNG and PDF copies of every SVG, which the index links.

@@ -481,9 +481,20 @@ pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figu
          intervals, {AGGREGATE_REPS} resamples from {generator}.\n"
     );
     let mut csv = String::from("tasks,method,statistic,point,low,high\n");
+    let taken = taken_groups(points);
     for set in &sets {
         let tasks = set.tasks.join(" ");
         writeln!(md, "\n### Tasks: {}\n", set.tasks.join(", "))?;
+        for task in &set.tasks {
+            if let Some(labels) = taken.get(task.as_str()) {
+                writeln!(
+                    md,
+                    "On {task} a method ran in several settings; these statistics take each \
+                     method's Fig. 2 group: {} (every group is in `final_returns.md`).\n",
+                    labels.join(", ")
+                )?;
+            }
+        }
         writeln!(md, "| method | runs | {} |", AGGREGATES.join(" | "))?;
         writeln!(md, "|---|---|{}", "---|".repeat(AGGREGATES.len()))?;
         for (method, runs, values) in &set.methods {
@@ -518,6 +529,20 @@ pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figu
     draw_profiles(&path, &sets)?;
     figures.written(path);
     Ok(())
+}
+
+/// Per task where some method ran in several settings, the labels of the groups the
+/// statistics take (each method's Fig. 2 group), so that a table says which setting it holds.
+fn taken_groups(points: &[CurvePoint]) -> BTreeMap<&str, Vec<String>> {
+    by_env(points)
+        .into_iter()
+        .filter_map(|(env, points)| {
+            let groups = groups_of(&points);
+            let main = primary(&groups);
+            (main.len() < groups.len())
+                .then(|| (env, main.iter().map(|g| g.label.clone()).collect()))
+        })
+        .collect()
 }
 
 fn cell(v: &Interval) -> String {
