@@ -287,14 +287,26 @@ fn bootstrap(point: &[f64], reps: usize, mut draw: impl FnMut() -> Vec<f64>) -> 
         .collect()
 }
 
+/// Method -> task -> seed -> score.
+type MethodTaskSeedScores = BTreeMap<String, BTreeMap<String, BTreeMap<u64, f64>>>;
+
 /// Final returns min-max normalized per task: min the untrained agents' mean return (the
 /// step-0 evaluation of every job of the task), max the best method's mean final return.
-/// Methods (in registry order) -> task -> seed -> score, over each env's Fig. 2 groups.
-pub fn normalized(points: &[CurvePoint]) -> BTreeMap<String, BTreeMap<String, BTreeMap<u64, f64>>> {
-    let mut out: BTreeMap<String, BTreeMap<String, BTreeMap<u64, f64>>> = BTreeMap::new();
+/// Methods (in registry order) -> task -> seed -> score, over each env's Fig. 2 groups; and,
+/// per task where some method ran in several settings, the labels of the groups taken, so
+/// that a table can say which setting it holds.
+pub fn normalized(points: &[CurvePoint]) -> (MethodTaskSeedScores, BTreeMap<String, Vec<String>>) {
+    let mut out = MethodTaskSeedScores::new();
+    let mut taken = BTreeMap::new();
     for (env, points) in by_env(points) {
         let groups = groups_of(&points);
         let main = primary(&groups);
+        if main.len() < groups.len() {
+            taken.insert(
+                env.to_string(),
+                main.iter().map(|g| g.label.clone()).collect(),
+            );
+        }
         let starts: Vec<f64> = main
             .iter()
             .flat_map(|g| g.jobs.values().filter_map(|c| c.get(&0).copied()))
@@ -327,7 +339,7 @@ pub fn normalized(points: &[CurvePoint]) -> BTreeMap<String, BTreeMap<String, BT
             }
         }
     }
-    out
+    (out, taken)
 }
 
 fn seeds_of<'a>(group: &Group<'a>, points: &[&'a CurvePoint]) -> BTreeMap<&'a str, u64> {
@@ -369,6 +381,8 @@ pub struct TaskSet {
     /// (method, profile at each tau).
     pub profiles: Vec<(String, Vec<Interval>)>,
     pub taus: Vec<f64>,
+    /// (task, the groups taken) for its tasks where some method ran in several settings.
+    pub taken: Vec<(String, Vec<String>)>,
 }
 
 /// Fig. 7's larger action sets: the paper's Fig. 4c normalizes over Fig. 2's tasks only.
@@ -377,7 +391,7 @@ const ACTION_SET_SIZES_ONLY: [&str; 2] = ["recsim-100k", "recsim-500k"];
 /// The statistics over every task (Fig. 7's larger RecSims aside, where other tasks exist),
 /// and over the tasks every method ran where that is fewer.
 pub fn task_sets(points: &[CurvePoint], exact: bool) -> Vec<TaskSet> {
-    let mut scores = normalized(points);
+    let (mut scores, taken) = normalized(points);
     let fig2 = |t: &String| !ACTION_SET_SIZES_ONLY.contains(&t.as_str());
     if scores.values().any(|m| m.keys().any(fig2)) {
         for by_task in scores.values_mut() {
@@ -449,12 +463,17 @@ pub fn task_sets(points: &[CurvePoint], exact: bool) -> Vec<TaskSet> {
                     .collect(),
                 None => Vec::new(),
             };
+            let taken = tasks
+                .iter()
+                .filter_map(|t| taken.get(t).map(|labels| (t.clone(), labels.clone())))
+                .collect();
             TaskSet {
                 tasks,
                 methods: methods_out,
                 improvement,
                 profiles,
                 taus,
+                taken,
             }
         })
         .collect()
@@ -481,19 +500,16 @@ pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figu
          intervals, {AGGREGATE_REPS} resamples from {generator}.\n"
     );
     let mut csv = String::from("tasks,method,statistic,point,low,high\n");
-    let taken = taken_groups(points);
     for set in &sets {
         let tasks = set.tasks.join(" ");
         writeln!(md, "\n### Tasks: {}\n", set.tasks.join(", "))?;
-        for task in &set.tasks {
-            if let Some(labels) = taken.get(task.as_str()) {
-                writeln!(
-                    md,
-                    "On {task} a method ran in several settings; these statistics take each \
-                     method's Fig. 2 group: {} (every group is in `final_returns.md`).\n",
-                    labels.join(", ")
-                )?;
-            }
+        for (task, labels) in &set.taken {
+            writeln!(
+                md,
+                "On {task} a method ran in several settings; these statistics take each \
+                 method's Fig. 2 group: {} (every group is in `final_returns.md`).\n",
+                labels.join(", ")
+            )?;
         }
         writeln!(md, "| method | runs | {} |", AGGREGATES.join(" | "))?;
         writeln!(md, "|---|---|{}", "---|".repeat(AGGREGATES.len()))?;
@@ -529,20 +545,6 @@ pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figu
     draw_profiles(&path, &sets)?;
     figures.written(path);
     Ok(())
-}
-
-/// Per task where some method ran in several settings, the labels of the groups the
-/// statistics take (each method's Fig. 2 group), so that a table says which setting it holds.
-fn taken_groups(points: &[CurvePoint]) -> BTreeMap<&str, Vec<String>> {
-    by_env(points)
-        .into_iter()
-        .filter_map(|(env, points)| {
-            let groups = groups_of(&points);
-            let main = primary(&groups);
-            (main.len() < groups.len())
-                .then(|| (env, main.iter().map(|g| g.label.clone()).collect()))
-        })
-        .collect()
 }
 
 fn cell(v: &Interval) -> String {
