@@ -12,6 +12,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod env;
+pub mod list_eval;
 pub mod memory;
 pub mod metrics;
 pub mod nn;

@@ -133,7 +133,18 @@ pub const RETURN_VARIANT: Metric = Metric::family(
     "return_",
     "variant",
     "return",
-    "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b)",
+    "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b); SAVO's `return_zeroed_link` and `return_shuffled_link` are its list with actors 1..K-1 reading a zero summary of the earlier proposals, or the summary of another evaluation state's list",
+);
+pub const EPISODE_LENGTH: Metric = Metric::single(
+    "episode_length",
+    "steps",
+    "mean length of the evaluation's episodes (shorter than the time limit where they ended in a terminal state, as a fall)",
+).every_job();
+pub const LENGTH_VARIANT: Metric = Metric::family(
+    "length_",
+    "variant",
+    "steps",
+    "the mean evaluation episode length of another noise-free acting rule (`length_actor0`: actor 0 alone), beside `return_<variant>`",
 );
 pub const REGRET: Metric = Metric::single(
     "regret",
@@ -216,12 +227,38 @@ pub const CHOSEN_SHARE: Metric = Metric::family(
     "fraction",
     "how often proposal i was executed, over the training actions chosen since the previous evaluation (only i = 0 beyond 16 candidates)",
 );
+pub const EVAL_CHOSEN_SHARE: Metric = Metric::family(
+    "eval_chosen_share_",
+    "i",
+    "fraction",
+    "how often proposal i was executed over the evaluation's steps (noise-free; `chosen_share_<i>` is training's)",
+);
+pub const Q1_BIAS: Metric = Metric::family(
+    "q1_bias_",
+    "i",
+    "return",
+    "over the evaluation steps that executed proposal i: Q1(s, a_i) minus the discounted return that followed (steps of a time-truncated episode count only with at least ln 0.01 / ln gamma steps after them, 459 at gamma 0.99); absent when no such step executed i",
+);
+pub const TWIN_GAP: Metric = Metric::family(
+    "twin_gap_",
+    "i",
+    "Q value",
+    "mean Q1(s, a_i) - Q2(s, a_i) over the evaluation's steps, every proposal i whether executed or not (the selection reads Q1 alone; TD3's target takes min(Q1, Q2))",
+);
+pub const INVALID_SHARE: Metric = Metric::family(
+    "invalid_share_",
+    "i",
+    "fraction",
+    "tasks with invalid regions: the share of proposal i's actions over the evaluation's steps that fell outside every valid region, whether executed or not",
+);
 
 /// Every metric, in the order of the reference page's table.
 pub const REGISTRY: &[Metric] = &[
     UPDATES,
     TRAIN_RETURN,
     RETURN_VARIANT,
+    EPISODE_LENGTH,
+    LENGTH_VARIANT,
     REGRET,
     VALID_ACTION,
     SUCCESS,
@@ -238,6 +275,10 @@ pub const REGISTRY: &[Metric] = &[
     Q_IMPROVEMENT,
     Q_EVALUATIONS,
     CHOSEN_SHARE,
+    EVAL_CHOSEN_SHARE,
+    Q1_BIAS,
+    TWIN_GAP,
+    INVALID_SHARE,
 ];
 
 /// The reference page's table of `metrics`, each with who writes it (`catalog::metrics`).

@@ -3,10 +3,11 @@
 //! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
 //! share one code path.
 
-use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, QProbe};
+use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, ListTrace, QProbe};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::{CANONICAL_ORDER, Checked};
 use crate::env::{self, ActionSet, VecEnv};
+use crate::list_eval::ListEval;
 use crate::metrics;
 use crate::nn::{Compute, DeviceError, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
@@ -412,16 +413,29 @@ impl<'j> Run<'j> {
     fn evaluate(&mut self, recorder: &mut dyn Recorder) -> Result<(), TrainError> {
         let step = self.progress.step;
         let agent = &mut self.agent;
-        let mut record = self
-            .evaluator
-            .run(&mut |obs| agent.act(obs, Acting::Greedy), step);
+        let gamma = self.job.config.gamma;
+        let mut record = self.evaluator.run(
+            &mut |obs| {
+                let actions = agent.act(obs, Acting::Greedy);
+                (actions, agent.take_list_trace())
+            },
+            step,
+            gamma,
+        );
         for variant in agent.eval_variants() {
-            let other = self
-                .evaluator
-                .run(&mut |obs| agent.act_variant(obs, variant), step);
+            let other = self.evaluator.run(
+                &mut |obs| (agent.act_variant(obs, variant), None),
+                step,
+                gamma,
+            );
             record
                 .metrics
                 .push(metrics::RETURN_VARIANT.nth(variant, other.return_mean));
+            if let Some(length) = other.metric(metrics::EPISODE_LENGTH.name) {
+                record
+                    .metrics
+                    .push(metrics::LENGTH_VARIANT.nth(variant, length));
+            }
         }
         let p = &mut self.progress;
         if p.probes.first().is_some_and(|probe| *probe <= step) {
@@ -590,6 +604,10 @@ fn check_finite(record: &EvalRecord) -> Result<(), TrainError> {
     }
 }
 
+/// A noise-free acting rule: the actions for a batch of observations, and the trace of its
+/// choice among proposals where it has a list.
+type TracedPolicy<'a> = dyn FnMut(&[f32]) -> (Vec<f32>, Option<ListTrace>) + 'a;
+
 /// Noise-free evaluation: one episode per copy of a separately seeded env, all copies at once.
 struct Evaluator {
     env: Box<dyn VecEnv>,
@@ -609,8 +627,9 @@ impl Evaluator {
         }
     }
 
-    /// One episode per copy with the noise-free `policy`.
-    fn run(&mut self, policy: &mut dyn FnMut(&[f32]) -> Vec<f32>, step: u64) -> EvalRecord {
+    /// One episode per copy with the noise-free `policy`, diagnosing its list per index where
+    /// it traces its choices (`list_eval`, discounting by `gamma`).
+    fn run(&mut self, policy: &mut TracedPolicy, step: u64, gamma: f64) -> EvalRecord {
         let n = self.env.num_envs();
         let metric_names: Vec<String> = self
             .env
@@ -625,13 +644,21 @@ impl Evaluator {
         let mut lengths = vec![0u64; n];
         let mut metric_sums = vec![0.0f64; n * m];
         let mut running = vec![true; n];
+        let mut list: Option<ListEval> = None;
         while running.iter().any(|r| *r) {
-            let actions = policy(&obs);
+            let (actions, trace) = policy(&obs);
+            if let Some(trace) = trace {
+                list.get_or_insert_with(|| ListEval::new(trace.len(), n, gamma))
+                    .choose(&trace, &running, self.env.as_ref());
+            }
             self.env.env_actions(&actions, &mut env_actions);
             let out = self.env.step(&env_actions);
             for i in 0..n {
                 if !running[i] {
                     continue;
+                }
+                if let Some(list) = &mut list {
+                    list.reward(i, out.reward[i], out.done(i).then_some(out.terminated[i]));
                 }
                 returns[i] += out.reward[i];
                 lengths[i] += 1;
@@ -644,7 +671,7 @@ impl Evaluator {
         }
         let (mean, std) = mean_std(&returns);
         let summed = self.env.summed_metrics();
-        let metrics = metric_names
+        let mut metrics: Vec<(String, f64)> = metric_names
             .into_iter()
             .enumerate()
             .map(|(j, name)| {
@@ -660,6 +687,9 @@ impl Evaluator {
                 (name, mean_std(&per_episode).0)
             })
             .collect();
+        let (length, _) = mean_std(&lengths.iter().map(|l| *l as f64).collect::<Vec<_>>());
+        metrics.push(metrics::EPISODE_LENGTH.value(length));
+        metrics.extend(list.map(|list| list.metrics()).unwrap_or_default());
         EvalRecord {
             step,
             return_mean: mean,

@@ -11,18 +11,19 @@ use serde_json::json;
 use std::collections::BTreeSet;
 use std::path::Path;
 
-/// Every method on a continuous and a discrete task (where it runs), and td3 on the first task
-/// of every family of tasks (`env::families`), so that a new family's metrics are seen too.
+/// Every method on a continuous and a discrete task (where it runs), td3 on the first task of
+/// every family of tasks (`env::families`), so that a new family's metrics are seen too, and
+/// savo on a task with invalid regions (what its list's proposals do there).
 fn jobs() -> Vec<JobSpec> {
     let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
     let mut jobs = Vec::new();
     for method in savo::agent::names() {
         let k = if method == "td3" { 1 } else { 3 };
         let overrides = small_overrides(&[("list_len", json!(k)), ("items", json!(300))]);
-        let envs: Vec<&str> = if method == "td3" {
-            families.clone()
-        } else {
-            vec!["landscape", "mine"]
+        let envs: Vec<&str> = match method {
+            "td3" => families.clone(),
+            "savo" => vec!["landscape", "mine", "invertedpendulum-hard"],
+            _ => vec!["landscape", "mine"],
         };
         for env in envs {
             if let Ok(job) = JobSpec::resolve(method, env, 0, &overrides) {

@@ -317,3 +317,43 @@ fn the_exploration_noise_metric_follows_the_schedule() {
         "{output:?} {increment:?}"
     );
 }
+
+/// The evaluation's list diagnostics (issue 37): per index, the executed shares sum to 1, Q1's
+/// bias is stored for the executed indices and the twin gap for all; SAVO evaluates its list
+/// with the link ablated too, and the ablation changes what the list does.
+#[test]
+fn the_list_diagnostics_and_link_ablations_are_recorded() {
+    for method in ["savo", "savo-no-link"] {
+        let records = curve(&job(method, "landscape", 3, 2));
+        let metric = |r: &EvalRecord, name: &str| r.metric(name);
+        for r in &records {
+            let shares: f64 = (0..3)
+                .map(|i| metric(r, &format!("eval_chosen_share_{i}")).unwrap())
+                .sum();
+            assert!((shares - 1.0).abs() < 1e-9, "{method}: {shares}");
+            for i in 0..3 {
+                assert!(metric(r, &format!("twin_gap_{i}")).unwrap().is_finite());
+                let executed = metric(r, &format!("eval_chosen_share_{i}")).unwrap() > 0.0;
+                // Landscape episodes are one step and end in a terminal state: every executed
+                // index has a bias.
+                assert_eq!(
+                    metric(r, &format!("q1_bias_{i}")).is_some(),
+                    executed,
+                    "{method} index {i}"
+                );
+            }
+            assert_eq!(metric(r, "episode_length"), Some(1.0));
+            assert_eq!(metric(r, "invalid_share_0"), None, "no invalid regions");
+            let ablated = metric(r, "return_zeroed_link").is_some()
+                && metric(r, "return_shuffled_link").is_some();
+            assert_eq!(ablated, method == "savo", "{method}: only a linked list");
+        }
+        if method == "savo" {
+            let differs = records.iter().any(|r| {
+                metric(r, "return_zeroed_link") != Some(r.return_mean)
+                    || metric(r, "return_shuffled_link") != Some(r.return_mean)
+            });
+            assert!(differs, "the ablations never changed the list's return");
+        }
+    }
+}

@@ -38,6 +38,7 @@ pub(crate) use crate::streams::{Stream, stream};
 
 pub use self::savo::Savo;
 pub use noise::{EpsilonSchedule, Exploration};
+pub use selection::ListTrace;
 
 use crate::checkpoint::Persist;
 use crate::config::{self, Checked, InitScheme, Key, Schema, TrainConfig};
@@ -160,6 +161,11 @@ pub trait Agent: Send + Persist {
     /// primary actor alone, the paper's Fig. 4b).
     fn eval_variants(&self) -> Vec<&'static str> {
         Vec::new()
+    }
+    /// After a noise-free `act`: the trace of its choice among its proposals, which the
+    /// evaluation diagnoses per list index (`crate::list_eval`); `None` without a list.
+    fn take_list_trace(&mut self) -> Option<ListTrace> {
+        None
     }
     /// A noise-free action by variant `name` of `eval_variants`.
     fn act_variant(&mut self, obs: &[f32], _name: &str) -> Vec<f32> {

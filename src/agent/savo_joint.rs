@@ -3,7 +3,7 @@
 //! the target twin primary critics) and is what the actor ascends. Acting and the primary
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
-use super::selection::Selection;
+use super::selection::{ListTrace, Selection};
 use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -33,6 +33,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
             metrics::Writes::always(metrics::JOINT_CRITIC_LOSS),
         ],
         Selection::METRICS,
+        Selection::EVAL_METRICS,
         Exploration::METRICS,
     ],
     validate: |_, _| Ok(()),
@@ -108,6 +109,10 @@ impl Persist for SavoJoint {
 }
 
 impl Agent for SavoJoint {
+    fn take_list_trace(&mut self) -> Option<ListTrace> {
+        self.selection.take_trace()
+    }
+
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let (ad, k) = (self.base.act_dim, self.k);
         let obs = self.base.plain_obs(obs);

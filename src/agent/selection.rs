@@ -1,5 +1,6 @@
 //! Choosing among proposals by Q1: SAVO's selection (the executed action is the proposal of
-//! highest primary Q1), the paper's epsilon critic, and the metrics of what was chosen.
+//! highest primary Q1), the paper's epsilon critic, the metrics of what was chosen, and the
+//! trace of an evaluation's choice that `crate::list_eval` diagnoses.
 
 use super::{EpsilonSchedule, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -19,6 +20,31 @@ pub(super) struct Selection {
     /// Rows chosen while exploring: the epsilon schedule's clock (transitions after warm-up).
     explored: u64,
     rng: ChaCha8Rng,
+    /// The last noise-free choice's trace, until taken (never saved: it lives for one step).
+    trace: Option<ListTrace>,
+}
+
+/// Lists longer than this (k-NN candidate sets) are not traced.
+const TRACED_PROPOSALS: usize = 16;
+
+/// One noise-free choice among K proposals, per row: what each proposal was, what both twin
+/// critics said of it and which one was executed. Vectors are proposal-major, each row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ListTrace {
+    pub proposals: Vec<Vec<f32>>,
+    pub q1: Vec<Vec<f32>>,
+    pub q2: Vec<Vec<f32>>,
+    pub chosen: Vec<usize>,
+}
+
+impl ListTrace {
+    pub fn len(&self) -> usize {
+        self.proposals.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.proposals.is_empty()
+    }
 }
 
 /// The epsilon clock, the choice generator and the metrics gathered since the last drain.
@@ -40,6 +66,13 @@ impl Selection {
         metrics::Writes::always(metrics::CHOSEN_SHARE),
     ];
 
+    /// What the trainer diagnoses from the traces of evaluation's choices (`list_eval`).
+    pub(super) const EVAL_METRICS: &'static [metrics::Writes] = &[
+        metrics::Writes::when(metrics::EVAL_CHOSEN_SHARE, "a list of 2 to 16 proposals"),
+        metrics::Writes::when(metrics::Q1_BIAS, "a list of 2 to 16 proposals"),
+        metrics::Writes::when(metrics::TWIN_GAP, "a list of 2 to 16 proposals"),
+    ];
+
     pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
         Self {
             q_improvement: 0.0,
@@ -48,6 +81,7 @@ impl Selection {
             epsilon: EpsilonSchedule::selection(config),
             explored: 0,
             rng: stream(seed, Stream::Selection),
+            trace: None,
         }
     }
 
@@ -66,7 +100,9 @@ impl Selection {
     }
 
     /// As `choose_by_q1`, but the index of the chosen proposal of each row. Only rows chosen
-    /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`.
+    /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`; a
+    /// noise-free choice (evaluation's) of at most 16 proposals leaves its trace, with Q2
+    /// computed beside Q1 (it does not take part in the choice).
     pub fn choose(
         &mut self,
         critic: &TwinCritic,
@@ -106,8 +142,24 @@ impl Selection {
         }
         if exploring {
             self.rows += rows as u64;
+        } else if proposals.len() <= TRACED_PROPOSALS {
+            let q2 = proposals
+                .iter()
+                .map(|a| values(critic.q2(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
+                .collect();
+            self.trace = Some(ListTrace {
+                proposals: proposals.to_vec(),
+                q1: q,
+                q2,
+                chosen: chosen.clone(),
+            });
         }
         chosen
+    }
+
+    /// The trace of the last noise-free choice, moved out.
+    pub fn take_trace(&mut self) -> Option<ListTrace> {
+        self.trace.take()
     }
 
     /// `q_improvement` and `chosen_share_i` since the last call, then starts over.

@@ -21,6 +21,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
             metrics::Writes::always(metrics::IMITATION_CRITIC_LOSS),
         ],
         Selection::METRICS,
+        Selection::EVAL_METRICS,
         super::Exploration::METRICS,
     ],
     validate: validate_k,

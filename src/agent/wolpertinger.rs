@@ -8,7 +8,7 @@
 //! the selection will lead, not the critic's local slope.
 
 use super::candidates::{around, count};
-use super::selection::Selection;
+use super::selection::{ListTrace, Selection};
 use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -53,6 +53,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     metrics: &[
         &[metrics::Writes::always(metrics::CRITIC_LOSS), metrics::Writes::always(metrics::ACTOR_LOSS)],
         Selection::METRICS,
+        Selection::EVAL_METRICS,
         Exploration::METRICS,
     ],
     validate: validate_k,
@@ -163,6 +164,10 @@ impl Persist for Wolpertinger {
 }
 
 impl Agent for Wolpertinger {
+    fn take_list_trace(&mut self) -> Option<ListTrace> {
+        self.selection.take_trace()
+    }
+
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let obs = self.base.plain_obs(obs);
         let version = self.trained.steps() + self.base.primary.steps();

@@ -234,8 +234,16 @@ pub fn main() -> ExitCode {
                 .unwrap_or_else(|_| "info,mujoco=warn".into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(colour_logs())
         .init();
     exit_with(run(Cli::parse()))
+}
+
+/// Colours in the log only on a terminal, and never with `NO_COLOR` set (no-color.org): a log
+/// written to a file or a pipe stays plain text.
+fn colour_logs() -> bool {
+    use std::io::IsTerminal;
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
 }
 
 /// The command line on `args` (the first is the program's name), in this process: what a

@@ -144,6 +144,9 @@ impl EnvCopy for Hard {
     fn metric_names(&self) -> &'static [&'static str] {
         &[metrics::VALID_ACTION.name]
     }
+    fn valid_action(&self, action: &[f32]) -> Option<bool> {
+        Some(self.is_valid(action))
+    }
     fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]) {
         self.inner.reset(rng, obs);
     }
@@ -192,7 +195,10 @@ macro_rules! entries {
                 defaults: || defaults_of($name),
                 episode_limit: |_| super::mujoco::MAX_EPISODE_STEPS as usize,
                 keys: &[HardParams::KEYS],
-                metrics: &[metrics::Writes::always(metrics::VALID_ACTION)],
+                metrics: &[
+                    metrics::Writes::always(metrics::VALID_ACTION),
+                    metrics::Writes::when(metrics::INVALID_SHARE, "methods with a list of 2 to 16 proposals"),
+                ],
                 make: |config, n| make($name, n, HardParams::of(config).invalid_reward),
             },
         )*];

@@ -162,6 +162,11 @@ pub trait VecEnv: Send + Persist {
     }
     /// Steps every copy with `actions` (row-major, in the action space's own bounds).
     fn step(&mut self, actions: &[f32]) -> Step;
+    /// Tasks with invalid regions: whether each copy would execute its row of `actions` (in
+    /// the action space's own bounds) if stepped now; `None` where every action is valid.
+    fn valid_actions(&self, _actions: &[f32]) -> Option<Vec<bool>> {
+        None
+    }
 }
 
 /// How a task family is named, built and tuned by default.

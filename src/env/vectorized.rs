@@ -34,6 +34,10 @@ pub trait EnvCopy: Send + Persist {
     fn summed_metrics(&self) -> &'static [&'static str] {
         &[]
     }
+    /// Tasks with invalid regions: whether `action` would be executed if stepped now.
+    fn valid_action(&self, _action: &[f32]) -> Option<bool> {
+        None
+    }
     /// Starts an episode, writing its first observation.
     fn reset(&mut self, rng: &mut ChaCha8Rng, obs: &mut [f32]);
     /// Takes `action` (in the action space's own bounds), writing the observation it reached
@@ -119,6 +123,15 @@ impl<T: EnvCopy> VecEnv for Vectorized<T> {
     }
     fn summed_metrics(&self) -> &[&'static str] {
         self.copies[0].summed_metrics()
+    }
+
+    fn valid_actions(&self, actions: &[f32]) -> Option<Vec<bool>> {
+        let d = self.action_space.dim();
+        self.copies
+            .iter()
+            .zip(actions.chunks_exact(d))
+            .map(|(copy, action)| copy.valid_action(action))
+            .collect()
     }
 
     fn reset_on(&mut self, seed: u64, stream: EnvStream) -> Vec<f32> {

@@ -86,6 +86,10 @@ impl TwinCritic {
         self.q1.forward(Tensor::cat(vec![obs, act], 1))
     }
 
+    pub fn q2(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
+        self.q2.forward(Tensor::cat(vec![obs, act], 1))
+    }
+
     /// min(Q1, Q2): the clipped double-Q estimate.
     pub fn min_q(&self, obs: Tensor<2>, act: Tensor<2>) -> Tensor<2> {
         let (q1, q2) = self.forward(obs, act);

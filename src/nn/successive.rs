@@ -419,6 +419,18 @@ impl SuccessiveActor {
         let z = summarize(&self.summary, shared, &obs, previous);
         self.net.forward(obs, z).tanh()
     }
+
+    /// As `forward` with the summary replaced by zeros of its shape: the evaluation's ablation
+    /// of the link (what the module proposes without the earlier proposals' information).
+    pub fn forward_zeroed_summary(
+        &self,
+        obs: Tensor<2>,
+        previous: &[Tensor<2>],
+        shared: Option<&Summary>,
+    ) -> Tensor<2> {
+        let z = summarize(&self.summary, shared, &obs, previous).map(|z| z.zeros_like());
+        self.net.forward(obs, z).tanh()
+    }
 }
 
 impl SuccessiveCritic {

@@ -281,6 +281,22 @@ pub fn varying_keys(configs: &[&Value]) -> Vec<String> {
         .collect()
 }
 
+/// The group of `among` (one method's groups) that shares `group`'s values of the keys those
+/// groups differ in, where exactly one does: what `group` is compared with (a sweep that ran
+/// both methods at two end epsilons compares each with the other at the same epsilon).
+pub fn counterpart<'g, 'a>(group: &Group, among: &[&'g Group<'a>]) -> Option<&'g Group<'a>> {
+    let axes = varying_keys(&among.iter().map(|g| &g.config).collect::<Vec<_>>());
+    let defaults = crate::catalog::schema().default_map();
+    let value = |g: &Group, k: &str| setting(&g.config, k, &defaults);
+    let mut matching = among
+        .iter()
+        .filter(|t| axes.iter().all(|k| value(t, k) == value(group, k)));
+    match (matching.next(), matching.next()) {
+        (Some(one), None) => Some(*one),
+        _ => None,
+    }
+}
+
 /// `points` by env.
 pub fn by_env(points: &[CurvePoint]) -> BTreeMap<&str, Vec<&CurvePoint>> {
     let mut by_env: BTreeMap<&str, Vec<&CurvePoint>> = BTreeMap::new();

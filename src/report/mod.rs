@@ -16,6 +16,7 @@ pub mod stats;
 pub mod style;
 pub mod table;
 pub mod ticks;
+pub mod verdicts;
 
 pub use curves::Band;
 
@@ -111,7 +112,10 @@ pub fn render(
     compute::render(&points, &finals, out, &mut figures)?;
     rliable::render(&points, options.rliable_exact, out, &mut figures)?;
     formats::write_copies(&mut figures, options.copies)?;
-    for path in table::render(&points, &finals, out)? {
+    for path in table::render(&points, &finals, out)?
+        .into_iter()
+        .chain(verdicts::render(&points, out)?)
+    {
         figures.written(path);
     }
     let origin = index::Origin {

@@ -2,12 +2,11 @@
 //! over seeds with a 95% bootstrap interval, the difference to TD3 with its interval, SAVO's
 //! diagnostics (actor 0 alone, Q improvement) and the wall time per job. Markdown and CSV.
 
-use super::curves::{Group, by_env, groups_of, setting, varying_keys};
+use super::curves::{Group, by_env, counterpart, groups_of};
 use super::stats::{Estimate, difference_ci, mean_ci};
 use crate::metrics;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::{Context, Result};
-use serde_json::Value;
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -47,18 +46,9 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
     for (env, points) in by_env(points) {
         let groups = groups_of(&points);
         let td3: Vec<&Group> = groups.iter().filter(|g| g.method == "td3").collect();
-        // Each group is compared with the TD3 group that shares the settings TD3 is swept over.
-        let td3_configs: Vec<&Value> = td3.iter().map(|g| &g.config).collect();
-        let td3_axes = varying_keys(&td3_configs);
-        let defaults = crate::catalog::schema().default_map();
-        let baseline_of = |group: &Group| -> Option<Vec<f64>> {
-            let value = |g: &Group, k: &str| setting(&g.config, k, &defaults);
-            let same = |t: &&&Group| td3_axes.iter().all(|k| value(t, k) == value(group, k));
-            let matching: Vec<&&Group> = td3.iter().filter(same).collect();
-            (matching.len() == 1).then(|| matching[0].finals())
-        };
         for group in &groups {
-            let baseline = baseline_of(group);
+            // The TD3 group that shares the settings TD3 is swept over.
+            let baseline = counterpart(group, &td3).map(|g| g.finals());
             let values = group.finals();
             let wall: Vec<f64> = group
                 .jobs

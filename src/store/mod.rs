@@ -7,7 +7,7 @@ use crate::train::TrainSummary;
 use rusqlite::{Connection, TransactionBehavior, params};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use thiserror::Error;
 
 mod merge;
@@ -203,6 +203,49 @@ pub struct Store {
     path: PathBuf,
 }
 
+/// How long a statement waits for another connection's lock: SQLite's busy handler, and the
+/// retries of [`retry_busy`] where SQLite does not call that handler.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Runs `statement` again while SQLite answers SQLITE_BUSY (or SQLITE_LOCKED), backing off
+/// from 2 ms to at most 250 ms between tries, for up to [`BUSY_TIMEOUT`] in all; each retry is
+/// logged. SQLite returns SQLITE_BUSY at once, without calling the busy handler, where a
+/// connection must upgrade a lock it already holds, since waiting could deadlock: the case
+/// met here (issue 39) is `PRAGMA journal_mode = WAL` on a brand-new database, whose switch
+/// (`sqlite3BtreeSetVersion`) reads page 1 under a shared lock and then asks for an exclusive
+/// one, while another connection opening the same file holds its own shared lock. Primary
+/// code 5, no extended code: "database is locked".
+fn retry_busy<T>(
+    path: &Path,
+    what: &str,
+    mut statement: impl FnMut() -> rusqlite::Result<T>,
+) -> rusqlite::Result<T> {
+    let started = Instant::now();
+    let mut pause = Duration::from_millis(2);
+    let mut tries = 1u32;
+    loop {
+        match statement() {
+            Err(e) if is_busy(&e) && started.elapsed() < BUSY_TIMEOUT => {
+                tracing::debug!(
+                    "database {}: {what} found it busy (try {tries}, {e}); again in {pause:?}",
+                    path.display()
+                );
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(Duration::from_millis(250));
+                tries += 1;
+            }
+            result => return result,
+        }
+    }
+}
+
+fn is_busy(error: &rusqlite::Error) -> bool {
+    matches!(
+        error.sqlite_error_code(),
+        Some(rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked)
+    )
+}
+
 impl Store {
     /// Opens (creating if needed) the database at `path`, in WAL mode.
     pub fn open(path: &Path) -> Result<Self, StoreError> {
@@ -217,9 +260,12 @@ impl Store {
             source,
         };
         let conn = Connection::open(path).map_err(sql)?;
-        conn.busy_timeout(Duration::from_secs(60)).map_err(sql)?;
-        conn.pragma_update(None, "journal_mode", "WAL")
-            .map_err(sql)?;
+        conn.busy_timeout(BUSY_TIMEOUT).map_err(sql)?;
+        // The one statement seen to return SQLITE_BUSY past the busy handler (`retry_busy`).
+        retry_busy(path, "switching to WAL", || {
+            conn.pragma_update(None, "journal_mode", "WAL")
+        })
+        .map_err(sql)?;
         conn.pragma_update(None, "synchronous", "NORMAL")
             .map_err(sql)?;
         conn.pragma_update(None, "foreign_keys", "ON")
@@ -227,8 +273,10 @@ impl Store {
         // One transaction, so that runs opening a new or old database at once create or
         // upgrade it once. The version first: a newer database is refused before anything is
         // written to it.
-        let tx = rusqlite::Transaction::new_unchecked(&conn, TransactionBehavior::Immediate)
-            .map_err(sql)?;
+        let tx = retry_busy(path, "BEGIN IMMEDIATE", || {
+            rusqlite::Transaction::new_unchecked(&conn, TransactionBehavior::Immediate)
+        })
+        .map_err(sql)?;
         let found: Option<i64> = tx
             .query_row(
                 "SELECT value FROM meta WHERE key = 'schema_version'",
@@ -260,7 +308,10 @@ impl Store {
             tx.pragma_update(None, "user_version", SCHEMA_VERSION)
                 .map_err(sql)?;
         }
-        tx.commit().map_err(sql)?;
+        // Committed by hand, so that a busy COMMIT can be retried; dropping `tx` afterwards
+        // finds no transaction open and rolls nothing back.
+        retry_busy(path, "COMMIT", || tx.execute_batch("COMMIT")).map_err(sql)?;
+        drop(tx);
         Ok(Self {
             conn,
             path: path.to_path_buf(),
@@ -303,12 +354,14 @@ impl Store {
         &mut self,
         f: impl FnOnce(&Self) -> Result<T, StoreError>,
     ) -> Result<T, StoreError> {
-        self.conn
-            .execute_batch("BEGIN IMMEDIATE")
-            .map_err(|e| self.err(e))?;
+        let busy = |what| retry_busy(&self.path, what, || self.conn.execute_batch(what));
+        busy("BEGIN IMMEDIATE").map_err(|e| self.err(e))?;
         match f(self) {
             Ok(v) => {
-                self.conn.execute_batch("COMMIT").map_err(|e| self.err(e))?;
+                if let Err(e) = busy("COMMIT") {
+                    let _ = self.conn.execute_batch("ROLLBACK");
+                    return Err(self.err(e));
+                }
                 Ok(v)
             }
             Err(e) => {

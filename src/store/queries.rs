@@ -4,7 +4,7 @@ use super::{CurvePoint, JobFinal, ProbeRow, Rates, RunningJob, Status, Store, St
 use rusqlite::OptionalExtension;
 use rusqlite::types::FromSql;
 use serde_json::Value;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 impl Store {
     /// Job counts per status, for one sweep or all jobs.
@@ -486,7 +486,17 @@ pub struct StoredNumbers {
 }
 
 impl StoredNumbers {
-    /// Whether `other` holds the same numbers, bit for bit (NaN equal to itself).
+    /// The names of the metrics stored.
+    pub fn metric_names(&self) -> BTreeSet<&str> {
+        self.metrics
+            .iter()
+            .map(|(_, name, _)| name.as_str())
+            .collect()
+    }
+
+    /// Whether `other` holds the same numbers, bit for bit (NaN equal to itself): the same
+    /// evaluations, and the same values of every metric whose name both store (a build that
+    /// records a new diagnostic still agrees with one that did not; `metric_names` tells).
     pub fn same_bits(&self, other: &Self) -> bool {
         let evals = |n: &Self| -> Vec<(u64, u64, u64)> {
             n.evals
@@ -494,13 +504,16 @@ impl StoredNumbers {
                 .map(|(s, m, d)| (*s, m.to_bits(), d.to_bits()))
                 .collect()
         };
-        let same_metrics = self.metrics.len() == other.metrics.len()
-            && self
-                .metrics
+        let (ours, theirs) = (self.metric_names(), other.metric_names());
+        fn shared<'a>(n: &'a StoredNumbers, both: &BTreeSet<&str>) -> Vec<(u64, &'a str, u64)> {
+            n.metrics
                 .iter()
-                .zip(&other.metrics)
-                .all(|(a, b)| a.0 == b.0 && a.1 == b.1 && a.2.to_bits() == b.2.to_bits());
-        evals(self) == evals(other) && same_metrics
+                .filter(|(_, name, _)| both.contains(name.as_str()))
+                .map(|(step, name, v)| (*step, name.as_str(), v.to_bits()))
+                .collect()
+        }
+        let both: BTreeSet<&str> = ours.intersection(&theirs).copied().collect();
+        evals(self) == evals(other) && shared(self, &both) == shared(other, &both)
     }
 }
 

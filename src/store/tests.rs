@@ -399,3 +399,88 @@ fn refuses_a_newer_schema_without_touching_it() {
     let err = Store::open(&path).err().unwrap();
     assert!(err.to_string().contains("schema version 99"), "{err}");
 }
+
+/// Issue 39's regression test at the store: 8 processes open one brand-new database at the same
+/// instant, 50 rounds, while two threads keep both cores busy. Each opener is this test binary
+/// again, running only this test in its child role (`SAVO_OPEN_CHILD`), so that the openers
+/// are separate processes with separate locks, as runs are. Without `retry_busy`, rounds fail
+/// with "database is locked" from `PRAGMA journal_mode = WAL` (docs/guide/commands.md).
+#[test]
+fn eight_processes_opening_a_new_database_at_once_never_find_it_locked() {
+    use std::process::Command;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::{SystemTime, UNIX_EPOCH};
+    const TEST: &str =
+        "store::tests::eight_processes_opening_a_new_database_at_once_never_find_it_locked";
+    let now_micros = || {
+        SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap()
+            .as_micros()
+    };
+    if let Some(path) = std::env::var_os("SAVO_OPEN_CHILD") {
+        let at: u128 = std::env::var("SAVO_OPEN_AT").unwrap().parse().unwrap();
+        while now_micros() < at {
+            std::hint::spin_loop();
+        }
+        if let Err(e) = Store::open(Path::new(&path)) {
+            let code = match &e {
+                StoreError::Sqlite { source, .. } => source.sqlite_error().map(|c| c.extended_code),
+                _ => None,
+            };
+            panic!("OPEN FAILED: {e} (extended code {code:?})");
+        }
+        return;
+    }
+    const OPENERS: usize = 8;
+    const ROUNDS: usize = 50;
+    let dir = tempfile::tempdir().unwrap();
+    let exe = std::env::current_exe().unwrap();
+    let stop = AtomicBool::new(false);
+    let failures = std::thread::scope(|scope| {
+        for _ in 0..2 {
+            scope.spawn(|| {
+                let mut x = 1u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005) | 1);
+                }
+            });
+        }
+        let mut failures = Vec::new();
+        for round in 0..ROUNDS {
+            let path = dir.path().join(format!("round{round}.sqlite"));
+            // Far enough ahead for every opener to have started and be waiting.
+            let at = now_micros() + 300_000;
+            let openers: Vec<_> = (0..OPENERS)
+                .map(|_| {
+                    Command::new(&exe)
+                        .args(["--exact", TEST, "--test-threads", "1", "--nocapture"])
+                        .env("SAVO_OPEN_CHILD", &path)
+                        .env("SAVO_OPEN_AT", at.to_string())
+                        .stdout(std::process::Stdio::piped())
+                        .stderr(std::process::Stdio::piped())
+                        .spawn()
+                        .unwrap()
+                })
+                .collect();
+            for opener in openers {
+                let out = opener.wait_with_output().unwrap();
+                let text = String::from_utf8_lossy(&out.stdout).to_string()
+                    + &String::from_utf8_lossy(&out.stderr);
+                if let Some(line) = text.lines().find(|l| l.contains("OPEN FAILED")) {
+                    failures.push(format!("round {round}: {line}"));
+                } else {
+                    assert!(out.status.success(), "round {round}: {text}");
+                }
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        failures
+    });
+    assert!(
+        failures.is_empty(),
+        "{} of {} opens failed: {failures:#?}",
+        failures.len(),
+        OPENERS * ROUNDS
+    );
+}

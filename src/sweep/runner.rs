@@ -271,15 +271,17 @@ where
         .map(|(_, k)| k.to_string())
         .collect();
     store.retry_failed(&failed)?;
-    claim_from_gone_holders(&store, &todo)?;
+    let reclaimed = claim_from_gone_holders(&store, &todo)?;
+    // Those a gone run held were just reported (and freed); the rest are another run's.
     let running = todo
         .iter()
         .filter(|(_, k)| statuses.get(*k) == Some(&Status::Running))
-        .count();
+        .count()
+        .saturating_sub(reclaimed);
     if running > 0 {
         tracing::info!(
-            "{running} job(s) are marked running: those whose heartbeat is older than the \
-             {}s lease are run again, the others are left to their run",
+            "{running} other job(s) are marked running by another run: those whose heartbeat \
+             is older than the {}s lease are run again, the others are left to their run",
             options.lease_seconds
         );
     }
@@ -518,9 +520,11 @@ fn give_back(db: &Path, worker: &str, error: anyhow::Error, lease: f64) -> anyho
     }
 }
 
-/// Lets this run claim at once the jobs of `todo` that a gone run of this host holds.
-fn claim_from_gone_holders(store: &Store, todo: &[(&JobSpec, &String)]) -> Result<()> {
+/// Lets this run claim at once the jobs of `todo` that a gone run of this host holds; returns
+/// how many.
+fn claim_from_gone_holders(store: &Store, todo: &[(&JobSpec, &String)]) -> Result<usize> {
     let wanted: std::collections::HashSet<&String> = todo.iter().map(|(_, k)| *k).collect();
+    let mut reclaimed = 0;
     for (worker, keys) in store.holders()? {
         let ours = keys.iter().filter(|k| wanted.contains(k)).count();
         if ours == 0 {
@@ -532,9 +536,10 @@ fn claim_from_gone_holders(store: &Store, todo: &[(&JobSpec, &String)]) -> Resul
                  now, as if its lease had run out"
             );
             store.expire(&worker)?;
+            reclaimed += ours;
         }
     }
-    Ok(())
+    Ok(reclaimed)
 }
 
 /// What became of a job this run meant to run.

@@ -7,7 +7,7 @@ use crate::store::{JobRow, RunningJob, Status, Store, StoredEval, StoredNumbers}
 use crate::sweep::holder;
 use anyhow::{Result, bail};
 use serde::Serialize;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::Path;
 
@@ -234,6 +234,10 @@ pub struct CompareReport {
     /// Done in one database only.
     pub only_in_database: Vec<String>,
     pub only_in_other: Vec<String>,
+    /// Metrics stored for a job done in both by one database only (a newer build's
+    /// diagnostics): not compared, named.
+    pub metrics_only_in_database: BTreeSet<String>,
+    pub metrics_only_in_other: BTreeSet<String>,
     /// Evaluations and metric values compared.
     pub evals: usize,
     pub metric_values: usize,
@@ -256,13 +260,29 @@ impl CompareReport {
             differing: Vec::new(),
             only_in_database: only(&a, &b),
             only_in_other: only(&b, &a),
+            metrics_only_in_database: BTreeSet::new(),
+            metrics_only_in_other: BTreeSet::new(),
             evals: 0,
             metric_values: 0,
         };
         for (key, numbers) in &a {
             let Some(theirs) = b.get(key) else { continue };
+            let (ours, their_names) = (numbers.metric_names(), theirs.metric_names());
+            let one_sided = |x: &BTreeSet<&str>, y: &BTreeSet<&str>| -> Vec<String> {
+                x.difference(y).map(|n| n.to_string()).collect()
+            };
+            report
+                .metrics_only_in_database
+                .extend(one_sided(&ours, &their_names));
+            report
+                .metrics_only_in_other
+                .extend(one_sided(&their_names, &ours));
             report.evals += numbers.evals.len();
-            report.metric_values += numbers.metrics.len();
+            report.metric_values += numbers
+                .metrics
+                .iter()
+                .filter(|(_, name, _)| their_names.contains(name.as_str()))
+                .count();
             if numbers.same_bits(theirs) {
                 report.identical += 1;
             } else {
@@ -299,6 +319,19 @@ impl fmt::Display for CompareReport {
         ] {
             for key in keys {
                 writeln!(f, "  {what}: {key}")?;
+            }
+        }
+        for (which, names) in [
+            ("first", &self.metrics_only_in_database),
+            ("second", &self.metrics_only_in_other),
+        ] {
+            if !names.is_empty() {
+                let names: Vec<&str> = names.iter().map(String::as_str).collect();
+                writeln!(
+                    f,
+                    "  metrics stored by the {which} only (not compared): {}",
+                    names.join(", ")
+                )?;
             }
         }
         Ok(())

@@ -198,3 +198,11 @@ pub fn files_under(dir: &Path, ext: &str) -> Vec<std::path::PathBuf> {
     }
     out
 }
+
+/// Says in the test output that a test could not run its check, and why: written to stderr
+/// directly, which the test harness does not capture (it captures `eprintln!`), so the line
+/// shows although the test passes.
+pub fn skipped(test: &str, why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
+}

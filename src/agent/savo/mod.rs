@@ -35,11 +35,11 @@ use keys::{
     AddScope, ChainParams, InitAddParams, NoisePlacement, SAVO_DECLARED, SAVO_KEYS,
     conditioning_of,
 };
-use modules::{ActingCopies, Actors, Critics, Optims};
+use modules::{ActingCopies, Actors, Critics, Link, Optims};
 
 use super::candidates::items_of_each;
 use super::discrete::Discrete;
-use super::selection::{Selection, gather_rows};
+use super::selection::{ListTrace, Selection, gather_rows};
 use super::stored::StoredLayout;
 use super::td3::{ActingCache, Td3Base, final_norm, losses, orthogonal_init, reinit};
 use super::{
@@ -67,6 +67,7 @@ pub(super) const SAVO_METRICS: &[&[metrics::Writes]] = &[
         ),
     ],
     LIST_METRICS,
+    Selection::EVAL_METRICS,
     Exploration::METRICS,
 ];
 
@@ -81,6 +82,7 @@ pub(super) const ENSEMBLE_METRICS: &[&[metrics::Writes]] = &[
         ),
     ],
     LIST_METRICS,
+    Selection::EVAL_METRICS,
     Exploration::METRICS,
 ];
 
@@ -90,6 +92,7 @@ const LIST_METRICS: &[metrics::Writes] = &[
     metrics::Writes::when(metrics::Q_EVALUATIONS, "K > 1"),
     metrics::Writes::when(metrics::CHOSEN_SHARE, "K > 1"),
     metrics::Writes::when(metrics::RETURN_VARIANT, "K > 1"),
+    metrics::Writes::when(metrics::LENGTH_VARIANT, "K > 1"),
 ];
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
@@ -321,8 +324,10 @@ impl Persist for Savo {
     }
 }
 
-impl Agent for Savo {
-    fn act(&mut self, obs: &[f32], mode: Acting) -> Vec<f32> {
+impl Savo {
+    /// Actions for `obs` by the whole list, with actors i >= 1 reading the earlier proposals
+    /// as `link` says (`Link::Intact` but in the evaluation's link ablations).
+    fn act_linked(&mut self, obs: &[f32], mode: Acting, link: Link) -> Vec<f32> {
         let noise_scale = mode.noise_scale();
         let rows = obs.len() / self.base.obs_dim;
         let (obs_dim, act_dim, k) = (self.base.obs_dim, self.base.act_dim, self.k());
@@ -348,7 +353,7 @@ impl Agent for Savo {
             let a = if i == 0 {
                 acting.actors.first.forward(obs.clone())
             } else {
-                acting.actors.nth(i, obs.clone(), &previous)
+                acting.actors.nth_linked(i, obs.clone(), &previous, link)
             };
             let mut a = values(a);
             if !after_chain {
@@ -386,6 +391,16 @@ impl Agent for Savo {
             return proposals.pop().expect("one proposal");
         }
         gather_rows(&proposals, &chosen)
+    }
+}
+
+impl Agent for Savo {
+    fn take_list_trace(&mut self) -> Option<ListTrace> {
+        self.selection.take_trace()
+    }
+
+    fn act(&mut self, obs: &[f32], mode: Acting) -> Vec<f32> {
+        self.act_linked(obs, mode, Link::Intact)
     }
 
     fn replay_extras(&self) -> usize {
@@ -515,16 +530,26 @@ impl Agent for Savo {
         out
     }
 
+    /// Actor 0 alone (Fig. 4b) and, where the successive actors read the earlier proposals,
+    /// the list with that link ablated: a zero summary, or another state's list (issue 37).
     fn eval_variants(&self) -> Vec<&'static str> {
-        if self.k() > 1 {
-            vec!["actor0"]
-        } else {
-            Vec::new()
+        match (self.k() > 1, self.variant.links_proposals()) {
+            (false, _) => Vec::new(),
+            (true, false) => vec!["actor0"],
+            (true, true) => vec!["actor0", "zeroed_link", "shuffled_link"],
         }
     }
 
     fn act_variant(&mut self, obs: &[f32], name: &str) -> Vec<f32> {
-        assert_eq!(name, "actor0", "unknown SAVO evaluation variant");
+        let link = match name {
+            "zeroed_link" => Some(Link::Zeroed),
+            "shuffled_link" => Some(Link::Shuffled),
+            "actor0" => None,
+            other => panic!("unknown SAVO evaluation variant `{other}`"),
+        };
+        if let Some(link) = link {
+            return self.act_linked(obs, Acting::Greedy, link);
+        }
         let rows = obs.len() / self.base.obs_dim;
         let obs = matrix(
             obs.to_vec(),

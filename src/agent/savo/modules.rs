@@ -8,6 +8,15 @@ use crate::nn::{Actor, Optim, SuccessiveActor, SuccessiveCritic, Summary, TwinCr
 use burn::module::Module;
 use burn::tensor::{Gradients, Tensor};
 
+/// What actors i >= 1 read of the earlier proposals when acting: their summary as trained, or
+/// (evaluation's link ablations, issue 37) a zero summary, or another state's list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Link {
+    Intact,
+    Zeroed,
+    Shuffled,
+}
+
 /// Actor 0, actors 1..K-1 and, with `shared_summarizer`, the one summarizer they all read.
 #[derive(Module, Debug)]
 pub(super) struct Actors {
@@ -26,6 +35,34 @@ impl Actors {
     /// Actor i >= 1 given the previous proposals a_0..a_{i-1}.
     pub(super) fn nth(&self, i: usize, obs: Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
         self.successive[i - 1].forward(obs, previous, self.summary.as_ref())
+    }
+
+    /// Actor i >= 1 with its link to a_0..a_{i-1} as `link` says.
+    pub(super) fn nth_linked(
+        &self,
+        i: usize,
+        obs: Tensor<2>,
+        previous: &[Tensor<2>],
+        link: Link,
+    ) -> Tensor<2> {
+        match link {
+            Link::Intact => self.nth(i, obs, previous),
+            Link::Zeroed => {
+                self.successive[i - 1].forward_zeroed_summary(obs, previous, self.summary.as_ref())
+            }
+            Link::Shuffled => {
+                // Each row's earlier proposals are the next row's (the last takes the first's):
+                // a summary of another state's list, with no random draw.
+                let rows = obs.dims()[0];
+                let rotated: Vec<Tensor<2>> = previous
+                    .iter()
+                    .map(|p| {
+                        Tensor::cat(vec![p.clone().narrow(0, 1, rows - 1), p.clone().narrow(0, 0, 1)], 0)
+                    })
+                    .collect();
+                self.nth(i, obs, if rows > 1 { &rotated } else { previous })
+            }
+        }
     }
 
     /// The K successive proposals (noise-free) at `obs`.
