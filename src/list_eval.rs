@@ -9,6 +9,81 @@ use crate::agent::ListTrace;
 use crate::env::VecEnv;
 use crate::metrics;
 
+/// Another rule for picking among a traced list's proposals at evaluation, in place of the
+/// agent's own argmax of Q1 (issue 37's selection diagnoses; nothing in the agent changes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reselect {
+    /// The proposal of highest min(Q1, Q2), the estimate TD3's target takes.
+    MinTwin,
+    /// Q1's choice among the proposals inside the valid regions (a_0 where none is): an
+    /// oracle the agent does not have, on tasks with invalid regions only.
+    ValidOnly,
+}
+
+impl Reselect {
+    pub const ALL: [Self; 2] = [Self::MinTwin, Self::ValidOnly];
+
+    /// The rules an evaluation also runs: every one for a list that left a trace, but
+    /// `ValidOnly` only on a task with invalid regions.
+    pub fn applicable(traced: bool, regions: bool) -> impl Iterator<Item = Self> {
+        Self::ALL
+            .into_iter()
+            .filter(move |rule| traced && (*rule != Self::ValidOnly || regions))
+    }
+
+    /// The variant's name in `return_<variant>` and `length_<variant>`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::MinTwin => "min_twin",
+            Self::ValidOnly => "valid_only",
+        }
+    }
+
+    /// The actions (row-major, in [-1, 1]) this rule executes from `trace`; `None` where it
+    /// does not apply (validity on a task without invalid regions).
+    pub fn actions(self, trace: &ListTrace, env: &dyn VecEnv) -> Option<Vec<f32>> {
+        let rows = trace.chosen.len();
+        let d = trace.proposals[0].len() / rows;
+        let k = trace.len();
+        let chosen: Vec<usize> = match self {
+            Self::MinTwin => (0..rows)
+                .map(|r| {
+                    let value = |i: usize| trace.q1[i][r].min(trace.q2[i][r]);
+                    (0..k)
+                        .max_by(|x, y| value(*x).total_cmp(&value(*y)))
+                        .expect("a proposal")
+                })
+                .collect(),
+            Self::ValidOnly => {
+                let validity: Vec<Vec<bool>> = trace
+                    .proposals
+                    .iter()
+                    .map(|proposal| {
+                        let mut bounded = vec![0.0f32; proposal.len()];
+                        env.env_actions(proposal, &mut bounded);
+                        env.valid_actions(&bounded)
+                    })
+                    .collect::<Option<_>>()?;
+                (0..rows)
+                    .map(|r| {
+                        (0..k)
+                            .filter(|i| validity[*i][r])
+                            .max_by(|x, y| trace.q1[*x][r].total_cmp(&trace.q1[*y][r]))
+                            .unwrap_or(0)
+                    })
+                    .collect()
+            }
+        };
+        Some(
+            chosen
+                .iter()
+                .enumerate()
+                .flat_map(|(r, i)| trace.proposals[*i][r * d..(r + 1) * d].iter().copied())
+                .collect(),
+        )
+    }
+}
+
 /// A time-truncated episode's step counts towards Q1's bias only with at least this many
 /// steps after it, so that the cut tail weighs under 1% of the discounted return.
 pub fn horizon(gamma: f64) -> usize {
@@ -141,6 +216,24 @@ mod tests {
 
     fn value(metrics: &[(String, f64)], name: &str) -> Option<f64> {
         metrics.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+    }
+
+    /// Two rows, two proposals of one coordinate: min(Q1, Q2) picks what Q1 alone would not.
+    #[test]
+    fn min_twin_picks_the_proposal_of_highest_min_of_both_critics() {
+        let trace = ListTrace {
+            proposals: vec![vec![0.1, 0.2], vec![0.7, 0.8]],
+            q1: vec![vec![1.0, 5.0], vec![2.0, 3.0]],
+            q2: vec![vec![1.5, 5.0], vec![0.5, 3.5]],
+            chosen: vec![1, 0],
+        };
+        let env = crate::env::make("landscape", &crate::config::Checked::default(), 2).unwrap();
+        // Row 0: min 1.0 against 0.5, so a_0; row 1: 5.0 against 3.0, a_0 again.
+        assert_eq!(
+            Reselect::MinTwin.actions(&trace, env.as_ref()),
+            Some(vec![0.1, 0.2])
+        );
+        assert_eq!(Reselect::ValidOnly.actions(&trace, env.as_ref()), None);
     }
 
     #[test]

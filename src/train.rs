@@ -7,7 +7,7 @@ use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, ListTrace
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::{CANONICAL_ORDER, Checked};
 use crate::env::{self, ActionSet, VecEnv};
-use crate::list_eval::ListEval;
+use crate::list_eval::{ListEval, Reselect};
 use crate::metrics;
 use crate::nn::{Compute, DeviceError, DeviceKind, FlushDenormals};
 use crate::replay::ReplayBuffer;
@@ -414,20 +414,37 @@ impl<'j> Run<'j> {
         let step = self.progress.step;
         let agent = &mut self.agent;
         let gamma = self.job.config.gamma;
-        let mut record = self.evaluator.run(
-            &mut |obs| {
-                let actions = agent.act(obs, Acting::Greedy);
-                (actions, agent.take_list_trace())
-            },
-            step,
-            gamma,
-        );
+        let mut greedy = |obs: &[f32]| {
+            let actions = agent.act(obs, Acting::Greedy);
+            (actions, agent.take_list_trace())
+        };
+        let mut record = self.evaluator.run(&mut greedy, step, gamma, None);
+        // A traced list is evaluated again under the other selection rules; the agent's own
+        // variants (actor 0 alone, the link ablations) after them.
+        let traced = record
+            .metric(&metrics::EVAL_CHOSEN_SHARE.named(0))
+            .is_some();
+        let regions = record.metric(&metrics::INVALID_SHARE.named(0)).is_some();
+        let mut variants: Vec<(&str, EvalRecord)> = Vec::new();
+        for rule in Reselect::applicable(traced, regions) {
+            let other = self.evaluator.run(&mut greedy, step, gamma, Some(rule));
+            variants.push((rule.name(), other));
+        }
         for variant in agent.eval_variants() {
             let other = self.evaluator.run(
-                &mut |obs| (agent.act_variant(obs, variant), None),
+                &mut |obs| {
+                    let actions = agent.act_variant(obs, variant);
+                    // A variant's own choice among proposals is not the list's to diagnose.
+                    agent.take_list_trace();
+                    (actions, None)
+                },
                 step,
                 gamma,
+                None,
             );
+            variants.push((variant, other));
+        }
+        for (variant, other) in variants {
             record
                 .metrics
                 .push(metrics::RETURN_VARIANT.nth(variant, other.return_mean));
@@ -629,7 +646,15 @@ impl Evaluator {
 
     /// One episode per copy with the noise-free `policy`, diagnosing its list per index where
     /// it traces its choices (`list_eval`, discounting by `gamma`).
-    fn run(&mut self, policy: &mut TracedPolicy, step: u64, gamma: f64) -> EvalRecord {
+    /// With `reselect`, a traced list executes that rule's pick instead of the agent's, and
+    /// its diagnostics are not gathered.
+    fn run(
+        &mut self,
+        policy: &mut TracedPolicy,
+        step: u64,
+        gamma: f64,
+        reselect: Option<Reselect>,
+    ) -> EvalRecord {
         let n = self.env.num_envs();
         let metric_names: Vec<String> = self
             .env
@@ -646,10 +671,17 @@ impl Evaluator {
         let mut running = vec![true; n];
         let mut list: Option<ListEval> = None;
         while running.iter().any(|r| *r) {
-            let (actions, trace) = policy(&obs);
-            if let Some(trace) = trace {
-                list.get_or_insert_with(|| ListEval::new(trace.len(), n, gamma))
-                    .choose(&trace, &running, self.env.as_ref());
+            let (mut actions, trace) = policy(&obs);
+            match (trace, reselect) {
+                (Some(trace), Some(rule)) => {
+                    if let Some(picked) = rule.actions(&trace, self.env.as_ref()) {
+                        actions = picked;
+                    }
+                }
+                (Some(trace), None) => list
+                    .get_or_insert_with(|| ListEval::new(trace.len(), n, gamma))
+                    .choose(&trace, &running, self.env.as_ref()),
+                (None, _) => {}
             }
             self.env.env_actions(&actions, &mut env_actions);
             let out = self.env.step(&env_actions);

@@ -21,7 +21,7 @@ const LAYERS: &[&[&str]] = &[
     &["env", "nn"],
     &["replay"],
     &["agent"],
-    &["train", "catalog"],
+    &["train", "catalog", "list_eval"],
     &["store"],
     &["sweep", "report", "bench"],
     &["cli"],

@@ -116,6 +116,8 @@ fn every_figure_and_table_from_a_small_database() {
         "aggregates.md",
         "aggregates.csv",
         "final_returns.md",
+        "verdicts.md",
+        "verdicts.csv",
     ] {
         assert!(
             names.iter().any(|n| n == expected),
@@ -134,6 +136,16 @@ fn every_figure_and_table_from_a_small_database() {
         assert!(out.join(name).exists());
     }
     assert!(index.contains("Fig. 4d: return, wall time") && index.contains("<table>"));
+    // The verdict rule applied, with the permutation test beside each interval.
+    assert!(
+        index.contains("Verdicts: SAVO against each method"),
+        "no verdicts in index.html"
+    );
+    let verdicts = read("verdicts.md");
+    assert!(
+        verdicts.contains(" | td3 | ") && verdicts.contains("(exact) |"),
+        "{verdicts}"
+    );
     assert!(!index.contains("<script") && !index.contains("http"));
     // Fig. 2 shows each method's main setting only; its legend names no key cem-like methods
     // do not read.

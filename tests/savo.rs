@@ -344,6 +344,8 @@ fn the_list_diagnostics_and_link_ablations_are_recorded() {
             }
             assert_eq!(metric(r, "episode_length"), Some(1.0));
             assert_eq!(metric(r, "invalid_share_0"), None, "no invalid regions");
+            assert!(metric(r, "return_min_twin").is_some_and(f64::is_finite));
+            assert_eq!(metric(r, "return_valid_only"), None, "no invalid regions");
             let ablated = metric(r, "return_zeroed_link").is_some()
                 && metric(r, "return_shuffled_link").is_some();
             assert_eq!(ablated, method == "savo", "{method}: only a linked list");

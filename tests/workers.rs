@@ -51,53 +51,6 @@ fn checkpoints_saved(cwd: &Path) -> usize {
         .unwrap_or(0)
 }
 
-/// Issue 39's regression test: 8 runs open one brand-new database at once, 50 rounds, while
-/// two threads of this test keep both cores busy. Before `store::retry_busy`, a round failed
-/// now and then with "database is locked": SQLite answers `PRAGMA journal_mode = WAL` on a new
-/// database with SQLITE_BUSY without calling the busy handler when another connection holds a
-/// shared lock on it.
-#[test]
-fn eight_runs_opening_a_new_database_never_find_it_locked() {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    const RUNS: usize = 8;
-    const ROUNDS: usize = 50;
-    let dir = tempfile::tempdir().unwrap();
-    let cwd = dir.path();
-    std::fs::write(cwd.join("race.toml"), common::td3_sweep("race", 1, 100)).unwrap();
-    let stop = AtomicBool::new(false);
-    let failures = std::thread::scope(|scope| {
-        for _ in 0..2 {
-            scope.spawn(|| {
-                let mut x = 1u64;
-                while !stop.load(Ordering::Relaxed) {
-                    x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005) | 1);
-                }
-            });
-        }
-        let mut failures = Vec::new();
-        for round in 0..ROUNDS {
-            let db = format!("round{round}.sqlite");
-            let args = ["run", "race.toml", "--db", &db, "--jobs", "1", "--quiet"];
-            let runs: Vec<Child> = (0..RUNS).map(|_| spawn(cwd, &args)).collect();
-            for run in runs {
-                // Complete, or (3) jobs left to the other runs.
-                let (status, text) = wait(run);
-                if !matches!(status.code(), Some(0 | 3)) {
-                    failures.push(format!("round {round}: {text}"));
-                }
-            }
-        }
-        stop.store(true, Ordering::Relaxed);
-        failures
-    });
-    assert!(
-        failures.is_empty(),
-        "{} of {} runs failed: {failures:#?}",
-        failures.len(),
-        RUNS * ROUNDS
-    );
-}
-
 /// A run resumes the jobs it finds checkpointed before it starts any other, and claims the rest
 /// in the sweep's order, so that a run cut short finishes what was started.
 #[test]

@@ -163,7 +163,7 @@ pub trait Agent: Send + Persist {
         Vec::new()
     }
     /// After a noise-free `act`: the trace of its choice among its proposals, which the
-    /// evaluation diagnoses per list index (`crate::list_eval`); `None` without a list.
+    /// evaluation diagnoses per list index (the trainer's `list_eval`); `None` without a list.
     fn take_list_trace(&mut self) -> Option<ListTrace> {
         None
     }

@@ -1,6 +1,6 @@
 //! Choosing among proposals by Q1: SAVO's selection (the executed action is the proposal of
 //! highest primary Q1), the paper's epsilon critic, the metrics of what was chosen, and the
-//! trace of an evaluation's choice that `crate::list_eval` diagnoses.
+//! trace of an evaluation's choice that the trainer diagnoses (`list_eval`).
 
 use super::{EpsilonSchedule, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -71,6 +71,11 @@ impl Selection {
         metrics::Writes::when(metrics::EVAL_CHOSEN_SHARE, "a list of 2 to 16 proposals"),
         metrics::Writes::when(metrics::Q1_BIAS, "a list of 2 to 16 proposals"),
         metrics::Writes::when(metrics::TWIN_GAP, "a list of 2 to 16 proposals"),
+        metrics::Writes::when(
+            metrics::RETURN_VARIANT,
+            "a list of 2 to 16 proposals: `return_min_twin`, `return_valid_only`",
+        ),
+        metrics::Writes::when(metrics::LENGTH_VARIANT, "a list of 2 to 16 proposals"),
     ];
 
     pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {

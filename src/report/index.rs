@@ -66,6 +66,7 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
     for (name, title) in [
         ("final_returns.md", "Final returns"),
         ("aggregates.md", "Aggregate statistics (rliable)"),
+        ("verdicts.md", "Verdicts: SAVO against each method"),
     ] {
         let path = out.join(name);
         if let Ok(text) = std::fs::read_to_string(&path) {

@@ -5,6 +5,7 @@
 
 use crate::agent::{self, Acting, AgentContext};
 use crate::env;
+use crate::list_eval::Reselect;
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
 use crate::train::JobSpec;
@@ -131,17 +132,21 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
     let mut obs = single.reset(1);
     let mut one_action = vec![0.0f32; act_dim];
     let (started, mut steps) = (Instant::now(), 0usize);
+    let mut traced = false;
     while steps < 10 || started.elapsed() < budget {
         let action = agent.act(&obs, Acting::Greedy);
+        traced = agent.take_list_trace().is_some();
         single.env_actions(&action, &mut one_action);
         obs = single.step(&one_action).obs;
         steps += 1;
     }
+    // The agent's rule, the other selection rules for a traced list, the agent's variants.
+    let regions = single.valid_actions(&one_action).is_some();
     Ok(Rates {
         transition,
         update,
         eval_step: started.elapsed().as_secs_f64() / steps as f64,
-        eval_rules: 1 + agent.eval_variants().len(),
+        eval_rules: 1 + Reselect::applicable(traced, regions).count() + agent.eval_variants().len(),
     })
 }
 
@@ -239,7 +244,8 @@ mod tests {
         assert_eq!(work.eval_steps, 4 * 2 * 200);
         let rates = measure(&job, 0.15).unwrap();
         assert!(rates.transition > 0.0 && rates.update > rates.transition);
-        assert_eq!(rates.eval_rules, 2);
+        // The list, min(Q1, Q2)'s pick from it, actor 0 alone and the two link ablations.
+        assert_eq!(rates.eval_rules, 5);
         let other_seed = JobSpec::resolve("savo", "pendulum", 7, &overrides).unwrap();
         let jobs = [job, other_seed];
         assert_eq!(
