@@ -133,7 +133,7 @@ pub const RETURN_VARIANT: Metric = Metric::family(
     "return_",
     "variant",
     "return",
-    "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b); SAVO's `return_zeroed_link` and `return_shuffled_link` are its list with actors 1..K-1 reading a zero summary of the earlier proposals, or the summary of another evaluation state's list; every list of 2 to 16 proposals also stores `return_min_twin` (its proposals picked by min(Q1, Q2)) and, on tasks with invalid regions, `return_valid_only` (Q1's pick among the valid proposals only: an oracle)",
+    "the evaluation return of another noise-free acting rule of the agent: `return_actor0` is actor 0 alone (the paper's Fig. 4b); SAVO's `return_zeroed_link` and `return_shuffled_link` are its list with actors 1..K-1 reading a zero summary of the earlier proposals, or the summary of another evaluation state's list; every list of 2 to 16 proposals whose noise-free acting draws nothing (not the sampling methods' Gaussian candidates) also stores `return_min_twin` (its proposals picked by min(Q1, Q2)) and, on tasks with invalid regions, `return_valid_only` (Q1's pick among the valid proposals only: an oracle)",
 );
 pub const EPISODE_LENGTH: Metric = Metric::single(
     "episode_length",

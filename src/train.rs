@@ -414,6 +414,7 @@ impl<'j> Run<'j> {
         let step = self.progress.step;
         let agent = &mut self.agent;
         let gamma = self.job.config.gamma;
+        let draws = agent.greedy_acting_draws();
         let mut greedy = |obs: &[f32]| {
             let actions = agent.act(obs, Acting::Greedy);
             (actions, agent.take_list_trace())
@@ -423,7 +424,8 @@ impl<'j> Run<'j> {
         // variants (actor 0 alone, the link ablations) after them.
         let traced = record
             .metric(&metrics::EVAL_CHOSEN_SHARE.named(0))
-            .is_some();
+            .is_some()
+            && !draws;
         let regions = record.metric(&metrics::INVALID_SHARE.named(0)).is_some();
         let mut variants: Vec<(&str, EvalRecord)> = Vec::new();
         for rule in Reselect::applicable(traced, regions) {

@@ -162,6 +162,12 @@ pub trait Agent: Send + Persist {
     fn eval_variants(&self) -> Vec<&'static str> {
         Vec::new()
     }
+    /// Whether a noise-free `act` draws from the agent's generators (a sampling method's
+    /// candidates on a continuous task): the evaluation then acts no more times than it did,
+    /// running none of its other selection rules, so that training's draws stay as they were.
+    fn greedy_acting_draws(&self) -> bool {
+        false
+    }
     /// After a noise-free `act`: the trace of its choice among its proposals, which the
     /// evaluation diagnoses per list index (the trainer's `list_eval`); `None` without a list.
     fn take_list_trace(&mut self) -> Option<ListTrace> {

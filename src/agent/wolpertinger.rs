@@ -168,6 +168,11 @@ impl Agent for Wolpertinger {
         self.selection.take_trace()
     }
 
+    /// Continuous tasks draw Gaussian candidates at every act; the k nearest items do not.
+    fn greedy_acting_draws(&self) -> bool {
+        self.set.is_none()
+    }
+
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {
         let obs = self.base.plain_obs(obs);
         let version = self.trained.steps() + self.base.primary.steps();

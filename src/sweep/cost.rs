@@ -135,7 +135,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
     let mut traced = false;
     while steps < 10 || started.elapsed() < budget {
         let action = agent.act(&obs, Acting::Greedy);
-        traced = agent.take_list_trace().is_some();
+        traced = agent.take_list_trace().is_some() && !agent.greedy_acting_draws();
         single.env_actions(&action, &mut one_action);
         obs = single.step(&one_action).obs;
         steps += 1;
