@@ -43,7 +43,6 @@ impl Reselect {
     /// does not apply (validity on a task without invalid regions).
     pub fn actions(self, trace: &ListTrace, env: &dyn VecEnv) -> Option<Vec<f32>> {
         let rows = trace.chosen.len();
-        let d = trace.proposals[0].len() / rows;
         let k = trace.len();
         let chosen: Vec<usize> = match self {
             Self::MinTwin => (0..rows)
@@ -55,15 +54,8 @@ impl Reselect {
                 })
                 .collect(),
             Self::ValidOnly => {
-                let validity: Vec<Vec<bool>> = trace
-                    .proposals
-                    .iter()
-                    .map(|proposal| {
-                        let mut bounded = vec![0.0f32; proposal.len()];
-                        env.env_actions(proposal, &mut bounded);
-                        env.valid_actions(&bounded)
-                    })
-                    .collect::<Option<_>>()?;
+                let validity: Vec<Vec<bool>> =
+                    validity(trace, env).into_iter().collect::<Option<_>>()?;
                 (0..rows)
                     .map(|r| {
                         (0..k)
@@ -74,14 +66,22 @@ impl Reselect {
                     .collect()
             }
         };
-        Some(
-            chosen
-                .iter()
-                .enumerate()
-                .flat_map(|(r, i)| trace.proposals[*i][r * d..(r + 1) * d].iter().copied())
-                .collect(),
-        )
+        Some(trace.executing(&chosen))
     }
+}
+
+/// Per proposal of `trace`, whether each row's action would be executed in `env` as it stands
+/// (`None` for a task without invalid regions).
+fn validity(trace: &ListTrace, env: &dyn VecEnv) -> Vec<Option<Vec<bool>>> {
+    trace
+        .proposals
+        .iter()
+        .map(|proposal| {
+            let mut bounded = vec![0.0f32; proposal.len()];
+            env.env_actions(proposal, &mut bounded);
+            env.valid_actions(&bounded)
+        })
+        .collect()
 }
 
 /// A time-truncated episode's step counts towards Q1's bias only with at least this many
@@ -134,15 +134,8 @@ impl ListEval {
     /// The choice made for the copies still `running`, before the step: each proposal's
     /// validity is asked of `env` as it stands.
     pub fn choose(&mut self, trace: &ListTrace, running: &[bool], env: &dyn VecEnv) {
-        let k = self.executed.len().min(trace.len());
-        let validity: Vec<Option<Vec<bool>>> = trace.proposals[..k]
-            .iter()
-            .map(|proposal| {
-                let mut bounded = vec![0.0f32; proposal.len()];
-                env.env_actions(proposal, &mut bounded);
-                env.valid_actions(&bounded)
-            })
-            .collect();
+        let k = self.executed.len();
+        let validity = validity(trace, env);
         for (r, run) in running.iter().enumerate() {
             if !run {
                 continue;

@@ -45,6 +45,11 @@ impl ListTrace {
     pub fn is_empty(&self) -> bool {
         self.proposals.is_empty()
     }
+
+    /// Row r of proposal `chosen[r]`, for every row: the actions a choice executes.
+    pub fn executing(&self, chosen: &[usize]) -> Vec<f32> {
+        gather_rows(&self.proposals, chosen)
+    }
 }
 
 /// The epsilon clock, the choice generator and the metrics gathered since the last drain.
