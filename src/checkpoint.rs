@@ -25,7 +25,9 @@ use thiserror::Error;
 /// Format 4: the single-actor methods save their actor half as one `TrainedActor`.
 /// Format 5: each exploration process saves the noise it applied since the last evaluation.
 /// Format 6: `td3` is an agent of its own, no longer SAVO's with K = 1.
-pub const FORMAT_VERSION: u32 = 6;
+/// Format 7: each optimizer saves its gradient-norm log (SAVO's summarizers keep one) and the
+/// selection its sum of Q1(s, a_0).
+pub const FORMAT_VERSION: u32 = 7;
 const MAGIC: &[u8; 8] = b"SAVOCKPT";
 const HASH_LEN: usize = 32;
 

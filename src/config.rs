@@ -580,6 +580,7 @@ pub const CANONICAL_ORDER: &[&str] = &[
     "summary_lr",
     "init_add_scope",
     "shared_map",
+    "selection_critic",
 ];
 
 /// Keys of earlier releases and what replaced them.

@@ -1,16 +1,18 @@
 //! Why a list's choice helps or hurts, measured on the evaluation's own episodes: per list
 //! index, how often it was executed, how far Q1 at the executed proposal was from the
 //! discounted return that followed, how far Q1 and Q2 disagree on it, and (tasks with invalid
-//! regions) how often it fell outside them. The selection executes argmax_i Q1(s, a_i), so a
-//! list can lose to its own a_0 only where Q1 ranks a worse later proposal first: these say
-//! where.
+//! regions) how often it fell outside them. The selection executes argmax_i Q1(s, a_i) (or
+//! of min(Q1, Q2) under `selection_critic = "min_twin"`), so a list can lose to its own a_0
+//! only where that estimate ranks a worse later proposal first: these say where.
 
 use crate::agent::ListTrace;
 use crate::env::VecEnv;
 use crate::metrics;
 
 /// Another rule for picking among a traced list's proposals at evaluation, in place of the
-/// agent's own argmax of Q1 (issue 37's selection diagnoses; nothing in the agent changes).
+/// agent's own (issue 37's selection diagnoses; nothing in the agent changes). Under
+/// `selection_critic = "min_twin"`, `MinTwin` is the agent's own rule run again: a check that
+/// `return_min_twin` equals `return`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Reselect {
     /// The proposal of highest min(Q1, Q2), the estimate TD3's target takes.

@@ -216,6 +216,11 @@ pub const Q_IMPROVEMENT: Metric = Metric::single(
     "Q value",
     "mean Q1(s, executed) - Q1(s, a_0) over the training actions chosen since the previous evaluation (the paper's Fig. 4a)",
 );
+pub const Q_A0: Metric = Metric::single(
+    "q_a0",
+    "Q value",
+    "mean Q1(s, a_0) over the training actions chosen since the previous evaluation: the scale of `q_improvement` in this method's own critic (the authors' `max_Q_improvement_percent` divides by it row by row, `large_rl/policy/wolp.py`)",
+);
 pub const Q_EVALUATIONS: Metric = Metric::single(
     "q_evaluations",
     "count",
@@ -243,7 +248,17 @@ pub const TWIN_GAP: Metric = Metric::family(
     "twin_gap_",
     "i",
     "Q value",
-    "mean Q1(s, a_i) - Q2(s, a_i) over the evaluation's steps, every proposal i whether executed or not (the selection reads Q1 alone; TD3's target takes min(Q1, Q2))",
+    "mean Q1(s, a_i) - Q2(s, a_i) over the evaluation's steps, every proposal i whether executed or not (the default selection reads Q1 alone, `selection_critic = \"min_twin\"` their minimum; TD3's target takes min(Q1, Q2))",
+);
+pub const SUMMARY_GRAD_NORM_ACTORS: Metric = Metric::single(
+    "summary_grad_norm_actors",
+    "norm",
+    "SAVO: the mean global gradient norm (before clipping) of the actors' summarizers' steps since the previous evaluation, averaged over the summarizers with an optimizer of their own (the shared one, or each actor's under `summary_lr`)",
+);
+pub const SUMMARY_GRAD_NORM_CRITICS: Metric = Metric::single(
+    "summary_grad_norm_critics",
+    "norm",
+    "SAVO: as `summary_grad_norm_actors`, for the successive critics' summarizers",
 );
 pub const INVALID_SHARE: Metric = Metric::family(
     "invalid_share_",
@@ -273,12 +288,15 @@ pub const REGISTRY: &[Metric] = &[
     PROPOSAL_Q_GAIN,
     PROPOSAL_SAMPLES,
     Q_IMPROVEMENT,
+    Q_A0,
     Q_EVALUATIONS,
     CHOSEN_SHARE,
     EVAL_CHOSEN_SHARE,
     Q1_BIAS,
     TWIN_GAP,
     INVALID_SHARE,
+    SUMMARY_GRAD_NORM_ACTORS,
+    SUMMARY_GRAD_NORM_CRITICS,
 ];
 
 /// The reference page's table of `metrics`, each with who writes it (`catalog::metrics`).

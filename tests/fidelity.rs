@@ -37,6 +37,14 @@ fn make(method: &str, config: &Checked, set: Option<Arc<ActionSet>>) -> Box<dyn 
     .unwrap()
 }
 
+/// 40 items in [-1, 1]^2.
+fn items() -> Arc<ActionSet> {
+    let reps: Vec<f32> = (0..40 * ACT)
+        .map(|i| ((i * 53 % 41) as f32 / 20.0) - 1.0)
+        .collect();
+    Arc::new(ActionSet::new(reps, ACT))
+}
+
 /// Five observations in [-1, 1]^4.
 fn observations() -> Vec<f32> {
     (0..5 * OBS)
@@ -95,10 +103,7 @@ fn acting_stores_the_noisy_proposals_and_the_executed_index() {
 
 #[test]
 fn discrete_tasks_store_each_proposal_with_its_nearest_item() {
-    let reps: Vec<f32> = (0..40 * ACT)
-        .map(|i| ((i * 53 % 41) as f32 / 20.0) - 1.0)
-        .collect();
-    let set = Arc::new(ActionSet::new(reps, ACT));
+    let set = items();
     let config = config(&[("list_len", json!(3))]);
     let mut savo = make("savo", &config, Some(set.clone()));
     let width = savo.replay_extras();
@@ -294,4 +299,35 @@ fn the_epsilon_critic_follows_its_schedule() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("selection_eps_decay_steps"), "{err}");
+}
+
+/// The candidate methods' `actor0` evaluation variant executes candidate 0 of the noise-free
+/// act (the actor's own action, or its nearest item) and draws nothing: the act after it is
+/// the act it would have been.
+#[test]
+fn the_candidate_methods_actor_0_alone_is_candidate_0_and_draws_nothing() {
+    let set = items();
+    let three = config(&[("list_len", json!(3))]);
+    let obs = observations();
+    for method in ["wolpertinger", "td3-sampling"] {
+        for set in [None, Some(set.clone())] {
+            let discrete = set.is_some();
+            let mut agent = make(method, &three, set.clone());
+            assert_eq!(agent.eval_variants(), ["actor0"], "{method}");
+            agent.act(&obs, Acting::Greedy);
+            let trace = agent.take_list_trace().expect("3 candidates are traced");
+            let alone = agent.act_variant(&obs, "actor0");
+            assert_eq!(alone, trace.proposals[0], "{method}, discrete {discrete}");
+            let after = agent.act(&obs, Acting::Explore(1.0));
+            let mut fresh = make(method, &three, set);
+            fresh.act(&obs, Acting::Greedy);
+            assert_eq!(
+                after,
+                fresh.act(&obs, Acting::Explore(1.0)),
+                "{method}: a draw moved"
+            );
+        }
+    }
+    let one = config(&[("list_len", json!(1))]);
+    assert!(make("wolpertinger", &one, None).eval_variants().is_empty());
 }

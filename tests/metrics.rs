@@ -13,13 +13,18 @@ use std::path::Path;
 
 /// Every method on a continuous and a discrete task (where it runs), td3 on the first task of
 /// every family of tasks (`env::families`), so that a new family's metrics are seen too, and
-/// savo on a task with invalid regions (what its list's proposals do there).
+/// savo on a task with invalid regions (what its list's proposals do there), its summarizers
+/// on an optimizer of their own.
 fn jobs() -> Vec<JobSpec> {
     let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
     let mut jobs = Vec::new();
     for method in savo::agent::names() {
         let k = if method == "td3" { 1 } else { 3 };
-        let overrides = small_overrides(&[("list_len", json!(k)), ("items", json!(300))]);
+        let mut overrides = small_overrides(&[("list_len", json!(k)), ("items", json!(300))]);
+        if method == "savo" {
+            // Summarizers with optimizers of their own record their gradient norms.
+            overrides.insert("summary_lr".into(), json!(5e-4));
+        }
         let envs: Vec<&str> = match method {
             "td3" => families.clone(),
             "savo" => vec!["landscape", "mine", "invertedpendulum-hard"],

@@ -2,6 +2,7 @@
 //! the primary critic: nearest items on discrete tasks, Gaussian samples on continuous ones.
 
 use crate::env::ActionSet;
+use crate::metrics;
 use crate::nn::{matrix, values};
 use burn::tensor::Tensor;
 use rand::Rng;
@@ -86,3 +87,15 @@ pub(super) fn count(list_len: usize, k_frac: f64, set: Option<&ActionSet>) -> us
         _ => list_len,
     }
 }
+
+/// What the candidate methods' evaluation variant writes: candidate 0 alone.
+pub(super) const VARIANT_METRICS: &[metrics::Writes] = &[
+    metrics::Writes::when(
+        metrics::RETURN_VARIANT,
+        "more than one candidate: `return_actor0`",
+    ),
+    metrics::Writes::when(
+        metrics::LENGTH_VARIANT,
+        "more than one candidate: `length_actor0`",
+    ),
+];

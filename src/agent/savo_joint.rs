@@ -3,7 +3,7 @@
 //! the target twin primary critics) and is what the actor ascends. Acting and the primary
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
-use super::selection::{ListTrace, Selection};
+use super::selection::{ListTrace, Selection, SelectionCritic};
 use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -78,7 +78,7 @@ impl SavoJoint {
             joint,
             joint_opt: Optim::adam(config.critic_lr, config.grad_clip),
             exploration: Exploration::new(config, k * act_dim),
-            selection: Selection::new(k, config, seed),
+            selection: Selection::new(k, SelectionCritic::Q1, config, seed),
             k,
             last_joint_loss: None,
         }

@@ -12,7 +12,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     authors_init: true,
     keys: super::savo::ABLATION_DECLARED,
     shared_keys: super::savo::ABLATION_KEYS,
-    metrics: super::savo::SAVO_METRICS,
+    metrics: super::savo::NO_LINK_METRICS,
     validate: |_, _| Ok(()),
     make: |context| Box::new(Savo::new(context, Variant::NoLink)),
 };

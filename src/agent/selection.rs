@@ -1,19 +1,42 @@
 //! Choosing among proposals by Q1: SAVO's selection (the executed action is the proposal of
-//! highest primary Q1), the paper's epsilon critic, the metrics of what was chosen, and the
-//! trace of an evaluation's choice that the trainer diagnoses (`list_eval`).
+//! highest primary Q1, or of highest min(Q1, Q2) where `selection_critic` says so), the
+//! paper's epsilon critic, the metrics of what was chosen, and the trace of an evaluation's
+//! choice that the trainer diagnoses (`list_eval`).
 
 use super::{EpsilonSchedule, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
-use crate::config::TrainConfig;
+use crate::config::{TrainConfig, check, params};
 use crate::metrics;
 use crate::nn::{TwinCritic, matrix, values};
 use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+params! {
+    /// The estimate SAVO's selection maximizes over the proposals.
+    pub struct SelectionParams {
+        selection_critic: SelectionCritic = SelectionCritic::Q1, check::type_only,
+            "`savo`, `savo-no-link` and `ensemble`: the estimate whose argmax over the proposals is executed, `\"q1\"` (the paper; the authors' code, whose twin-min branch is dead) or `\"min_twin\"`, min(Q1, Q2) as TD3's target takes (issue 37's remedy: on Hopper-Hard Q1's margins between proposals lie inside its error); `q_improvement` stays measured under Q1";
+    }
+}
+
+/// The estimate a selection maximizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectionCritic {
+    /// The primary critic's first head, Q1.
+    Q1,
+    /// The smaller of the primary critic's twin heads.
+    MinTwin,
+}
 
 /// Which proposal acting executed, and by how much it beat a_0 under Q1.
 pub(super) struct Selection {
+    critic: SelectionCritic,
     q_improvement: f64,
+    /// The sum of Q1(s, a_0) over the same rows.
+    q_first: f64,
     rows: u64,
     chosen: Vec<u64>,
     epsilon: EpsilonSchedule,
@@ -56,6 +79,7 @@ impl ListTrace {
 impl Persist for Selection {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         snapshot.value(&mut self.q_improvement)?;
+        snapshot.value(&mut self.q_first)?;
         snapshot.value(&mut self.rows)?;
         snapshot.value(&mut self.chosen)?;
         snapshot.value(&mut self.explored)?;
@@ -67,6 +91,7 @@ impl Selection {
     /// What picking among proposals writes at each evaluation.
     pub(super) const METRICS: &'static [metrics::Writes] = &[
         metrics::Writes::always(metrics::Q_IMPROVEMENT),
+        metrics::Writes::always(metrics::Q_A0),
         metrics::Writes::always(metrics::Q_EVALUATIONS),
         metrics::Writes::always(metrics::CHOSEN_SHARE),
     ];
@@ -83,9 +108,13 @@ impl Selection {
         metrics::Writes::when(metrics::LENGTH_VARIANT, "a list of 2 to 16 proposals"),
     ];
 
-    pub fn new(k: usize, config: &TrainConfig, seed: u64) -> Self {
+    /// A selection among `k` proposals by `critic`'s estimate (the methods that do not declare
+    /// `selection_critic` pass Q1, whatever a sweep sets).
+    pub fn new(k: usize, critic: SelectionCritic, config: &TrainConfig, seed: u64) -> Self {
         Self {
+            critic,
             q_improvement: 0.0,
+            q_first: 0.0,
             rows: 0,
             chosen: vec![0; k],
             epsilon: EpsilonSchedule::selection(config),
@@ -95,9 +124,10 @@ impl Selection {
         }
     }
 
-    /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`,
-    /// recorded. While `exploring`, a row takes a uniformly random proposal instead with
-    /// probability epsilon (`selection_epsilon`, on its schedule).
+    /// Per row of `obs`, the proposal (row-major, like `obs`) with the highest Q1 of `critic`
+    /// (min(Q1, Q2) under `selection_critic = "min_twin"`), recorded. While `exploring`, a row
+    /// takes a uniformly random proposal instead with probability epsilon
+    /// (`selection_epsilon`, on its schedule).
     pub fn choose_by_q1(
         &mut self,
         critic: &TwinCritic,
@@ -112,7 +142,7 @@ impl Selection {
     /// As `choose_by_q1`, but the index of the chosen proposal of each row. Only rows chosen
     /// while `exploring` (training's) count towards `q_improvement` and `chosen_share_i`; a
     /// noise-free choice (evaluation's) of at most 16 proposals leaves its trace, with Q2
-    /// computed beside Q1 (it does not take part in the choice).
+    /// computed beside Q1 (it takes part in the choice only under `"min_twin"`).
     pub fn choose(
         &mut self,
         critic: &TwinCritic,
@@ -123,10 +153,33 @@ impl Selection {
         let [rows, _] = obs.dims();
         let act_dim = proposals[0].len() / rows;
         let device = obs.device();
-        let q: Vec<Vec<f32>> = proposals
-            .iter()
-            .map(|a| values(critic.q1(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
-            .collect();
+        let head = |second: bool| -> Vec<Vec<f32>> {
+            proposals
+                .iter()
+                .map(|a| {
+                    let a = matrix(a.clone(), rows, act_dim, &device);
+                    values(if second {
+                        critic.q2(obs.clone(), a)
+                    } else {
+                        critic.q1(obs.clone(), a)
+                    })
+                })
+                .collect()
+        };
+        let q = head(false);
+        let traced = !exploring && proposals.len() <= TRACED_PROPOSALS;
+        let q2 = (traced || self.critic == SelectionCritic::MinTwin).then(|| head(true));
+        // What the argmax reads: Q1 itself, or the twin minimum row by row.
+        let twin_min: Option<Vec<Vec<f32>>> = match (self.critic, &q2) {
+            (SelectionCritic::MinTwin, Some(q2)) => Some(
+                q.iter()
+                    .zip(q2)
+                    .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x.min(*y)).collect())
+                    .collect(),
+            ),
+            _ => None,
+        };
+        let score = twin_min.as_ref().unwrap_or(&q);
         let mut chosen = Vec::with_capacity(rows);
         #[allow(clippy::needless_range_loop)] // q is proposal-major: r indexes each one's rows
         for r in 0..rows {
@@ -141,22 +194,19 @@ impl Selection {
                 self.rng.random_range(0..proposals.len())
             } else {
                 (0..proposals.len())
-                    .max_by(|x, y| q[*x][r].total_cmp(&q[*y][r]))
+                    .max_by(|x, y| score[*x][r].total_cmp(&score[*y][r]))
                     .expect("at least one proposal")
             };
             if exploring {
                 self.q_improvement += f64::from(q[best][r] - q[0][r]);
+                self.q_first += f64::from(q[0][r]);
                 self.chosen[best] += 1;
             }
             chosen.push(best);
         }
         if exploring {
             self.rows += rows as u64;
-        } else if proposals.len() <= TRACED_PROPOSALS {
-            let q2 = proposals
-                .iter()
-                .map(|a| values(critic.q2(obs.clone(), matrix(a.clone(), rows, act_dim, &device))))
-                .collect();
+        } else if let (true, Some(q2)) = (traced, q2) {
             self.trace = Some(ListTrace {
                 proposals: proposals.to_vec(),
                 q1: q,
@@ -179,6 +229,7 @@ impl Selection {
         }
         let rows = self.rows as f64;
         out.push(metrics::Q_IMPROVEMENT.value(self.q_improvement / rows));
+        out.push(metrics::Q_A0.value(self.q_first / rows));
         let k = self.chosen.len();
         out.push(metrics::Q_EVALUATIONS.value(k as f64));
         // Many candidates (k-NN over a fraction of the items): only how often the first wins.
@@ -187,6 +238,7 @@ impl Selection {
             out.push(metrics::CHOSEN_SHARE.nth(i, *c as f64 / rows));
         }
         self.q_improvement = 0.0;
+        self.q_first = 0.0;
         self.rows = 0;
         self.chosen.fill(0);
     }
@@ -220,7 +272,7 @@ mod tests {
         let critic = TwinCritic::new(2, 1, &[8], &mut ChaCha8Rng::seed_from_u64(0), &device);
         let obs = matrix(vec![0.3, -0.2], 1, 2, &device);
         let proposals = vec![vec![-0.9], vec![0.1], vec![0.8]];
-        let mut selection = Selection::new(3, &config, 0);
+        let mut selection = Selection::new(3, SelectionCritic::Q1, &config, 0);
         // Not exploring: Q1's choice, without drawing or advancing the schedule.
         let greedy = selection.choose(&critic, &obs, &proposals, false)[0];
         let chosen: Vec<usize> = (0..300)
@@ -263,10 +315,79 @@ mod tests {
             argmax.iter().any(|i| *i != 0),
             "the test needs rows won by later proposals"
         );
-        let mut selection = Selection::new(4, &config, 0);
+        let mut selection = Selection::new(4, SelectionCritic::Q1, &config, 0);
         for _ in 0..5 {
             assert_eq!(selection.choose(&critic, &obs, &proposals, true), argmax);
         }
+    }
+
+    /// Under `selection_critic = "min_twin"` acting and evaluation execute the argmax of
+    /// min(Q1, Q2), which differs from Q1's on some rows of an untrained critic, and the trace
+    /// still records both heads.
+    #[test]
+    fn min_twin_executes_the_argmax_of_the_smaller_head() {
+        let device = Device::flex();
+        let critic = TwinCritic::new(3, 2, &[16], &mut ChaCha8Rng::seed_from_u64(4), &device);
+        let rows = 300;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut uniform =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0f32..=1.0)).collect() };
+        let obs = matrix(uniform(rows * 3), rows, 3, &device);
+        let proposals: Vec<Vec<f32>> = (0..3).map(|_| uniform(rows * 2)).collect();
+        let head = |second: bool| -> Vec<Vec<f32>> {
+            proposals
+                .iter()
+                .map(|a| {
+                    let a = matrix(a.clone(), rows, 2, &device);
+                    values(if second {
+                        critic.q2(obs.clone(), a)
+                    } else {
+                        critic.q1(obs.clone(), a)
+                    })
+                })
+                .collect()
+        };
+        let (q1, q2) = (head(false), head(true));
+        let argmax = |value: &dyn Fn(usize, usize) -> f32| -> Vec<usize> {
+            (0..rows)
+                .map(|r| {
+                    (0..3)
+                        .max_by(|x, y| value(*x, r).total_cmp(&value(*y, r)))
+                        .unwrap()
+                })
+                .collect()
+        };
+        let by_min = argmax(&|i, r| q1[i][r].min(q2[i][r]));
+        let by_q1 = argmax(&|i, r| q1[i][r]);
+        assert!(
+            by_min != by_q1,
+            "the test needs rows where the rules differ"
+        );
+        let mut config = TrainConfig::default();
+        config
+            .declared
+            .insert("selection_critic".into(), serde_json::json!("min_twin"));
+        let chosen = SelectionParams::of(&config).selection_critic;
+        assert_eq!(chosen, SelectionCritic::MinTwin);
+        let mut selection = Selection::new(3, chosen, &config, 0);
+        assert_eq!(selection.choose(&critic, &obs, &proposals, true), by_min);
+        assert_eq!(selection.choose(&critic, &obs, &proposals, false), by_min);
+        let trace = selection
+            .take_trace()
+            .expect("a noise-free choice of 3 is traced");
+        assert_eq!((&trace.q1, &trace.q2), (&q1, &q2));
+        // Q1's improvement of what min(Q1, Q2) executed: below Q1's own choice's.
+        let mut out = Vec::new();
+        selection.drain(&mut out);
+        let improvement = out[0].1;
+        let by_q1_improvement = (0..rows)
+            .map(|r| f64::from(q1[by_q1[r]][r] - q1[0][r]))
+            .sum::<f64>()
+            / rows as f64;
+        assert!(
+            improvement < by_q1_improvement,
+            "{improvement} vs {by_q1_improvement}"
+        );
     }
 
     #[test]
@@ -285,7 +406,7 @@ mod tests {
             selection.drain(&mut out);
             out
         };
-        let mut selection = Selection::new(3, &config, 0);
+        let mut selection = Selection::new(3, SelectionCritic::Q1, &config, 0);
         selection.choose(&critic, &obs, &proposals, false);
         assert!(drained(&mut selection).is_empty(), "evaluation rows only");
         selection.choose(&critic, &obs, &proposals, true);

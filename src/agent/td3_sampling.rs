@@ -22,6 +22,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
         ],
         Selection::METRICS,
         Selection::EVAL_METRICS,
+        super::candidates::VARIANT_METRICS,
         super::Exploration::METRICS,
     ],
     validate: validate_k,

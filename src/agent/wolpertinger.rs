@@ -7,8 +7,8 @@
 //! critic trained to imitate max over the candidates of Qbar, so that the actor learns where
 //! the selection will lead, not the critic's local slope.
 
-use super::candidates::{around, count};
-use super::selection::{ListTrace, Selection};
+use super::candidates::{around, count, nearest_reps};
+use super::selection::{ListTrace, Selection, SelectionCritic};
 use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -54,6 +54,7 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
         &[metrics::Writes::always(metrics::CRITIC_LOSS), metrics::Writes::always(metrics::ACTOR_LOSS)],
         Selection::METRICS,
         Selection::EVAL_METRICS,
+        super::candidates::VARIANT_METRICS,
         Exploration::METRICS,
     ],
     validate: validate_k,
@@ -125,7 +126,7 @@ impl Wolpertinger {
             sigma: draws.sample_sigma,
             expl_noise: config.expl_noise,
             exploration: Exploration::new(config, act_dim),
-            selection: Selection::new(k, config, seed),
+            selection: Selection::new(k, SelectionCritic::Q1, config, seed),
             sampling: stream(seed, Stream::Sampling),
             last_imitation_loss: None,
         }
@@ -171,6 +172,29 @@ impl Agent for Wolpertinger {
     /// Continuous tasks draw Gaussian candidates at every act; the k nearest items do not.
     fn greedy_acting_draws(&self) -> bool {
         self.set.is_none()
+    }
+
+    /// Candidate 0 alone (the paper's Fig. 4b for a sampling method): what choosing among the
+    /// candidates adds to the actor's own action (on a discrete task, its nearest item).
+    fn eval_variants(&self) -> Vec<&'static str> {
+        if self.k > 1 { vec!["actor0"] } else { Vec::new() }
+    }
+
+    /// Candidate 0 of the noise-free act: the proto-action, or its nearest item; nothing is
+    /// drawn.
+    fn act_variant(&mut self, obs: &[f32], name: &str) -> Vec<f32> {
+        assert_eq!(name, "actor0", "unknown candidate-method evaluation variant");
+        let obs = self.base.plain_obs(obs);
+        let version = self.trained.steps() + self.base.primary.steps();
+        let (actor, critic) = (&self.trained.actor, &self.base.primary.critic);
+        let (actor, _) = self.acting.get(version, || (actor.valid(), critic.valid()));
+        let proto = values(actor.forward(obs));
+        match self.set.as_deref() {
+            // The same search as the candidates' (an approximate index may rank otherwise
+            // for k = 1).
+            Some(set) => nearest_reps(set, &proto, self.k).swap_remove(0),
+            None => proto,
+        }
     }
 
     fn act(&mut self, obs: &[f32], acting: Acting) -> Vec<f32> {

@@ -28,6 +28,16 @@ pub struct Optim {
     moments: HashMap<ParamId, Moments>,
     /// Steps taken: copies of the module know by it whether they are stale.
     steps: u64,
+    /// Where asked for (`tracking_norm`): the gradient norms of the steps since the last
+    /// `take_mean_norm`, before clipping.
+    norms: Option<NormLog>,
+}
+
+/// A sum of gradient norms and how many steps it holds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+struct NormLog {
+    sum: f64,
+    steps: u64,
 }
 
 /// Adam's state of one parameter.
@@ -46,7 +56,25 @@ impl Optim {
             max_grad_norm,
             moments: HashMap::new(),
             steps: 0,
+            norms: None,
         }
+    }
+
+    /// This optimizer also records the global norm of the gradients each step takes, before
+    /// clipping (a diagnostic: the steps themselves are unchanged; a non-finite norm is left
+    /// out).
+    pub fn tracking_norm(mut self) -> Self {
+        self.norms = Some(NormLog::default());
+        self
+    }
+
+    /// The mean gradient norm of the steps since the last call (`None` when not tracking or
+    /// no step was taken), then starts over.
+    pub fn take_mean_norm(&mut self) -> Option<f64> {
+        let log = self.norms.as_mut()?;
+        let mean = (log.steps > 0).then(|| log.sum / log.steps as f64);
+        *log = NormLog::default();
+        mean
     }
 
     /// Steps taken so far.
@@ -63,8 +91,22 @@ impl Optim {
     pub fn apply<M: Module>(&mut self, module: M, grads: &mut Gradients) -> M {
         self.steps += 1;
         let mut grads = GradientsParams::from_module(grads, &module);
-        if self.max_grad_norm > 0.0 {
-            clip_global_norm(&mut grads, &module, self.max_grad_norm);
+        let clip = self.max_grad_norm > 0.0;
+        let squared = if clip || self.norms.is_some() {
+            squared_norm(&grads, &module)
+        } else {
+            None
+        };
+        if let (Some(log), Some(squared)) = (&mut self.norms, &squared) {
+            // An overflowing norm is the clip's to handle, not a diagnostic's to carry.
+            let norm = f64::from(squared.clone().sqrt().into_scalar::<f32>());
+            if norm.is_finite() {
+                log.sum += norm;
+                log.steps += 1;
+            }
+        }
+        if let (true, Some(squared)) = (clip, squared) {
+            clip_global_norm(&mut grads, &module, squared, self.max_grad_norm);
         }
         module.map(&mut AdamStep {
             grads: &mut grads,
@@ -130,6 +172,7 @@ impl ModuleMapper for AdamStep<'_> {
 impl Persist for Optim {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         snapshot.value(&mut self.steps)?;
+        snapshot.value(&mut self.norms)?;
         let mut saved: Vec<(u64, Moments)> = self
             .moments
             .iter()
@@ -145,12 +188,22 @@ impl Persist for Optim {
     }
 }
 
-/// Scales all gradients of `module` by min(1, max_norm / (norm + 1e-6)), norm over all of them.
-fn clip_global_norm<M: Module>(grads: &mut GradientsParams, module: &M, max_norm: f64) {
+/// The sum of the squares of every gradient of `module` (`None` when none has one).
+fn squared_norm<M: Module>(grads: &GradientsParams, module: &M) -> Option<Tensor<1>> {
     let mut norm = SquaredNorm { grads, total: None };
     module.visit(&mut norm);
-    let Some(total) = norm.total else { return };
-    let coef = total
+    norm.total
+}
+
+/// Scales all gradients of `module` by min(1, max_norm / (norm + 1e-6)), norm over all of them
+/// (`squared`: its square, from `squared_norm`).
+fn clip_global_norm<M: Module>(
+    grads: &mut GradientsParams,
+    module: &M,
+    squared: Tensor<1>,
+    max_norm: f64,
+) {
+    let coef = squared
         .sqrt()
         .add_scalar(1e-6)
         .recip()
@@ -187,5 +240,48 @@ impl ModuleVisitor for Rescale<'_> {
             let coef: Tensor<D> = self.coef.clone().reshape([1; D]);
             self.grads.register(param.id, grad * coef);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{Actor, values};
+    use burn::tensor::Device;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Tracking the gradient norm leaves every step as it was, and records the norm before
+    /// clipping (a loss large enough that the clip acts).
+    #[test]
+    fn tracking_the_norm_records_it_before_clipping_and_changes_no_step() {
+        let device = Device::flex().autodiff();
+        let actor = Actor::new(3, 2, &[8], &mut ChaCha8Rng::seed_from_u64(3), &device);
+        let obs = Tensor::<2>::ones([4, 3], &device);
+        let loss = |actor: &Actor| actor.forward(obs.clone()).mul_scalar(100.0).sum();
+        let mut plain = Optim::adam(1e-3, 1.0);
+        let mut tracked = Optim::adam(1e-3, 1.0).tracking_norm();
+        assert_eq!(tracked.take_mean_norm(), None, "no step yet");
+        let (mut a, mut b) = (actor.clone(), actor);
+        let mut norms = Vec::new();
+        for _ in 0..3 {
+            let mut grads = loss(&b).backward();
+            let params = GradientsParams::from_module(&mut grads, &b);
+            let squared = squared_norm(&params, &b).expect("gradients");
+            norms.push(f64::from(squared.sqrt().into_scalar::<f32>()));
+            let (loss_a, loss_b) = (loss(&a), loss(&b));
+            a = plain.step(a, loss_a);
+            b = tracked.step(b, loss_b);
+        }
+        let input = Tensor::<2>::ones([1, 3], &device);
+        assert_eq!(values(a.forward(input.clone())), values(b.forward(input)));
+        let mean = tracked.take_mean_norm().expect("three steps");
+        assert!(norms.iter().all(|n| *n > 1.0), "the clip acts: {norms:?}");
+        assert!(
+            (mean - norms.iter().sum::<f64>() / 3.0).abs() < 1e-9,
+            "{mean} {norms:?}"
+        );
+        assert_eq!(tracked.take_mean_norm(), None, "taken");
+        assert_eq!(plain.take_mean_norm(), None, "not tracking");
     }
 }

@@ -7,6 +7,7 @@ use super::stats::mean_ci;
 use super::style::LineStyle;
 use super::{Figures, band_label};
 use crate::agent::reads_key;
+use crate::config::same_value;
 use crate::store::CurvePoint;
 use anyhow::Result;
 use plotters::coord::Shift;
@@ -70,6 +71,15 @@ impl Group<'_> {
             .collect()
     }
 
+    /// The last value of each of this group's jobs that `other` holds too.
+    pub fn finals_shared_with(&self, other: &Group) -> Vec<f64> {
+        self.jobs
+            .iter()
+            .filter(|(key, _)| other.jobs.contains_key(*key))
+            .filter_map(|(_, curve)| curve.values().next_back().copied())
+            .collect()
+    }
+
     /// Mean over seeds at every step, with `band`.
     pub fn curve(&self, band: Band, style: LineStyle) -> Curve {
         let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
@@ -115,13 +125,16 @@ fn band_point(step: u64, values: &[f64], band: Band) -> BandPoint {
     }
 }
 
-/// Groups one env's points by method and configuration. A label names the method and the
-/// keys that differ between that method's groups, among those the method and task read.
+/// Groups one env's points by method and configuration (the keys whose values differ from
+/// the defaults: a job stored by a build that knew fewer keys is in the group of the same
+/// configuration stored by a later one). A label names the method and the keys that differ
+/// between that method's groups, among those the method and task read.
 pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     type Jobs<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
+    let defaults = crate::catalog::schema().default_map();
     let mut groups: BTreeMap<(String, String, String), Jobs> = BTreeMap::new();
     for p in points {
-        let config = serde_json::to_string(&p.config).unwrap_or_default();
+        let config = serde_json::to_string(&departures(&p.config, &defaults)).unwrap_or_default();
         groups
             .entry((p.env.clone(), p.method.clone(), config))
             .or_default()
@@ -139,7 +152,6 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
             jobs,
         })
         .collect();
-    let defaults = crate::catalog::schema().default_map();
     let labels: Vec<String> = groups
         .iter()
         .map(|g| {
@@ -258,6 +270,19 @@ pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Valu
         .or_else(|| defaults.get(key))
         .cloned()
         .unwrap_or(Value::Null)
+}
+
+/// The entries of `config` whose values differ from `defaults` (numbers compared as numbers).
+fn departures(config: &Value, defaults: &Map<String, Value>) -> Value {
+    match config.as_object() {
+        Some(map) => Value::Object(
+            map.iter()
+                .filter(|(k, v)| !defaults.get(*k).is_some_and(|d| same_value(d, v)))
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect(),
+        ),
+        None => config.clone(),
+    }
 }
 
 /// Hyperparameters whose value differs between the given configs (a missing key counting as
@@ -799,6 +824,33 @@ mod tests {
         assert_eq!(ks.len(), 1);
         assert_eq!(ks[0].len(), 2);
         assert!(variants(&groups, "summarizer").is_empty());
+    }
+
+    /// A job stored before a key existed (its config lacks it) and one stored after, with the
+    /// key at its default, are one group; a value away from the default is another.
+    #[test]
+    fn a_key_added_at_its_default_does_not_split_a_group() {
+        let before = json!({"list_len": 3});
+        let after = json!({"list_len": 3, "selection_critic": "q1"});
+        let changed = json!({"list_len": 3, "selection_critic": "min_twin"});
+        let points = [
+            point("a", "savo", before, 0, 1.0),
+            point("b", "savo", after, 0, 3.0),
+            point("c", "savo", changed, 0, 5.0),
+        ];
+        let refs: Vec<&CurvePoint> = points.iter().collect();
+        let groups = groups_of(&refs);
+        let seeds: Vec<(&str, usize)> = groups
+            .iter()
+            .map(|g| (g.label.as_str(), g.jobs.len()))
+            .collect();
+        assert_eq!(
+            seeds,
+            [
+                ("savo selection_critic=min_twin", 1),
+                ("savo selection_critic=q1", 2)
+            ]
+        );
     }
 
     #[test]

@@ -66,7 +66,10 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
     for (name, title) in [
         ("final_returns.md", "Final returns"),
         ("aggregates.md", "Aggregate statistics (rliable)"),
-        ("verdicts.md", "Verdicts: SAVO against each method"),
+        (
+            "verdicts.md",
+            "Verdicts: SAVO against each method, settings against each other, each list against its actor 0",
+        ),
     ] {
         let path = out.join(name);
         if let Ok(text) = std::fs::read_to_string(&path) {

@@ -98,12 +98,13 @@ pub fn render(
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let finals = store.final_metrics(sweep)?;
+    let actor0 = store.metric_curves(sweep, &metrics::RETURN_VARIANT.named("actor0"))?;
     let mut figures = Figures::default();
     curves::render(&points, options.band, out, &mut figures)?;
     curves::render_diagnostics(
         &points,
         &store.metric_curves(sweep, metrics::Q_IMPROVEMENT.name)?,
-        &store.metric_curves(sweep, &metrics::RETURN_VARIANT.named("actor0"))?,
+        &actor0,
         options.band,
         out,
         &mut figures,
@@ -114,7 +115,7 @@ pub fn render(
     formats::write_copies(&mut figures, options.copies)?;
     for path in table::render(&points, &finals, out)?
         .into_iter()
-        .chain(verdicts::render(&points, out)?)
+        .chain(verdicts::render(&points, &actor0, out)?)
     {
         figures.written(path);
     }

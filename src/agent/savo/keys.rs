@@ -1,7 +1,8 @@
 //! SAVO's hyperparameters: the keys it declares (summarizer, conditioning, stored data,
-//! noise placement, the authors' `add` init, the list encoder's learning rate), their values,
-//! and the conditioning they make.
+//! the selection's estimate, noise placement, the authors' `add` init, the list encoder's
+//! learning rate), their values, and the conditioning they make.
 
+use crate::agent::selection::SelectionParams;
 use crate::agent::stored::StoredParams;
 use crate::config::{Key, TrainConfig, check, params};
 use crate::nn::{Conditioning, SummaryKind};
@@ -53,9 +54,11 @@ params! {
     }
 }
 
-/// The keys SAVO declares: its summaries, its data, its noise placement and its init.
+/// The keys SAVO declares: its summaries, its selection's estimate, its data, its noise
+/// placement and its init.
 pub(super) const SAVO_DECLARED: &[&[Key]] = &[
     SummaryParams::KEYS,
+    SelectionParams::KEYS,
     StoredParams::KEYS,
     ChainParams::KEYS,
     InitAddParams::KEYS,
@@ -64,7 +67,8 @@ pub(super) const SAVO_DECLARED: &[&[Key]] = &[
 /// What the ablations without summaries (`savo-no-link`, `ensemble`) read beyond the TD3 base:
 /// no actor reads the earlier proposals, so `noise_placement` changes nothing for them.
 pub(in crate::agent) const ABLATION_KEYS: &[&str] = SAVO_KEYS;
-pub(in crate::agent) const ABLATION_DECLARED: &[&[Key]] = &[StoredParams::KEYS, InitAddParams::KEYS];
+pub(in crate::agent) const ABLATION_DECLARED: &[&[Key]] =
+    &[SelectionParams::KEYS, StoredParams::KEYS, InitAddParams::KEYS];
 
 /// Which of SAVO's modules `init_add` perturbs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -39,7 +39,7 @@ use modules::{ActingCopies, Actors, Critics, Link, Optims};
 
 use super::candidates::items_of_each;
 use super::discrete::Discrete;
-use super::selection::{ListTrace, Selection, gather_rows};
+use super::selection::{ListTrace, Selection, SelectionParams, gather_rows};
 use super::stored::StoredLayout;
 use super::td3::{ActingCache, Td3Base, final_norm, losses, orthogonal_init, reinit};
 use super::{
@@ -56,19 +56,43 @@ use burn::tensor::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-/// What SAVO and `savo-no-link` write: with K = 1 they are TD3, and write what it writes.
-pub(super) const SAVO_METRICS: &[&[metrics::Writes]] = &[
-    &[
-        metrics::Writes::always(metrics::CRITIC_LOSS),
-        metrics::Writes::always(metrics::ACTOR_LOSS),
-        metrics::Writes::when(
-            metrics::SUCCESSIVE_CRITIC_LOSS,
-            "K > 1, or on discrete tasks",
-        ),
-    ],
+/// The losses SAVO and `savo-no-link` write: with K = 1 they are TD3, and write what it writes.
+const LOSS_METRICS: &[metrics::Writes] = &[
+    metrics::Writes::always(metrics::CRITIC_LOSS),
+    metrics::Writes::always(metrics::ACTOR_LOSS),
+    metrics::Writes::when(
+        metrics::SUCCESSIVE_CRITIC_LOSS,
+        "K > 1, or on discrete tasks",
+    ),
+];
+
+/// What SAVO's summarizers write where they have an optimizer of their own.
+const SUMMARY_METRICS: &[metrics::Writes] = &[
+    metrics::Writes::when(
+        metrics::SUMMARY_GRAD_NORM_ACTORS,
+        "K > 1, with `shared_summarizer` or `summary_lr` > 0",
+    ),
+    metrics::Writes::when(
+        metrics::SUMMARY_GRAD_NORM_CRITICS,
+        "K > 1, with `shared_summarizer` or `summary_lr` > 0",
+    ),
+];
+
+/// What `savo-no-link` writes.
+pub(super) const NO_LINK_METRICS: &[&[metrics::Writes]] = &[
+    LOSS_METRICS,
     LIST_METRICS,
     Selection::EVAL_METRICS,
     Exploration::METRICS,
+];
+
+/// What SAVO writes: `savo-no-link`'s metrics and its summarizers' gradient norms.
+const SAVO_METRICS: &[&[metrics::Writes]] = &[
+    LOSS_METRICS,
+    LIST_METRICS,
+    Selection::EVAL_METRICS,
+    Exploration::METRICS,
+    SUMMARY_METRICS,
 ];
 
 /// What `ensemble` writes: no successive critics, but the discrete surrogate.
@@ -89,6 +113,7 @@ pub(super) const ENSEMBLE_METRICS: &[&[metrics::Writes]] = &[
 /// What a list of K > 1 proposals writes: the selection's metrics and actor 0's return alone.
 const LIST_METRICS: &[metrics::Writes] = &[
     metrics::Writes::when(metrics::Q_IMPROVEMENT, "K > 1"),
+    metrics::Writes::when(metrics::Q_A0, "K > 1"),
     metrics::Writes::when(metrics::Q_EVALUATIONS, "K > 1"),
     metrics::Writes::when(metrics::CHOSEN_SHARE, "K > 1"),
     metrics::Writes::when(metrics::RETURN_VARIANT, "K > 1"),
@@ -285,7 +310,7 @@ impl Savo {
             exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
             last_actor_loss: None,
             last_successive_loss: None,
-            selection: Selection::new(k, config, seed),
+            selection: Selection::new(k, SelectionParams::of(config).selection_critic, config, seed),
         }
     }
 
@@ -525,6 +550,14 @@ impl Agent for Savo {
             (metrics::ACTOR_LOSS, &self.last_actor_loss),
             (metrics::SUCCESSIVE_CRITIC_LOSS, &self.last_successive_loss),
         ]);
+        for (metric, opts) in [
+            (metrics::SUMMARY_GRAD_NORM_ACTORS, &mut self.actor_opts),
+            (metrics::SUMMARY_GRAD_NORM_CRITICS, &mut self.critic_opts),
+        ] {
+            if let Some(norm) = opts.take_summary_norm() {
+                out.push(metric.value(norm));
+            }
+        }
         self.selection.drain(&mut out);
         Exploration::report(&mut self.exploration, &mut out);
         out

@@ -168,10 +168,10 @@ impl Optims {
         };
         Self {
             modules: owners.iter().map(|_| adam(lr)).collect(),
-            summary: shared.then(|| adam(own_lr)),
+            summary: shared.then(|| adam(own_lr).tracking_norm()),
             own_summaries: owners
                 .iter()
-                .map(|owns| (*owns && apart).then(|| adam(own_lr)))
+                .map(|owns| (*owns && apart).then(|| adam(own_lr).tracking_norm()))
                 .collect(),
         }
     }
@@ -188,6 +188,19 @@ impl Optims {
             *summary = opt.apply(summary.clone(), grads);
         }
         *module = self.modules[i].apply(module.clone(), grads);
+    }
+
+    /// The mean gradient norm (before clipping) of the summarizers' steps since the last
+    /// call, over the summarizers with an optimizer of their own (the shared one, or each
+    /// module's under `summary_lr`); `None` where none has one or none stepped.
+    pub(super) fn take_summary_norm(&mut self) -> Option<f64> {
+        let norms: Vec<f64> = self
+            .summary
+            .iter_mut()
+            .chain(self.own_summaries.iter_mut().flatten())
+            .filter_map(Optim::take_mean_norm)
+            .collect();
+        (!norms.is_empty()).then(|| norms.iter().sum::<f64>() / norms.len() as f64)
     }
 
     /// Steps the shared summarizer, if there is one, with its share of `grads`.
