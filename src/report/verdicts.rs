@@ -160,7 +160,7 @@ fn settings(env: &str, groups: &[Group]) -> Vec<Comparison> {
                 (true, false) => false,
                 _ => match (va.as_f64(), vb.as_f64()) {
                     (Some(x), Some(y)) => x > y,
-                    _ => va.to_string() > vb.to_string(),
+                    _ => va.to_string().cmp(&vb.to_string()).is_gt(),
                 },
             };
             let (changed, base) = if a_first { (a, b) } else { (b, a) };
