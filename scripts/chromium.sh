@@ -9,12 +9,7 @@ for candidate in "${SAVO_CHROMIUM:-}" chromium chromium-browser google-chrome; d
         exit 0
     fi
 done
-if [[ $(id -u) -ne 0 ]] || ! command -v apt-get >/dev/null; then
-    echo "chromium.sh: no Chromium found and cannot install one (needs root and apt):" \
-        "install Debian's chromium, or set SAVO_CHROMIUM to a Chromium or Chrome binary" >&2
-    exit 1
-fi
-export DEBIAN_FRONTEND=noninteractive
-apt-get update -qq
-apt-get install -y -qq --no-install-recommends chromium fonts-dejavu-core >/dev/null
+"$(dirname "$0")/debian-install.sh" chromium.sh \
+    "install Debian's chromium, or set SAVO_CHROMIUM to a Chromium or Chrome binary" \
+    chromium fonts-dejavu-core
 command -v chromium

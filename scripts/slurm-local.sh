@@ -20,9 +20,8 @@ if command -v sinfo >/dev/null && node_up; then
     exit 0
 fi
 if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
-    export DEBIAN_FRONTEND=noninteractive
-    apt-get update -qq
-    apt-get install -y -qq --no-install-recommends slurm-wlm munge >/dev/null
+    "$(dirname "$0")/debian-install.sh" slurm-local.sh "install Debian's slurm-wlm and munge" \
+        slurm-wlm munge
 fi
 
 # munge: the key, then the daemon (--force: run as root, as these machines do).

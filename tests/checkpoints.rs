@@ -3,52 +3,16 @@
 
 mod common;
 
-use common::{finish, points, query, results, small_overrides, spawn};
+use common::{Stopping, finish, points, query, results, small_overrides, spawn};
 use rand::{Rng, SeedableRng};
 use rusqlite::{Connection, OpenFlags};
-use savo::agent::{QProbe, names};
-use savo::checkpoint::{self, Checkpoint, CheckpointError};
+use savo::agent::names;
+use savo::checkpoint::{self, Checkpoint};
 use savo::nn::DeviceKind;
-use savo::train::{EvalRecord, JobSpec, Recorder, Trained, WriteBody, train};
+use savo::train::{EvalRecord, JobSpec, Trained, train};
 use serde_json::json;
 use std::path::Path;
 use std::time::Duration;
-
-/// Records evaluations and probes; checkpoints and stops at `stop_at`, or resumes from
-/// `resume`.
-#[derive(Default)]
-struct Stopping {
-    key: String,
-    evals: Vec<EvalRecord>,
-    probes: Vec<(u64, String, Vec<f32>)>,
-    stop_at: Option<u64>,
-    resume: Option<Checkpoint>,
-    saved: Option<Vec<u8>>,
-}
-
-impl Recorder for Stopping {
-    fn eval(&mut self, record: EvalRecord) {
-        self.evals.push(record);
-    }
-    fn probe(&mut self, step: u64, _obs: &[f32], probe: QProbe) {
-        self.probes.push((step, probe.critic, probe.values));
-    }
-    fn stop_requested(&self) -> bool {
-        self.saved.is_some()
-    }
-    fn resume(&mut self) -> Option<Checkpoint> {
-        self.resume.take()
-    }
-    fn checkpoint_due(&mut self, step: u64, _stopping: bool) -> bool {
-        self.stop_at.is_some_and(|at| step >= at) && self.saved.is_none()
-    }
-    fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
-        let mut bytes = Vec::new();
-        Checkpoint::write(&mut bytes, &self.key, step, write)?;
-        self.saved = Some(bytes);
-        Ok(())
-    }
-}
 
 /// Runs `job` whole, then stopped at `stop_at` and resumed, and checks both give one curve.
 fn resumes_exactly(job: &JobSpec, stop_at: u64) {

@@ -4,11 +4,11 @@
 
 mod common;
 
-use common::{curve, points, small_overrides};
-use savo::agent::{self, Acting, Agent, AgentContext};
+use common::{agent_on, curve, items, points, small_overrides};
+use savo::agent::{Acting, Agent};
 use savo::config::Checked;
 use savo::env::ActionSet;
-use savo::nn::{Compute, DeviceKind};
+use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
 use serde_json::{Value, json};
 use std::sync::Arc;
@@ -23,26 +23,7 @@ fn config(pairs: &[(&str, Value)]) -> Checked {
 }
 
 fn make(method: &str, config: &Checked, set: Option<Arc<ActionSet>>) -> Box<dyn Agent> {
-    agent::make(
-        method,
-        AgentContext {
-            config,
-            obs_dim: OBS,
-            act_dim: ACT,
-            compute: Compute::new(DeviceKind::Flex).unwrap(),
-            seed: 7,
-            action_set: set,
-        },
-    )
-    .unwrap()
-}
-
-/// 40 items in [-1, 1]^2.
-fn items() -> Arc<ActionSet> {
-    let reps: Vec<f32> = (0..40 * ACT)
-        .map(|i| ((i * 53 % 41) as f32 / 20.0) - 1.0)
-        .collect();
-    Arc::new(ActionSet::new(reps, ACT))
+    agent_on(method, config, (OBS, ACT), set, DeviceKind::Flex).unwrap()
 }
 
 /// Five observations in [-1, 1]^4.

@@ -359,3 +359,20 @@ fn the_list_diagnostics_and_link_ablations_are_recorded() {
         }
     }
 }
+
+/// An evaluation over one episode acts on one row, so the shuffled link has no other state's
+/// list to take and keeps the row's own (it used to panic, narrowing a proposal to no rows).
+#[test]
+fn a_list_evaluated_over_one_episode_runs_its_link_ablations() {
+    let overrides = small_overrides(&[("list_len", json!(3)), ("eval_episodes", json!(1))]);
+    let records = curve(&JobSpec::resolve("savo", "pendulum", 0, &overrides).unwrap());
+    assert_eq!(records.len(), 3);
+    for r in &records {
+        for variant in ["return_zeroed_link", "return_shuffled_link"] {
+            assert!(
+                r.metric(variant).is_some_and(f64::is_finite),
+                "{variant}: {r:?}"
+            );
+        }
+    }
+}

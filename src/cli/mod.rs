@@ -228,6 +228,8 @@ pub fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    #[cfg(all(unix, feature = "wgpu"))]
+    quiet_headless_vulkan();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -237,6 +239,26 @@ pub fn main() -> ExitCode {
         .with_ansi(colour_logs())
         .init();
     exit_with(run(Cli::parse()))
+}
+
+/// On a machine without a desktop session (a server, CI), Mesa's Vulkan drivers look for a
+/// Wayland display and print "XDG_RUNTIME_DIR is invalid or not set" several times per run;
+/// a private empty folder in its place answers them quietly (there is no display either way).
+#[cfg(all(unix, feature = "wgpu"))]
+fn quiet_headless_vulkan() {
+    use std::os::unix::fs::PermissionsExt;
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    // SAFETY: getuid has no preconditions.
+    let dir = std::env::temp_dir().join(format!("savo-runtime-{}", unsafe { libc::getuid() }));
+    let private = std::fs::create_dir_all(&dir)
+        .and_then(|()| std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)));
+    if private.is_ok() {
+        // SAFETY: called from `main` before any thread starts, so nothing reads the
+        // environment meanwhile.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
+    }
 }
 
 /// Colours in the log only on a terminal, and never with `NO_COLOR` set (no-color.org): a log

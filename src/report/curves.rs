@@ -71,6 +71,15 @@ impl Group<'_> {
             .collect()
     }
 
+    /// The mean of each job's values over its run.
+    pub fn run_means(&self) -> Vec<f64> {
+        self.jobs
+            .values()
+            .filter(|curve| !curve.is_empty())
+            .map(|curve| super::stats::mean(&curve.values().copied().collect::<Vec<_>>()))
+            .collect()
+    }
+
     /// The last value of each of this group's jobs that `other` holds too.
     pub fn finals_shared_with(&self, other: &Group) -> Vec<f64> {
         self.jobs
@@ -275,12 +284,19 @@ pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Valu
 /// The entries of `config` whose values differ from `defaults` (numbers compared as numbers).
 fn departures(config: &Value, defaults: &Map<String, Value>) -> Value {
     match config.as_object() {
-        Some(map) => Value::Object(
-            map.iter()
+        Some(map) => {
+            // Sorted, so that builds that stored the keys in other orders agree on the text.
+            let mut kept: Vec<(&String, &Value)> = map
+                .iter()
                 .filter(|(k, v)| !defaults.get(*k).is_some_and(|d| same_value(d, v)))
-                .map(|(k, v)| (k.clone(), v.clone()))
-                .collect(),
-        ),
+                .collect();
+            kept.sort_by_key(|(k, _)| *k);
+            Value::Object(
+                kept.into_iter()
+                    .map(|(k, v)| (k.clone(), v.clone()))
+                    .collect(),
+            )
+        }
         None => config.clone(),
     }
 }
@@ -851,6 +867,21 @@ mod tests {
                 ("savo selection_critic=q1", 2)
             ]
         );
+    }
+
+    /// A build that stored the same keys in another order puts its jobs in the same group.
+    #[test]
+    fn keys_stored_in_another_order_do_not_split_a_group() {
+        let one: Value = serde_json::from_str(r#"{"tau": 0.5, "gamma": 0.5}"#).unwrap();
+        let other: Value = serde_json::from_str(r#"{"gamma": 0.5, "tau": 0.5}"#).unwrap();
+        let points = [
+            point("a", "savo", one, 0, 1.0),
+            point("b", "savo", other, 0, 3.0),
+        ];
+        let refs: Vec<&CurvePoint> = points.iter().collect();
+        let groups = groups_of(&refs);
+        assert_eq!(groups.len(), 1, "{groups:?}");
+        assert_eq!(groups[0].jobs.len(), 2);
     }
 
     #[test]

@@ -98,13 +98,17 @@ pub fn render(
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let finals = store.final_metrics(sweep)?;
-    let actor0 = store.metric_curves(sweep, &metrics::RETURN_VARIANT.named("actor0"))?;
+    let diagnostics = verdicts::Diagnostics {
+        actor0: store.metric_curves(sweep, &metrics::RETURN_VARIANT.named("actor0"))?,
+        q_improvement: store.metric_curves(sweep, metrics::Q_IMPROVEMENT.name)?,
+        q_a0: store.metric_curves(sweep, metrics::Q_A0.name)?,
+    };
     let mut figures = Figures::default();
     curves::render(&points, options.band, out, &mut figures)?;
     curves::render_diagnostics(
         &points,
-        &store.metric_curves(sweep, metrics::Q_IMPROVEMENT.name)?,
-        &actor0,
+        &diagnostics.q_improvement,
+        &diagnostics.actor0,
         options.band,
         out,
         &mut figures,
@@ -115,7 +119,7 @@ pub fn render(
     formats::write_copies(&mut figures, options.copies)?;
     for path in table::render(&points, &finals, out)?
         .into_iter()
-        .chain(verdicts::render(&points, &actor0, out)?)
+        .chain(verdicts::render(&points, &diagnostics, out)?)
     {
         figures.written(path);
     }

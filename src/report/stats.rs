@@ -24,7 +24,8 @@ impl Estimate {
     }
 }
 
-fn mean(values: &[f64]) -> f64 {
+/// The mean of `values` (NaN when there are none).
+pub fn mean(values: &[f64]) -> f64 {
     values.iter().sum::<f64>() / values.len() as f64
 }
 

@@ -3,11 +3,16 @@
 #![allow(dead_code)] // each test binary uses its own share of them
 
 use rusqlite::Connection;
-use savo::nn::DeviceKind;
-use savo::train::{EvalRecord, JobSpec, train};
+use savo::agent::{self, Agent, AgentContext, AgentError, QProbe};
+use savo::checkpoint::{Checkpoint, CheckpointError};
+use savo::config::Checked;
+use savo::env::ActionSet;
+use savo::nn::{Compute, DeviceKind};
+use savo::train::{EvalRecord, JobSpec, Recorder, WriteBody, train};
 use serde_json::{Map, Value, json};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// `pairs` as a hyperparameter map, as a sweep file's table gives them.
@@ -80,9 +85,50 @@ pub fn points(records: &[EvalRecord]) -> Vec<Point> {
 
 /// Every evaluation of `job`.
 pub fn curve(job: &JobSpec) -> Vec<EvalRecord> {
+    curve_on(job, DeviceKind::Flex)
+}
+
+/// Every evaluation of `job` with its networks on `device`.
+pub fn curve_on(job: &JobSpec, device: DeviceKind) -> Vec<EvalRecord> {
     let mut records = Vec::new();
-    train(job, DeviceKind::Flex, &mut records).unwrap();
+    train(job, device, &mut records).unwrap();
     records
+}
+
+/// Records evaluations and probes; checkpoints and stops at `stop_at`, or resumes from
+/// `resume`.
+#[derive(Default)]
+pub struct Stopping {
+    pub key: String,
+    pub evals: Vec<EvalRecord>,
+    pub probes: Vec<(u64, String, Vec<f32>)>,
+    pub stop_at: Option<u64>,
+    pub resume: Option<Checkpoint>,
+    pub saved: Option<Vec<u8>>,
+}
+
+impl Recorder for Stopping {
+    fn eval(&mut self, record: EvalRecord) {
+        self.evals.push(record);
+    }
+    fn probe(&mut self, step: u64, _obs: &[f32], probe: QProbe) {
+        self.probes.push((step, probe.critic, probe.values));
+    }
+    fn stop_requested(&self) -> bool {
+        self.saved.is_some()
+    }
+    fn resume(&mut self) -> Option<Checkpoint> {
+        self.resume.take()
+    }
+    fn checkpoint_due(&mut self, step: u64, _stopping: bool) -> bool {
+        self.stop_at.is_some_and(|at| step >= at) && self.saved.is_none()
+    }
+    fn save_checkpoint(&mut self, step: u64, write: &mut WriteBody) -> Result<(), CheckpointError> {
+        let mut bytes = Vec::new();
+        Checkpoint::write(&mut bytes, &self.key, step, write)?;
+        self.saved = Some(bytes);
+        Ok(())
+    }
 }
 
 /// `savo-sweep ARGS` started in `cwd`, its output captured.
@@ -205,4 +251,34 @@ pub fn files_under(dir: &Path, ext: &str) -> Vec<std::path::PathBuf> {
 pub fn skipped(test: &str, why: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
+}
+
+/// `method` for observations of `obs_dim` and actions of `act_dim` floats (items of `set` on a
+/// discrete task), its networks on `device`, seed 7.
+pub fn agent_on(
+    method: &str,
+    config: &Checked,
+    (obs_dim, act_dim): (usize, usize),
+    set: Option<Arc<ActionSet>>,
+    device: DeviceKind,
+) -> Result<Box<dyn Agent>, AgentError> {
+    agent::make(
+        method,
+        AgentContext {
+            config,
+            obs_dim,
+            act_dim,
+            compute: Compute::new(device).unwrap(),
+            seed: 7,
+            action_set: set,
+        },
+    )
+}
+
+/// 40 items in [-1, 1]^2.
+pub fn items() -> Arc<ActionSet> {
+    let reps: Vec<f32> = (0..40 * 2)
+        .map(|i| ((i * 53 % 41) as f32 / 20.0) - 1.0)
+        .collect();
+    Arc::new(ActionSet::new(reps, 2))
 }

@@ -53,14 +53,18 @@ impl Actors {
             Link::Shuffled => {
                 // Each row's earlier proposals are the next row's (the last takes the first's):
                 // a summary of another state's list, with no random draw.
+                // One row has no other state: its own list stands (narrowing to 0 rows panics).
                 let rows = obs.dims()[0];
+                if rows < 2 {
+                    return self.nth(i, obs, previous);
+                }
                 let rotated: Vec<Tensor<2>> = previous
                     .iter()
                     .map(|p| {
                         Tensor::cat(vec![p.clone().narrow(0, 1, rows - 1), p.clone().narrow(0, 0, 1)], 0)
                     })
                     .collect();
-                self.nth(i, obs, if rows > 1 { &rotated } else { previous })
+                self.nth(i, obs, &rotated)
             }
         }
     }
