@@ -14,8 +14,9 @@ use std::path::{Component, Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 
-/// The page that opens `page` in a frame and, once everything loaded, writes what it found:
-/// how many images the page has and the sources of those that did not load or decode.
+/// The page that opens `page` in a frame 1280 px wide and, once everything loaded, writes
+/// what it found: how many images the page has, the sources of those that did not load or
+/// decode, and of those shown narrower than 560 px (too small to read).
 fn check_page(page: &str) -> String {
     format!(
         r#"<!DOCTYPE html><html><body><pre id="result">pending</pre>
@@ -25,8 +26,9 @@ window.addEventListener('load', () => {{
   const doc = document.getElementById('page').contentDocument;
   const images = Array.from(doc.images);
   const bad = images.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.getAttribute('src'));
-  document.getElementById('result').textContent =
-    'images=' + images.length + ' bad=' + bad.join(',') + ' title=' + doc.title;
+  const narrow = images.filter(i => i.getBoundingClientRect().width < 560).map(i => i.getAttribute('src'));
+  document.getElementById('result').textContent = 'images=' + images.length + ' bad=' +
+    bad.join(',') + ' narrow=' + narrow.join(',') + ' title=' + doc.title;
 }});
 </script></body></html>"#
     )
@@ -161,7 +163,7 @@ fn headless(chromium: &Path, url: &str, args: &[&str]) -> (String, String) {
     )
 }
 
-/// Opens `page` (relative to the server's root): asserts every image loaded, no console
+/// Opens `page` (relative to the server's root): asserts every image loaded and shown at a readable width, no console
 /// message and no missing file, and keeps a screenshot named `shot`. Returns the image count.
 fn open(chromium: &Path, server: &Server, page: &str, shot: &str) -> usize {
     let (dom, log) = headless(
@@ -177,6 +179,10 @@ fn open(chromium: &Path, server: &Server, page: &str, shot: &str) -> usize {
     assert!(
         result.contains(" bad= "),
         "{page}: images that did not load: {result}"
+    );
+    assert!(
+        result.contains(" narrow= "),
+        "{page}: images shown too small to read: {result}"
     );
     assert!(result.contains("title=savo report"), "{page}: {result}");
     let console: Vec<&str> = log.lines().filter(|l| l.contains("CONSOLE")).collect();

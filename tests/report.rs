@@ -6,12 +6,16 @@
 #[global_allocator]
 static ALLOCATOR: savo::memory::CountingAllocator = savo::memory::CountingAllocator;
 
+use plotters::style::RGBColor;
+use resvg::usvg;
 use savo::report::export::{Format, Table, export};
 use savo::report::formats::{Copies, Format as FigureFormat};
+use savo::report::style::is_shade_of;
 use savo::report::{Band, ReportOptions, render};
 use savo::store::Store;
 use savo::sweep::{self, RunOptions, run_sweep};
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Fig. 2 on two tasks, K variants (Fig. 4d), summarizers (8), conditioning (9), two RecSim
@@ -136,6 +140,25 @@ fn every_figure_and_table_from_a_small_database() {
         assert!(out.join(name).exists());
     }
     assert!(index.contains("Fig. 4d: return, wall time") && index.contains("<table>"));
+    // Each image's alt text says what it shows: the paper's figure, the task, the lines.
+    for name in names.iter().filter(|n| n.ends_with(".svg")) {
+        let alt = index
+            .split_once(&format!("<img src=\"{name}\" alt=\""))
+            .and_then(|(_, rest)| rest.split_once('"'))
+            .map(|(alt, _)| alt)
+            .unwrap_or_else(|| panic!("{name} has no alt text"));
+        assert!(!alt.contains(".svg") && alt.len() > 40, "{name}: {alt}");
+        let task = ["landscape", "pendulum", "recsim"]
+            .iter()
+            .any(|t| alt.contains(t));
+        assert!(task, "{name} names no task: {alt}");
+    }
+    assert!(
+        index.contains("<div class=\"tiles\">"),
+        "one-panel figures tiled"
+    );
+    text_inside_canvas(&out, &names);
+    one_look_per_method(&out, &names);
     // The verdict rule applied, with the permutation test beside each interval.
     assert!(
         index.contains("Verdicts: SAVO against each method"),
@@ -284,4 +307,110 @@ fn every_figure_and_table_from_a_small_database() {
     let aggregates = String::from_utf8(aggregates).unwrap();
     assert!(aggregates.starts_with("tasks,method,runs,statistic,point,low,high"));
     assert!(aggregates.contains(",IQM,") && aggregates.contains("P(savo > method)"));
+}
+
+/// Every text of every figure, laid out by resvg in the system's sans-serif (what the PNG
+/// copies and a browser on this machine use), lies inside its canvas: no title, legend or
+/// tick label is cut off.
+fn text_inside_canvas(out: &Path, names: &[String]) {
+    let options = usvg::Options {
+        fontdb: savo::report::fonts::database().unwrap(),
+        ..usvg::Options::default()
+    };
+    for name in names.iter().filter(|n| n.ends_with(".svg")) {
+        let data = std::fs::read(out.join(name)).unwrap();
+        let tree = usvg::Tree::from_data(&data, &options).unwrap();
+        let width = tree.size().width();
+        let mut texts = Vec::new();
+        texts_under(tree.root(), &mut texts);
+        assert!(!texts.is_empty(), "{name}: no text laid out");
+        for (text, left, right) in texts {
+            assert!(
+                left >= -0.5 && right <= width + 0.5,
+                "{name}: {text:?} spans {left:.1}..{right:.1} of a {width} px canvas"
+            );
+        }
+    }
+}
+
+fn texts_under(group: &usvg::Group, texts: &mut Vec<(String, f32, f32)>) {
+    for node in group.children() {
+        match node {
+            usvg::Node::Text(text) => {
+                let words: String = text.chunks().iter().map(|c| c.text()).collect();
+                let bbox = text.abs_bounding_box();
+                texts.push((words, bbox.left(), bbox.right()));
+            }
+            usvg::Node::Group(inner) => texts_under(inner, texts),
+            _ => {}
+        }
+    }
+}
+
+/// Every legend of every figure draws each line in its method's colour (a shade of it for
+/// a method's other settings), and a label has one colour in every figure it appears in.
+fn one_look_per_method(out: &Path, names: &[String]) {
+    let mut seen: BTreeMap<String, (RGBColor, String)> = BTreeMap::new();
+    let mut checked = 0;
+    for name in names.iter().filter(|n| n.ends_with(".svg")) {
+        let svg = std::fs::read_to_string(out.join(name)).unwrap();
+        for (label, color) in legend(&svg) {
+            let method = label.split(' ').next().unwrap();
+            assert!(
+                is_shade_of(color, method),
+                "{name}: {label:?} is drawn in {color:?}, not in {method}'s colour"
+            );
+            let setting = label
+                .trim_end_matches(" (whole list)")
+                .trim_end_matches(" (actor 0 alone)")
+                .to_string();
+            match seen.get(&setting) {
+                Some((before, other)) => assert_eq!(
+                    *before, color,
+                    "{setting:?} differs between {other} and {name}"
+                ),
+                None => {
+                    seen.insert(setting, (color, name.clone()));
+                }
+            }
+            checked += 1;
+        }
+    }
+    assert!(
+        seen.keys().any(|l| l.starts_with("savo ")) && checked > 20,
+        "{checked} legend entries: {seen:?}"
+    );
+}
+
+/// A legend's entries as plotters writes them: a 3 px line sample, then the label's lines
+/// as consecutive texts.
+fn legend(svg: &str) -> Vec<(String, RGBColor)> {
+    let mut entries: Vec<(String, RGBColor)> = Vec::new();
+    let (mut sample, mut open) = (None, false);
+    let mut lines = svg.lines();
+    while let Some(line) = lines.next() {
+        if line.starts_with("<polyline") && line.contains("stroke-width=\"3\"") {
+            open = false;
+            sample = line
+                .split_once("stroke=\"#")
+                .and_then(|(_, rest)| rest.get(..6))
+                .map(|hex| {
+                    let byte = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).unwrap();
+                    RGBColor(byte(0), byte(2), byte(4))
+                });
+        } else if line.starts_with("<text") {
+            let words = lines.next().unwrap_or_default().trim();
+            if let Some(color) = sample.take() {
+                entries.push((words.to_string(), color));
+                open = true;
+            } else if open {
+                let (label, _) = entries.last_mut().expect("an open entry");
+                label.push(' ');
+                label.push_str(words);
+            }
+        } else if !line.starts_with("</text") {
+            (sample, open) = (None, false);
+        }
+    }
+    entries
 }

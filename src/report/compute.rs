@@ -6,6 +6,7 @@ use super::Figures;
 use super::curves::{Group, by_env, groups_of, variants};
 use super::stats::mean_ci;
 use super::style::LineStyle;
+use super::title::Title;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::Result;
 use plotters::prelude::*;
@@ -99,7 +100,16 @@ pub fn render(
             &format!("Fig. 4d, {env}: compute versus K (mean, 95% CI over seeds)"),
             &lines,
         )?;
-        figures.written(path);
+        let methods: Vec<&str> = lines.iter().map(|l| l.0.as_str()).collect();
+        figures.drawn(
+            path,
+            QUANTITIES.len(),
+            format!(
+                "Four panels on {env}, each against K: {}; {} (mean, 95% CI over seeds).",
+                QUANTITIES.join(", "),
+                methods.join(", ")
+            ),
+        );
     }
     if !any {
         figures.skipped(
@@ -111,9 +121,10 @@ pub fn render(
 }
 
 fn draw(path: &Path, title: &str, lines: &[(String, LineStyle, Vec<AtK>)]) -> Result<()> {
-    let root = SVGBackend::new(path, (1200, 420)).into_drawing_area();
+    let heading = Title::fit(title, 20.0, 1200);
+    let root = SVGBackend::new(path, (1200, heading.height() + 380)).into_drawing_area();
     root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 20))?;
+    let root = heading.draw(&root)?;
     let k_max = lines
         .iter()
         .flat_map(|l| l.2.iter().map(|v| v.k))

@@ -5,6 +5,7 @@
 
 use super::stats::mean_ci;
 use super::style::LineStyle;
+use super::title::Title;
 use super::{Figures, band_label};
 use crate::agent::reads_key;
 use crate::config::same_value;
@@ -15,7 +16,7 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use serde_json::{Map, Value};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// What the shaded band around a mean curve shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -55,6 +56,9 @@ pub struct Group<'a> {
     pub env: String,
     pub config: Value,
     pub jobs: BTreeMap<&'a str, BTreeMap<u64, f64>>,
+    /// How this group is drawn in every figure: its method's look for the method's main
+    /// setting in the task, a shade of it for each other setting.
+    pub look: LineStyle,
 }
 
 impl Group<'_> {
@@ -89,8 +93,8 @@ impl Group<'_> {
             .collect()
     }
 
-    /// Mean over seeds at every step, with `band`.
-    pub fn curve(&self, band: Band, style: LineStyle) -> Curve {
+    /// Mean over seeds at every step, with `band`, in the group's look.
+    pub fn curve(&self, band: Band) -> Curve {
         let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
         for curve in self.jobs.values() {
             for (step, r) in curve {
@@ -103,7 +107,7 @@ impl Group<'_> {
             .collect();
         Curve {
             label: self.label.clone(),
-            style,
+            style: self.look,
             points,
         }
     }
@@ -137,7 +141,8 @@ fn band_point(step: u64, values: &[f64], band: Band) -> BandPoint {
 /// Groups one env's points by method and configuration (the keys whose values differ from
 /// the defaults: a job stored by a build that knew fewer keys is in the group of the same
 /// configuration stored by a later one). A label names the method and the keys that differ
-/// between that method's groups, among those the method and task read.
+/// between that method's groups, among those the method and task read. Each method's
+/// [`primary`] group gets the method's look, its other groups shades of it in order.
 pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     type Jobs<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
     let defaults = crate::catalog::schema().default_map();
@@ -155,6 +160,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
         .into_iter()
         .map(|((env, method, config), jobs)| Group {
             label: String::new(),
+            look: LineStyle::of_method(&method),
             method,
             env,
             config: serde_json::from_str(&config).unwrap_or(Value::Null),
@@ -184,12 +190,41 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     for (g, label) in groups.iter_mut().zip(labels) {
         g.label = label;
     }
+    let main: Vec<(String, Value)> = primary(&groups)
+        .iter()
+        .map(|g| (g.method.clone(), g.config.clone()))
+        .collect();
+    let mut others: BTreeMap<String, usize> = BTreeMap::new();
+    for g in &mut groups {
+        if !main.iter().any(|(m, c)| *m == g.method && *c == g.config) {
+            let n = others.entry(g.method.clone()).or_default();
+            *n += 1;
+            g.look = LineStyle::of_variant(&g.method, *n);
+        }
+    }
+    groups
+}
+
+/// `groups` (a subset of one task's jobs, as a diagnostic metric holds them) in the looks
+/// their settings have among all of the task's groups, `all`, so that a setting looks the
+/// same in every figure.
+fn looks_from<'a>(mut groups: Vec<Group<'a>>, all: &[Group]) -> Vec<Group<'a>> {
+    for g in &mut groups {
+        if let Some(same) = all
+            .iter()
+            .find(|a| a.method == g.method && a.config == g.config)
+        {
+            g.look = same.look;
+        }
+    }
     groups
 }
 
 /// Fig. 2's group of each method in one env: the one that differs from the other groups'
 /// most common values in the fewest keys the method reads (a sweep's [[include]] variants
-/// such as other K lose to the grid's own job). Methods in registry order.
+/// such as other K lose to the grid's own job), then the one with most seeds, then the one
+/// nearest the defaults (of two settings run alike, the default's), so that the choice never
+/// rests on the order groups are stored in. Methods in registry order.
 pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
     let defaults = crate::catalog::schema().default_map();
     let keys = varying_keys(&groups.iter().map(|g| &g.config).collect::<Vec<_>>());
@@ -214,13 +249,28 @@ pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
             })
             .count()
     };
+    let from_defaults = |g: &Group| {
+        keys.iter()
+            .filter(|k| reads_key(&g.method, &g.env, k))
+            .filter(|k| {
+                !defaults
+                    .get(*k)
+                    .is_some_and(|d| same_value(d, &setting(&g.config, k, &defaults)))
+            })
+            .count()
+    };
+    let rank = |g: &Group| {
+        (
+            distance(g),
+            std::cmp::Reverse(g.jobs.len()),
+            from_defaults(g),
+        )
+    };
     let mut chosen: Vec<&Group> = Vec::new();
     for g in groups {
         match chosen.iter_mut().find(|c| c.method == g.method) {
             Some(c) => {
-                if (distance(g), std::cmp::Reverse(g.jobs.len()))
-                    < (distance(c), std::cmp::Reverse(c.jobs.len()))
-                {
+                if rank(g) < rank(c) {
                     *c = g;
                 }
             }
@@ -350,46 +400,21 @@ pub fn by_env(points: &[CurvePoint]) -> BTreeMap<&str, Vec<&CurvePoint>> {
 /// The minor grid lines of every chart: faint, so that curves stand out.
 pub const LIGHT_MESH: RGBColor = RGBColor(242, 242, 242);
 
-/// Curves of `groups`: in their methods' styles where each method has one group, told apart
-/// by position where a method has several.
-fn styled_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
-    let several = groups
-        .iter()
-        .any(|g| groups.iter().filter(|o| o.method == g.method).count() > 1);
-    if several {
-        variant_curves(groups, band)
-    } else {
-        method_curves(groups, band)
-    }
-}
-
 /// Fig. 2's curves of one env: each method's main group, named by the method alone.
 fn main_curves(groups: &[Group], band: Band) -> Vec<Curve> {
     primary(groups)
         .into_iter()
         .map(|g| {
-            let mut curve = g.curve(band, LineStyle::of_method(&g.method));
+            let mut curve = g.curve(band);
             curve.label = g.method.clone();
             curve
         })
         .collect()
 }
 
-/// Curves of `groups`, each in its method's style.
-fn method_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
-    groups
-        .iter()
-        .map(|g| g.curve(band, LineStyle::of_method(&g.method)))
-        .collect()
-}
-
-/// Curves of `groups` told apart by position (variants of one method).
-fn variant_curves(groups: &[&Group], band: Band) -> Vec<Curve> {
-    groups
-        .iter()
-        .enumerate()
-        .map(|(i, g)| g.curve(band, LineStyle::nth(i)))
-        .collect()
+/// The curves of `groups`, each in its group's look.
+fn curves_of(groups: &[&Group], band: Band) -> Vec<Curve> {
+    groups.iter().map(|g| g.curve(band)).collect()
 }
 
 /// Writes the learning-curve figures: `fig2_learning_curves.svg`, `fig7_action_set_size.svg`,
@@ -404,15 +429,13 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
         .iter()
         .map(|(env, groups)| Panel::new(env, main_curves(groups, band)))
         .collect();
-    let path = out.join("fig2_learning_curves.svg");
     grid(
-        &path,
+        out.join("fig2_learning_curves.svg"),
         "Fig. 2: evaluation return, each method's main setting",
-        "return",
-        band,
+        ("return", band),
         &panels,
+        figures,
     )?;
-    figures.written(path);
 
     let recsim: Vec<Panel> = groups
         .iter()
@@ -420,15 +443,13 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
         .map(|(env, groups)| Panel::new(env, main_curves(groups, band)))
         .collect();
     if recsim.len() >= 2 {
-        let path = out.join("fig7_action_set_size.svg");
         grid(
-            &path,
+            out.join("fig7_action_set_size.svg"),
             "Fig. 7: RecSim action-set size",
-            "return",
-            band,
+            ("return", band),
             &recsim,
+            figures,
         )?;
-        figures.written(path);
     } else {
         figures.skipped(
             "fig7_action_set_size.svg",
@@ -448,10 +469,7 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
             .iter()
             .flat_map(|(env, groups)| {
                 variants(groups, key).into_iter().map(move |set| {
-                    Panel::new(
-                        &format!("{env}: {}", set[0].method),
-                        variant_curves(&set, band),
-                    )
+                    Panel::new(&format!("{env}: {}", set[0].method), curves_of(&set, band))
                 })
             })
             .collect();
@@ -461,14 +479,12 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
                 &format!("needs groups of a method that differ in `{key}` alone"),
             );
         } else {
-            let path = out.join(file);
-            grid(&path, title, "return", band, &panels)?;
-            figures.written(path);
+            grid(out.join(file), title, ("return", band), &panels, figures)?;
         }
     }
 
     for (env, groups) in &groups {
-        let curves = styled_curves(&groups.iter().collect::<Vec<_>>(), band);
+        let curves = curves_of(&groups.iter().collect::<Vec<_>>(), band);
         one_panel(
             out,
             format!("learning_curves_{env}.svg"),
@@ -493,12 +509,18 @@ pub fn render_diagnostics(
     out: &Path,
     figures: &mut Figures,
 ) -> Result<()> {
+    let returns = by_env(returns);
+    let all: BTreeMap<&str, Vec<Group>> = returns
+        .iter()
+        .map(|(env, points)| (*env, groups_of(points)))
+        .collect();
+    let all_of = |env: &str| all.get(env).map_or(&[][..], Vec::as_slice);
     if improvement.is_empty() {
         figures.skipped("q_improvement_{env}.svg", "no job recorded `q_improvement`");
     }
     for (env, points) in by_env(improvement) {
-        let groups = groups_of(&points);
-        let curves = styled_curves(&groups.iter().collect::<Vec<_>>(), band);
+        let groups = looks_from(groups_of(&points), all_of(env));
+        let curves = curves_of(&groups.iter().collect::<Vec<_>>(), band);
         one_panel(
             out,
             format!("q_improvement_{env}.svg"),
@@ -512,7 +534,6 @@ pub fn render_diagnostics(
     if actor0.is_empty() {
         figures.skipped("actor0_{env}.svg", "no job recorded `return_actor0`");
     }
-    let returns = by_env(returns);
     for (env, alone) in by_env(actor0) {
         let keys: std::collections::HashSet<&str> =
             alone.iter().map(|p| p.job_key.as_str()).collect();
@@ -523,20 +544,17 @@ pub fn render_diagnostics(
             .copied()
             .filter(|p| keys.contains(p.job_key.as_str()))
             .collect();
-        let (full, alone) = (groups_of(&full), groups_of(&alone));
+        let full = looks_from(groups_of(&full), all_of(env));
+        let alone = looks_from(groups_of(&alone), all_of(env));
+        // The group's colour; solid for the whole list, dashed for actor 0 alone.
         let mut curves = Vec::new();
-        for (i, (all, one)) in full.iter().zip(&alone).enumerate() {
-            let style = LineStyle::nth(i);
-            let mut c = all.curve(band, style);
-            c.label = format!("{} (all K)", all.label);
+        for (list, one) in full.iter().zip(&alone) {
+            let mut c = list.curve(band);
+            c.style.dash = None;
+            c.label = format!("{} (whole list)", list.label);
             curves.push(c);
-            let mut c = one.curve(
-                band,
-                LineStyle {
-                    dash: Some((4, 4)),
-                    ..style
-                },
-            );
+            let mut c = one.curve(band);
+            c.style.dash = Some(ACTOR0_DASH);
             c.label = format!("{} (actor 0 alone)", one.label);
             curves.push(c);
         }
@@ -553,6 +571,9 @@ pub fn render_diagnostics(
     Ok(())
 }
 
+/// How Fig. 4b draws actor 0 alone beside its whole list.
+const ACTOR0_DASH: (u32, u32) = (4, 4);
+
 /// Writes `file` in `out`: one panel of `curves` for `env`.
 fn one_panel(
     out: &Path,
@@ -563,10 +584,13 @@ fn one_panel(
     (env, curves): (&str, Vec<Curve>),
     figures: &mut Figures,
 ) -> Result<()> {
-    let path = out.join(file);
-    grid(&path, title, quantity, band, &[Panel::new(env, curves)])?;
-    figures.written(path);
-    Ok(())
+    grid(
+        out.join(file),
+        title,
+        (quantity, band),
+        &[Panel::new(env, curves)],
+        figures,
+    )
 }
 
 /// One panel of a grid: a title and its curves.
@@ -590,8 +614,15 @@ pub fn layout(n: usize) -> (usize, usize) {
     (cols, n.div_ceil(cols).max(1))
 }
 
-/// A grid of learning-curve panels with one legend under them naming every curve once.
-pub fn grid(path: &Path, title: &str, quantity: &str, band: Band, panels: &[Panel]) -> Result<()> {
+/// A grid of learning-curve panels of `quantity` with one legend under them naming every
+/// curve once, written to `path` and recorded in `figures` with what it shows.
+pub fn grid(
+    path: PathBuf,
+    title: &str,
+    (quantity, band): (&str, Band),
+    panels: &[Panel],
+    figures: &mut Figures,
+) -> Result<()> {
     let (cols, rows) = layout(panels.len());
     let mut legend: Vec<(String, LineStyle)> = Vec::new();
     for c in panels.iter().flat_map(|p| &p.curves) {
@@ -601,16 +632,36 @@ pub fn grid(path: &Path, title: &str, quantity: &str, band: Band, panels: &[Pane
     }
     let w = 460 * cols as u32;
     let key_layout = Legend::new(&legend, w);
-    let h = 340 * rows as u32 + 40 + key_layout.height();
-    let root = SVGBackend::new(path, (w, h)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 22))?;
-    let (body, key) = root.split_vertically(340 * rows as u32);
-    for (area, panel) in body.split_evenly((rows, cols)).iter().zip(panels) {
-        draw_panel(area, &panel.title, quantity, band, &panel.curves)?;
+    let heading = Title::fit(title, 22.0, w);
+    let h = heading.height() + 340 * rows as u32 + key_layout.height();
+    {
+        let root = SVGBackend::new(&path, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let root = heading.draw(&root)?;
+        let (body, key) = root.split_vertically(340 * rows as u32);
+        for (area, panel) in body.split_evenly((rows, cols)).iter().zip(panels) {
+            draw_panel(area, &panel.title, quantity, band, &panel.curves)?;
+        }
+        key_layout.draw(&key)?;
+        root.present()?;
     }
-    key_layout.draw(&key)?;
-    root.present()?;
+    let tasks: Vec<&str> = panels.iter().map(|p| p.title.as_str()).collect();
+    let lines: Vec<&str> = legend.iter().map(|(l, _)| l.as_str()).collect();
+    figures.drawn(
+        path,
+        panels.len(),
+        format!(
+            "{} on {}: {} ({}).",
+            if panels.len() == 1 {
+                "One panel"
+            } else {
+                "Panels"
+            },
+            tasks.join(", "),
+            lines.join(", "),
+            band_label(band)
+        ),
+    );
     Ok(())
 }
 
@@ -635,6 +686,8 @@ fn draw_panel(
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 16))
         .margin(10)
+        // Room for the last step's label, centred on the plot's right edge.
+        .margin_right(24)
         .x_label_area_size(36)
         .y_label_area_size(56)
         .build_cartesian_2d(0u64..x_max, (y_min - pad)..(y_max + pad))?;
@@ -824,14 +877,14 @@ mod tests {
         let groups = groups_of(&refs);
         let labels: Vec<&str> = groups.iter().map(|g| g.label.as_str()).collect();
         assert_eq!(labels, ["cem", "savo list_len=3", "savo list_len=5", "td3"]);
-        let curve = groups[1].curve(Band::Std, LineStyle::nth(0));
+        let curve = groups[1].curve(Band::Std);
         let first = curve.points[0];
         assert_eq!((first.step, first.mean, first.seeds), (0, 2.0, 2));
         // n-1 standard deviation of [1, 3].
         assert!((first.high - first.mean - 2f64.sqrt()).abs() < 1e-12);
-        let se = groups[1].curve(Band::Se, LineStyle::nth(0)).points[0];
+        let se = groups[1].curve(Band::Se).points[0];
         assert!((se.high - se.mean - 1.0).abs() < 1e-12);
-        let ci = groups[1].curve(Band::Ci, LineStyle::nth(0)).points[0];
+        let ci = groups[1].curve(Band::Ci).points[0];
         assert!(ci.low >= 1.0 && ci.high <= 3.0 && ci.low < ci.high);
         // Fig. 2 takes K = 3 (the common value) for savo; list_len varies for savo alone.
         let main: Vec<&str> = primary(&groups).iter().map(|g| g.label.as_str()).collect();
@@ -867,6 +920,26 @@ mod tests {
                 ("savo selection_critic=q1", 2)
             ]
         );
+    }
+
+    /// Of two settings run alike (as many seeds, neither the sweep's grid value), Fig. 2 takes
+    /// the default's, whichever is stored first.
+    #[test]
+    fn of_two_settings_run_alike_the_main_one_is_the_defaults() {
+        let default = crate::catalog::schema().default_map()["selection_critic"].clone();
+        assert_eq!(default, json!("q1"));
+        for order in [["q1", "min_twin"], ["min_twin", "q1"]] {
+            let points: Vec<CurvePoint> = order
+                .iter()
+                .map(|c| point(c, "savo", json!({ "selection_critic": c }), 0, 1.0))
+                .collect();
+            let refs: Vec<&CurvePoint> = points.iter().collect();
+            let groups = groups_of(&refs);
+            let main = primary(&groups);
+            assert_eq!(main.len(), 1);
+            assert_eq!(main[0].setting("selection_critic"), default, "{order:?}");
+            assert_eq!(main[0].look, LineStyle::of_method("savo"));
+        }
     }
 
     /// A build that stored the same keys in another order puts its jobs in the same group.
@@ -932,7 +1005,7 @@ mod tests {
         );
         let svg = std::fs::read_to_string(&figures.written[1]).unwrap();
         assert!(
-            svg.contains("(all K)") && svg.contains("(actor 0 alone)"),
+            svg.contains("(whole list)") && svg.contains("(actor 0 alone)"),
             "{svg}"
         );
         assert!(!svg.contains("td3"), "td3 records no actor 0 alone");

@@ -7,10 +7,9 @@
 //! plus any folder named by `SAVO_FONT_DIR`.
 
 use super::Figures;
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
 use resvg::{tiny_skia, usvg};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// A file format `report` writes its figures in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -52,7 +51,7 @@ pub fn write_copies(figures: &mut Figures, copies: Copies) -> Result<()> {
         return Ok(());
     }
     let options = usvg::Options {
-        fontdb: Arc::new(fonts()?),
+        fontdb: super::fonts::database()?,
         ..usvg::Options::default()
     };
     let svgs: Vec<PathBuf> = figures
@@ -71,41 +70,6 @@ pub fn write_copies(figures: &mut Figures, copies: Copies) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// The system's fonts (and `SAVO_FONT_DIR`'s), with a sans-serif family that exists: plotters
-/// writes `font-family="sans-serif"`, which fontdb maps to Arial unless told otherwise.
-fn fonts() -> Result<usvg::fontdb::Database> {
-    let mut db = usvg::fontdb::Database::new();
-    db.load_system_fonts();
-    if let Some(dir) = std::env::var_os("SAVO_FONT_DIR") {
-        db.load_fonts_dir(dir);
-    }
-    let families: Vec<String> = db
-        .faces()
-        .flat_map(|face| face.families.iter().map(|(name, _)| name.clone()))
-        .collect();
-    let sans = [
-        "DejaVu Sans",
-        "Liberation Sans",
-        "Arial",
-        "Noto Sans",
-        "FreeSans",
-    ]
-    .into_iter()
-    .find(|want| families.iter().any(|f| f == want))
-    .map(str::to_string)
-    .or_else(|| families.first().cloned());
-    match sans {
-        Some(family) => {
-            db.set_sans_serif_family(family);
-            Ok(db)
-        }
-        None => bail!(
-            "no font found for the PNG and PDF figures' text: install one (Debian: apt-get \
-             install fonts-dejavu-core) or point SAVO_FONT_DIR at a folder of .ttf files"
-        ),
-    }
 }
 
 fn parse(svg: &Path, options: &usvg::Options) -> Result<usvg::Tree> {

@@ -22,7 +22,9 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
          <title>savo report</title>\n<style>\n\
          body { font-family: sans-serif; max-width: 1280px; margin: 2em auto; padding: 0 1em; }\n\
-         figure { margin: 2em 0; } img { max-width: 100%; border: 1px solid #ddd; }\n\
+         figure { margin: 2em 0; } img { width: 100%; height: auto; border: 1px solid #ddd; }\n\
+         .tiles { display: grid; grid-template-columns: repeat(auto-fit, minmax(560px, 1fr)); \
+         gap: 0 2em; }\n\
          table { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }\n\
          td, th { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; }\n\
          </style>\n</head>\n<body>\n",
@@ -46,8 +48,21 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
         },
         today()
     );
+    // Figures of several panels take the page's width; runs of one-panel figures share it
+    // in tiles, a lone one taking it all.
     let names = figures.names();
+    let mut in_tiles = false;
     for name in names.iter().filter(|n| n.ends_with(".svg")) {
+        let shown = figures.shows.get(name);
+        let tile = shown.is_some_and(|s| s.panels == 1);
+        if tile != in_tiles {
+            html.push_str(if tile {
+                "<div class=\"tiles\">\n"
+            } else {
+                "</div>\n"
+            });
+            in_tiles = tile;
+        }
         let stem = name.trim_end_matches(".svg");
         let copies: String = ["png", "pdf"]
             .iter()
@@ -55,13 +70,20 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
             .filter(|copy| names.contains(copy))
             .map(|copy| format!(", <a href=\"{0}\">{0}</a>", escape(&copy)))
             .collect();
+        let described = match shown {
+            Some(shown) => format!("{}. {}", caption(name), shown.what),
+            None => caption(name),
+        };
         let _ = writeln!(
             html,
-            "<figure>\n<img src=\"{0}\" alt=\"{0}\">\n<figcaption>{1} (<code>{0}</code>{2})</figcaption>\n</figure>",
+            "<figure>\n<img src=\"{0}\" alt=\"{1}\">\n<figcaption>{1} (<code>{0}</code>{2})</figcaption>\n</figure>",
             escape(name),
-            escape(&caption(name)),
+            escape(&described),
             copies
         );
+    }
+    if in_tiles {
+        html.push_str("</div>\n");
     }
     for (name, title) in [
         ("final_returns.md", "Final returns"),
@@ -100,7 +122,7 @@ pub fn caption(name: &str) -> String {
     } else if let Some(env) = rest("q_improvement_") {
         format!("Fig. 4a: how much the executed proposal's Q1 exceeds a_0's, on {env}")
     } else if let Some(env) = rest("actor0_") {
-        format!("Fig. 4b: SAVO's whole list against its actor 0 alone, on {env}")
+        format!("Fig. 4b: each method's whole list against its actor 0 alone, on {env}")
     } else if stem == "fig4c_performance_profiles" {
         "Fig. 4c: performance profiles over the tasks (rliable), with bands".into()
     } else if let Some(env) = rest("fig4d_compute_vs_k_") {

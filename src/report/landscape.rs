@@ -5,6 +5,7 @@
 
 use super::Figures;
 use super::curves::{Group, groups_of, layout, primary};
+use super::title::Title;
 use crate::store::{CurvePoint, ProbeRow};
 use anyhow::Result;
 use plotters::coord::Shift;
@@ -57,12 +58,16 @@ pub fn render(probes: &[ProbeRow], out: &Path, figures: &mut Figures) -> Result<
             critics.sort_by_key(|p| p.critic.trim_start_matches('q').parse::<usize>().ok());
             let path = out.join(format!("q_landscape_{env}_{}.svg", group.method));
             let seed = critics[0].seed;
-            draw(
-                &path,
-                &format!("{env}, {} (seed {seed}) at step {last}", group.label),
-                &critics,
-            )?;
-            figures.written(path);
+            let title = format!("{env}, {} (seed {seed}) at step {last}", group.label);
+            let panels = draw(&path, &title, &critics)?;
+            figures.drawn(
+                path,
+                panels,
+                format!(
+                    "{title}: each critic's Q over the action space, with the list's \
+                     proposals marked."
+                ),
+            );
         }
     }
     Ok(())
@@ -82,7 +87,8 @@ fn axis(i: usize, grid: usize) -> f64 {
     -1.0 + 2.0 * i as f64 / (grid - 1).max(1) as f64
 }
 
-fn draw(path: &Path, title: &str, critics: &[&ProbeRow]) -> Result<()> {
+/// Draws the landscapes of `critics` in `path`; returns how many panels it drew.
+fn draw(path: &Path, title: &str, critics: &[&ProbeRow]) -> Result<usize> {
     // One panel per critic, and the primary critic again with every proposal.
     let mut panels: Vec<(String, &ProbeRow, Vec<usize>)> = critics
         .iter()
@@ -105,10 +111,11 @@ fn draw(path: &Path, title: &str, critics: &[&ProbeRow]) -> Result<()> {
         ));
     }
     let (cols, rows) = layout(panels.len());
-    let root =
-        SVGBackend::new(path, (380 * cols as u32, 360 * rows as u32 + 40)).into_drawing_area();
+    let heading = Title::fit(title, 20.0, 380 * cols as u32);
+    let size = (380 * cols as u32, 360 * rows as u32 + heading.height());
+    let root = SVGBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 20))?;
+    let root = heading.draw(&root)?;
     for (area, (name, probe, shown)) in root.split_evenly((rows, cols)).iter().zip(&panels) {
         if probe.dims == 2 {
             heatmap(area, name, probe, shown)?;
@@ -117,7 +124,7 @@ fn draw(path: &Path, title: &str, critics: &[&ProbeRow]) -> Result<()> {
         }
     }
     root.present()?;
-    Ok(())
+    Ok(panels.len())
 }
 
 fn range(values: &[f64]) -> (f64, f64) {

@@ -8,6 +8,7 @@
 pub mod compute;
 pub mod curves;
 pub mod export;
+pub mod fonts;
 pub mod formats;
 pub mod index;
 pub mod landscape;
@@ -16,6 +17,7 @@ pub mod stats;
 pub mod style;
 pub mod table;
 pub mod ticks;
+pub mod title;
 pub mod verdicts;
 
 pub use curves::Band;
@@ -42,11 +44,30 @@ pub struct ReportOptions {
 pub struct Figures {
     pub written: Vec<PathBuf>,
     pub skipped: Vec<String>,
+    /// What each figure shows, by file name: the index's alt text, caption and layout.
+    pub shows: std::collections::BTreeMap<String, Shown>,
+}
+
+/// What one figure shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shown {
+    /// Its panels, tasks and lines, in a sentence or two.
+    pub what: String,
+    pub panels: usize,
 }
 
 impl Figures {
     pub fn written(&mut self, path: PathBuf) {
         self.written.push(path);
+    }
+
+    /// Records a figure of `panels` panels written to `path` and `what` it shows.
+    pub fn drawn(&mut self, path: PathBuf, panels: usize, what: String) {
+        if let Some(name) = path.file_name() {
+            let name = name.to_string_lossy().into_owned();
+            self.shows.insert(name, Shown { what, panels });
+        }
+        self.written(path);
     }
 
     pub fn skipped(&mut self, name: &str, missing: &str) {

@@ -13,6 +13,7 @@ use super::Figures;
 use super::curves::{Group, by_env, groups_of, method_rank, primary};
 use super::stats::percentile;
 use super::style::LineStyle;
+use super::title::Title;
 use crate::store::CurvePoint;
 use anyhow::{Context, Result};
 use plotters::prelude::*;
@@ -543,7 +544,21 @@ pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figu
     figures.written(csv_path);
     let path = out.join("fig4c_performance_profiles.svg");
     draw_profiles(&path, &sets)?;
-    figures.written(path);
+    let panels: Vec<String> = sets
+        .iter()
+        .map(|set| {
+            let methods: Vec<&str> = set.profiles.iter().map(|(m, _)| m.as_str()).collect();
+            format!("over {}: {}", set.tasks.join(", "), methods.join(", "))
+        })
+        .collect();
+    figures.drawn(
+        path,
+        sets.len(),
+        format!(
+            "The fraction of runs whose normalized score exceeds tau, with 95% CI bands, {}.",
+            panels.join("; ")
+        ),
+    );
     Ok(())
 }
 
@@ -552,12 +567,15 @@ fn cell(v: &Interval) -> String {
 }
 
 fn draw_profiles(path: &Path, sets: &[TaskSet]) -> Result<()> {
-    let root = SVGBackend::new(path, (560 * sets.len() as u32, 470)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let root = root.titled(
+    let width = 560 * sets.len() as u32;
+    let heading = Title::fit(
         "Fig. 4c: performance profiles (fraction of runs above tau, 95% CI)",
-        ("sans-serif", 20),
-    )?;
+        20.0,
+        width,
+    );
+    let root = SVGBackend::new(path, (width, heading.height() + 430)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = heading.draw(&root)?;
     for (area, set) in root.split_evenly((1, sets.len())).iter().zip(sets) {
         let (body, key) = area.split_vertically(330);
         let tau_max = set.taus.last().copied().unwrap_or(1.0);

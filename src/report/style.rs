@@ -1,6 +1,8 @@
 //! One look per method across every figure: a colour from a ten-colour palette (Tableau 10,
 //! in registry order) and a dash pattern for each further five methods (solid, dashed, dotted,
-//! long dashes), so that twenty methods stay apart, in colour and in print.
+//! long dashes), so that twenty methods stay apart, in colour and in print. A method's other
+//! settings in one task (other K, another summarizer) keep its colour, darker or lighter, with
+//! a dash pattern of their own.
 
 use crate::agent::entries;
 use plotters::prelude::*;
@@ -28,14 +30,6 @@ pub struct LineStyle {
 }
 
 impl LineStyle {
-    /// The `i`th of a sequence of lines with no method identity (variants of one method).
-    pub fn nth(i: usize) -> Self {
-        Self {
-            color: PALETTE[i % PALETTE.len()],
-            dash: (i / PALETTE.len() % 2 == 1).then_some((8, 4)),
-        }
-    }
-
     /// The style of `method` in every figure; unknown names get a grey dotted line.
     pub fn of_method(method: &str) -> Self {
         match entries().iter().position(|m| m.name == method) {
@@ -44,6 +38,27 @@ impl LineStyle {
                 color: RGBColor(90, 90, 90),
                 dash: Some((2, 3)),
             },
+        }
+    }
+
+    /// The look of `method`'s `n`th other setting in a task (`n` from 1; 0 is its main
+    /// setting, [`Self::of_method`]): the method's colour shaded toward black or white and a
+    /// dash pattern, so that twelve settings of one method all differ, and none takes the
+    /// look of another method.
+    pub fn of_variant(method: &str, n: usize) -> Self {
+        const DASHES: [Option<(u32, u32)>; 4] = [Some((8, 4)), Some((2, 3)), Some((14, 4)), None];
+        const SHADES: [f64; 3] = [-0.35, 0.4, -0.6];
+        let base = Self::of_method(method);
+        if n == 0 {
+            return base;
+        }
+        let (dash, shade) = (
+            (n - 1) % DASHES.len(),
+            (n - 1) / DASHES.len() % SHADES.len(),
+        );
+        Self {
+            color: shaded(base.color, SHADES[shade]),
+            dash: DASHES[dash],
         }
     }
 
@@ -78,6 +93,18 @@ impl LineStyle {
     }
 }
 
+/// `color` moved toward white (`by` > 0) or black (`by` < 0) by the fraction `|by|`.
+fn shaded(color: RGBColor, by: f64) -> RGBColor {
+    let toward = if by > 0.0 { 255.0 } else { 0.0 };
+    let move_ = |c: u8| (f64::from(c) + (toward - f64::from(c)) * by.abs()).round() as u8;
+    RGBColor(move_(color.0), move_(color.1), move_(color.2))
+}
+
+/// Whether `color` is `method`'s colour or one of its shades ([`LineStyle::of_variant`]).
+pub fn is_shade_of(color: RGBColor, method: &str) -> bool {
+    (0..=12).any(|n| LineStyle::of_variant(method, n).color == color)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,5 +128,26 @@ mod tests {
         }
         let savo = entries().iter().position(|m| m.name == "savo").unwrap();
         assert_eq!(LineStyle::of_method("savo"), LineStyle::of_registered(savo));
+    }
+
+    #[test]
+    fn a_methods_settings_keep_its_colour_family_and_differ_from_every_other_look() {
+        let methods: Vec<&str> = entries().iter().map(|m| m.name).collect();
+        let mut looks: Vec<(String, LineStyle)> = Vec::new();
+        for method in &methods {
+            for n in 0..=12 {
+                let look = LineStyle::of_variant(method, n);
+                assert!(is_shade_of(look.color, method));
+                if let Some((other, _)) = looks.iter().find(|(_, l)| *l == look) {
+                    panic!("{method} setting {n} looks like {other}");
+                }
+                looks.push((format!("{method} setting {n}"), look));
+            }
+        }
+        assert_eq!(
+            LineStyle::of_variant("savo", 0),
+            LineStyle::of_method("savo")
+        );
+        assert!(!is_shade_of(LineStyle::of_method("td3").color, "savo"));
     }
 }
