@@ -66,7 +66,7 @@ pub fn text_width(text: &str, px: f32) -> f32 {
     let svg = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"10\" height=\"10\"><text x=\"0\" \
          y=\"{px}\" font-family=\"sans-serif\" font-size=\"{px}\">{}</text></svg>",
-        escape(text)
+        super::index::escape(text)
     );
     let options = usvg::Options {
         fontdb,
@@ -89,12 +89,6 @@ fn widest_text(group: &usvg::Group) -> Option<f32> {
             _ => None,
         })
         .reduce(f32::max)
-}
-
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
 }
 
 #[cfg(test)]

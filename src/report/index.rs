@@ -182,7 +182,8 @@ fn markdown_to_html(text: &str) -> String {
     html
 }
 
-fn escape(text: &str) -> String {
+/// `text` safe inside HTML and SVG text and attribute values.
+pub(super) fn escape(text: &str) -> String {
     text.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
