@@ -27,7 +27,7 @@ use thiserror::Error;
 /// Format 6: `td3` is an agent of its own, no longer SAVO's with K = 1.
 /// Format 7: each optimizer saves its gradient-norm log (SAVO's summarizers keep one) and the
 /// selection its sum of Q1(s, a_0).
-pub const FORMAT_VERSION: u32 = 7;
+pub const FORMAT_VERSION: u32 = 8;
 const MAGIC: &[u8; 8] = b"SAVOCKPT";
 const HASH_LEN: usize = 32;
 

@@ -232,6 +232,17 @@ pub const CHOSEN_SHARE: Metric = Metric::family(
     "fraction",
     "how often proposal i was executed, over the training actions chosen since the previous evaluation (only i = 0 beyond 16 candidates)",
 );
+pub const SATURATED_SHARE: Metric = Metric::family(
+    "saturated_share_",
+    "i",
+    "fraction",
+    "the share of proposal i's coordinates at the edge of the actor's tanh (abs(a) >= 1 - 1e-6, where 1 - a^2 < 2e-6 passes back almost none of its gradient), before exploration noise, over the training actions since the previous evaluation",
+);
+pub const DISTINCT_PROPOSALS: Metric = Metric::single(
+    "distinct_proposals",
+    "count",
+    "how many different actions the list offered, on average over the training actions chosen since the previous evaluation (lists of 2 to 16; on discrete tasks counted after the 1-NN mapping, so proposals that fall on one item count once): K when every proposal differs, 1 when the list collapses onto one action",
+);
 pub const EVAL_CHOSEN_SHARE: Metric = Metric::family(
     "eval_chosen_share_",
     "i",
@@ -291,6 +302,8 @@ pub const REGISTRY: &[Metric] = &[
     Q_A0,
     Q_EVALUATIONS,
     CHOSEN_SHARE,
+    DISTINCT_PROPOSALS,
+    SATURATED_SHARE,
     EVAL_CHOSEN_SHARE,
     Q1_BIAS,
     TWIN_GAP,

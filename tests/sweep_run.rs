@@ -115,7 +115,7 @@ fn failing_jobs_are_recorded_and_the_sweep_goes_on() {
         .failures(None)
         .unwrap()
         .into_iter()
-        .map(|f| f.3)
+        .map(|f| f.error)
         .collect();
     assert!(
         errors

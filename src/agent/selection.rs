@@ -37,6 +37,9 @@ pub(super) struct Selection {
     q_improvement: f64,
     /// The sum of Q1(s, a_0) over the same rows.
     q_first: f64,
+    /// The sum over the same rows of how many distinct actions the list offered (lists of at
+    /// most `TRACED_PROPOSALS`).
+    distinct: u64,
     rows: u64,
     chosen: Vec<u64>,
     epsilon: EpsilonSchedule,
@@ -80,6 +83,7 @@ impl Persist for Selection {
     fn persist(&mut self, snapshot: &mut Snapshot) -> Result<(), CheckpointError> {
         snapshot.value(&mut self.q_improvement)?;
         snapshot.value(&mut self.q_first)?;
+        snapshot.value(&mut self.distinct)?;
         snapshot.value(&mut self.rows)?;
         snapshot.value(&mut self.chosen)?;
         snapshot.value(&mut self.explored)?;
@@ -94,6 +98,7 @@ impl Selection {
         metrics::Writes::always(metrics::Q_A0),
         metrics::Writes::always(metrics::Q_EVALUATIONS),
         metrics::Writes::always(metrics::CHOSEN_SHARE),
+        metrics::Writes::when(metrics::DISTINCT_PROPOSALS, "a list of 2 to 16 proposals"),
     ];
 
     /// What the trainer diagnoses from the traces of evaluation's choices (`list_eval`).
@@ -115,6 +120,7 @@ impl Selection {
             critic,
             q_improvement: 0.0,
             q_first: 0.0,
+            distinct: 0,
             rows: 0,
             chosen: vec![0; k],
             epsilon: EpsilonSchedule::selection(config),
@@ -167,7 +173,8 @@ impl Selection {
                 .collect()
         };
         let q = head(false);
-        let traced = !exploring && proposals.len() <= TRACED_PROPOSALS;
+        let short = proposals.len() <= TRACED_PROPOSALS;
+        let traced = !exploring && short;
         let q2 = (traced || self.critic == SelectionCritic::MinTwin).then(|| head(true));
         // What the argmax reads: Q1 itself, or the twin minimum row by row.
         let twin_min: Option<Vec<Vec<f32>>> = match (self.critic, &q2) {
@@ -201,6 +208,9 @@ impl Selection {
                 self.q_improvement += f64::from(q[best][r] - q[0][r]);
                 self.q_first += f64::from(q[0][r]);
                 self.chosen[best] += 1;
+                if short {
+                    self.distinct += distinct_rows(proposals, r, act_dim) as u64;
+                }
             }
             chosen.push(best);
         }
@@ -237,11 +247,26 @@ impl Selection {
         for (i, c) in self.chosen.iter().take(shown).enumerate() {
             out.push(metrics::CHOSEN_SHARE.nth(i, *c as f64 / rows));
         }
+        if k <= TRACED_PROPOSALS {
+            out.push(metrics::DISTINCT_PROPOSALS.value(self.distinct as f64 / rows));
+        }
         self.q_improvement = 0.0;
         self.q_first = 0.0;
+        self.distinct = 0;
         self.rows = 0;
         self.chosen.fill(0);
     }
+}
+
+/// How many different actions (bit for bit) the proposals hold in row `r`: on a discrete task,
+/// after the 1-NN mapping, how many different items the list offers there.
+fn distinct_rows(proposals: &[Vec<f32>], r: usize, d: usize) -> usize {
+    let row =
+        |a: &[f32]| -> Vec<u32> { a[r * d..(r + 1) * d].iter().map(|x| x.to_bits()).collect() };
+    let mut rows: Vec<Vec<u32>> = proposals.iter().map(|a| row(a)).collect();
+    rows.sort_unstable();
+    rows.dedup();
+    rows.len()
 }
 
 /// Row r of the result is row r of `proposals[chosen[r]]` (each proposal row-major).
@@ -423,5 +448,33 @@ mod tests {
             (share - 1.0).abs() < 1e-12,
             "shares of training rows: {share}"
         );
+    }
+
+    #[test]
+    fn distinct_proposals_counts_the_different_actions_a_list_offers() {
+        let device = Device::flex();
+        let critic = TwinCritic::new(2, 2, &[8], &mut ChaCha8Rng::seed_from_u64(2), &device);
+        let obs = matrix(vec![0.3, -0.2, 0.5, 0.1], 2, 2, &device);
+        // Row 0: all three proposals on one action (as three proposals on one item after the
+        // 1-NN mapping); row 1: three different actions, two of them sharing a coordinate.
+        let proposals = vec![
+            vec![0.5, -0.5, 0.1, 0.2],
+            vec![0.5, -0.5, 0.1, 0.3],
+            vec![0.5, -0.5, 0.4, 0.2],
+        ];
+        let config = TrainConfig {
+            selection_epsilon: 0.0,
+            ..TrainConfig::default()
+        };
+        let mut selection = Selection::new(3, SelectionCritic::Q1, &config, 0);
+        selection.choose(&critic, &obs, &proposals, true);
+        selection.choose(&critic, &obs, &proposals, false);
+        let mut out = Vec::new();
+        selection.drain(&mut out);
+        let distinct = out
+            .iter()
+            .find(|(name, _)| name == "distinct_proposals")
+            .map(|(_, v)| *v);
+        assert_eq!(distinct, Some(2.0), "(1 + 3) / 2 training rows: {out:?}");
     }
 }

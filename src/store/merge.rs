@@ -1,7 +1,7 @@
 //! Merging shard databases (one per Slurm array task) into one: idempotent, and refused
 //! before anything is written when a job key's configuration differs between the two.
 
-use super::{RESULT_TABLES, Store, StoreError};
+use super::{RESULT_TABLES, Store, StoreError, parse_json};
 use crate::config::same_value;
 use rusqlite::params;
 use serde_json::Value;
@@ -61,7 +61,7 @@ impl Store {
     }
 
     fn merge_attached(&mut self, shard: &Path) -> Result<MergeReport, StoreError> {
-        let conflicts = self.config_conflicts()?;
+        let conflicts = self.config_conflicts(shard)?;
         if !conflicts.is_empty() {
             return Err(StoreError::ConfigConflict {
                 path: shard.to_path_buf(),
@@ -140,8 +140,8 @@ impl Store {
 
     /// Keys stored in both databases whose method, env, seed or a configuration value both
     /// hold differ (a key present in only one config, from another savo version, is not a
-    /// difference).
-    fn config_conflicts(&self) -> Result<Vec<String>, StoreError> {
+    /// difference). A config that is not JSON, in either, is an error naming its job.
+    fn config_conflicts(&self, shard: &Path) -> Result<Vec<String>, StoreError> {
         let mut stmt = self
             .conn
             .prepare(
@@ -166,8 +166,8 @@ impl Store {
         let mut conflicts = Vec::new();
         for row in rows {
             let (key, same_identity, theirs, ours) = row.map_err(|e| self.err(e))?;
-            let parse = |text: &str| serde_json::from_str::<Value>(text).unwrap_or(Value::Null);
-            let (theirs, ours) = (parse(&theirs), parse(&ours));
+            let theirs: Value = parse_json(shard, &key, "config", &theirs)?;
+            let ours: Value = parse_json(&self.path, &key, "config", &ours)?;
             let agree = match (theirs.as_object(), ours.as_object()) {
                 (Some(a), Some(b)) => a
                     .iter()

@@ -17,7 +17,7 @@ mod schema;
 mod writes;
 
 pub use merge::MergeReport;
-pub use queries::{DoneJob, JobRow, JobValues, StoredEval, StoredNumbers};
+pub use queries::{DoneJob, FailedJob, JobRow, JobValues, StoredEval, StoredNumbers};
 use schema::{MIGRATIONS, SCHEMA};
 
 pub const SCHEMA_VERSION: i64 = 6;
@@ -43,6 +43,14 @@ pub enum StoreError {
     NewerSchema { path: PathBuf, found: i64 },
     #[error("no database at {path}")]
     Missing { path: PathBuf },
+    #[error("database {path}: job {job_key}'s stored {column} is not valid JSON of its kind")]
+    CorruptJson {
+        path: PathBuf,
+        job_key: String,
+        column: &'static str,
+        #[source]
+        source: serde_json::Error,
+    },
     #[error("cannot merge {path} into itself")]
     MergeIntoItself { path: PathBuf },
     #[error(
@@ -51,6 +59,23 @@ pub enum StoreError {
         keys.join(", ")
     )]
     ConfigConflict { path: PathBuf, keys: Vec<String> },
+}
+
+/// A value stored as JSON text in column `column` of job `job_key`'s rows in the database at
+/// `path`, parsed: an error naming the job and the column when the text is not JSON of that
+/// shape, rather than a default that a report would draw.
+fn parse_json<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    job_key: &str,
+    column: &'static str,
+    text: &str,
+) -> Result<T, StoreError> {
+    serde_json::from_str(text).map_err(|source| StoreError::CorruptJson {
+        path: path.to_path_buf(),
+        job_key: job_key.to_string(),
+        column,
+        source,
+    })
 }
 
 /// The tables of what a job's attempt produced, cleared when another attempt starts.

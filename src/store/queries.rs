@@ -1,14 +1,17 @@
 //! What reports, `status` and `list` read.
 
-use super::{CurvePoint, JobFinal, ProbeRow, Rates, RunningJob, Status, Store, StoreError};
+use super::{
+    CurvePoint, JobFinal, ProbeRow, Rates, RunningJob, Status, Store, StoreError, parse_json,
+};
 use rusqlite::OptionalExtension;
 use rusqlite::types::FromSql;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 impl Store {
-    /// Job counts per status, for one sweep or all jobs.
-    pub fn summary(&self, sweep: Option<&str>) -> Result<Vec<(String, i64)>, StoreError> {
+    /// Job counts by status name (`pending`, `running`, `done`, `failed`, those present
+    /// only), for one sweep or all jobs.
+    pub fn summary(&self, sweep: Option<&str>) -> Result<BTreeMap<String, i64>, StoreError> {
         let mut stmt = self
             .conn
             .prepare(
@@ -114,10 +117,7 @@ impl Store {
     }
 
     /// Failed jobs with their errors, for one sweep or all.
-    pub fn failures(
-        &self,
-        sweep: Option<&str>,
-    ) -> Result<Vec<(String, String, String, String)>, StoreError> {
+    pub fn failures(&self, sweep: Option<&str>) -> Result<Vec<FailedJob>, StoreError> {
         let mut stmt = self
             .conn
             .prepare(
@@ -129,7 +129,12 @@ impl Store {
             .map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map([sweep], |r| {
-                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+                Ok(FailedJob {
+                    job_key: r.get(0)?,
+                    method: r.get(1)?,
+                    env: r.get(2)?,
+                    error: r.get(3)?,
+                })
             })
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
@@ -173,19 +178,24 @@ impl Store {
         let mut stmt = self.conn.prepare(sql).map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map(params, |r| {
-                let config: String = r.get(4)?;
-                Ok(CurvePoint {
+                let point = CurvePoint {
                     job_key: r.get(0)?,
                     method: r.get(1)?,
                     env: r.get(2)?,
                     seed: r.get::<_, i64>(3)? as u64,
-                    config: serde_json::from_str(&config).unwrap_or(Value::Null),
+                    config: Value::Null,
                     step: r.get::<_, i64>(5)? as u64,
                     return_mean: r.get(6)?,
-                })
+                };
+                Ok((point, r.get::<_, String>(4)?))
             })
             .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        rows.map(|row| {
+            let (mut point, config) = row.map_err(|e| self.err(e))?;
+            point.config = parse_json(&self.path, &point.job_key, "config", &config)?;
+            Ok(point)
+        })
+        .collect()
     }
 
     /// Per done job: its wall time and the metrics of its last evaluation.
@@ -248,28 +258,38 @@ impl Store {
             .map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map([sweep], |r| {
-                let json = |i: usize| -> rusqlite::Result<Option<String>> { r.get(i) };
-                Ok(ProbeRow {
+                let probe = ProbeRow {
                     job_key: r.get(0)?,
                     method: r.get(1)?,
                     env: r.get(2)?,
                     seed: r.get::<_, i64>(3)? as u64,
-                    config: serde_json::from_str(&r.get::<_, String>(4)?).unwrap_or(Value::Null),
+                    config: Value::Null,
                     step: r.get::<_, i64>(5)? as u64,
                     critic: r.get(6)?,
                     grid: r.get::<_, i64>(7)? as usize,
                     dims: r.get::<_, i64>(8)? as usize,
                     baseline: r.get(9)?,
-                    values: json(10)?
-                        .and_then(|s| serde_json::from_str(&s).ok())
-                        .unwrap_or_default(),
-                    proposals: json(11)?
-                        .and_then(|s| serde_json::from_str(&s).ok())
-                        .unwrap_or_default(),
-                })
+                    values: Vec::new(),
+                    proposals: Vec::new(),
+                };
+                let texts: (String, Option<String>, Option<String>) =
+                    (r.get(4)?, r.get(10)?, r.get(11)?);
+                Ok((probe, texts))
             })
             .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        rows.map(|row| {
+            let (mut probe, (config, values, proposals)) = row.map_err(|e| self.err(e))?;
+            let key = &probe.job_key;
+            probe.config = parse_json(&self.path, key, "config", &config)?;
+            if let Some(text) = values {
+                probe.values = parse_json(&self.path, key, "q_values", &text)?;
+            }
+            if let Some(text) = proposals {
+                probe.proposals = parse_json(&self.path, key, "proposals", &text)?;
+            }
+            Ok(probe)
+        })
+        .collect()
     }
 
     /// One job's row, as `show` prints it; `None` when no job has the key.
@@ -281,22 +301,27 @@ impl Store {
                  FROM jobs WHERE job_key = ?1",
                 [key],
                 |r| {
-                    Ok(JobRow {
+                    let row = JobRow {
                         method: r.get(0)?,
                         env: r.get(1)?,
                         seed: r.get::<_, i64>(2)? as u64,
                         status: Status::parse(&r.get::<_, String>(3)?),
-                        config: serde_json::from_str(&r.get::<_, String>(4)?)
-                            .unwrap_or(Value::Null),
+                        config: Value::Null,
                         error: r.get(5)?,
                         attempts: r.get(6)?,
                         wall_seconds: r.get(7)?,
                         worker: r.get(8)?,
-                    })
+                    };
+                    Ok((row, r.get::<_, String>(4)?))
                 },
             )
             .optional()
-            .map_err(|e| self.err(e))
+            .map_err(|e| self.err(e))?
+            .map(|(mut row, config)| {
+                row.config = parse_json(&self.path, key, "config", &config)?;
+                Ok(row)
+            })
+            .transpose()
     }
 
     /// A job's evaluations, in step order.
@@ -396,17 +421,23 @@ impl Store {
             .map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map([sweep], |r| {
-                Ok(DoneJob {
+                let job = DoneJob {
                     job_key: r.get(0)?,
                     sweep: r.get(1)?,
                     method: r.get(2)?,
                     env: r.get(3)?,
                     seed: r.get::<_, i64>(4)? as u64,
-                    config: serde_json::from_str(&r.get::<_, String>(5)?).unwrap_or(Value::Null),
-                })
+                    config: Value::Null,
+                };
+                Ok((job, r.get::<_, String>(5)?))
             })
             .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        rows.map(|row| {
+            let (mut job, config) = row.map_err(|e| self.err(e))?;
+            job.config = parse_json(&self.path, &job.job_key, "config", &config)?;
+            Ok(job)
+        })
+        .collect()
     }
 
     /// A job's rows of `values`, each value as JSON (SQL NULL as null), in
@@ -449,6 +480,15 @@ impl Store {
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
     }
+}
+
+/// A failed job with the error it was recorded with (`jobs.error`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FailedJob {
+    pub job_key: String,
+    pub method: String,
+    pub env: String,
+    pub error: String,
 }
 
 /// One job's row (`jobs`), as `show` prints it.

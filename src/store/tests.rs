@@ -90,7 +90,7 @@ fn round_trips_jobs_evals_and_outcomes() {
         })
         .unwrap();
     assert_eq!((name.as_str(), value), ("regret", 0.25));
-    assert_eq!(store.failures(None).unwrap()[0].3, "boom");
+    assert_eq!(store.failures(None).unwrap()[0].error, "boom");
     // A job shared by two sweeps has a final_evals row in each.
     let mut store = store;
     store.register("t", &jobs[..1]).unwrap();
@@ -121,9 +121,9 @@ fn round_trips_jobs_evals_and_outcomes() {
         .query_row("PRAGMA user_version", [], |r| r.get(0))
         .unwrap();
     assert_eq!(version, SCHEMA_VERSION);
-    let mut summary = store.summary(Some("s")).unwrap();
-    summary.sort();
-    assert_eq!(summary, vec![("done".into(), 1), ("failed".into(), 1)]);
+    let summary = store.summary(Some("s")).unwrap();
+    let summary: Vec<(&str, i64)> = summary.iter().map(|(s, n)| (s.as_str(), *n)).collect();
+    assert_eq!(summary, [("done", 1), ("failed", 1)]);
 }
 
 #[test]
@@ -483,4 +483,49 @@ fn eight_processes_opening_a_new_database_at_once_never_find_it_locked() {
         failures.len(),
         OPENERS * ROUNDS
     );
+}
+
+#[test]
+fn a_stored_config_that_is_not_json_is_an_error_naming_the_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let (main, shard) = (
+        dir.path().join("main.sqlite"),
+        dir.path().join("shard.sqlite"),
+    );
+    let j = job(0);
+    let key = j.key();
+    for path in [&main, &shard] {
+        let mut store = Store::open(path).unwrap();
+        store.register("s", std::slice::from_ref(&j)).unwrap();
+        store
+            .conn
+            .execute("UPDATE jobs SET status = 'done'", [])
+            .unwrap();
+    }
+    Store::open(&shard)
+        .unwrap()
+        .conn
+        .execute("UPDATE jobs SET config = '{\"gamma\": 0.9' ", [])
+        .unwrap();
+    // Merging the shard in names the shard's job and keeps the main database as it was.
+    let mut store = Store::open(&main).unwrap();
+    let before = store.done_jobs(None).unwrap();
+    let err = store.merge(&shard).unwrap_err();
+    assert!(
+        matches!(err, StoreError::CorruptJson { ref path, ref job_key, column: "config", .. }
+        if *path == shard && *job_key == key),
+        "{err:?}"
+    );
+    assert_eq!(store.done_jobs(None).unwrap(), before);
+    // Every reader of a corrupt config in the database itself says which job it is.
+    store
+        .conn
+        .execute("UPDATE jobs SET config = 'null x'", [])
+        .unwrap();
+    let message = store.done_jobs(None).unwrap_err().to_string();
+    assert!(
+        message.contains(&key) && message.contains("config"),
+        "{message}"
+    );
+    assert!(store.job(&key).is_err());
 }

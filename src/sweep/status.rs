@@ -3,7 +3,7 @@
 //! between the two.
 
 use crate::checkpoint::{self, Checkpoint};
-use crate::store::{JobRow, RunningJob, Status, Store, StoredEval, StoredNumbers};
+use crate::store::{FailedJob, JobRow, RunningJob, Status, Store, StoredEval, StoredNumbers};
 use crate::sweep::holder;
 use anyhow::{Result, bail};
 use serde::Serialize;
@@ -38,19 +38,11 @@ pub struct RunningProgress {
     pub checkpoint_step: Option<u64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FailedJob {
-    pub job_key: String,
-    pub method: String,
-    pub env: String,
-    pub error: String,
-}
-
 impl StatusReport {
     /// The report for the database at `db`, for one sweep's jobs or all.
     pub fn of(db: &Path, sweep: Option<&str>) -> Result<Self> {
         let store = open(db)?;
-        let counts: BTreeMap<String, i64> = store.summary(sweep)?.into_iter().collect();
+        let counts = store.summary(sweep)?;
         let checkpoints = checkpoint::dir_of(db);
         let pending_with_checkpoint = {
             let keys = checkpoint::keys_in(&checkpoints);
@@ -74,16 +66,7 @@ impl StatusReport {
                 job,
             })
             .collect();
-        let failed = store
-            .failures(sweep)?
-            .into_iter()
-            .map(|(job_key, method, env, error)| FailedJob {
-                job_key,
-                method,
-                env,
-                error,
-            })
-            .collect();
+        let failed = store.failures(sweep)?;
         Ok(Self {
             database: db.display().to_string(),
             sweep: sweep.map(str::to_string),

@@ -28,6 +28,7 @@
 mod fitting;
 mod keys;
 mod modules;
+mod saturation;
 
 pub(super) use keys::{ABLATION_DECLARED, ABLATION_KEYS};
 
@@ -36,6 +37,7 @@ use keys::{
     conditioning_of,
 };
 use modules::{ActingCopies, Actors, Critics, Link, Optims};
+use saturation::Saturation;
 
 use super::candidates::items_of_each;
 use super::discrete::Discrete;
@@ -84,6 +86,7 @@ pub(super) const NO_LINK_METRICS: &[&[metrics::Writes]] = &[
     LIST_METRICS,
     Selection::EVAL_METRICS,
     Exploration::METRICS,
+    Saturation::METRICS,
 ];
 
 /// What SAVO writes: `savo-no-link`'s metrics and its summarizers' gradient norms.
@@ -92,6 +95,7 @@ const SAVO_METRICS: &[&[metrics::Writes]] = &[
     LIST_METRICS,
     Selection::EVAL_METRICS,
     Exploration::METRICS,
+    Saturation::METRICS,
     SUMMARY_METRICS,
 ];
 
@@ -108,6 +112,7 @@ pub(super) const ENSEMBLE_METRICS: &[&[metrics::Writes]] = &[
     LIST_METRICS,
     Selection::EVAL_METRICS,
     Exploration::METRICS,
+    Saturation::METRICS,
 ];
 
 /// What a list of K > 1 proposals writes: the selection's metrics and actor 0's return alone.
@@ -116,6 +121,7 @@ const LIST_METRICS: &[metrics::Writes] = &[
     metrics::Writes::when(metrics::Q_A0, "K > 1"),
     metrics::Writes::when(metrics::Q_EVALUATIONS, "K > 1"),
     metrics::Writes::when(metrics::CHOSEN_SHARE, "K > 1"),
+    metrics::Writes::when(metrics::DISTINCT_PROPOSALS, "K > 1"),
     metrics::Writes::when(metrics::RETURN_VARIANT, "K > 1"),
     metrics::Writes::when(metrics::LENGTH_VARIANT, "K > 1"),
 ];
@@ -174,6 +180,7 @@ pub struct Savo {
     last_actor_loss: Option<Tensor<1>>,
     last_successive_loss: Option<Tensor<1>>,
     selection: Selection,
+    saturation: Saturation,
     noise_placement: NoisePlacement,
     /// Set when the successive critics fit the stored proposals: what each transition keeps.
     stored: Option<StoredLayout>,
@@ -311,6 +318,7 @@ impl Savo {
             last_actor_loss: None,
             last_successive_loss: None,
             selection: Selection::new(k, SelectionParams::of(config).selection_critic, config, seed),
+            saturation: Saturation::new(k),
         }
     }
 
@@ -343,6 +351,7 @@ impl Persist for Savo {
         snapshot.tensor(&mut self.last_actor_loss)?;
         snapshot.tensor(&mut self.last_successive_loss)?;
         self.selection.persist(snapshot)?;
+        self.saturation.persist(snapshot)?;
         snapshot.value(&mut self.extras)?;
         snapshot.value(&mut self.warmup)?;
         self.discrete.persist(snapshot)
@@ -364,6 +373,7 @@ impl Savo {
             actors,
             exploration,
             discrete,
+            saturation,
             ..
         } = self;
         let acting = acting.get(version, || ActingCopies::of(actors, &base.primary.critic));
@@ -381,6 +391,9 @@ impl Savo {
                 acting.actors.nth_linked(i, obs.clone(), &previous, link)
             };
             let mut a = values(a);
+            if mode.exploring() {
+                saturation.count(i, &a);
+            }
             if !after_chain {
                 noise.perturb(&mut a, noise_scale, rng);
             }
@@ -559,6 +572,7 @@ impl Agent for Savo {
             }
         }
         self.selection.drain(&mut out);
+        self.saturation.drain(&mut out);
         Exploration::report(&mut self.exploration, &mut out);
         out
     }
