@@ -261,12 +261,18 @@ impl Selection {
 /// How many different actions (bit for bit) the proposals hold in row `r`: on a discrete task,
 /// after the 1-NN mapping, how many different items the list offers there.
 fn distinct_rows(proposals: &[Vec<f32>], r: usize, d: usize) -> usize {
-    let row =
-        |a: &[f32]| -> Vec<u32> { a[r * d..(r + 1) * d].iter().map(|x| x.to_bits()).collect() };
-    let mut rows: Vec<Vec<u32>> = proposals.iter().map(|a| row(a)).collect();
-    rows.sort_unstable();
-    rows.dedup();
-    rows.len()
+    // Pairwise, without allocating: this runs for every row of every training step.
+    let same = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(a, b)| a.to_bits() == b.to_bits());
+    (0..proposals.len())
+        .filter(|&i| {
+            !(0..i).any(|j| {
+                same(
+                    &proposals[i][r * d..(r + 1) * d],
+                    &proposals[j][r * d..(r + 1) * d],
+                )
+            })
+        })
+        .count()
 }
 
 /// Row r of the result is row r of `proposals[chosen[r]]` (each proposal row-major).
