@@ -187,7 +187,7 @@ fn paths(text: &str) -> Vec<Vec<String>> {
 
 /// Within every folder of `src/`, the files and subfolders import each other without a loop
 /// (the folder's own `mod.rs`, which declares them, aside): no two methods of `src/agent/`
-/// lean on each other, as `td3.rs` and `savo/` once did.
+/// lean on each other, as `td3.rs` and `savo/` once did (the base they share is `td3_base.rs`).
 #[test]
 fn the_files_of_a_folder_import_each_other_without_a_loop() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
@@ -243,7 +243,7 @@ fn the_files_of_a_folder_import_each_other_without_a_loop() {
     }
     let agent = &edges[&vec!["agent".to_string()]];
     assert!(
-        agent["savo"].contains("td3") && agent["td3"].contains("discrete"),
+        agent["savo"].contains("td3_base") && agent["td3"].contains("discrete"),
         "the scan sees the agent folder's imports: {agent:?}"
     );
     // The crate's own folder is the modules' test's, with its known debt.

@@ -4,7 +4,7 @@
 //! sample is mapped to its nearest item before it is scored.
 
 use super::candidates::nearest_item_reps;
-use super::td3::{ActingCache, Td3Base, losses};
+use super::td3_base::{ActingCache, Td3Base, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Refusal, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{check, params};
@@ -28,7 +28,10 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     keys: &[CemParams::KEYS],
     shared_keys: &[],
     metrics: &[
-        &[metrics::Writes::always(metrics::CRITIC_LOSS), metrics::Writes::always(metrics::Q_EVALUATIONS)],
+        &[
+            metrics::Writes::always(metrics::CRITIC_LOSS),
+            metrics::Writes::always(metrics::Q_EVALUATIONS),
+        ],
         Exploration::METRICS,
     ],
     validate: |config, _| {

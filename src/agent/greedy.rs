@@ -11,7 +11,7 @@
 //! probability of the item it maps to, so its likelihood update would not be the algorithm's.
 
 use super::candidates::{items_of, nearest_item_reps};
-use super::td3::{Td3Base, TrainedActor, losses};
+use super::td3_base::{Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{check, params};

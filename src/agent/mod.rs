@@ -8,6 +8,7 @@ mod discrete;
 mod noise;
 mod selection;
 mod stored;
+mod td3_base;
 
 /// Declares each method's module (a file or folder of `src/agent/` whose `ENTRY` is the
 /// method) and lists the entries in [`REGISTRY`], in the order of their looks in figures.

@@ -4,7 +4,7 @@
 //! critic's target pick the best of the K actions by Q1, as in SAVO.
 
 use super::selection::{ListTrace, Selection, SelectionCritic};
-use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
+use super::td3_base::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::metrics;

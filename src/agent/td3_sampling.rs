@@ -3,8 +3,8 @@
 
 use super::AgentEntry;
 use super::selection::Selection;
-use crate::metrics;
 use super::wolpertinger::{Wolpertinger, validate_k};
+use crate::metrics;
 
 pub(super) const ENTRY: AgentEntry = AgentEntry {
     name: "td3-sampling",

@@ -9,7 +9,7 @@
 
 use super::candidates::{around, count, nearest_reps};
 use super::selection::{ListTrace, Selection, SelectionCritic};
-use super::td3::{ActingCache, Td3Base, TrainedActor, losses};
+use super::td3_base::{ActingCache, Td3Base, TrainedActor, losses};
 use super::{Acting, Agent, AgentContext, AgentEntry, Exploration, Stream, stream};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{check, params};
@@ -51,7 +51,10 @@ pub(super) const ENTRY: AgentEntry = AgentEntry {
     keys: &[CandidateParams::KEYS],
     shared_keys: CANDIDATE_KEYS,
     metrics: &[
-        &[metrics::Writes::always(metrics::CRITIC_LOSS), metrics::Writes::always(metrics::ACTOR_LOSS)],
+        &[
+            metrics::Writes::always(metrics::CRITIC_LOSS),
+            metrics::Writes::always(metrics::ACTOR_LOSS),
+        ],
         Selection::METRICS,
         Selection::EVAL_METRICS,
         super::candidates::VARIANT_METRICS,
@@ -110,11 +113,7 @@ impl Wolpertinger {
             )
         });
         let draws = CandidateParams::of(config);
-        let k = count(
-            config.list_len,
-            draws.k_frac,
-            context.action_set.as_deref(),
-        );
+        let k = count(config.list_len, draws.k_frac, context.action_set.as_deref());
         let smooth = context.action_set.is_none();
         Self {
             trained: TrainedActor::new(actor, config),
@@ -177,13 +176,20 @@ impl Agent for Wolpertinger {
     /// Candidate 0 alone (the paper's Fig. 4b for a sampling method): what choosing among the
     /// candidates adds to the actor's own action (on a discrete task, its nearest item).
     fn eval_variants(&self) -> Vec<&'static str> {
-        if self.k > 1 { vec!["actor0"] } else { Vec::new() }
+        if self.k > 1 {
+            vec!["actor0"]
+        } else {
+            Vec::new()
+        }
     }
 
     /// Candidate 0 of the noise-free act: the proto-action, or its nearest item; nothing is
     /// drawn.
     fn act_variant(&mut self, obs: &[f32], name: &str) -> Vec<f32> {
-        assert_eq!(name, "actor0", "unknown candidate-method evaluation variant");
+        assert_eq!(
+            name, "actor0",
+            "unknown candidate-method evaluation variant"
+        );
         let obs = self.base.plain_obs(obs);
         let version = self.trained.steps() + self.base.primary.steps();
         let (actor, critic) = (&self.trained.actor, &self.base.primary.critic);

@@ -5,6 +5,7 @@
 
 mod actor_critic;
 mod device;
+pub mod flops;
 mod optim;
 mod successive;
 mod target;
@@ -69,7 +70,7 @@ impl Mlp {
                 (Some(norm), true) => norm.forward(h),
                 _ => h,
             };
-            let h = layer.forward(h);
+            let h = flops::forward(layer, h);
             if i < last { relu(h) } else { h }
         })
     }

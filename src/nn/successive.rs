@@ -2,7 +2,7 @@
 //! networks conditioned on it (FiLM after each hidden ReLU, or plain concatenation).
 
 use super::{
-    Mlp, Orthogonal, final_norm, layer_stack, linear, orthogonal_linear, orthogonal_stack,
+    Mlp, Orthogonal, final_norm, flops, layer_stack, linear, orthogonal_linear, orthogonal_stack,
     perturb_weight, redraw_uniform,
 };
 use burn::module::Module;
@@ -118,7 +118,7 @@ impl AttentionSummary {
     }
 
     pub fn forward(&self, obs: &Tensor<2>, previous: &[Tensor<2>]) -> Tensor<2> {
-        let tokens = relu(self.embed.forward(sequence(obs, previous)));
+        let tokens = relu(flops::forward(&self.embed, sequence(obs, previous)));
         let context = self
             .attention
             .forward(MhaInput::self_attn(tokens.clone()))
@@ -233,7 +233,7 @@ impl ConditionedMlp {
                 self.films
                     .iter()
                     .map(|film| {
-                        let mut gamma_beta = film.forward(z.clone()).chunk(2, 1);
+                        let mut gamma_beta = flops::forward(film, z.clone()).chunk(2, 1);
                         let beta = gamma_beta.pop().expect("two chunks");
                         let gamma = gamma_beta.pop().expect("two chunks");
                         (gamma, beta)
@@ -255,7 +255,7 @@ impl ConditionedMlp {
             if let (Some(norm), true) = (&self.norm, i == last) {
                 h = norm.forward(h);
             }
-            h = layer.forward(h);
+            h = flops::forward(layer, h);
             if i < last {
                 h = relu(h);
                 if let Condition::Film(film) = condition {

@@ -67,8 +67,11 @@ pub(super) const SAVO_DECLARED: &[&[Key]] = &[
 /// What the ablations without summaries (`savo-no-link`, `ensemble`) read beyond the TD3 base:
 /// no actor reads the earlier proposals, so `noise_placement` changes nothing for them.
 pub(in crate::agent) const ABLATION_KEYS: &[&str] = SAVO_KEYS;
-pub(in crate::agent) const ABLATION_DECLARED: &[&[Key]] =
-    &[SelectionParams::KEYS, StoredParams::KEYS, InitAddParams::KEYS];
+pub(in crate::agent) const ABLATION_DECLARED: &[&[Key]] = &[
+    SelectionParams::KEYS,
+    StoredParams::KEYS,
+    InitAddParams::KEYS,
+];
 
 /// Which of SAVO's modules `init_add` perturbs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

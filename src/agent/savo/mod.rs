@@ -33,8 +33,7 @@ mod saturation;
 pub(super) use keys::{ABLATION_DECLARED, ABLATION_KEYS};
 
 use keys::{
-    AddScope, ChainParams, InitAddParams, NoisePlacement, SAVO_DECLARED, SAVO_KEYS,
-    conditioning_of,
+    AddScope, ChainParams, InitAddParams, NoisePlacement, SAVO_DECLARED, SAVO_KEYS, conditioning_of,
 };
 use modules::{ActingCopies, Actors, Critics, Link, Optims};
 use saturation::Saturation;
@@ -43,7 +42,7 @@ use super::candidates::items_of_each;
 use super::discrete::Discrete;
 use super::selection::{ListTrace, Selection, SelectionParams, gather_rows};
 use super::stored::StoredLayout;
-use super::td3::{ActingCache, Td3Base, final_norm, losses, orthogonal_init, reinit};
+use super::td3_base::{ActingCache, Td3Base, final_norm, losses, orthogonal_init, reinit};
 use super::{
     Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, grid_around, stream,
 };
@@ -317,7 +316,12 @@ impl Savo {
             exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
             last_actor_loss: None,
             last_successive_loss: None,
-            selection: Selection::new(k, SelectionParams::of(config).selection_critic, config, seed),
+            selection: Selection::new(
+                k,
+                SelectionParams::of(config).selection_critic,
+                config,
+                seed,
+            ),
             saturation: Saturation::new(k),
         }
     }

@@ -61,7 +61,10 @@ impl Actors {
                 let rotated: Vec<Tensor<2>> = previous
                     .iter()
                     .map(|p| {
-                        Tensor::cat(vec![p.clone().narrow(0, 1, rows - 1), p.clone().narrow(0, 0, 1)], 0)
+                        Tensor::cat(
+                            vec![p.clone().narrow(0, 1, rows - 1), p.clone().narrow(0, 0, 1)],
+                            0,
+                        )
                     })
                     .collect();
                 self.nth(i, obs, &rotated)

@@ -30,8 +30,8 @@ mod simulator;
 
 pub use catalog::{Catalog, KnnParams, SyntheticParams};
 use catalog::{cached, indexed, keyed};
-pub use movielens::{MovieLens, MovieLensParams};
 use movielens::data_error;
+pub use movielens::{MovieLens, MovieLensParams};
 pub use simulator::{RecSim, UserModel, UserParams};
 
 use super::discrete::{TaskParams, vectorize};
