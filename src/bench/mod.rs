@@ -162,11 +162,10 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         let peak = OnceCell::new();
         let peak = || *peak.get_or_init(|| roofline::fma_peak(options));
         if wanted("roofline") {
-            let (gflops, isa) = peak();
-            emit(roofline::rows(options, gflops, isa)?);
+            emit(roofline::rows(options, peak())?);
         }
         if wanted("updates") {
-            emit(updates::rows(options, peak().0)?);
+            emit(updates::rows(options, peak())?);
         }
         if wanted("pendulum") {
             emit(training::pendulum_rows(options)?);
@@ -186,7 +185,7 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             for method in agent::names() {
                 let k = if method == "td3" { 1 } else { 3 };
                 emit(vec![
-                    updates::method_row(method, k, options, peak().0)?,
+                    updates::method_row(method, k, options, peak())?,
                     training::end_to_end(method, k, options)?,
                 ]);
             }
@@ -195,7 +194,7 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             emit(training::discrete_rows(options)?);
         }
         if wanted("e2e") {
-            emit(e2e::side_by_side(options, peak().0)?);
+            emit(e2e::side_by_side(options, peak())?);
         }
         if wanted("checkpoint") {
             emit(checkpoint::checkpoint_rows(options)?);

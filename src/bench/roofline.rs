@@ -9,14 +9,20 @@ use anyhow::Result;
 use burn::tensor::{Tensor, TensorData};
 use std::hint::black_box;
 
-/// Independent FMA chains per vector register set: twice the 4-cycle latency times the two FMA
-/// ports of current x86 cores, with registers to spare.
-const CHAINS: usize = 16;
-/// FMA steps per chain in one timed call: about 5 ms at 100 GFLOP/s with 16-lane vectors.
+/// FMA steps per chain in one timed call: a few ms at 100 GFLOP/s.
 const STEPS: u64 = 1 << 20;
+/// Independent chains per kernel: at least the FMA's latency (4 cycles) times its ports (2) on
+/// current cores, and no more than leaves two registers for `a` and `b` (16 of AVX-512's 32
+/// zmm, 12 of AVX2's 16 ymm, 16 of NEON's 32 four-lane registers for the portable loop).
+#[cfg(target_arch = "x86_64")]
+const AVX512_CHAINS: usize = 16;
+#[cfg(target_arch = "x86_64")]
+const AVX2_CHAINS: usize = 12;
+const PORTABLE_CHAINS: usize = 16;
+const PORTABLE_LANES: usize = 4;
 
-/// The vector unit the FMA loop runs on.
-#[derive(Debug, Clone, Copy)]
+/// The vector unit an FMA loop runs on.
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Isa {
     #[cfg(target_arch = "x86_64")]
     Avx512,
@@ -28,17 +34,23 @@ enum Isa {
 }
 
 impl Isa {
-    fn best() -> Self {
+    /// Every vector unit this CPU runs, widest first (the portable loop only where there is
+    /// no other).
+    fn available() -> Vec<Self> {
+        let mut found = Vec::new();
         #[cfg(target_arch = "x86_64")]
         {
             if is_x86_feature_detected!("avx512f") {
-                return Self::Avx512;
+                found.push(Self::Avx512);
             }
             if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                return Self::Avx2;
+                found.push(Self::Avx2);
             }
         }
-        Self::Portable
+        if found.is_empty() {
+            found.push(Self::Portable);
+        }
+        found
     }
 
     fn name(self) -> &'static str {
@@ -51,25 +63,27 @@ impl Isa {
         }
     }
 
-    fn lanes(self) -> usize {
+    /// Lanes times chains: the FMAs of one step.
+    fn width(self) -> usize {
         match self {
             #[cfg(target_arch = "x86_64")]
-            Self::Avx512 => 16,
+            Self::Avx512 => 16 * AVX512_CHAINS,
             #[cfg(target_arch = "x86_64")]
-            Self::Avx2 => 8,
-            Self::Portable => 8,
+            Self::Avx2 => 8 * AVX2_CHAINS,
+            Self::Portable => PORTABLE_LANES * PORTABLE_CHAINS,
         }
     }
 
     /// FLOPs of one [`Isa::run`]: a multiply and an add per lane, chain and step.
     fn flop_per_run(self) -> f64 {
-        (2 * self.lanes() * CHAINS) as f64 * STEPS as f64
+        2.0 * self.width() as f64 * STEPS as f64
     }
 
-    /// `x <- x * a + b` on every chain for `STEPS` steps; the sum, so that nothing is elided.
+    /// `x <- x * a + b` on every lane of every chain for `STEPS` steps; the sum, so that
+    /// nothing is elided.
     fn run(self, a: f32, b: f32) -> f32 {
         match self {
-            // SAFETY: `best` picked these only where the CPU reports the features.
+            // SAFETY: `available` lists these only where the CPU reports their features.
             #[cfg(target_arch = "x86_64")]
             Self::Avx512 => unsafe { fma_avx512(a, b) },
             #[cfg(target_arch = "x86_64")]
@@ -84,7 +98,8 @@ impl Isa {
 fn fma_avx512(a: f32, b: f32) -> f32 {
     use std::arch::x86_64::*;
     let (a, b) = (_mm512_set1_ps(a), _mm512_set1_ps(b));
-    let mut chains = [_mm512_setzero_ps(); CHAINS];
+    // Opaque starting values, so that the compiler cannot fold identical chains into one.
+    let mut chains = black_box([_mm512_setzero_ps(); AVX512_CHAINS]);
     for _ in 0..STEPS {
         for x in &mut chains {
             *x = _mm512_fmadd_ps(*x, a, b);
@@ -101,8 +116,7 @@ fn fma_avx512(a: f32, b: f32) -> f32 {
 fn fma_avx2(a: f32, b: f32) -> f32 {
     use std::arch::x86_64::*;
     let (a, b) = (_mm256_set1_ps(a), _mm256_set1_ps(b));
-    // 16 chains fill the 16 ymm registers; two more hold a and b, so the loop spills a little.
-    let mut chains = [_mm256_setzero_ps(); CHAINS];
+    let mut chains = black_box([_mm256_setzero_ps(); AVX2_CHAINS]);
     for _ in 0..STEPS {
         for x in &mut chains {
             *x = _mm256_fmadd_ps(*x, a, b);
@@ -118,7 +132,7 @@ fn fma_avx2(a: f32, b: f32) -> f32 {
 }
 
 fn fma_portable(a: f32, b: f32) -> f32 {
-    let mut chains = [[0f32; 8]; CHAINS];
+    let mut chains = black_box([[0f32; PORTABLE_LANES]; PORTABLE_CHAINS]);
     for _ in 0..STEPS {
         for chain in &mut chains {
             for x in chain.iter_mut() {
@@ -129,27 +143,44 @@ fn fma_portable(a: f32, b: f32) -> f32 {
     chains.iter().flatten().sum()
 }
 
-/// The FMA peak of one core in GFLOP/s, and the vector unit it was measured on.
-pub(super) fn fma_peak(options: &BenchOptions) -> (f64, &'static str) {
-    let isa = Isa::best();
-    // x converges to b / (1 - a) = 1: no overflow, no subnormal.
-    let (a, b) = (black_box(0.999_999_f32), black_box(1e-6_f32));
+/// One core's FMA rate on `isa`, in GFLOP/s.
+fn fma_rate(isa: Isa, options: &BenchOptions) -> f64 {
     let runs = rate_of(options, 1, || {
-        black_box(isa.run(a, b));
+        // x converges to b / (1 - a) = 1: no overflow, no subnormal; opaque, so that each
+        // call runs.
+        black_box(isa.run(black_box(0.999_999), black_box(1e-6)));
     });
-    (runs * isa.flop_per_run() / 1e9, isa.name())
+    runs * isa.flop_per_run() / 1e9
 }
 
-/// The `roofline` group: the FMA peak, then burn's matrix product (no autodiff) at the shapes of
-/// a TD3 update's critic at HalfCheetah's dimensions (batch 256, 17 + 6 inputs, 256-256 nets)
-/// and at 1024 square, each as a share of that peak.
-pub(super) fn rows(options: &BenchOptions, peak: f64, isa: &str) -> Result<Vec<BenchRow>> {
+/// The FMA peak of one core in GFLOP/s: the fastest of its vector units.
+pub(super) fn fma_peak(options: &BenchOptions) -> f64 {
+    fma_rate(Isa::available()[0], options)
+}
+
+/// Products per read-back in the matrix-product rows: the read-back (which waits for an
+/// asynchronous device) would otherwise weigh as much as a small product.
+const PRODUCTS_PER_SYNC: usize = 16;
+
+/// The `roofline` group: the FMA rate of every vector unit (the first is the peak the other
+/// rows are set against), then burn's matrix product (no autodiff) at the shapes of a TD3
+/// update's critic at HalfCheetah's dimensions (batch 256, 17 + 6 inputs, 256-256 nets) and
+/// at 1024 square, each as a share of `peak`.
+pub(super) fn rows(options: &BenchOptions, peak: f64) -> Result<Vec<BenchRow>> {
+    let mut rows = Vec::new();
+    for (i, isa) in Isa::available().into_iter().enumerate() {
+        let gflops = if i == 0 { peak } else { fma_rate(isa, options) };
+        let role = match (i, isa) {
+            (0, _) => "the peak",
+            #[cfg(target_arch = "x86_64")]
+            (_, Isa::Avx2) => "the widest burn's gemm uses without the `avx512` feature",
+            _ => "narrower",
+        };
+        let name = format!("f32 FMA, one core, {} ({role})", isa.name());
+        let row = BenchRow::new(name, gflops, "GFLOP/s");
+        rows.push(if i == 0 { row } else { row.share_of(peak) });
+    }
     let device = Compute::new(options.device)?.plain;
-    let mut rows = vec![BenchRow::new(
-        format!("f32 FMA peak, one core ({isa}, {CHAINS} chains)"),
-        peak,
-        "GFLOP/s",
-    )];
     let shapes = [
         (256, 23, 256, "the critic's first layer"),
         (256, 256, 256, "a hidden layer"),
@@ -162,10 +193,13 @@ pub(super) fn rows(options: &BenchOptions, peak: f64, isa: &str) -> Result<Vec<B
             Tensor::<2>::from_data(TensorData::new(values, [rows, cols]), &device)
         };
         let (lhs, rhs) = (matrix(m, k), matrix(k, n));
-        let products = rate_of(options, 1, || {
-            // Reading one value back waits for the product on asynchronous devices.
-            let product = lhs.clone().matmul(rhs.clone());
-            black_box(product.slice([0..1, 0..1]).into_data());
+        let products = rate_of(options, PRODUCTS_PER_SYNC, || {
+            let mut last = None;
+            for _ in 0..PRODUCTS_PER_SYNC {
+                last = Some(lhs.clone().matmul(rhs.clone()));
+            }
+            let last = last.expect("at least one product");
+            black_box(last.slice([0..1, 0..1]).into_data());
         });
         let gflops = products * (2 * m * k * n) as f64 / 1e9;
         rows.push(
@@ -187,10 +221,12 @@ mod tests {
     #[test]
     fn every_fma_kernel_runs_every_lane_of_every_chain() {
         // x <- x / 2 + 1/2 from 0 reaches 1 exactly, so the sum counts the lanes that ran.
-        for isa in [Isa::best(), Isa::Portable] {
-            let lanes = (isa.lanes() * CHAINS) as f32;
-            assert_eq!(isa.run(0.5, 0.5), lanes, "{}", isa.name());
-            assert_eq!(isa.flop_per_run(), 2.0 * f64::from(lanes) * STEPS as f64);
+        let mut kernels = Isa::available();
+        kernels.push(Isa::Portable);
+        for isa in kernels {
+            let width = isa.width() as f32;
+            assert_eq!(isa.run(0.5, 0.5), width, "{}", isa.name());
+            assert_eq!(isa.flop_per_run(), 2.0 * f64::from(width) * STEPS as f64);
         }
     }
 }

@@ -213,8 +213,8 @@ enum Command {
         repeats: usize,
         #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
         device: DeviceKind,
-        /// Only these groups of rows (repeatable): updates, pendulum, mujoco, knn, methods,
-        /// discrete, checkpoint, e2e.
+        /// Only these groups of rows (repeatable): roofline, updates, pendulum, mujoco, knn,
+        /// methods, discrete, checkpoint, e2e.
         #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(bench::GROUPS))]
         only: Vec<String>,
     },

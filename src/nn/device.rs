@@ -24,6 +24,72 @@ impl fmt::Display for DeviceKind {
     }
 }
 
+impl DeviceKind {
+    /// The numeric path a job runs on, as `jobs.device` records it: the device; on `flex`
+    /// whether its matrix products take gemm's AVX-512 kernels (the `avx512` feature on a CPU
+    /// with avx512f), whose sums round differently from the default's AVX2 kernels; and the CPU.
+    /// The same binary has given different curves on two CPUs (docs/performance.md), so a
+    /// curve is reproducible on the CPU it names.
+    pub fn numeric_path(self) -> String {
+        let device = self.device_path();
+        match cpu_identity() {
+            Some(cpu) => format!("{device} on {cpu}"),
+            None => device,
+        }
+    }
+
+    fn device_path(self) -> String {
+        let avx512_gemm = cfg!(all(feature = "avx512", target_arch = "x86_64")) && {
+            #[cfg(target_arch = "x86_64")]
+            {
+                is_x86_feature_detected!("avx512f")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            {
+                false
+            }
+        };
+        match (self, avx512_gemm) {
+            (Self::Flex, true) => "flex+avx512-gemm".to_string(),
+            _ => self.to_string(),
+        }
+    }
+}
+
+/// The CPU's vendor, family and model as CPUID reports them (x86-64 only).
+fn cpu_identity() -> Option<String> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::__cpuid;
+        let (vendor, signature) = (__cpuid(0), __cpuid(1).eax);
+        let name: Vec<u8> = [vendor.ebx, vendor.edx, vendor.ecx]
+            .iter()
+            .flat_map(|r| r.to_le_bytes())
+            .collect();
+        let (base_family, base_model) = ((signature >> 8) & 0xf, (signature >> 4) & 0xf);
+        let family = base_family
+            + if base_family == 0xf {
+                (signature >> 20) & 0xff
+            } else {
+                0
+            };
+        let model = base_model
+            + if base_family == 0x6 || base_family == 0xf {
+                ((signature >> 16) & 0xf) << 4
+            } else {
+                0
+            };
+        Some(format!(
+            "{} family {family} model {model}",
+            String::from_utf8_lossy(&name)
+        ))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        None
+    }
+}
+
 /// Flush-to-zero and denormals-are-zero on this thread while alive (`flush_denormals`): on
 /// x86-64 an operation on a subnormal float takes a slow microcode path, and Adam's second
 /// moments of small gradients are subnormal often enough to cost a quarter of a TD3 job.
@@ -116,6 +182,26 @@ impl Compute {
             train: plain.clone().autodiff(),
             plain,
         })
+    }
+}
+
+#[cfg(test)]
+mod path_tests {
+    use super::*;
+
+    #[test]
+    #[cfg(not(feature = "avx512"))]
+    fn the_default_build_records_the_device_and_the_cpu() {
+        let flex = DeviceKind::Flex.numeric_path();
+        let wgpu = DeviceKind::Wgpu.numeric_path();
+        match cpu_identity() {
+            Some(cpu) => {
+                assert!(cpu.contains(" family ") && cpu.contains(" model "), "{cpu}");
+                assert_eq!(flex, format!("flex on {cpu}"));
+                assert_eq!(wgpu, format!("wgpu on {cpu}"));
+            }
+            None => assert_eq!((flex.as_str(), wgpu.as_str()), ("flex", "wgpu")),
+        }
     }
 }
 

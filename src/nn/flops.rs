@@ -19,9 +19,9 @@ thread_local! {
 pub fn forward<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     let rows: usize = x.dims()[..D - 1].iter().product();
     let [input, output] = layer.weight.dims();
-    let passes = 1 + usize::from(layer.weight.is_tracked()) + usize::from(x.is_tracked());
-    let flops = 2 * rows * input * output * passes;
-    COUNTED.with(|c| c.set(c.get() + flops as u64));
+    let passes = 1 + u64::from(layer.weight.is_tracked()) + u64::from(x.is_tracked());
+    let flops = 2 * (rows * input * output) as u64 * passes;
+    COUNTED.with(|c| c.set(c.get() + flops));
     layer.forward(x)
 }
 

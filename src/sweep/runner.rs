@@ -304,7 +304,7 @@ where
 
     let claim = Claim {
         worker: holder::this_run(),
-        device: options.device.to_string(),
+        device: options.device.numeric_path(),
         git_commit: git_commit(),
     };
     let claims = Mutex::new(Store::open(&options.db)?);
