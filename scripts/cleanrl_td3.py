@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """CleanRL's TD3, on one CPU thread, as a speed reference for the Rust TD3.
 
-Ported from CleanRL 1.2.0 `cleanrl/td3_continuous_action.py` (MIT licence, Copyright (c) 2019
-CleanRL developers, Costa Huang et al.; https://github.com/vwxyzjn/cleanrl). The networks
+Ported from CleanRL's `cleanrl/td3_continuous_action.py` as on GitHub in 2025 (MIT licence,
+Copyright (c) 2019 CleanRL developers, Costa Huang et al.; https://github.com/vwxyzjn/cleanrl).
+The networks
 (`QNetwork`, `Actor`) and the update math are CleanRL's, line for line: twin Q networks, target
 policy smoothing (noise 0.2, clipped to 0.5, scaled by the action scale, target action clamped
 to the action bounds), delayed policy and target updates every 2 steps, Polyak tau 0.005,
@@ -15,7 +16,8 @@ What was changed, and why:
   seeded through `env.reset(seed=...)`; one plain env (with `RecordEpisodeStatistics`) instead of
   a one-env `SyncVectorEnv`, reset by hand when an episode ends, and the batch dimension added
   by hand. Old gym's vector env auto-reset the same way, so the data flow is unchanged.
-- stable-baselines3's `ReplayBuffer` -> a small NumPy ring buffer with the same behaviour as
+- stable-baselines3's `ReplayBuffer` -> a small NumPy ring buffer (`scripts/cleanrl_common.py`, with the
+  arguments, shared with the JAX port) with the same behaviour as
   SB3's with `handle_timeout_termination=True`: float32 storage of obs, next_obs (the true
   final observation of an episode, also on truncation), action, reward and a done flag that is
   `terminated` only (time-limit truncations bootstrap), sampled uniformly with replacement.
@@ -40,12 +42,12 @@ import os
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import random  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
+import cleanrl_common  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -55,74 +57,18 @@ import torch.optim as optim  # noqa: E402
 
 
 def parse_args():
-    # fmt: off
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seed", type=int, default=1,
-        help="seed of the experiment")
-    parser.add_argument("--env-id", type=str, default="Hopper-v5",
-        help="the id of the environment")
+    parser = cleanrl_common.parser(__doc__.split("\n")[0])
     parser.add_argument("--flush-denormal", action="store_true",
         help="torch.set_flush_denormal(True), as savo's flush_denormals (not CleanRL's default)")
-    parser.add_argument("--total-steps", type=int, default=6000,
-        help="total timesteps of the experiment")
-    parser.add_argument("--learning-starts", type=int, default=1000,
-        help="timestep to start learning")
-    parser.add_argument("--learning-rate", type=float, default=3e-4,
-        help="the learning rate of the optimizer")
-    parser.add_argument("--buffer-size", type=int, default=int(1e6),
-        help="the replay memory buffer size")
-    parser.add_argument("--gamma", type=float, default=0.99,
-        help="the discount factor gamma")
-    parser.add_argument("--tau", type=float, default=0.005,
-        help="target smoothing coefficient")
-    parser.add_argument("--batch-size", type=int, default=256,
-        help="the batch size of sample from the reply memory")
-    parser.add_argument("--policy-noise", type=float, default=0.2,
-        help="the scale of policy noise")
-    parser.add_argument("--exploration-noise", type=float, default=0.1,
-        help="the scale of exploration noise")
-    parser.add_argument("--policy-frequency", type=int, default=2,
-        help="the frequency of training policy (delayed)")
-    parser.add_argument("--noise-clip", type=float, default=0.5,
-        help="noise clip parameter of the Target Policy Smoothing Regularization")
-    # fmt: on
     return parser.parse_args()
 
 
-class ReplayBuffer:
-    """Ring buffer standing in for SB3's `ReplayBuffer(handle_timeout_termination=True)`."""
-
-    class Samples:
-        __slots__ = ("observations", "actions", "next_observations", "dones", "rewards")
-
-    def __init__(self, size, obs_dim, act_dim):
-        self.size, self.pos, self.full = size, 0, False
-        self.obs = np.zeros((size, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((size, obs_dim), dtype=np.float32)
-        self.actions = np.zeros((size, act_dim), dtype=np.float32)
-        self.rewards = np.zeros((size, 1), dtype=np.float32)
-        self.dones = np.zeros((size, 1), dtype=np.float32)  # terminated only
-
-    def add(self, obs, next_obs, action, reward, terminated):
-        self.obs[self.pos] = obs
-        self.next_obs[self.pos] = next_obs
-        self.actions[self.pos] = action
-        self.rewards[self.pos] = reward
-        self.dones[self.pos] = float(terminated)
-        self.pos += 1
-        if self.pos == self.size:
-            self.full, self.pos = True, 0
-
-    def sample(self, batch_size):
-        upper = self.size if self.full else self.pos
-        idx = np.random.randint(0, upper, size=batch_size)  # uniform, with replacement (as SB3)
-        s = ReplayBuffer.Samples()
-        s.observations = torch.from_numpy(self.obs[idx])
-        s.actions = torch.from_numpy(self.actions[idx])
-        s.next_observations = torch.from_numpy(self.next_obs[idx])
-        s.dones = torch.from_numpy(self.dones[idx])
-        s.rewards = torch.from_numpy(self.rewards[idx])
-        return s
+def sample(rb, batch_size):
+    """A batch of the shared ring buffer as torch tensors (SB3's samples are tensors)."""
+    s = rb.sample(batch_size)
+    for name in s.__slots__:
+        setattr(s, name, torch.from_numpy(getattr(s, name)))
+    return s
 
 
 # ALGO LOGIC: initialize agent here (CleanRL's classes; `env` is a single env, so its
@@ -198,7 +144,7 @@ def main():
     q_optimizer = optim.Adam(list(qf1.parameters()) + list(qf2.parameters()), lr=args.learning_rate)
     actor_optimizer = optim.Adam(list(actor.parameters()), lr=args.learning_rate)
 
-    rb = ReplayBuffer(
+    rb = cleanrl_common.ReplayBuffer(
         min(args.buffer_size, args.total_steps),  # never more rows than steps: same sampling, less memory
         int(np.prod(env.observation_space.shape)),
         int(np.prod(env.action_space.shape)),
@@ -240,7 +186,7 @@ def main():
 
         # ALGO LOGIC: training.
         if global_step > args.learning_starts:
-            data = rb.sample(args.batch_size)
+            data = sample(rb, args.batch_size)
             with torch.no_grad():
                 clipped_noise = (torch.randn_like(data.actions, device=device) * args.policy_noise).clamp(
                     -args.noise_clip, args.noise_clip

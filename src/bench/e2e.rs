@@ -8,32 +8,46 @@ use anyhow::{Context, Result, bail};
 use serde_json::{Map, json};
 use std::path::Path;
 
+/// CleanRL's `learning_starts`: uniform random actions, no update, for this many steps.
+pub(super) const WARMUP: u64 = 1_000;
+
+/// One of CleanRL's TD3 scripts, as ported under `scripts/`, and the speed savo's TD3 should
+/// reach over it.
+struct Reference {
+    label: &'static str,
+    script: &'static str,
+    target: f64,
+}
+
+/// CleanRL's TD3 in PyTorch and in JAX (XLA compiles each update into one fused program, so
+/// it is the faster peer), both on one thread.
+const REFERENCES: [Reference; 2] = [
+    Reference {
+        label: "PyTorch",
+        script: "cleanrl_td3.py",
+        target: 1.4,
+    },
+    Reference {
+        label: "JAX",
+        script: "cleanrl_td3_jax.py",
+        target: 1.2,
+    },
+];
+
 /// TD3 end to end on Hopper at CleanRL's shape and settings (256-256 nets, batch 256, one
-/// update per env step after a 1K-step warm-up, no gradient clipping), the learning phase timed, beside CleanRL's own TD3 in PyTorch
-/// on one thread (`scripts/cleanrl_td3.py`, run by `SAVO_CLEANRL_PYTHON` or the venv of
-/// `scripts/cleanrl-venv.sh`) in the same run; the ratio is skipped, saying so, without it.
-/// savo's rows carry the matrix-product FLOPs per learning step (counted over whole runs, so
-/// the evaluations' few forward passes ride along), against `peak` GFLOP/s.
+/// update per env step after a 1K-step warm-up, no gradient clipping), the learning phase
+/// timed, beside CleanRL's own TD3 in PyTorch and in JAX on one thread (`scripts/`, run by
+/// `SAVO_CLEANRL_PYTHON` or the venv of `scripts/cleanrl-venv.sh`) in the same run and on the
+/// same core (each script is pinned to the first core the bench may use: `taskset -c 1
+/// savo-sweep bench` runs every side on core 1, one after the other); a ratio is skipped,
+/// saying so, where its
+/// script cannot run. savo's rows carry the matrix-product FLOPs per learning step (counted
+/// over whole runs, so the evaluations' few forward passes ride along), against `peak`
+/// GFLOP/s.
 pub(super) fn side_by_side(options: &BenchOptions, peak: f64) -> Result<Vec<BenchRow>> {
-    const WARMUP: u64 = 1_000;
     const LEARNING: u64 = 5_000;
     let rate = |flush: bool| -> Result<(f64, f64)> {
-        let overrides: Map<String, serde_json::Value> = [
-            ("total_steps", json!(WARMUP + LEARNING)),
-            ("warmup_steps", json!(WARMUP)),
-            ("eval_every", json!(WARMUP)),
-            ("eval_episodes", json!(1)),
-            ("batch_size", json!(256)),
-            ("actor_hidden", json!([256, 256])),
-            ("critic_hidden", json!([256, 256])),
-            // CleanRL does not clip gradients: the same algorithm, not only the same shape.
-            ("grad_clip", json!(0.0)),
-            ("flush_denormals", json!(flush)),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect();
-        let job = JobSpec::resolve("td3", "hopper", 0, &overrides)?;
+        let job = cleanrl_shaped(WARMUP + LEARNING, WARMUP, flush)?;
         let before = flops::counted();
         let seconds = timed_runs(&job, options, WARMUP, WARMUP + LEARNING)?;
         let flop = (flops::counted() - before) as f64 / (seconds.len() as u64 * LEARNING) as f64;
@@ -51,54 +65,94 @@ pub(super) fn side_by_side(options: &BenchOptions, peak: f64) -> Result<Vec<Benc
         )
         .of_peak(flushed_flop, peak),
     ];
-    match cleanrl_rate(WARMUP, LEARNING) {
-        Ok(python) => {
-            rows.push(BenchRow::new(
-                "hopper td3, CleanRL 1.2.0 (PyTorch, one thread), same shape",
-                python,
-                "env steps/s",
-            ));
-            for (label, ours) in [("", rust), (", flush_denormals", flushed)] {
+    for reference in &REFERENCES {
+        match cleanrl_rate(reference.script, WARMUP, LEARNING) {
+            Ok(python) => {
+                rows.push(BenchRow::new(
+                    format!(
+                        "hopper td3, CleanRL ({}, one thread), same shape",
+                        reference.label
+                    ),
+                    python,
+                    "env steps/s",
+                ));
                 rows.push(
                     BenchRow::new(
-                        format!("hopper td3 end to end, savo{label} over CleanRL"),
-                        ours / python,
+                        format!(
+                            "hopper td3 end to end, savo over CleanRL {}",
+                            reference.label
+                        ),
+                        rust / python,
                         "x",
                     )
-                    .at_least(1.4),
+                    .at_least(reference.target),
                 );
+                rows.push(BenchRow::new(
+                    format!(
+                        "  savo with flush_denormals over CleanRL {}",
+                        reference.label
+                    ),
+                    flushed / python,
+                    "x",
+                ));
             }
+            Err(why) => println!(
+                "(CleanRL {} side by side skipped: {why:#})",
+                reference.label
+            ),
         }
-        Err(why) => println!("(CleanRL side by side skipped: {why:#})"),
     }
     Ok(rows)
 }
 
-/// CleanRL's TD3 learning-phase rate on Hopper-v5, one thread, or why it could not run.
-fn cleanrl_rate(warmup: u64, learning: u64) -> Result<f64> {
+/// TD3 on Hopper at CleanRL's shape and settings, `total_steps` long, evaluated (one episode)
+/// every `eval_every` steps.
+pub(super) fn cleanrl_shaped(total_steps: u64, eval_every: u64, flush: bool) -> Result<JobSpec> {
+    let overrides: Map<String, serde_json::Value> = [
+        ("total_steps", json!(total_steps)),
+        ("warmup_steps", json!(WARMUP)),
+        ("eval_every", json!(eval_every)),
+        ("eval_episodes", json!(1)),
+        ("batch_size", json!(256)),
+        ("actor_hidden", json!([256, 256])),
+        ("critic_hidden", json!([256, 256])),
+        // CleanRL does not clip gradients: the same algorithm, not only the same shape.
+        ("grad_clip", json!(0.0)),
+        ("flush_denormals", json!(flush)),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    Ok(JobSpec::resolve("td3", "hopper", 0, &overrides)?)
+}
+
+/// The learning-phase rate of CleanRL's TD3 `script` (under `scripts/`) on Hopper-v5, one
+/// thread, or why it could not run.
+fn cleanrl_rate(script: &str, warmup: u64, learning: u64) -> Result<f64> {
     let python = std::env::var("SAVO_CLEANRL_PYTHON").unwrap_or_else(|_| {
         let home = std::env::var("HOME").unwrap_or_default();
         format!("{home}/.cache/savo-cleanrl-venv/bin/python")
     });
     if !Path::new(&python).exists() {
         bail!(
-            "no {python}; scripts/cleanrl-venv.sh installs it (pinned torch and gymnasium), \
+            "no {python}; scripts/cleanrl-venv.sh installs it (pinned torch, jax and gymnasium), \
              or set SAVO_CLEANRL_PYTHON"
         );
     }
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/cleanrl_td3.py");
-    let out = std::process::Command::new(&python)
+    let script = format!("{}/scripts/{script}", env!("CARGO_MANIFEST_DIR"));
+    let mut command = std::process::Command::new(&python);
+    command
         .env("OMP_NUM_THREADS", "1")
         .env("MKL_NUM_THREADS", "1")
         .args([
-            script,
+            script.as_str(),
             "--total-steps",
             &(warmup + learning + 1).to_string(),
             "--learning-starts",
             &warmup.to_string(),
-        ])
-        .output()
-        .with_context(|| python.clone())?;
+        ]);
+    on_one_core(&mut command)?;
+    let out = command.output().with_context(|| python.clone())?;
     if !out.status.success() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         bail!("{script} failed: {}", stderr.lines().last().unwrap_or(""));
@@ -109,4 +163,40 @@ fn cleanrl_rate(warmup: u64, learning: u64) -> Result<f64> {
     report["steps_per_second"]
         .as_f64()
         .with_context(|| format!("{script} printed no steps_per_second: {line}"))
+}
+
+/// Pins `command`'s process to the first core this process may run on, as savo's side runs on
+/// one: XLA and PyTorch would otherwise spread their thread pools over every core.
+#[cfg(target_os = "linux")]
+fn on_one_core(command: &mut std::process::Command) -> Result<()> {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: plain libc calls on a zeroed, properly sized `cpu_set_t`.
+    let cpu = unsafe {
+        let mut allowed: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &mut allowed) != 0 {
+            return Err(std::io::Error::last_os_error()).context("sched_getaffinity");
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .find(|&cpu| libc::CPU_ISSET(cpu, &allowed))
+            .context("no core in this process's affinity")?
+    };
+    // SAFETY: between fork and exec the closure only calls the async-signal-safe
+    // `sched_setaffinity` on a set built on its own stack.
+    unsafe {
+        command.pre_exec(move || {
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut one);
+            if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &one) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    Ok(())
+}
+
+/// Elsewhere the reference runs as the operating system schedules it.
+#[cfg(not(target_os = "linux"))]
+fn on_one_core(_command: &mut std::process::Command) -> Result<()> {
+    Ok(())
 }

@@ -9,6 +9,7 @@ mod e2e;
 mod knn;
 mod mujoco;
 mod roofline;
+mod subnormals;
 mod timing;
 mod training;
 mod updates;
@@ -40,6 +41,7 @@ pub const GROUPS: &[&str] = &[
     "discrete",
     "checkpoint",
     "e2e",
+    "subnormals",
 ];
 
 /// One printed row.
@@ -106,7 +108,7 @@ impl BenchRow {
 impl std::fmt::Display for BenchRow {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let decimals = match self.unit {
-            "recall" => 3,
+            "recall" | "%" => 3,
             "x" => 2,
             _ => 1,
         };
@@ -195,6 +197,9 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
         }
         if wanted("e2e") {
             emit(e2e::side_by_side(options, peak())?);
+        }
+        if wanted("subnormals") {
+            emit(subnormals::rows(options)?);
         }
         if wanted("checkpoint") {
             emit(checkpoint::checkpoint_rows(options)?);

@@ -214,7 +214,7 @@ enum Command {
         #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
         device: DeviceKind,
         /// Only these groups of rows (repeatable): roofline, updates, pendulum, mujoco, knn,
-        /// methods, discrete, checkpoint, e2e.
+        /// methods, discrete, checkpoint, e2e, subnormals.
         #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(bench::GROUPS))]
         only: Vec<String>,
     },

@@ -8,11 +8,22 @@
 //! parameter with an allocation (10% of a Hopper TD3 job's time in the profile). This does the
 //! same arithmetic in one loop, operation for operation in f32 as burn does it, so results are
 //! bit-identical to `AdamConfig::new().with_epsilon(1e-8)`.
+//!
+//! One difference, for speed and not for the values: a gradient or moment below f32's smallest
+//! normal (`f32::MIN_POSITIVE`, 1.2e-38) is set to zero. A coordinate whose gradient stays
+//! exactly zero (a dead ReLU unit, a tanh at its edge) decays its first moment into the
+//! subnormals after about 830 steps and its second after about 64K, and then sticks there
+//! (`m * 0.9` rounds back to the same subnormal), so every later step does subnormal
+//! arithmetic, which x86 cores run on a slow path (several times slower per element on this
+//! machine's Zen 5). Such a value cannot move the step: `sqrt(v) < 1.1e-19` is under half an
+//! ulp of epsilon, and `m` contributes under 1e-30 to a weight. So the weights come out as
+//! burn's (checked by `sweeps/check.toml`), without the thread-wide FTZ/DAZ switch.
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::tensor::{Gradients, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
+use std::cell::Cell;
 use std::collections::HashMap;
 
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
@@ -20,6 +31,30 @@ use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 const BETA_1: f32 = 0.9;
 const BETA_2: f32 = 0.999;
 const EPSILON: f32 = 1e-8;
+
+thread_local! {
+    /// Moment values Adam set to zero for being subnormal, and moment values it updated, on
+    /// this thread (for `bench`: when subnormals appear in a run, and how many).
+    static FLUSHED: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+}
+
+/// The moment values (first and second) flushed to zero for being subnormal and those updated,
+/// on this thread since it started.
+pub fn flushed_moments() -> (u64, u64) {
+    FLUSHED.with(Cell::get)
+}
+
+/// `x`, or zero when it is subnormal (see the module's doc).
+#[inline]
+fn normal_or_zero(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
+}
+
+/// Whether `x` is subnormal (nonzero and below the smallest normal).
+#[inline]
+fn subnormal(x: f32) -> u64 {
+    u64::from(x != 0.0 && x.abs() < f32::MIN_POSITIVE)
+}
 
 pub struct Optim {
     lr: f64,
@@ -142,15 +177,26 @@ impl ModuleMapper for AdamStep<'_> {
         // As burn's `AdaptiveMomentum::transform`: the first step sets the moments, later ones
         // decay them.
         let (f1, f2) = (1.0 - BETA_1, 1.0 - BETA_2);
-        if moments.time == 0 {
-            moments.first = grad.iter().map(|g| g * f1).collect();
-            moments.second = grad.iter().map(|g| (g * g) * f2).collect();
-        } else {
-            for ((m, v), g) in moments.first.iter_mut().zip(&mut moments.second).zip(&grad) {
-                *m = *m * BETA_1 + *g * f1;
-                *v = *v * BETA_2 + (*g * *g) * f2;
-            }
+        let first_step = moments.time == 0;
+        if first_step {
+            moments.first = vec![0.0; grad.len()];
+            moments.second = vec![0.0; grad.len()];
         }
+        let mut flushed = 0;
+        for ((m, v), g) in moments.first.iter_mut().zip(&mut moments.second).zip(&grad) {
+            let g = normal_or_zero(*g);
+            let (m_next, v_next) = if first_step {
+                (g * f1, (g * g) * f2)
+            } else {
+                (*m * BETA_1 + g * f1, *v * BETA_2 + (g * g) * f2)
+            };
+            flushed += subnormal(m_next) + subnormal(v_next);
+            (*m, *v) = (normal_or_zero(m_next), normal_or_zero(v_next));
+        }
+        FLUSHED.with(|c| {
+            let (f, n) = c.get();
+            c.set((f + flushed, n + 2 * grad.len() as u64));
+        });
         moments.time += 1;
         let bias_correction2_sqrt = (1.0 - BETA_2.powi(moments.time)).sqrt();
         let combined = bias_correction2_sqrt / (1.0 - BETA_1.powi(moments.time));
@@ -250,6 +296,56 @@ mod tests {
     use burn::tensor::Device;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    /// Step for step as burn's Adam (at PyTorch's epsilon, no clip), also where moments fall
+    /// into the subnormals and are flushed here: a first moment whose input went quiet (after
+    /// about 800 steps at zero gradient), and second moments of gradients so small that their
+    /// squares are subnormal from the first step.
+    #[test]
+    fn steps_are_burns_bit_for_bit_also_where_moments_go_subnormal() {
+        let device = Device::flex().autodiff();
+        for scale in [1.0, 1e-18] {
+            let actor = Actor::new(3, 2, &[8], &mut ChaCha8Rng::seed_from_u64(5), &device);
+            let mut ours = Optim::adam(1e-3, 0.0);
+            let mut burns = burn::optim::AdamConfig::new().with_epsilon(1e-8).init();
+            let (mut a, mut b) = (actor.clone(), actor);
+            let before = flushed_moments().0;
+            for step in 0..1_000 {
+                // The third input is on for 20 steps, then off for good: its weights'
+                // gradients are exactly zero from then.
+                let third = if step < 20 { 1.0 } else { 0.0 };
+                let obs = Tensor::<2>::from_data(
+                    TensorData::new(vec![0.5, -0.3, third, -0.8, 0.1, third], [2, 3]),
+                    &device,
+                );
+                let loss = |actor: &Actor| {
+                    (actor.forward(obs.clone()) - 0.25)
+                        .powi_scalar(2)
+                        .sum()
+                        .mul_scalar(scale)
+                };
+                let loss_a = loss(&a);
+                a = ours.step(a, loss_a);
+                let mut grads = loss(&b).backward();
+                let params = GradientsParams::from_module(&mut grads, &b);
+                b = burns.step(1e-3, b, params);
+            }
+            assert!(
+                flushed_moments().0 > before,
+                "scale {scale}: no moment went subnormal"
+            );
+            // The probe turns the third input on, so its weights count.
+            let probe = Tensor::<2>::from_data(
+                TensorData::new(vec![0.2, 0.4, 1.0, -1.0, 0.0, 1.0], [2, 3]),
+                &device,
+            );
+            assert_eq!(
+                values(a.forward(probe.clone())),
+                values(b.forward(probe)),
+                "scale {scale}"
+            );
+        }
+    }
 
     /// Tracking the gradient norm leaves every step as it was, and records the norm before
     /// clipping (a loss large enough that the clip acts).
