@@ -41,18 +41,18 @@ What was changed, and why (the same changes as in scripts/cleanrl_td3.py):
   `.item()` calls only fed tensorboard, is dropped.
 - CPU only (`JAX_PLATFORMS=cpu`, plus OMP/MKL/OpenBLAS at 1, defaulted before jax is
   imported; an already set value wins). One core is the caller's to give, by CPU affinity
-  (`taskset -c 1 ...`; `savo-sweep bench` pins this script to one core itself), as CleanRL's
-  own script runs. XLA's `--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1`
-  is not set: on this machine (2026-12-25, AMD family 26, pinned to one free core) it made
-  the learning phase slower, 147.2 against 186.5 env steps/s without it.
+  (`taskset -c 1 ...`; `savo-sweep bench` runs it on the core it holds itself), and the
+  script runs as CleanRL's does. XLA's `--xla_cpu_multi_thread_eigen=false
+  intra_op_parallelism_threads=1` is not set: paired on this machine's two cores (2026-12-25)
+  it gave 170.4 and 163.2 env steps/s against 188.3 and 158.9 without it, no clear difference.
 - timing: JAX dispatches asynchronously, and the first call of each jitted update compiles it.
   The learning clock starts only once both updates have compiled: on the learning steps up to
   the first one that runs `update_actor` (`global_step % policy_frequency == 0`; step 1002 with
   the defaults) the update calls are followed by `jax.block_until_ready`, their wall time is
   reported as `compile_seconds` (the two JIT compiles, plus one ordinary `update_critic`
-  with the defaults), and the clock starts after that step. It stops only after `jax.block_until_ready` on the final train
-  states, so all dispatched work is inside the window. (The action selection's
-  `jax.device_get` already waits for the previous step's update every step.)
+  with the defaults), and the clock starts after that step. It stops only after
+  `jax.block_until_ready` on the final train states, so all dispatched work is inside the
+  window.
 - at the end, prints exactly one JSON line on stdout: the rate of the learning phase after
   the compile, `learning_steps` = the `total_steps - 1 - warm_step` iterations after that
   warm-up step `warm_step` (each one env step plus one update), e.g.

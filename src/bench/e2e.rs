@@ -38,14 +38,24 @@ const REFERENCES: [Reference; 2] = [
 /// update per env step after a 1K-step warm-up, no gradient clipping), the learning phase
 /// timed, beside CleanRL's own TD3 in PyTorch and in JAX on one thread (`scripts/`, run by
 /// `SAVO_CLEANRL_PYTHON` or the venv of `scripts/cleanrl-venv.sh`) in the same run and on the
-/// same core (each script is pinned to the first core the bench may use: `taskset -c 1
-/// savo-sweep bench` runs every side on core 1, one after the other); a ratio is skipped,
-/// saying so, where its
+/// same core (the bench holds itself and the scripts to the first core it may use: `taskset
+/// -c 1 savo-sweep bench` runs every side on core 1, one after the other); a ratio is
+/// skipped, saying so, where its
 /// script cannot run. savo's rows carry the matrix-product FLOPs per learning step (counted
 /// over whole runs, so the evaluations' few forward passes ride along), against `peak`
 /// GFLOP/s.
 pub(super) fn side_by_side(options: &BenchOptions, peak: f64) -> Result<Vec<BenchRow>> {
     const LEARNING: u64 = 5_000;
+    let _pinned = match OneCore::hold() {
+        Ok((pinned, cpu)) => {
+            println!("(e2e: savo and the CleanRL scripts all on core {cpu})");
+            Some(pinned)
+        }
+        Err(why) => {
+            println!("(e2e: not pinned to a core, {why:#})");
+            None
+        }
+    };
     let rate = |flush: bool| -> Result<(f64, f64)> {
         let job = cleanrl_shaped(WARMUP + LEARNING, WARMUP, flush)?;
         let before = flops::counted();
@@ -151,7 +161,6 @@ fn cleanrl_rate(script: &str, warmup: u64, learning: u64) -> Result<f64> {
             "--learning-starts",
             &warmup.to_string(),
         ]);
-    on_one_core(&mut command)?;
     let out = command.output().with_context(|| python.clone())?;
     if !out.status.success() {
         let stderr = String::from_utf8_lossy(&out.stderr);
@@ -165,38 +174,49 @@ fn cleanrl_rate(script: &str, warmup: u64, learning: u64) -> Result<f64> {
         .with_context(|| format!("{script} printed no steps_per_second: {line}"))
 }
 
-/// Pins `command`'s process to the first core this process may run on, as savo's side runs on
-/// one: XLA and PyTorch would otherwise spread their thread pools over every core.
-#[cfg(target_os = "linux")]
-fn on_one_core(command: &mut std::process::Command) -> Result<()> {
-    use std::os::unix::process::CommandExt;
-    // SAFETY: plain libc calls on a zeroed, properly sized `cpu_set_t`.
-    let cpu = unsafe {
-        let mut allowed: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &mut allowed) != 0 {
-            return Err(std::io::Error::last_os_error()).context("sched_getaffinity");
-        }
-        (0..libc::CPU_SETSIZE as usize)
-            .find(|&cpu| libc::CPU_ISSET(cpu, &allowed))
-            .context("no core in this process's affinity")?
-    };
-    // SAFETY: between fork and exec the closure only calls the async-signal-safe
-    // `sched_setaffinity` on a set built on its own stack.
-    unsafe {
-        command.pre_exec(move || {
-            let mut one: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut one);
-            if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &one) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    Ok(())
+/// This thread held to one core while alive, its earlier affinity restored on drop: the
+/// first core it may run on, so that savo's side and the reference scripts, which inherit the
+/// thread's affinity, run on the same core (XLA and PyTorch would otherwise spread their
+/// thread pools over every core).
+struct OneCore {
+    #[cfg(target_os = "linux")]
+    earlier: libc::cpu_set_t,
 }
 
-/// Elsewhere the reference runs as the operating system schedules it.
-#[cfg(not(target_os = "linux"))]
-fn on_one_core(_command: &mut std::process::Command) -> Result<()> {
-    Ok(())
+impl OneCore {
+    /// Holds this thread to its first allowed core, or says why not (the bench then runs
+    /// unpinned and prints so).
+    #[cfg(target_os = "linux")]
+    fn hold() -> Result<(Self, usize)> {
+        let set_size = size_of::<libc::cpu_set_t>();
+        // SAFETY: plain libc calls on zeroed, properly sized `cpu_set_t`s of this thread.
+        unsafe {
+            let mut earlier: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, set_size, &mut earlier) != 0 {
+                return Err(std::io::Error::last_os_error()).context("sched_getaffinity");
+            }
+            let cpu = (0..libc::CPU_SETSIZE as usize)
+                .find(|&cpu| libc::CPU_ISSET(cpu, &earlier))
+                .context("no core in this thread's affinity")?;
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut one);
+            if libc::sched_setaffinity(0, set_size, &one) != 0 {
+                return Err(std::io::Error::last_os_error()).context("sched_setaffinity");
+            }
+            Ok((Self { earlier }, cpu))
+        }
+    }
+
+    #[cfg(not(target_os = "linux"))]
+    fn hold() -> Result<(Self, usize)> {
+        bail!("pinning to a core is implemented for Linux only")
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl Drop for OneCore {
+    fn drop(&mut self) {
+        // SAFETY: restores this thread's own affinity as it was.
+        unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &self.earlier) };
+    }
 }

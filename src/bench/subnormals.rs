@@ -3,19 +3,20 @@
 
 use super::e2e::{WARMUP, cleanrl_shaped};
 use super::{BenchOptions, BenchRow};
-use crate::nn::flushed_moments;
+use crate::nn::{MomentCensus, moment_census};
 use crate::sweep::spec;
 use crate::train::{EvalRecord, JobSpec, Recorder, train};
 use anyhow::{Context, Result};
 use std::path::Path;
 
-/// The share of Adam's moment values (first and second, every parameter of every network)
-/// that came out subnormal and were flushed, per evaluation window of two runs: TD3 on
-/// Hopper at CleanRL's shape for 30K steps, and `sweeps/evidence-mine.toml`'s SAVO seed 9 for
-/// its first 1M steps, a seed whose successive actors reach the edge of their tanh by 250K
-/// steps (`docs/results/mine-diagnosis.md`). A first moment reaches the subnormals about 830
-/// steps after its gradient turned exactly zero (`0.9^k`), a second one after about 64K
-/// (`0.999^k`).
+/// Per evaluation window of two runs, the share of Adam's first moments held at zero where
+/// plain arithmetic would have kept them subnormal (a stock, counted on every step), and the
+/// share of moment values (first and second) flushed as they fell below the normals (events):
+/// TD3 on Hopper at CleanRL's shape for 30K steps, and `sweeps/evidence-mine.toml`'s SAVO
+/// seed 9 for its first 1M steps, a seed whose successive actors reach the edge of their tanh
+/// by 250K steps (`docs/results/mine-diagnosis.md`). A first moment reaches the subnormals
+/// about 830 steps after its gradient turned exactly zero (`0.9^k` from 1), a second one after
+/// about 87K (`0.999^k`).
 pub(super) fn rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let hopper = cleanrl_shaped(30_000, 5_000, false)?;
     let mut rows = windows("hopper td3", &hopper, WARMUP, options)?;
@@ -33,7 +34,7 @@ pub(super) fn rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     Ok(rows)
 }
 
-/// One row per evaluation window of `job`: the share of Adam's moment values flushed in it.
+/// Two rows per evaluation window of `job`: first moments held at zero, moment values flushed.
 fn windows(
     label: &str,
     job: &JobSpec,
@@ -41,41 +42,43 @@ fn windows(
     options: &BenchOptions,
 ) -> Result<Vec<BenchRow>> {
     let mut recorder = Windows {
-        last: flushed_moments(),
-        shares: Vec::new(),
+        last: moment_census(),
+        windows: Vec::new(),
     };
     train(job, options.device, &mut recorder)?;
     let mut from = first_update;
-    Ok(recorder
-        .shares
-        .into_iter()
-        .map(|(step, share)| {
-            let name = format!(
-                "{label}, Adam moments flushed as subnormal, steps {}K-{}K",
-                from / 1_000,
-                step / 1_000
-            );
-            from = step;
-            BenchRow::new(name, 100.0 * share, "%")
-        })
-        .collect())
+    let mut rows = Vec::new();
+    for (step, census) in recorder.windows {
+        let span = format!("steps {}K-{}K", from / 1_000, step / 1_000);
+        from = step;
+        let share = |count: u64, of: u64| 100.0 * count as f64 / of.max(1) as f64;
+        rows.push(BenchRow::new(
+            format!("{label}, {span}: Adam first moments held at zero (subnormal before)"),
+            share(census.held, census.updated / 2),
+            "%",
+        ));
+        rows.push(BenchRow::new(
+            format!("{label}, {span}: moment values flushed as they went subnormal"),
+            share(census.flushed, census.updated),
+            "%",
+        ));
+    }
+    Ok(rows)
 }
 
-/// At each evaluation, the share of the moment values updated since the last one that were
-/// flushed.
+/// The census of each evaluation window.
 struct Windows {
-    last: (u64, u64),
-    shares: Vec<(u64, f64)>,
+    last: MomentCensus,
+    windows: Vec<(u64, MomentCensus)>,
 }
 
 impl Recorder for Windows {
     fn eval(&mut self, record: EvalRecord) {
-        let now = flushed_moments();
-        let (flushed, updated) = (now.0 - self.last.0, now.1 - self.last.1);
+        let now = moment_census();
+        let window = now.since(self.last);
         self.last = now;
-        if updated > 0 {
-            self.shares
-                .push((record.step, flushed as f64 / updated as f64));
+        if window.updated > 0 {
+            self.windows.push((record.step, window));
         }
     }
 }

@@ -91,9 +91,10 @@ fn cpu_identity() -> Option<String> {
 }
 
 /// Flush-to-zero and denormals-are-zero on this thread while alive (`flush_denormals`): on
-/// x86-64 an operation on a subnormal float takes a slow microcode path, and Adam's second
-/// moments of small gradients are subnormal often enough to cost a quarter of a TD3 job.
-/// Dropping it puts the thread's previous mode back (pool threads run other jobs next).
+/// x86-64 an operation on a subnormal float takes a slow microcode path. Adam flushes its own
+/// subnormal moments (`nn::optim`, bit for bit); this flushes everything else (products,
+/// activations) and changes curves. Dropping it puts the thread's previous mode back (pool
+/// threads run other jobs next).
 ///
 /// **Outside Rust's guarantees.** std documents changing MXCSR's FTZ/DAZ bits
 /// (`_mm_setcsr`) as undefined behaviour: the compiler assumes the default float environment

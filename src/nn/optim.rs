@@ -9,15 +9,20 @@
 //! same arithmetic in one loop, operation for operation in f32 as burn does it, so results are
 //! bit-identical to `AdamConfig::new().with_epsilon(1e-8)`.
 //!
-//! One difference, for speed and not for the values: a gradient or moment below f32's smallest
-//! normal (`f32::MIN_POSITIVE`, 1.2e-38) is set to zero. A coordinate whose gradient stays
-//! exactly zero (a dead ReLU unit, a tanh at its edge) decays its first moment into the
-//! subnormals after about 830 steps and its second after about 64K, and then sticks there
-//! (`m * 0.9` rounds back to the same subnormal), so every later step does subnormal
-//! arithmetic, which x86 cores run on a slow path (several times slower per element on this
-//! machine's Zen 5). Such a value cannot move the step: `sqrt(v) < 1.1e-19` is under half an
-//! ulp of epsilon, and `m` contributes under 1e-30 to a weight. So the weights come out as
-//! burn's (checked by `sweeps/check.toml`), without the thread-wide FTZ/DAZ switch.
+//! One difference, for speed: a gradient or moment below f32's smallest normal
+//! (`f32::MIN_POSITIVE`, 1.2e-38) is set to zero. A coordinate whose gradient stays exactly
+//! zero (a dead ReLU unit) decays its first moment by 0.9 a step, into the subnormals after
+//! about 830 steps from 1 (fewer from smaller values), and its second by 0.999, after about
+//! 87K steps from 1. The smallest subnormals then stick (`m * 0.9` rounds back to the same
+//! value for m of at most 4 ulps, `v * 0.999` for at most about 500), so every later step did
+//! subnormal arithmetic, which x86 cores run on a slow path (several times slower per element
+//! on this machine's Zen 5). On the step where a value is subnormal it cannot move a weight:
+//! `sqrt(v) < 1.1e-19` is under half an ulp of epsilon (3.2e-10 at the first step, 1e-8
+//! later), and `m` adds at most 1.2e-29 x lr to it. A flushed value can differ later in its
+//! low bits where the coordinate comes back with a gradient whose square is itself nearly
+//! subnormal, or where a weight is within 1e-22 of zero; those cases are not excluded by
+//! arithmetic, so bit-identity with burn rests on measurement: a test against burn's `Adam`
+//! here, and `sweeps/check.toml`'s jobs before and after.
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
@@ -33,15 +38,43 @@ const BETA_2: f32 = 0.999;
 const EPSILON: f32 = 1e-8;
 
 thread_local! {
-    /// Moment values Adam set to zero for being subnormal, and moment values it updated, on
-    /// this thread (for `bench`: when subnormals appear in a run, and how many).
-    static FLUSHED: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+    static MOMENTS: Cell<MomentCensus> = const { Cell::new(MomentCensus::ZERO) };
 }
 
-/// The moment values (first and second) flushed to zero for being subnormal and those updated,
-/// on this thread since it started.
-pub fn flushed_moments() -> (u64, u64) {
-    FLUSHED.with(Cell::get)
+/// What Adam's steps did to its moment values on one thread (for `bench`: how many of them
+/// plain arithmetic would have left subnormal).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MomentCensus {
+    /// Moment values (first and second) updated.
+    pub updated: u64,
+    /// Of those, values that came out subnormal and were set to zero.
+    pub flushed: u64,
+    /// First moments found at zero while their second moment is not: a value flushed before
+    /// and held there by a zero gradient, where plain arithmetic would have kept it subnormal
+    /// (counted on every step it stays so).
+    pub held: u64,
+}
+
+impl MomentCensus {
+    const ZERO: Self = Self {
+        updated: 0,
+        flushed: 0,
+        held: 0,
+    };
+
+    /// The counts since `earlier`.
+    pub fn since(self, earlier: Self) -> Self {
+        Self {
+            updated: self.updated - earlier.updated,
+            flushed: self.flushed - earlier.flushed,
+            held: self.held - earlier.held,
+        }
+    }
+}
+
+/// The census of this thread's Adam steps since it started.
+pub fn moment_census() -> MomentCensus {
+    MOMENTS.with(Cell::get)
 }
 
 /// `x`, or zero when it is subnormal (see the module's doc).
@@ -182,7 +215,7 @@ impl ModuleMapper for AdamStep<'_> {
             moments.first = vec![0.0; grad.len()];
             moments.second = vec![0.0; grad.len()];
         }
-        let mut flushed = 0;
+        let (mut flushed, mut held) = (0, 0);
         for ((m, v), g) in moments.first.iter_mut().zip(&mut moments.second).zip(&grad) {
             let g = normal_or_zero(*g);
             let (m_next, v_next) = if first_step {
@@ -192,10 +225,15 @@ impl ModuleMapper for AdamStep<'_> {
             };
             flushed += subnormal(m_next) + subnormal(v_next);
             (*m, *v) = (normal_or_zero(m_next), normal_or_zero(v_next));
+            held += u64::from(*m == 0.0 && *v != 0.0);
         }
-        FLUSHED.with(|c| {
-            let (f, n) = c.get();
-            c.set((f + flushed, n + 2 * grad.len() as u64));
+        MOMENTS.with(|c| {
+            let census = c.get();
+            c.set(MomentCensus {
+                updated: census.updated + 2 * grad.len() as u64,
+                flushed: census.flushed + flushed,
+                held: census.held + held,
+            });
         });
         moments.time += 1;
         let bias_correction2_sqrt = (1.0 - BETA_2.powi(moments.time)).sqrt();
@@ -297,54 +335,57 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    /// Step for step as burn's Adam (at PyTorch's epsilon, no clip), also where moments fall
-    /// into the subnormals and are flushed here: a first moment whose input went quiet (after
-    /// about 800 steps at zero gradient), and second moments of gradients so small that their
-    /// squares are subnormal from the first step.
+    /// Step for step as burn's Adam (at PyTorch's epsilon, no clip), every parameter bit for
+    /// bit, also where first moments fall into the subnormals and are flushed here: the third
+    /// input is on for 20 steps, off until step 900 (its weights' gradients exactly zero, their
+    /// first moments subnormal after about 800 steps), then on again, so that the flushed
+    /// moments take gradients again.
     #[test]
     fn steps_are_burns_bit_for_bit_also_where_moments_go_subnormal() {
         let device = Device::flex().autodiff();
-        for scale in [1.0, 1e-18] {
-            let actor = Actor::new(3, 2, &[8], &mut ChaCha8Rng::seed_from_u64(5), &device);
-            let mut ours = Optim::adam(1e-3, 0.0);
-            let mut burns = burn::optim::AdamConfig::new().with_epsilon(1e-8).init();
-            let (mut a, mut b) = (actor.clone(), actor);
-            let before = flushed_moments().0;
-            for step in 0..1_000 {
-                // The third input is on for 20 steps, then off for good: its weights'
-                // gradients are exactly zero from then.
-                let third = if step < 20 { 1.0 } else { 0.0 };
-                let obs = Tensor::<2>::from_data(
-                    TensorData::new(vec![0.5, -0.3, third, -0.8, 0.1, third], [2, 3]),
-                    &device,
-                );
-                let loss = |actor: &Actor| {
-                    (actor.forward(obs.clone()) - 0.25)
-                        .powi_scalar(2)
-                        .sum()
-                        .mul_scalar(scale)
-                };
-                let loss_a = loss(&a);
-                a = ours.step(a, loss_a);
-                let mut grads = loss(&b).backward();
-                let params = GradientsParams::from_module(&mut grads, &b);
-                b = burns.step(1e-3, b, params);
-            }
-            assert!(
-                flushed_moments().0 > before,
-                "scale {scale}: no moment went subnormal"
-            );
-            // The probe turns the third input on, so its weights count.
-            let probe = Tensor::<2>::from_data(
-                TensorData::new(vec![0.2, 0.4, 1.0, -1.0, 0.0, 1.0], [2, 3]),
+        let actor = Actor::new(3, 2, &[8], &mut ChaCha8Rng::seed_from_u64(5), &device);
+        let mut ours = Optim::adam(1e-3, 0.0);
+        let mut burns = burn::optim::AdamConfig::new().with_epsilon(1e-8).init();
+        let (mut a, mut b) = (actor.clone(), actor);
+        let start = moment_census();
+        let mut held_while_off = 0;
+        for step in 0..1_000 {
+            let third = if (20..900).contains(&step) { 0.0 } else { 1.0 };
+            let obs = Tensor::<2>::from_data(
+                TensorData::new(vec![0.5, -0.3, third, -0.8, 0.1, third], [2, 3]),
                 &device,
             );
-            assert_eq!(
-                values(a.forward(probe.clone())),
-                values(b.forward(probe)),
-                "scale {scale}"
-            );
+            let loss = |actor: &Actor| (actor.forward(obs.clone()) - 0.25).powi_scalar(2).sum();
+            let loss_a = loss(&a);
+            a = ours.step(a, loss_a);
+            let mut grads = loss(&b).backward();
+            let params = GradientsParams::from_module(&mut grads, &b);
+            b = burns.step(1e-3, b, params);
+            if step == 899 {
+                held_while_off = moment_census().since(start).held;
+            }
         }
+        let census = moment_census().since(start);
+        assert!(census.flushed > 0, "no moment went subnormal: {census:?}");
+        assert!(
+            held_while_off > 0,
+            "no first moment held at zero: {census:?}"
+        );
+        assert_eq!(parameter_bits(&a), parameter_bits(&b));
+    }
+
+    /// Every float parameter of `module`, as bits, in visiting order.
+    fn parameter_bits<M: Module>(module: &M) -> Vec<u32> {
+        struct Bits(Vec<u32>);
+        impl ModuleVisitor for Bits {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                self.0
+                    .extend(values(param.val()).iter().map(|x| x.to_bits()));
+            }
+        }
+        let mut bits = Bits(Vec::new());
+        module.visit(&mut bits);
+        bits.0
     }
 
     /// Tracking the gradient norm leaves every step as it was, and records the norm before
