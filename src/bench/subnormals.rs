@@ -3,7 +3,7 @@
 
 use super::e2e::{WARMUP, cleanrl_shaped};
 use super::{BenchOptions, BenchRow};
-use crate::nn::{MomentCensus, moment_census};
+use crate::nn::{MomentCensus, count_moments, moment_census};
 use crate::sweep::spec;
 use crate::train::{EvalRecord, JobSpec, Recorder, train};
 use anyhow::{Context, Result};
@@ -41,11 +41,14 @@ fn windows(
     first_update: u64,
     options: &BenchOptions,
 ) -> Result<Vec<BenchRow>> {
+    count_moments(true);
     let mut recorder = Windows {
         last: moment_census(),
         windows: Vec::new(),
     };
-    train(job, options.device, &mut recorder)?;
+    let trained = train(job, options.device, &mut recorder);
+    count_moments(false);
+    trained?;
     let mut from = first_update;
     let mut rows = Vec::new();
     for (step, census) in recorder.windows {

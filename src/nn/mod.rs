@@ -12,7 +12,7 @@ mod target;
 
 pub use actor_critic::{Actor, GaussianPolicy, TwinCritic};
 pub use device::{Compute, DeviceError, DeviceKind, FlushDenormals};
-pub use optim::{MomentCensus, Optim, moment_census};
+pub use optim::{MomentCensus, Optim, count_moments, moment_census};
 pub use successive::{
     ConditionedMlp, Conditioning, DeepSet, SuccessiveActor, SuccessiveCritic, Summary, SummaryKind,
 };

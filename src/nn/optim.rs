@@ -38,6 +38,8 @@ const BETA_2: f32 = 0.999;
 const EPSILON: f32 = 1e-8;
 
 thread_local! {
+    /// Whether this thread's Adam steps count their moments (`count_moments`), and the counts.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
     static MOMENTS: Cell<MomentCensus> = const { Cell::new(MomentCensus::ZERO) };
 }
 
@@ -72,7 +74,13 @@ impl MomentCensus {
     }
 }
 
-/// The census of this thread's Adam steps since it started.
+/// Starts or stops counting moments in this thread's Adam steps (off by default: the count
+/// runs in the update's loop, a few percent of a small net's update, so only `bench` asks).
+pub fn count_moments(on: bool) {
+    COUNTING.with(|c| c.set(on));
+}
+
+/// The census of this thread's Adam steps taken while counting.
 pub fn moment_census() -> MomentCensus {
     MOMENTS.with(Cell::get)
 }
@@ -207,34 +215,24 @@ impl ModuleMapper for AdamStep<'_> {
             second: Vec::new(),
             time: 0,
         });
-        // As burn's `AdaptiveMomentum::transform`: the first step sets the moments, later ones
-        // decay them.
-        let (f1, f2) = (1.0 - BETA_1, 1.0 - BETA_2);
         let first_step = moments.time == 0;
         if first_step {
             moments.first = vec![0.0; grad.len()];
             moments.second = vec![0.0; grad.len()];
         }
-        let (mut flushed, mut held) = (0, 0);
-        for ((m, v), g) in moments.first.iter_mut().zip(&mut moments.second).zip(&grad) {
-            let g = normal_or_zero(*g);
-            let (m_next, v_next) = if first_step {
-                (g * f1, (g * g) * f2)
-            } else {
-                (*m * BETA_1 + g * f1, *v * BETA_2 + (g * g) * f2)
-            };
-            flushed += subnormal(m_next) + subnormal(v_next);
-            (*m, *v) = (normal_or_zero(m_next), normal_or_zero(v_next));
-            held += u64::from(*m == 0.0 && *v != 0.0);
-        }
-        MOMENTS.with(|c| {
-            let census = c.get();
-            c.set(MomentCensus {
-                updated: census.updated + 2 * grad.len() as u64,
-                flushed: census.flushed + flushed,
-                held: census.held + held,
+        if COUNTING.with(Cell::get) {
+            let (flushed, held) = update_moments::<true>(moments, &grad, first_step);
+            MOMENTS.with(|c| {
+                let census = c.get();
+                c.set(MomentCensus {
+                    updated: census.updated + 2 * grad.len() as u64,
+                    flushed: census.flushed + flushed,
+                    held: census.held + held,
+                });
             });
-        });
+        } else {
+            update_moments::<false>(moments, &grad, first_step);
+        }
         moments.time += 1;
         let bias_correction2_sqrt = (1.0 - BETA_2.powi(moments.time)).sqrt();
         let combined = bias_correction2_sqrt / (1.0 - BETA_1.powi(moments.time));
@@ -249,6 +247,35 @@ impl ModuleMapper for AdamStep<'_> {
         }
         Param::from_mapped_value(id, tensor, mapper)
     }
+}
+
+/// Moves `moments` one step with `grad`, as burn's `AdaptiveMomentum::transform` (the first
+/// step sets them, later ones decay them), with subnormals set to zero. `COUNT` (a constant, so
+/// that the plain loop carries no counting) returns the values flushed and the first moments
+/// held at zero (see [`MomentCensus`]); otherwise (0, 0).
+fn update_moments<const COUNT: bool>(
+    moments: &mut Moments,
+    grad: &[f32],
+    first_step: bool,
+) -> (u64, u64) {
+    let (f1, f2) = (1.0 - BETA_1, 1.0 - BETA_2);
+    let (mut flushed, mut held) = (0, 0);
+    for ((m, v), g) in moments.first.iter_mut().zip(&mut moments.second).zip(grad) {
+        let g = normal_or_zero(*g);
+        let (m_next, v_next) = if first_step {
+            (g * f1, (g * g) * f2)
+        } else {
+            (*m * BETA_1 + g * f1, *v * BETA_2 + (g * g) * f2)
+        };
+        if COUNT {
+            flushed += subnormal(m_next) + subnormal(v_next);
+        }
+        (*m, *v) = (normal_or_zero(m_next), normal_or_zero(v_next));
+        if COUNT {
+            held += u64::from(*m == 0.0 && *v != 0.0);
+        }
+    }
+    (flushed, held)
 }
 
 /// Adam's moments and step counts, keyed by the ids of the parameters they belong to (which
@@ -336,17 +363,18 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// Step for step as burn's Adam (at PyTorch's epsilon, no clip), every parameter bit for
-    /// bit, also where first moments fall into the subnormals and are flushed here: the third
-    /// input is on for 20 steps, off until step 900 (its weights' gradients exactly zero, their
-    /// first moments subnormal after about 800 steps), then on again, so that the flushed
-    /// moments take gradients again.
+    /// bit, counted or not, also where first moments fall into the subnormals and are flushed
+    /// here: the third input is on for 20 steps, off until step 900 (its weights' gradients
+    /// exactly zero, their first moments subnormal after about 800 steps), then on again, so
+    /// that the flushed moments take gradients again. Steps taken while not counting leave the
+    /// census as it was.
     #[test]
     fn steps_are_burns_bit_for_bit_also_where_moments_go_subnormal() {
         let device = Device::flex().autodiff();
         let actor = Actor::new(3, 2, &[8], &mut ChaCha8Rng::seed_from_u64(5), &device);
-        let mut ours = Optim::adam(1e-3, 0.0);
+        let (mut counted, mut uncounted) = (Optim::adam(1e-3, 0.0), Optim::adam(1e-3, 0.0));
         let mut burns = burn::optim::AdamConfig::new().with_epsilon(1e-8).init();
-        let (mut a, mut b) = (actor.clone(), actor);
+        let (mut a, mut u, mut b) = (actor.clone(), actor.clone(), actor);
         let start = moment_census();
         let mut held_while_off = 0;
         for step in 0..1_000 {
@@ -356,8 +384,14 @@ mod tests {
                 &device,
             );
             let loss = |actor: &Actor| (actor.forward(obs.clone()) - 0.25).powi_scalar(2).sum();
+            let before = moment_census();
+            let loss_u = loss(&u);
+            u = uncounted.step(u, loss_u);
+            assert_eq!(moment_census(), before, "counted while off, step {step}");
+            count_moments(true);
             let loss_a = loss(&a);
-            a = ours.step(a, loss_a);
+            a = counted.step(a, loss_a);
+            count_moments(false);
             let mut grads = loss(&b).backward();
             let params = GradientsParams::from_module(&mut grads, &b);
             b = burns.step(1e-3, b, params);
@@ -371,7 +405,8 @@ mod tests {
             held_while_off > 0,
             "no first moment held at zero: {census:?}"
         );
-        assert_eq!(parameter_bits(&a), parameter_bits(&b));
+        assert_eq!(parameter_bits(&a), parameter_bits(&b), "counted");
+        assert_eq!(parameter_bits(&u), parameter_bits(&b), "not counted");
     }
 
     /// Every float parameter of `module`, as bits, in visiting order.
