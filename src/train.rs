@@ -29,6 +29,11 @@ use std::time::Instant;
 /// Version 3: the evaluation env draws from its own stream (`streams::EnvStream`).
 pub const DEFAULTS_VERSION: u32 = 3;
 
+/// How job keys are made, stored in each database (`meta.job_key_scheme`) so that one made
+/// under an earlier scheme is rekeyed when opened (`store`). Scheme 1 hashed every
+/// hyperparameter that differs from its default; scheme 2 only those the job reads.
+pub const KEY_SCHEME: u32 = 2;
+
 /// A job key: 16 hex digits of the BLAKE3 hash of a canonical JSON.
 fn key_of(canonical: &str) -> String {
     blake3::hash(canonical.as_bytes()).to_hex()[..16].to_string()
@@ -44,19 +49,29 @@ pub struct JobSpec {
 }
 
 impl JobSpec {
-    /// Canonical JSON of the job: method, env, seed and the hyperparameters that differ from
-    /// the crate's defaults, in a fixed order, with the defaults' version.
+    /// Canonical JSON of the job: method, env, seed and the hyperparameters the job reads
+    /// ([`agent::reads_key`]: the run keys, the TD3 base, and its method's and its task's own)
+    /// that differ from the crate's defaults, in a fixed order, with the defaults' version.
     ///
     /// Leaving defaults out keeps every stored key valid when a new hyperparameter arrives (its
     /// default must reproduce the old behaviour); changing a default's meaning, or what a job
-    /// computes, bumps `DEFAULTS_VERSION` instead, which changes every key.
+    /// computes, bumps `DEFAULTS_VERSION` instead, which changes every key. Leaving out the
+    /// keys the job does not read gives one key to the jobs that compute the same thing (a
+    /// `td3` job beside a grid of SAVO's summarizers); databases stored before
+    /// ([`KEY_SCHEME`] 1, which hashed every key) are rekeyed when opened.
     pub fn canonical_json(&self) -> String {
+        self.canonical_json_under(KEY_SCHEME)
+    }
+
+    /// The canonical JSON under key scheme `scheme` (1 or 2, see [`KEY_SCHEME`]).
+    fn canonical_json_under(&self, scheme: u32) -> String {
         let defaults = crate::catalog::schema().default_map();
         let mut changed: Vec<(String, Value)> = self
             .config
             .to_map()
             .into_iter()
             .filter(|(key, value)| defaults.get(key) != Some(value))
+            .filter(|(key, _)| scheme < 2 || agent::reads_key(&self.method, &self.env, key))
             .collect();
         let rank = |key: &str| CANONICAL_ORDER.iter().position(|k| *k == key);
         // Stable: keys declared after the table keep their declaration order.
@@ -75,6 +90,38 @@ impl JobSpec {
     /// The job key: 16 hex digits of the BLAKE3 hash of the canonical JSON.
     pub fn key(&self) -> String {
         key_of(&self.canonical_json())
+    }
+
+    /// The key this job had under key scheme `scheme` (for rekeying a stored database).
+    pub fn key_under(&self, scheme: u32) -> String {
+        key_of(&self.canonical_json_under(scheme))
+    }
+
+    /// The job a database stored: its method, task, seed and resolved config (every key set),
+    /// checked as a job resolved now is.
+    pub fn stored(
+        method: &str,
+        env: &str,
+        seed: u64,
+        config: &Value,
+    ) -> Result<Self, ResolveError> {
+        let entry = agent::lookup(method)?;
+        let env_entry = env::lookup(env)?;
+        let config: crate::config::TrainConfig =
+            serde_json::from_value(config.clone()).map_err(|e| {
+                crate::config::ConfigError::BadValue {
+                    key: "config".into(),
+                    message: e.to_string(),
+                }
+            })?;
+        let config = crate::catalog::schema().check(config)?;
+        agent::validate(entry, &config, env_entry.discrete)?;
+        Ok(Self {
+            method: method.to_string(),
+            env: env.to_string(),
+            seed,
+            config,
+        })
     }
 
     /// Builds a job from a method, env, seed and overrides over the env's and SPEC's defaults,
@@ -802,11 +849,12 @@ mod tests {
         );
     }
 
-    /// The key `job` had under defaults version 2: its canonical JSON with that version. Release
-    /// 3 moved every key by its version alone, so the keys release 2 stored still pin what a
-    /// configuration's canonical JSON is.
+    /// The key `job` had under defaults version 2: its canonical JSON under key scheme 1 with
+    /// that version. Release 3 moved every key by its version alone, so the keys release 2
+    /// stored still pin what a configuration's canonical JSON was under scheme 1, which
+    /// rekeying a stored database must reproduce (`store::rekey`).
     fn release_2_key(job: &JobSpec) -> String {
-        let json = job.canonical_json();
+        let json = job.canonical_json_under(1);
         let version = format!(r#"{{"defaults":{DEFAULTS_VERSION},"#);
         assert!(json.starts_with(&version), "{json}");
         key_of(&json.replacen(&version, r#"{"defaults":2,"#, 1))
@@ -909,5 +957,43 @@ mod tests {
         .collect();
         let job = JobSpec::resolve("td3", "hopper-hard", 0, &hard).unwrap();
         assert_eq!(release_2_key(&job), "034066383ad39216");
+    }
+
+    #[test]
+    fn a_key_hashes_only_the_keys_its_job_reads() {
+        let job = |method: &str, pairs: &[(&str, Value)]| {
+            let map = pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.clone()))
+                .collect();
+            JobSpec::resolve(method, "hopper-hard", 0, &map).unwrap()
+        };
+        // SAVO's summary_lr, a RecSim key and a Mine World one: td3 on a Hard task reads none.
+        let unread = [
+            ("summary_lr", serde_json::json!(1e-3)),
+            ("items", serde_json::json!(500)),
+            ("shared_map", serde_json::json!(true)),
+        ];
+        let td3 = job("td3", &unread);
+        assert_eq!(td3.key(), job("td3", &[]).key());
+        assert_ne!(td3.key_under(1), td3.key(), "scheme 1 hashed them");
+        // A key the job reads still counts: the task's own, SAVO's summary_lr for savo.
+        let invalid = job("td3", &[("invalid_reward", serde_json::json!(-3.5))]);
+        assert_ne!(invalid.key(), td3.key());
+        let k3 = [("list_len", serde_json::json!(3))];
+        let savo = job("savo", &[k3[0].clone(), unread[0].clone()]);
+        assert_ne!(savo.key(), job("savo", &k3).key());
+        // Pinned: scheme 2's canonical JSON of a job stored with unread keys.
+        assert_eq!(
+            job(
+                "td3",
+                &[
+                    unread[0].clone(),
+                    ("invalid_reward", serde_json::json!(-3.5))
+                ]
+            )
+            .canonical_json(),
+            r#"{"defaults":3,"method":"td3","env":"hopper-hard","seed":0,"config":{"invalid_reward":-3.5}}"#
+        );
     }
 }

@@ -2,6 +2,7 @@
 //! before anything is written when a job key's configuration differs between the two.
 
 use super::{RESULT_TABLES, Store, StoreError, parse_json};
+use crate::agent::reads_key;
 use crate::config::same_value;
 use rusqlite::params;
 use serde_json::Value;
@@ -139,8 +140,9 @@ impl Store {
     }
 
     /// Keys stored in both databases whose method, env, seed or a configuration value both
-    /// hold differ (a key present in only one config, from another savo version, is not a
-    /// difference). A config that is not JSON, in either, is an error naming its job.
+    /// hold and the job reads differ (a key present in only one config, from another savo
+    /// version, is not a difference, nor one the job does not read, which its key leaves out).
+    /// A config that is not JSON, in either, is an error naming its job.
     fn config_conflicts(&self, shard: &Path) -> Result<Vec<String>, StoreError> {
         let mut stmt = self
             .conn
@@ -155,9 +157,11 @@ impl Store {
                 let identity = |i: usize| -> rusqlite::Result<(String, String, i64)> {
                     Ok((r.get(i)?, r.get(i + 1)?, r.get(i + 2)?))
                 };
+                let theirs = identity(1)?;
                 Ok((
                     r.get::<_, String>(0)?,
-                    identity(1)? == identity(5)?,
+                    theirs == identity(5)?,
+                    (theirs.0, theirs.1),
                     r.get::<_, String>(4)?,
                     r.get::<_, String>(8)?,
                 ))
@@ -165,13 +169,13 @@ impl Store {
             .map_err(|e| self.err(e))?;
         let mut conflicts = Vec::new();
         for row in rows {
-            let (key, same_identity, theirs, ours) = row.map_err(|e| self.err(e))?;
+            let (key, same_identity, (method, env), theirs, ours) = row.map_err(|e| self.err(e))?;
             let theirs: Value = parse_json(shard, &key, "config", &theirs)?;
             let ours: Value = parse_json(&self.path, &key, "config", &ours)?;
             let agree = match (theirs.as_object(), ours.as_object()) {
-                (Some(a), Some(b)) => a
-                    .iter()
-                    .all(|(k, v)| b.get(k).is_none_or(|w| same_value(v, w))),
+                (Some(a), Some(b)) => a.iter().all(|(k, v)| {
+                    !reads_key(&method, &env, k) || b.get(k).is_none_or(|w| same_value(v, w))
+                }),
                 _ => theirs == ours,
             };
             if !(same_identity && agree) {

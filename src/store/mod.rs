@@ -13,14 +13,16 @@ use thiserror::Error;
 mod merge;
 mod queries;
 mod queue;
+mod rekey;
 mod schema;
 mod writes;
 
 pub use merge::MergeReport;
 pub use queries::{DoneJob, FailedJob, JobRow, JobValues, StoredEval, StoredNumbers};
+use rekey::Rekeyed;
 use schema::{MIGRATIONS, SCHEMA};
 
-pub const SCHEMA_VERSION: i64 = 6;
+pub const SCHEMA_VERSION: i64 = 7;
 pub const DEFAULT_DB: &str = "results/results.sqlite";
 
 #[derive(Debug, Error)]
@@ -333,10 +335,12 @@ impl Store {
             tx.pragma_update(None, "user_version", SCHEMA_VERSION)
                 .map_err(sql)?;
         }
+        let rekeyed = rekey::to_current_scheme(&tx, path)?;
         // Committed by hand, so that a busy COMMIT can be retried; dropping `tx` afterwards
         // finds no transaction open and rolls nothing back.
         retry_busy(path, "COMMIT", || tx.execute_batch("COMMIT")).map_err(sql)?;
         drop(tx);
+        Rekeyed::log(rekeyed.as_ref(), path);
         Ok(Self {
             conn,
             path: path.to_path_buf(),

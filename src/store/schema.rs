@@ -100,6 +100,12 @@ CREATE TABLE IF NOT EXISTS cost_rates (
     measured_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
     PRIMARY KEY (host, shape)
 );
+CREATE TABLE IF NOT EXISTS job_key_renames (
+    old_key    TEXT PRIMARY KEY,
+    job_key    TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
+    scheme     INTEGER NOT NULL,
+    renamed_at TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
+);
 CREATE TABLE IF NOT EXISTS q_probes (
     job_key   TEXT NOT NULL REFERENCES jobs (job_key) ON DELETE CASCADE,
     step      INTEGER NOT NULL,
@@ -134,7 +140,7 @@ pub(super) enum Migration {
 
 /// What upgrades a database of version `i + 1` to `i + 2`, in order; [`SCHEMA`] itself is
 /// always the newest version, for new databases.
-pub(super) const MIGRATIONS: [Migration; 5] = [
+pub(super) const MIGRATIONS: [Migration; 6] = [
     // 1 -> 2: the job's own peak heap (Fig. 4d) and the proposals a_i of each Q-landscape probe.
     Migration::Sql(
         "ALTER TABLE jobs ADD COLUMN peak_job_mb REAL;
@@ -188,6 +194,9 @@ pub(super) const MIGRATIONS: [Migration; 5] = [
         column: "resumed_from",
         declaration: "INTEGER",
     },
+    // 6 -> 7: the keys jobs had before a rekeying (`job_key_renames`, in SCHEMA); the
+    // rekeying itself is `rekey`'s, which any version runs when the key scheme is older.
+    Migration::Sql(""),
 ];
 
 impl Migration {

@@ -529,3 +529,162 @@ fn a_stored_config_that_is_not_json_is_an_error_naming_the_job() {
     );
     assert!(store.job(&key).is_err());
 }
+
+/// `store`'s jobs put back under their scheme-1 keys, as a database stored before scheme 2
+/// holds them (the scheme's mark removed too).
+fn as_scheme_1(store: &Store, jobs: &[JobSpec]) {
+    store
+        .conn
+        .execute_batch("BEGIN; PRAGMA defer_foreign_keys = ON;")
+        .unwrap();
+    for job in jobs {
+        for table in ["jobs", "sweep_jobs", "attempts", "evals", "eval_metrics"] {
+            store
+                .conn
+                .execute(
+                    &format!("UPDATE {table} SET job_key = ?2 WHERE job_key = ?1"),
+                    [job.key(), job.key_under(1)],
+                )
+                .unwrap();
+        }
+    }
+    store
+        .conn
+        .execute_batch("DELETE FROM meta WHERE key = 'job_key_scheme'; COMMIT;")
+        .unwrap();
+}
+
+fn overrides(pairs: &[(&str, serde_json::Value)]) -> Map<String, serde_json::Value> {
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect()
+}
+
+#[test]
+fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("old.sqlite");
+    // summary_lr is SAVO's, not td3's: it was in td3's scheme-1 key, not in its scheme-2 one.
+    let td3 = JobSpec::resolve(
+        "td3",
+        "pendulum",
+        0,
+        &overrides(&[("summary_lr", 1e-3.into())]),
+    )
+    .unwrap();
+    let savo = JobSpec::resolve(
+        "savo",
+        "pendulum",
+        0,
+        &overrides(&[("summary_lr", 1e-3.into()), ("list_len", 3.into())]),
+    )
+    .unwrap();
+    assert_ne!(td3.key_under(1), td3.key());
+    assert_eq!(
+        savo.key_under(1),
+        savo.key(),
+        "savo reads every key it sets"
+    );
+    {
+        let mut store = Store::open(&path).unwrap();
+        store.register("s", &[td3.clone(), savo.clone()]).unwrap();
+        store.claim(&td3.key(), &claim("w"), 60.0, None).unwrap();
+        let record = EvalRecord {
+            step: 0,
+            return_mean: -5.5,
+            return_std: 1.0,
+            wall_seconds: 0.5,
+            metrics: vec![("updates".into(), 0.0)],
+        };
+        store.add_eval(&td3.key(), &record).unwrap();
+        as_scheme_1(&store, &[td3.clone(), savo.clone()]);
+    }
+    let store = Store::open(&path).unwrap();
+    let keys: Vec<String> = store
+        .conn
+        .prepare("SELECT job_key FROM jobs ORDER BY method DESC")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(keys, [td3.key(), savo.key()]);
+    let renames: Vec<(String, String, i64)> = store
+        .conn
+        .prepare("SELECT old_key, job_key, scheme FROM job_key_renames")
+        .unwrap()
+        .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(renames, [(td3.key_under(1), td3.key(), 2)]);
+    assert_eq!(
+        store.evals(&td3.key()).unwrap().len(),
+        1,
+        "its curve follows it"
+    );
+    for table in ["sweep_jobs", "attempts", "eval_metrics"] {
+        let rows: i64 = store
+            .conn
+            .query_row(
+                &format!("SELECT COUNT(*) FROM {table} WHERE job_key = ?1"),
+                [td3.key()],
+                |r| r.get(0),
+            )
+            .unwrap();
+        assert!(rows > 0, "{table}");
+    }
+    drop(store);
+    // Once: a database under the current scheme is left as it is.
+    let store = Store::open(&path).unwrap();
+    let renames: i64 = store
+        .conn
+        .query_row("SELECT COUNT(*) FROM job_key_renames", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(renames, 1);
+}
+
+#[test]
+fn two_stored_jobs_that_rekey_to_one_key_both_keep_theirs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("twice.sqlite");
+    let lr = |x: f64| {
+        JobSpec::resolve(
+            "td3",
+            "pendulum",
+            0,
+            &overrides(&[("summary_lr", x.into())]),
+        )
+        .unwrap()
+    };
+    let (a, b) = (lr(1e-3), lr(2e-3));
+    assert_eq!(a.key(), b.key(), "the same computation now");
+    {
+        let mut store = Store::open(&path).unwrap();
+        store.register("s", std::slice::from_ref(&a)).unwrap();
+        as_scheme_1(&store, std::slice::from_ref(&a));
+        // The second stored under its own scheme-1 key beside the first.
+        store
+            .conn
+            .execute(
+                "INSERT INTO jobs (job_key, sweep, method, env, seed, config)
+                 SELECT ?1, sweep, method, env, seed, ?2 FROM jobs",
+                [b.key_under(1), serde_json::to_string(&b.config).unwrap()],
+            )
+            .unwrap();
+    }
+    let store = Store::open(&path).unwrap();
+    let mut keys: Vec<String> = store
+        .conn
+        .prepare("SELECT job_key FROM jobs")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    keys.sort();
+    let mut old = vec![a.key_under(1), b.key_under(1)];
+    old.sort();
+    assert_eq!(keys, old, "both kept, neither dropped");
+}

@@ -1,0 +1,127 @@
+//! A job's key hashes only the hyperparameters its method and its task read
+//! (`agent::reads_key`: the run keys, the TD3 base, and their own), so that jobs that compute
+//! the same thing share one key. That is safe only if the keys left out really change
+//! nothing, which is tested here: every method on a continuous and a discrete task, and td3 on
+//! the first task of every family, run once as they are and once with every key they do not
+//! read set to another value, must give the same key, evaluations and metrics.
+
+mod common;
+
+use common::{curve, points, small_overrides};
+use savo::agent::{AgentError, reads_key};
+use savo::config::Key;
+use savo::train::{JobSpec, ResolveError};
+use serde_json::{Map, Value, json};
+
+/// Another value of `key` than its default that its check accepts, from candidates of its
+/// kind (an enum's other names from its meaning, where it lists them quoted).
+fn other_value(key: &Key) -> Value {
+    let default = (key.default)();
+    let candidates: Vec<Value> = match key.kind() {
+        "bool" => vec![json!(!default.as_bool().unwrap())],
+        "integer" => {
+            let d = default.as_u64().unwrap();
+            vec![json!(d + 1), json!(2 * d), json!(2), json!(1)]
+        }
+        "number" => {
+            let d = default.as_f64().unwrap();
+            vec![json!(d * 2.0), json!(0.5), json!(0.25), json!(d + 1.0)]
+        }
+        "list" => vec![json!([8]), json!([8, 8])],
+        "string" => vec![json!("unread")],
+        _ => key
+            .meaning
+            .split('"')
+            .skip(1)
+            .step_by(2)
+            .map(|name| json!(name))
+            .collect(),
+    };
+    candidates
+        .into_iter()
+        .find(|v| *v != default && (key.check)(v).is_ok())
+        .unwrap_or_else(|| panic!("no other value of `{}` found to try", key.name))
+}
+
+/// The key an error of resolving a job is about, where it names one.
+fn refused_key(error: &ResolveError) -> Option<String> {
+    match error {
+        ResolveError::Config(e) => Some(e.key().to_string()),
+        ResolveError::Method(AgentError::Invalid { refusal, .. }) => {
+            refusal.key.map(str::to_string)
+        }
+        _ => None,
+    }
+}
+
+/// `job` with every key it does not read set to another value, less those that its method or
+/// task refuses at another value (a job that could not exist), and the keys set.
+fn with_unread_keys_changed(
+    method: &str,
+    env: &str,
+    base: &Map<String, Value>,
+) -> (JobSpec, Vec<String>) {
+    let schema = savo::catalog::schema();
+    let mut changed: Map<String, Value> = schema
+        .keys()
+        .iter()
+        .filter(|k| !reads_key(method, env, k.name) && !base.contains_key(k.name))
+        .map(|k| (k.name.to_string(), other_value(k)))
+        .collect();
+    loop {
+        let mut overrides = base.clone();
+        overrides.extend(changed.clone());
+        match JobSpec::resolve(method, env, 0, &overrides) {
+            Ok(job) => return (job, changed.keys().cloned().collect()),
+            Err(e) => {
+                let key = refused_key(&e)
+                    .filter(|k| changed.contains_key(k))
+                    .unwrap_or_else(|| panic!("{method} on {env}: {e}"));
+                changed.remove(&key);
+            }
+        }
+    }
+}
+
+#[test]
+fn keys_a_job_does_not_read_change_neither_its_key_nor_its_numbers() {
+    let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
+    let mut pairs = Vec::new();
+    for method in savo::agent::names() {
+        let envs = if method == "td3" {
+            families.clone()
+        } else {
+            vec!["landscape", "mine"]
+        };
+        for env in envs {
+            pairs.push((method, env));
+        }
+    }
+    let mut ran = 0;
+    for (method, env) in pairs {
+        let k = if method == "td3" { 1 } else { 3 };
+        let base = small_overrides(&[
+            ("list_len", json!(k)),
+            ("total_steps", json!(400)),
+            ("eval_every", json!(200)),
+            ("eval_episodes", json!(2)),
+        ]);
+        let Ok(job) = JobSpec::resolve(method, env, 0, &base) else {
+            continue; // a method that does not run on this kind of task
+        };
+        let (changed, keys) = with_unread_keys_changed(method, env, &base);
+        assert!(
+            keys.len() >= 10,
+            "{method} on {env}: only {keys:?} changed; the test would prove little"
+        );
+        assert_eq!(job.key(), changed.key(), "{method} on {env}: {keys:?}");
+        assert_eq!(
+            points(&curve(&job)),
+            points(&curve(&changed)),
+            "{method} on {env} computes otherwise with {keys:?} changed: one of them is read \
+             but not declared (its method's `shared_keys` or `keys`, or its task's `keys`)"
+        );
+        ran += 1;
+    }
+    assert!(ran >= 15, "only {ran} jobs compared");
+}
