@@ -373,6 +373,34 @@ pub fn remove_temporaries(dir: &Path, key: &str) {
     }
 }
 
+/// Moves job `old`'s checkpoint in `dir`, where it has one, to job `new` (a job whose key
+/// changed: the file names its job inside), verified as it is read; the body is copied as it
+/// is. Returns whether there was one.
+pub fn rename_job(dir: &Path, old: &str, new: &str) -> Result<bool, CheckpointError> {
+    let from = path_of(dir, old);
+    let Some(checkpoint) = Checkpoint::read(&from)? else {
+        return Ok(false);
+    };
+    if checkpoint.key != old {
+        return Err(CheckpointError::Invalid(format!(
+            "{} belongs to job {}",
+            from.display(),
+            checkpoint.key
+        )));
+    }
+    let to = path_of(dir, new);
+    let io = |path: &Path, source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let temporary = Checkpoint::write_temporary(&to, new, checkpoint.step, &mut |out| {
+        out.write_all(&checkpoint.body).map_err(|e| io(&to, e))
+    })?;
+    std::fs::rename(&temporary, &to).map_err(|e| io(&to, e))?;
+    std::fs::remove_file(&from).map_err(|e| io(&from, e))?;
+    Ok(true)
+}
+
 /// A writer that hashes what passes through it.
 struct Hashing<'a> {
     inner: &'a mut dyn Write,
@@ -421,6 +449,30 @@ mod tests {
         let err = Checkpoint::from_bytes(&flipped).unwrap_err().to_string();
         assert!(err.contains("checksum"), "{err}");
         assert!(Checkpoint::from_bytes(b"not a checkpoint at all, no").is_err());
+    }
+
+    #[test]
+    fn a_job_whose_key_changed_takes_its_checkpoint_along() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(
+            !rename_job(dir.path(), "abc", "xyz").unwrap(),
+            "none to move"
+        );
+        std::fs::write(path_of(dir.path(), "abc"), file(b"replay and nets")).unwrap();
+        assert!(rename_job(dir.path(), "abc", "xyz").unwrap());
+        assert!(!path_of(dir.path(), "abc").exists());
+        let moved = Checkpoint::read(&path_of(dir.path(), "xyz"))
+            .unwrap()
+            .unwrap();
+        assert_eq!((moved.key.as_str(), moved.step), ("xyz", 42));
+        assert_eq!(moved.body, b"replay and nets");
+        // A file under a key that is another job's is not taken.
+        std::fs::write(path_of(dir.path(), "def"), file(b"x")).unwrap();
+        let err = rename_job(dir.path(), "def", "uvw")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("belongs to job abc"), "{err}");
+        assert!(path_of(dir.path(), "def").exists());
     }
 
     #[test]

@@ -341,6 +341,7 @@ impl Store {
         retry_busy(path, "COMMIT", || tx.execute_batch("COMMIT")).map_err(sql)?;
         drop(tx);
         Rekeyed::log(rekeyed.as_ref(), path);
+        Rekeyed::move_checkpoints(rekeyed.as_ref(), path);
         Ok(Self {
             conn,
             path: path.to_path_buf(),

@@ -7,8 +7,7 @@
 //! is not registered, its config no longer reads as one, or its stored key is not the one its
 //! config gives under the old scheme (a key made by an earlier `DEFAULTS_VERSION`). Two stored
 //! jobs that the new scheme finds the same keep theirs too, rather than one of them being
-//! dropped. Each case is logged, and so is a checkpoint left under an old key (a checkpoint
-//! names its job's key inside, so its job starts over).
+//! dropped. Each case is logged. A rekeyed job's checkpoint moves to its new key.
 
 use super::StoreError;
 use crate::train::{JobSpec, KEY_SCHEME};
@@ -57,13 +56,26 @@ impl Rekeyed {
                 path.display()
             );
         }
-        let checkpoints = crate::checkpoint::dir_of(path);
+    }
+
+    /// Moves the checkpoints of the jobs rekeyed to their new keys (after the database's
+    /// commit: a crash in between leaves a checkpoint under an old key, whose job starts
+    /// over). A checkpoint that cannot be moved is left, with a warning.
+    pub(super) fn move_checkpoints(this: Option<&Self>, path: &Path) {
+        let Some(this) = this else { return };
+        let dir = crate::checkpoint::dir_of(path);
         for (old, new) in &this.renamed {
-            if crate::checkpoint::path_of(&checkpoints, old).exists() {
-                tracing::warn!(
-                    "database {}: job {new} (before, {old}) has a checkpoint under its old key,                      which it does not resume from: it starts over when next run",
+            match crate::checkpoint::rename_job(&dir, old, new) {
+                Ok(true) => tracing::info!(
+                    "database {}: job {new}'s checkpoint moved from its old key {old}",
                     path.display()
-                );
+                ),
+                Ok(false) => {}
+                Err(e) => tracing::warn!(
+                    "database {}: job {new}'s checkpoint under its old key {old} stays there \
+                     ({e}); the job starts over when next run",
+                    path.display()
+                ),
             }
         }
     }

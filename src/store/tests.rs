@@ -600,7 +600,23 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
         store.add_eval(&td3.key(), &record).unwrap();
         as_scheme_1(&store, &[td3.clone(), savo.clone()]);
     }
+    // td3 was stopped at a checkpoint, under its old key.
+    let checkpoints = crate::checkpoint::dir_of(&path);
+    std::fs::create_dir_all(&checkpoints).unwrap();
+    let old_checkpoint = crate::checkpoint::path_of(&checkpoints, &td3.key_under(1));
+    let mut bytes = Vec::new();
+    crate::checkpoint::Checkpoint::write(&mut bytes, &td3.key_under(1), 7, &mut |w| {
+        w.write_all(b"state").map_err(|e| panic!("{e}"))
+    })
+    .unwrap();
+    std::fs::write(&old_checkpoint, bytes).unwrap();
     let store = Store::open(&path).unwrap();
+    let moved =
+        crate::checkpoint::Checkpoint::read(&crate::checkpoint::path_of(&checkpoints, &td3.key()))
+            .unwrap()
+            .expect("the checkpoint moved to the new key");
+    assert_eq!((moved.key, moved.step), (td3.key(), 7));
+    assert!(!old_checkpoint.exists());
     let keys: Vec<String> = store
         .conn
         .prepare("SELECT job_key FROM jobs ORDER BY method DESC")
