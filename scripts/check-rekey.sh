@@ -10,7 +10,7 @@ set -eu
 BIN=$1; OUT=$2; shift 2; mkdir -p "$OUT"
 for f in "$@"; do
   n=$(basename "$f" .sqlite)
-  cp "$f" "$OUT/$n.sqlite"; "$BIN" status --db "$OUT/$n.sqlite" > /dev/null 2>&1
+  cp "$f" "$OUT/$n.sqlite"; "$BIN" status --db "$OUT/$n.sqlite" > /dev/null 2>&1 || true  # exits 1 where jobs failed
   q() { sqlite3 "$OUT/$n.sqlite" "ATTACH '$f' AS o; $1"; }
   m="COALESCE((SELECT job_key FROM job_key_renames r WHERE r.old_key = x.job_key), x.job_key)"
   diff=0

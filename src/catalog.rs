@@ -71,7 +71,7 @@ pub fn metric(stored: &str) -> Option<Metric> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{FIELDS, TrainConfig};
+    use crate::config::{CLAIMABLE, FIELDS, TrainConfig};
 
     #[test]
     fn every_key_is_declared_once_with_a_meaning_and_a_default_it_accepts() {
@@ -108,6 +108,32 @@ mod tests {
             "a resolved config lists every key"
         );
         let _: &TrainConfig = &resolved;
+    }
+
+    #[test]
+    fn methods_claim_only_the_claimable_fields_and_each_is_claimed_by_a_built_in_one() {
+        for entry in agent::entries() {
+            for key in entry.shared_keys {
+                assert!(CLAIMABLE.contains(key), "{} claims {key}", entry.name);
+            }
+        }
+        // So a method registered later changes no other job's key by claiming one.
+        for key in CLAIMABLE {
+            assert!(
+                agent::entries().iter().any(|e| e.shared_keys.contains(key)),
+                "no built-in method claims {key}"
+            );
+        }
+        let td3 = agent::lookup("td3").unwrap();
+        let claims_init = AgentEntry {
+            name: "claims-init",
+            keys: &[],
+            shared_keys: &["init"],
+            ..*td3
+        };
+        let err = agent::register(claims_init).unwrap_err();
+        assert_eq!(err.key(), Some("init"), "{err}");
+        assert!(agent::lookup("claims-init").is_err(), "refused, not added");
     }
 
     #[test]

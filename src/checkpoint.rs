@@ -373,10 +373,10 @@ pub fn remove_temporaries(dir: &Path, key: &str) {
     }
 }
 
-/// Moves job `old`'s checkpoint in `dir`, where it has one, to job `new` (a job whose key
+/// Writes job `old`'s checkpoint in `dir`, where it has one, as job `new`'s (a job whose key
 /// changed: the file names its job inside), verified as it is read; the body is copied as it
-/// is. Returns whether there was one.
-pub fn rename_job(dir: &Path, old: &str, new: &str) -> Result<bool, CheckpointError> {
+/// is and the old file left for the caller to remove. Returns whether there was one.
+pub fn copy_job(dir: &Path, old: &str, new: &str) -> Result<bool, CheckpointError> {
     let from = path_of(dir, old);
     let Some(checkpoint) = Checkpoint::read(&from)? else {
         return Ok(false);
@@ -389,15 +389,14 @@ pub fn rename_job(dir: &Path, old: &str, new: &str) -> Result<bool, CheckpointEr
         )));
     }
     let to = path_of(dir, new);
-    let io = |path: &Path, source| CheckpointError::Io {
-        path: path.to_path_buf(),
+    let io = |source| CheckpointError::Io {
+        path: to.clone(),
         source,
     };
     let temporary = Checkpoint::write_temporary(&to, new, checkpoint.step, &mut |out| {
-        out.write_all(&checkpoint.body).map_err(|e| io(&to, e))
+        out.write_all(&checkpoint.body).map_err(io)
     })?;
-    std::fs::rename(&temporary, &to).map_err(|e| io(&to, e))?;
-    std::fs::remove_file(&from).map_err(|e| io(&from, e))?;
+    std::fs::rename(&temporary, &to).map_err(io)?;
     Ok(true)
 }
 
@@ -454,25 +453,23 @@ mod tests {
     #[test]
     fn a_job_whose_key_changed_takes_its_checkpoint_along() {
         let dir = tempfile::tempdir().unwrap();
-        assert!(
-            !rename_job(dir.path(), "abc", "xyz").unwrap(),
-            "none to move"
-        );
+        assert!(!copy_job(dir.path(), "abc", "xyz").unwrap(), "none to copy");
         std::fs::write(path_of(dir.path(), "abc"), file(b"replay and nets")).unwrap();
-        assert!(rename_job(dir.path(), "abc", "xyz").unwrap());
-        assert!(!path_of(dir.path(), "abc").exists());
-        let moved = Checkpoint::read(&path_of(dir.path(), "xyz"))
+        assert!(copy_job(dir.path(), "abc", "xyz").unwrap());
+        let copied = Checkpoint::read(&path_of(dir.path(), "xyz"))
             .unwrap()
             .unwrap();
-        assert_eq!((moved.key.as_str(), moved.step), ("xyz", 42));
-        assert_eq!(moved.body, b"replay and nets");
+        assert_eq!((copied.key.as_str(), copied.step), ("xyz", 42));
+        assert_eq!(copied.body, b"replay and nets");
+        assert!(
+            path_of(dir.path(), "abc").exists(),
+            "the caller removes the old one"
+        );
         // A file under a key that is another job's is not taken.
         std::fs::write(path_of(dir.path(), "def"), file(b"x")).unwrap();
-        let err = rename_job(dir.path(), "def", "uvw")
-            .unwrap_err()
-            .to_string();
+        let err = copy_job(dir.path(), "def", "uvw").unwrap_err().to_string();
         assert!(err.contains("belongs to job abc"), "{err}");
-        assert!(path_of(dir.path(), "def").exists());
+        assert!(!path_of(dir.path(), "uvw").exists());
     }
 
     #[test]

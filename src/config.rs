@@ -501,6 +501,18 @@ impl Default for Checked {
     }
 }
 
+/// The fields that a method may list in its `shared_keys` (K and the selection epsilon), and
+/// so the only fields that some jobs do not read: every other field is read by every job. A
+/// job key hashes the keys its job reads, so changing this list changes keys (a new
+/// `train::KEY_SCHEME`); each is claimed by a built-in method (`agent` tests), so that a
+/// method registered later changes no other method's keys.
+pub const CLAIMABLE: &[&str] = &[
+    "list_len",
+    "selection_epsilon",
+    "selection_eps_end",
+    "selection_eps_decay_steps",
+];
+
 /// The order keys take in a job's canonical JSON, and so in its key: `TrainConfig`'s field
 /// order when jobs were first stored, whichever field or declaration holds a key now. Keys
 /// declared later follow in declaration order. Append only: reordering changes job keys.

@@ -2,8 +2,9 @@
 //! (`agent::reads_key`: the run keys, the TD3 base, and their own), so that jobs that compute
 //! the same thing share one key. That is safe only if the keys left out really change
 //! nothing, which is tested here: every method on a continuous and a discrete task, and td3 on
-//! the first task of every family, run once as they are and once with every key they do not
-//! read set to another value, must give the same key, evaluations and metrics.
+//! the first task of every family (and RecSim, a Hard task, and SAVO's authors' settings),
+//! run once as they are and once with every key they do not read set to another value, must
+//! give the same key, evaluations and metrics.
 
 mod common;
 
@@ -83,37 +84,60 @@ fn with_unread_keys_changed(
     }
 }
 
+/// The authors' settings that the evidence sweeps run SAVO in (their exploration, init,
+/// actor LayerNorm and "add" init), where the keys left out meet other code paths.
+fn authors(base: &Map<String, Value>) -> Map<String, Value> {
+    let mut base = base.clone();
+    base.extend(
+        [
+            ("noise", json!("ou")),
+            ("ou_scale", json!("increment")),
+            ("init", json!("orthogonal")),
+            ("actor_final_norm", json!(true)),
+            ("init_add", json!(true)),
+        ]
+        .map(|(k, v)| (k.to_string(), v)),
+    );
+    base
+}
+
 #[test]
 fn keys_a_job_does_not_read_change_neither_its_key_nor_its_numbers() {
     let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
-    let mut pairs = Vec::new();
+    let mut jobs = Vec::new();
     for method in savo::agent::names() {
-        let envs = if method == "td3" {
-            families.clone()
-        } else {
-            vec!["landscape", "mine"]
-        };
-        for env in envs {
-            pairs.push((method, env));
-        }
-    }
-    let mut ran = 0;
-    for (method, env) in pairs {
         let k = if method == "td3" { 1 } else { 3 };
         let base = small_overrides(&[
             ("list_len", json!(k)),
             ("total_steps", json!(400)),
             ("eval_every", json!(200)),
             ("eval_episodes", json!(2)),
+            ("items", json!(300)),
         ]);
+        let envs = match method {
+            "td3" => families.clone(),
+            "savo" => vec!["landscape", "mine", "recsim", "invertedpendulum-hard"],
+            _ => vec!["landscape", "mine", "recsim"],
+        };
+        for env in envs {
+            jobs.push((method, env, base.clone()));
+            if ["savo", "savo-no-link"].contains(&method) && env != "recsim" {
+                jobs.push((method, env, authors(&base)));
+            }
+        }
+    }
+    let mut ran = 0;
+    for (method, env, base) in jobs {
         let Ok(job) = JobSpec::resolve(method, env, 0, &base) else {
-            continue; // a method that does not run on this kind of task
+            continue; // a method that does not run on this kind of task, or in these settings
         };
         let (changed, keys) = with_unread_keys_changed(method, env, &base);
         assert!(
             keys.len() >= 10,
             "{method} on {env}: only {keys:?} changed; the test would prove little"
         );
+        // What the scheme says (both keys leave the changed keys out); the numbers below are
+        // the evidence that it may.
         assert_eq!(job.key(), changed.key(), "{method} on {env}: {keys:?}");
         assert_eq!(
             points(&curve(&job)),
@@ -123,5 +147,5 @@ fn keys_a_job_does_not_read_change_neither_its_key_nor_its_numbers() {
         );
         ran += 1;
     }
-    assert!(ran >= 15, "only {ran} jobs compared");
+    assert!(ran >= 30, "only {ran} jobs compared");
 }

@@ -65,6 +65,11 @@ pub enum AgentError {
     Taken { name: String },
     #[error("method `{method}` declares `{key}`, which is a hyperparameter already")]
     KeyTaken { method: String, key: &'static str },
+    #[error(
+        "method `{method}` lists `{key}` in its shared_keys, which may name only {}: every other field is read by every job",
+        config::CLAIMABLE.join(", ")
+    )]
+    NotClaimable { method: String, key: &'static str },
 }
 
 impl AgentError {
@@ -72,7 +77,7 @@ impl AgentError {
     pub fn key(&self) -> Option<&'static str> {
         match self {
             Self::Invalid { refusal, .. } => refusal.key,
-            Self::KeyTaken { key, .. } => Some(key),
+            Self::KeyTaken { key, .. } | Self::NotClaimable { key, .. } => Some(key),
             Self::Unknown { .. } | Self::Taken { .. } => None,
         }
     }
@@ -231,8 +236,8 @@ pub struct AgentEntry {
     /// `actor_final_norm`), as the methods on `savo/` do.
     pub authors_init: bool,
     /// The keys beyond the TD3 base that the method reads and shares with other methods,
-    /// fields of `TrainConfig` (K and the selection epsilon): the report labels a job by the
-    /// keys its method and task read.
+    /// fields of `TrainConfig` among [`config::CLAIMABLE`] (K and the selection epsilon): job
+    /// keys hash, and the report labels a job by, the keys its method and task read.
     pub shared_keys: &'static [&'static str],
     /// The method's own keys, declared in its file (or a file it shares them with) as typed
     /// parameters (`config::params!`, whose `KEYS` these are) and read as them.
@@ -260,8 +265,13 @@ impl AgentEntry {
 }
 
 /// Whether a job of `method` on `env` reads `key`: the TD3 base and run keys are read by
-/// every job, a method's or a task's own keys only by it.
+/// every job, a method's or a task's own keys only by it, and the fields of
+/// [`config::CLAIMABLE`] only by the methods that list them in `shared_keys`. Job keys hash
+/// what this says a job reads (`train::JobSpec::canonical_json`).
 pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
+    if config::FIELDS.iter().any(|f| f.name == key) && !config::CLAIMABLE.contains(&key) {
+        return true;
+    }
     let methods = || {
         entries()
             .into_iter()
@@ -307,8 +317,23 @@ pub fn register(entry: AgentEntry) -> Result<(), AgentError> {
             key,
         });
     }
+    if let Some(key) = unclaimable(&entry) {
+        return Err(AgentError::NotClaimable {
+            method: entry.name.to_string(),
+            key,
+        });
+    }
     added.push(Box::leak(Box::new(entry)));
     Ok(())
+}
+
+/// The first of `entry`'s `shared_keys` that is not a field a method may claim.
+fn unclaimable(entry: &AgentEntry) -> Option<&'static str> {
+    entry
+        .shared_keys
+        .iter()
+        .copied()
+        .find(|key| !config::CLAIMABLE.contains(key))
 }
 
 pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {

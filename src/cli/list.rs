@@ -156,8 +156,10 @@ pub(super) fn list(sweep: &crate::sweep::Sweep, db: &Path, json: bool) -> Result
     for (job, key) in sweep.jobs.iter().zip(&keys) {
         let status = statuses.get(key).map_or("new", |s: &Status| s.as_str());
         let config = job.config.to_map();
+        // Only what the job reads: a key it does not read is not part of it (nor of its key).
         let settings: Vec<String> = varying
             .iter()
+            .filter(|k| crate::agent::reads_key(&job.method, &job.env, k))
             .map(|k| format!("{k}={}", config[k.as_str()]))
             .collect();
         writeln!(

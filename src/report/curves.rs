@@ -138,9 +138,10 @@ fn band_point(step: u64, values: &[f64], band: Band) -> BandPoint {
     }
 }
 
-/// Groups one env's points by method and configuration (the keys whose values differ from
-/// the defaults: a job stored by a build that knew fewer keys is in the group of the same
-/// configuration stored by a later one). A label names the method and the keys that differ
+/// Groups one env's points by method and configuration (the keys the job reads whose values
+/// differ from the defaults: a job stored by a build that knew fewer keys is in the group of
+/// the same configuration stored by a later one, and jobs stored by sweeps that set keys they
+/// do not read in one group, as they share a job key). A label names the method and the keys that differ
 /// between that method's groups, among those the method and task read. Each method's
 /// [`primary`] group gets the method's look, its other groups shades of it in order.
 pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
@@ -148,7 +149,9 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     let defaults = crate::catalog::schema().default_map();
     let mut groups: BTreeMap<(String, String, String), Jobs> = BTreeMap::new();
     for p in points {
-        let config = serde_json::to_string(&departures(&p.config, &defaults)).unwrap_or_default();
+        let reads = |key: &str| reads_key(&p.method, &p.env, key);
+        let config =
+            serde_json::to_string(&departures(&p.config, &defaults, reads)).unwrap_or_default();
         groups
             .entry((p.env.clone(), p.method.clone(), config))
             .or_default()
@@ -331,14 +334,20 @@ pub fn setting(config: &Value, key: &str, defaults: &Map<String, Value>) -> Valu
         .unwrap_or(Value::Null)
 }
 
-/// The entries of `config` whose values differ from `defaults` (numbers compared as numbers).
-fn departures(config: &Value, defaults: &Map<String, Value>) -> Value {
+/// The entries of `config` that the job `reads` and whose values differ from `defaults`
+/// (numbers compared as numbers).
+fn departures(
+    config: &Value,
+    defaults: &Map<String, Value>,
+    reads: impl Fn(&str) -> bool,
+) -> Value {
     match config.as_object() {
         Some(map) => {
             // Sorted, so that builds that stored the keys in other orders agree on the text.
             let mut kept: Vec<(&String, &Value)> = map
                 .iter()
                 .filter(|(k, v)| !defaults.get(*k).is_some_and(|d| same_value(d, v)))
+                .filter(|(k, _)| reads(k))
                 .collect();
             kept.sort_by_key(|(k, _)| *k);
             Value::Object(

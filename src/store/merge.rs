@@ -134,6 +134,9 @@ impl Store {
             }
             run("INSERT OR IGNORE INTO main.sweep_jobs (sweep, job_key)
                    SELECT sweep, job_key FROM shard.sweep_jobs;
+                 INSERT OR IGNORE INTO main.job_key_renames (old_key, job_key, scheme, renamed_at)
+                   SELECT old_key, job_key, scheme, renamed_at FROM shard.job_key_renames
+                   WHERE job_key IN (SELECT job_key FROM main.jobs);
                  DROP TABLE temp.merge_keys;")?;
             Ok(report)
         })

@@ -340,8 +340,7 @@ impl Store {
         // finds no transaction open and rolls nothing back.
         retry_busy(path, "COMMIT", || tx.execute_batch("COMMIT")).map_err(sql)?;
         drop(tx);
-        Rekeyed::log(rekeyed.as_ref(), path);
-        Rekeyed::move_checkpoints(rekeyed.as_ref(), path);
+        Rekeyed::finish(rekeyed.as_ref(), path);
         Ok(Self {
             conn,
             path: path.to_path_buf(),

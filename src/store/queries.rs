@@ -325,6 +325,18 @@ impl Store {
     }
 
     /// A job's evaluations, in step order.
+    /// The key job `old` has now, where a rekeying gave it another (`job_key_renames`).
+    pub fn renamed(&self, old: &str) -> Result<Option<String>, StoreError> {
+        self.conn
+            .query_row(
+                "SELECT job_key FROM job_key_renames WHERE old_key = ?1",
+                [old],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
     pub fn evals(&self, key: &str) -> Result<Vec<StoredEval>, StoreError> {
         let mut stmt = self
             .conn

@@ -598,9 +598,17 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
             metrics: vec![("updates".into(), 0.0)],
         };
         store.add_eval(&td3.key(), &record).unwrap();
+        // Its run stopped (a heartbeat older than the lease), at a checkpoint (below).
+        store
+            .conn
+            .execute(
+                "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-1 hour')",
+                [],
+            )
+            .unwrap();
         as_scheme_1(&store, &[td3.clone(), savo.clone()]);
     }
-    // td3 was stopped at a checkpoint, under its old key.
+    // td3's checkpoint, under its old key.
     let checkpoints = crate::checkpoint::dir_of(&path);
     std::fs::create_dir_all(&checkpoints).unwrap();
     let old_checkpoint = crate::checkpoint::path_of(&checkpoints, &td3.key_under(1));
@@ -662,7 +670,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
 }
 
 #[test]
-fn two_stored_jobs_that_rekey_to_one_key_both_keep_theirs() {
+fn of_two_stored_jobs_that_rekey_to_one_key_one_takes_it_and_the_other_its_sweeps_leave() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("twice.sqlite");
     let lr = |x: f64| {
@@ -680,27 +688,90 @@ fn two_stored_jobs_that_rekey_to_one_key_both_keep_theirs() {
         let mut store = Store::open(&path).unwrap();
         store.register("s", std::slice::from_ref(&a)).unwrap();
         as_scheme_1(&store, std::slice::from_ref(&a));
-        // The second stored under its own scheme-1 key beside the first.
+        // The second stored under its own scheme-1 key beside the first, in the same sweep.
         store
             .conn
-            .execute(
+            .execute_batch(&format!(
                 "INSERT INTO jobs (job_key, sweep, method, env, seed, config)
-                 SELECT ?1, sweep, method, env, seed, ?2 FROM jobs",
-                [b.key_under(1), serde_json::to_string(&b.config).unwrap()],
-            )
+                 SELECT '{}', sweep, method, env, seed, '{}' FROM jobs;
+                 INSERT INTO sweep_jobs VALUES ('s', '{}');",
+                b.key_under(1),
+                serde_json::to_string(&b.config).unwrap(),
+                b.key_under(1),
+            ))
             .unwrap();
     }
     let store = Store::open(&path).unwrap();
-    let mut keys: Vec<String> = store
-        .conn
-        .prepare("SELECT job_key FROM jobs")
-        .unwrap()
-        .query_map([], |r| r.get(0))
-        .unwrap()
-        .collect::<Result<_, _>>()
-        .unwrap();
+    let rows = |sql: &str| -> Vec<String> {
+        store
+            .conn
+            .prepare(sql)
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap()
+    };
+    let mut keys = rows("SELECT job_key FROM jobs");
     keys.sort();
-    let mut old = vec![a.key_under(1), b.key_under(1)];
-    old.sort();
-    assert_eq!(keys, old, "both kept, neither dropped");
+    let mut expected = vec![a.key(), b.key_under(1)];
+    expected.sort();
+    assert_eq!(
+        keys, expected,
+        "the first takes the new key, the second keeps its rows"
+    );
+    assert_eq!(
+        rows("SELECT job_key FROM sweep_jobs"),
+        [a.key()],
+        "counted once"
+    );
+    let mut renames = rows("SELECT old_key || ' ' || job_key FROM job_key_renames");
+    renames.sort();
+    let mut expected = vec![
+        format!("{} {}", a.key_under(1), a.key()),
+        format!("{} {}", b.key_under(1), a.key()),
+    ];
+    expected.sort();
+    assert_eq!(renames, expected);
+}
+
+#[test]
+fn a_database_with_a_job_running_is_rekeyed_once_it_stops() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("running.sqlite");
+    let td3 = JobSpec::resolve(
+        "td3",
+        "pendulum",
+        0,
+        &overrides(&[("summary_lr", 1e-3.into())]),
+    )
+    .unwrap();
+    {
+        let mut store = Store::open(&path).unwrap();
+        store.register("s", std::slice::from_ref(&td3)).unwrap();
+        store.claim(&td3.key(), &claim("w"), 60.0, None).unwrap();
+        as_scheme_1(&store, std::slice::from_ref(&td3));
+    }
+    let key = |store: &Store| -> String {
+        store
+            .conn
+            .query_row("SELECT job_key FROM jobs", [], |r| r.get(0))
+            .unwrap()
+    };
+    let store = Store::open(&path).unwrap();
+    assert_eq!(
+        key(&store),
+        td3.key_under(1),
+        "its run names it by the old key"
+    );
+    // Its run is gone: the heartbeat is older than the lease.
+    store
+        .conn
+        .execute(
+            "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-1 hour')",
+            [],
+        )
+        .unwrap();
+    drop(store);
+    assert_eq!(key(&Store::open(&path).unwrap()), td3.key());
 }

@@ -535,8 +535,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
                     rule_hits[*i] += 1;
                 }
                 if matched.is_empty() && keys.insert(job.key()) {
-                    let unset = job.method != "td3"
-                        && job.config.list_len == 1
+                    let unset = job.config.list_len == 1
                         && !overrides.contains_key("list_len")
                         && agent::reads_key(&job.method, &job.env, "list_len");
                     if unset && !list_len_unset.contains(&job.method) {

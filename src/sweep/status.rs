@@ -145,19 +145,23 @@ pub struct JobReport {
 }
 
 impl JobReport {
-    /// Job `key` of the database at `db`.
+    /// Job `key` of the database at `db`, or the job a rekeying gave the key `key` had.
     pub fn of(db: &Path, key: &str) -> Result<Self> {
         let store = open(db)?;
-        let Some(job) = store.job(key)? else {
+        let key = match store.job(key)? {
+            Some(_) => key.to_string(),
+            None => store.renamed(key)?.unwrap_or_else(|| key.to_string()),
+        };
+        let Some(job) = store.job(&key)? else {
             bail!(
                 "no job `{key}` in {} (savo-sweep list SPEC shows keys)",
                 db.display()
             )
         };
         Ok(Self {
-            job_key: key.to_string(),
+            evals: store.evals(&key)?,
+            job_key: key,
             job,
-            evals: store.evals(key)?,
         })
     }
 }
