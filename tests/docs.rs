@@ -224,72 +224,22 @@ fn the_book_builds_and_every_internal_link_and_image_resolves() {
     );
 }
 
-/// The cells of the rows of the first table under `heading` in `page` whose first cell is a
-/// code span, once their names are checked to be the registry's methods in its order.
-fn method_table(page: &str, heading: &str) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(root().join(page)).unwrap();
-    let section = text
-        .split(heading)
-        .nth(1)
-        .expect("the heading is on the page");
-    let rows: Vec<(String, Vec<String>)> = section
-        .lines()
-        .skip_while(|line| !line.starts_with('|'))
-        .take_while(|line| line.starts_with('|'))
-        .filter_map(|line| {
-            let cells: Vec<String> = line.split('|').map(|c| c.trim().to_string()).collect();
-            let name = cells
-                .get(1)?
-                .strip_prefix('`')?
-                .strip_suffix('`')?
-                .to_string();
-            Some((name, cells))
-        })
-        .collect();
-    let listed: Vec<&str> = rows.iter().map(|(name, _)| name.as_str()).collect();
-    let names: Vec<&str> = savo::agent::REGISTRY.iter().map(|m| m.name).collect();
-    assert_eq!(
-        listed, names,
-        "{page}'s table of methods against agent::REGISTRY"
-    );
-    rows.into_iter().map(|(_, cells)| cells).collect()
-}
-
-/// The hand-written method tables of the README and of `docs/methods/index.md` list the
-/// registry's methods, in its order, with the registry's task flag and each method's own page.
+/// The method tables of the README and of `docs/methods/index.md`, and the methods' pages in
+/// the book's contents, are what `savo-sweep docs` writes from the registry (every method in
+/// its order, its summary, its task flag, its page), byte for byte: a method added to the
+/// registry needs no edit there.
 #[test]
-fn the_method_tables_follow_the_registry() {
-    let registry = savo::agent::REGISTRY;
-    for (cells, entry) in method_table("docs/methods/index.md", "# Methods")
-        .iter()
-        .zip(registry)
-    {
-        let tasks = if entry.discrete {
-            "continuous, discrete"
-        } else {
-            "continuous only"
-        };
-        assert_eq!(
-            cells[3], tasks,
-            "{}: its tasks in docs/methods/index.md",
-            entry.name
-        );
-        let page = entry.docs.strip_prefix("methods/").unwrap();
+fn the_generated_regions_of_the_book_are_current() {
+    for region in savo::cli::book_regions() {
+        let page = std::fs::read_to_string(root().join(region.file)).unwrap();
+        let written = region
+            .write_into(&page)
+            .unwrap_or_else(|| panic!("{} has no region `{}`", region.file, region.name));
         assert!(
-            cells[4].contains(&format!("({page})")),
-            "{}: {}",
-            entry.name,
-            cells[4]
-        );
-    }
-    for (cells, entry) in method_table("README.md", "## Methods").iter().zip(registry) {
-        let page = format!("(docs/{})", entry.docs);
-        assert!(cells[3].contains(&page), "{}: {}", entry.name, cells[3]);
-        let continuous_only = cells[2].contains("continuous only");
-        assert_eq!(
-            continuous_only, !entry.discrete,
-            "{}: README says {}",
-            entry.name, cells[2]
+            written == page,
+            "{}'s region `{}` is stale: run `savo-sweep docs`",
+            region.file,
+            region.name
         );
     }
 }

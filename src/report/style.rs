@@ -21,6 +21,10 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(23, 190, 207),
 ];
 
+/// How far a method's other settings shade its colour: the first set for the first ten
+/// methods, the second for the ten that reuse their colours.
+const SHADES: [[f64; 3]; 2] = [[-0.35, 0.4, -0.6], [-0.2, 0.25, -0.5]];
+
 /// How one line is drawn.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LineStyle {
@@ -46,18 +50,31 @@ impl LineStyle {
     /// dash pattern, so that twelve settings of one method all differ, and none takes the
     /// look of another method.
     pub fn of_variant(method: &str, n: usize) -> Self {
+        match entries().iter().position(|m| m.name == method) {
+            Some(i) => Self::variant_of_registered(i, n),
+            None => Self::of_method(method).variant(&SHADES[0], n),
+        }
+    }
+
+    /// The `n`th other setting of the `i`th registered method. Methods ten apart share a
+    /// colour, so they shade it by different amounts.
+    fn variant_of_registered(i: usize, n: usize) -> Self {
+        let shades = &SHADES[i / PALETTE.len() % SHADES.len()];
+        Self::of_registered(i).variant(shades, n)
+    }
+
+    /// This look's `n`th variant: shaded by one of `shades`, with a dash pattern.
+    fn variant(self, shades: &[f64; 3], n: usize) -> Self {
         const DASHES: [Option<(u32, u32)>; 4] = [Some((8, 4)), Some((2, 3)), Some((14, 4)), None];
-        const SHADES: [f64; 3] = [-0.35, 0.4, -0.6];
-        let base = Self::of_method(method);
         if n == 0 {
-            return base;
+            return self;
         }
         let (dash, shade) = (
             (n - 1) % DASHES.len(),
-            (n - 1) / DASHES.len() % SHADES.len(),
+            (n - 1) / DASHES.len() % shades.len(),
         );
         Self {
-            color: shaded(base.color, SHADES[shade]),
+            color: shaded(self.color, shades[shade]),
             dash: DASHES[dash],
         }
     }
@@ -132,17 +149,19 @@ mod tests {
 
     #[test]
     fn a_methods_settings_keep_its_colour_family_and_differ_from_every_other_look() {
-        let methods: Vec<&str> = entries().iter().map(|m| m.name).collect();
+        // Twenty methods, as many as have looks: the registered ones and those a program adds.
         let mut looks: Vec<(String, LineStyle)> = Vec::new();
-        for method in &methods {
+        for i in 0..20 {
             for n in 0..=12 {
-                let look = LineStyle::of_variant(method, n);
-                assert!(is_shade_of(look.color, method));
+                let look = LineStyle::variant_of_registered(i, n);
                 if let Some((other, _)) = looks.iter().find(|(_, l)| *l == look) {
-                    panic!("{method} setting {n} looks like {other}");
+                    panic!("method {i} setting {n} looks like {other}");
                 }
-                looks.push((format!("{method} setting {n}"), look));
+                looks.push((format!("method {i} setting {n}"), look));
             }
+        }
+        for method in entries().iter().map(|m| m.name) {
+            assert!((0..=12).all(|n| is_shade_of(LineStyle::of_variant(method, n).color, method)));
         }
         assert_eq!(
             LineStyle::of_variant("savo", 0),
