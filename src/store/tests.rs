@@ -561,18 +561,34 @@ fn overrides(pairs: &[(&str, serde_json::Value)]) -> Map<String, serde_json::Val
         .collect()
 }
 
+/// A td3 job with SAVO's `summary_lr` set: a key it does not read, in its scheme-1 key only.
+fn td3_with_summary_lr(summary_lr: f64) -> JobSpec {
+    JobSpec::resolve(
+        "td3",
+        "pendulum",
+        0,
+        &overrides(&[("summary_lr", summary_lr.into())]),
+    )
+    .unwrap()
+}
+
+/// Every job's run gone: heartbeats older than the lease.
+fn runs_gone(store: &Store) {
+    store
+        .conn
+        .execute(
+            "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-1 hour')",
+            [],
+        )
+        .unwrap();
+}
+
 #[test]
 fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("old.sqlite");
     // summary_lr is SAVO's, not td3's: it was in td3's scheme-1 key, not in its scheme-2 one.
-    let td3 = JobSpec::resolve(
-        "td3",
-        "pendulum",
-        0,
-        &overrides(&[("summary_lr", 1e-3.into())]),
-    )
-    .unwrap();
+    let td3 = td3_with_summary_lr(1e-3);
     let savo = JobSpec::resolve(
         "savo",
         "pendulum",
@@ -599,13 +615,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
         };
         store.add_eval(&td3.key(), &record).unwrap();
         // Its run stopped (a heartbeat older than the lease), at a checkpoint (below).
-        store
-            .conn
-            .execute(
-                "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-1 hour')",
-                [],
-            )
-            .unwrap();
+        runs_gone(&store);
         as_scheme_1(&store, &[td3.clone(), savo.clone()]);
     }
     // td3's checkpoint, under its old key.
@@ -673,16 +683,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
 fn of_two_stored_jobs_that_rekey_to_one_key_one_takes_it_and_the_other_its_sweeps_leave() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("twice.sqlite");
-    let lr = |x: f64| {
-        JobSpec::resolve(
-            "td3",
-            "pendulum",
-            0,
-            &overrides(&[("summary_lr", x.into())]),
-        )
-        .unwrap()
-    };
-    let (a, b) = (lr(1e-3), lr(2e-3));
+    let (a, b) = (td3_with_summary_lr(1e-3), td3_with_summary_lr(2e-3));
     assert_eq!(a.key(), b.key(), "the same computation now");
     {
         let mut store = Store::open(&path).unwrap();
@@ -739,13 +740,7 @@ fn of_two_stored_jobs_that_rekey_to_one_key_one_takes_it_and_the_other_its_sweep
 fn a_database_with_a_job_running_is_rekeyed_once_it_stops() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("running.sqlite");
-    let td3 = JobSpec::resolve(
-        "td3",
-        "pendulum",
-        0,
-        &overrides(&[("summary_lr", 1e-3.into())]),
-    )
-    .unwrap();
+    let td3 = td3_with_summary_lr(1e-3);
     {
         let mut store = Store::open(&path).unwrap();
         store.register("s", std::slice::from_ref(&td3)).unwrap();
@@ -765,13 +760,7 @@ fn a_database_with_a_job_running_is_rekeyed_once_it_stops() {
         "its run names it by the old key"
     );
     // Its run is gone: the heartbeat is older than the lease.
-    store
-        .conn
-        .execute(
-            "UPDATE jobs SET heartbeat_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-1 hour')",
-            [],
-        )
-        .unwrap();
+    runs_gone(&store);
     drop(store);
     assert_eq!(key(&Store::open(&path).unwrap()), td3.key());
 }
