@@ -25,7 +25,7 @@ use super::StoreError;
 use crate::checkpoint;
 use crate::train::{JobSpec, KEY_SCHEME};
 use rusqlite::{OptionalExtension, Transaction, params};
-use std::collections::HashMap;
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 /// The tables that name a job by its key, `jobs` first.
@@ -215,30 +215,18 @@ fn plan(tx: &Transaction, from_scheme: u32) -> rusqlite::Result<Rekeyed> {
         from_scheme,
         ..Rekeyed::default()
     };
-    // Who holds each key once rekeyed: a job already under its new key, else the first to move
-    // to it (done ones first).
-    let mut holder: HashMap<&str, &str> = HashMap::new();
-    for job in &stored {
-        if let Ok(now) = &job.now
-            && *now == job.key
-        {
-            holder.insert(now, &job.key);
-        }
-    }
+    // The keys taken once rekeyed: a job's already under its new key, else the first to move
+    // to it (done ones first); whoever takes a key has it afterwards.
+    let mut taken: HashSet<&str> = stored
+        .iter()
+        .filter_map(|job| job.now.as_ref().ok().filter(|now| **now == job.key))
+        .map(String::as_str)
+        .collect();
     for job in &stored {
         match &job.now {
             Ok(now) if *now == job.key => {}
-            Ok(now) => match holder.get(now.as_str()) {
-                Some(first) => {
-                    let first = stored.iter().find(|j| j.key == *first).expect("stored");
-                    let first_key = first.now.as_ref().map_or(&first.key, |n| n);
-                    plan.replaced.push((job.key.clone(), first_key.clone()));
-                }
-                None => {
-                    holder.insert(now, &job.key);
-                    plan.renamed.push((job.key.clone(), now.clone()));
-                }
-            },
+            Ok(now) if !taken.insert(now) => plan.replaced.push((job.key.clone(), now.clone())),
+            Ok(now) => plan.renamed.push((job.key.clone(), now.clone())),
             Err(Unread::OtherDefaults(why)) => plan.kept.push((job.key.clone(), why.clone())),
             Err(Unread::Unknown(why)) => {
                 plan.kept.push((job.key.clone(), why.clone()));
