@@ -40,7 +40,11 @@ fn estimate(values: &[f64]) -> (f64, f64, f64) {
 pub fn at_k(set: &[&Group], finals: &HashMap<String, JobFinal>) -> Vec<AtK> {
     set.iter()
         .map(|g| {
-            let jobs: Vec<&JobFinal> = g.jobs.keys().filter_map(|k| finals.get(*k)).collect();
+            let jobs: Vec<&JobFinal> = g
+                .jobs
+                .keys()
+                .filter_map(|job| finals.get(job.key))
+                .collect();
             let per_1k: Vec<f64> = jobs
                 .iter()
                 .filter_map(|j| {

@@ -48,14 +48,29 @@ pub struct Curve {
     pub points: Vec<BandPoint>,
 }
 
-/// One method with one setting in one env: its jobs' curves (job key -> step -> value).
+/// A job within a group, ordered by seed first: a group's values come in seed order, so that
+/// a bootstrap over them draws the same resamples whatever the job keys are (keys change
+/// with the key scheme; seeds do not), as rliable's score matrices do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct JobId<'a> {
+    pub seed: u64,
+    pub key: &'a str,
+}
+
+impl<'a> JobId<'a> {
+    pub fn new(seed: u64, key: &'a str) -> Self {
+        Self { seed, key }
+    }
+}
+
+/// One method with one setting in one env: its jobs' curves (job -> step -> value).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Group<'a> {
     pub label: String,
     pub method: String,
     pub env: String,
     pub config: Value,
-    pub jobs: BTreeMap<&'a str, BTreeMap<u64, f64>>,
+    pub jobs: BTreeMap<JobId<'a>, BTreeMap<u64, f64>>,
     /// How this group is drawn in every figure: its method's look for the method's main
     /// setting in the task, a shade of it for each other setting.
     pub look: LineStyle,
@@ -145,7 +160,7 @@ fn band_point(step: u64, values: &[f64], band: Band) -> BandPoint {
 /// between that method's groups, among those the method and task read. Each method's
 /// [`primary`] group gets the method's look, its other groups shades of it in order.
 pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
-    type Jobs<'a> = BTreeMap<&'a str, BTreeMap<u64, f64>>;
+    type Jobs<'a> = BTreeMap<JobId<'a>, BTreeMap<u64, f64>>;
     let defaults = crate::catalog::schema().default_map();
     let mut groups: BTreeMap<(String, String, String), Jobs> = BTreeMap::new();
     for p in points {
@@ -155,7 +170,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
         groups
             .entry((p.env.clone(), p.method.clone(), config))
             .or_default()
-            .entry(p.job_key.as_str())
+            .entry(JobId::new(p.seed, &p.job_key))
             .or_default()
             .insert(p.step, p.return_mean);
     }
@@ -395,6 +410,14 @@ pub fn counterpart<'g, 'a>(group: &Group, among: &[&'g Group<'a>]) -> Option<&'g
         (Some(one), None) => Some(*one),
         _ => None,
     }
+}
+
+/// Whether `a` and `b` ran at one value of every key both of their methods read on their
+/// task: what makes a comparison of two methods a comparison of methods alone.
+pub fn read_alike(a: &Group, b: &Group) -> bool {
+    !varying_keys(&[&a.config, &b.config])
+        .iter()
+        .any(|k| reads_key(&a.method, &a.env, k) && reads_key(&b.method, &b.env, k))
 }
 
 /// `points` by env.

@@ -4,7 +4,7 @@
 //! pruned target keeps the baseline there); last, the primary critic with every a_i.
 
 use super::Figures;
-use super::curves::{Group, groups_of, layout, primary};
+use super::curves::{Group, JobId, groups_of, layout, primary};
 use super::title::Title;
 use crate::store::{CurvePoint, ProbeRow};
 use anyhow::Result;
@@ -76,7 +76,7 @@ pub fn render(probes: &[ProbeRow], out: &Path, figures: &mut Figures) -> Result<
 fn lowest_seed(group: &Group, probes: &[ProbeRow]) -> String {
     probes
         .iter()
-        .filter(|p| group.jobs.contains_key(p.job_key.as_str()))
+        .filter(|p| group.jobs.contains_key(&JobId::new(p.seed, &p.job_key)))
         .min_by_key(|p| p.seed)
         .map(|p| p.job_key.clone())
         .unwrap_or_default()

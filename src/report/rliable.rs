@@ -10,7 +10,7 @@
 //! how rliable draws them.
 
 use super::Figures;
-use super::curves::{Group, by_env, groups_of, method_rank, primary};
+use super::curves::{by_env, groups_of, method_rank, primary};
 use super::stats::percentile;
 use super::style::LineStyle;
 use super::title::Title;
@@ -327,28 +327,19 @@ pub fn normalized(points: &[CurvePoint]) -> (MethodTaskSeedScores, BTreeMap<Stri
             continue;
         }
         for g in main {
-            let seeds = seeds_of(g, &points);
             let scores = out
                 .entry(g.method.clone())
                 .or_default()
                 .entry(env.to_string())
                 .or_default();
-            for (key, curve) in &g.jobs {
-                if let (Some(seed), Some(last)) = (seeds.get(key), curve.values().next_back()) {
-                    scores.insert(*seed, (last - min) / (best - min));
+            for (job, curve) in &g.jobs {
+                if let Some(last) = curve.values().next_back() {
+                    scores.insert(job.seed, (last - min) / (best - min));
                 }
             }
         }
     }
     (out, taken)
-}
-
-fn seeds_of<'a>(group: &Group<'a>, points: &[&'a CurvePoint]) -> BTreeMap<&'a str, u64> {
-    points
-        .iter()
-        .filter(|p| group.jobs.contains_key(p.job_key.as_str()))
-        .map(|p| (p.job_key.as_str(), p.seed))
-        .collect()
 }
 
 /// A method's score matrix over `tasks`: the seeds it ran on every one of them.

@@ -34,7 +34,7 @@ fn metric(group: &Group, finals: &HashMap<String, JobFinal>, name: &str) -> Opti
     let values: Vec<f64> = group
         .jobs
         .keys()
-        .filter_map(|key| finals.get(*key))
+        .filter_map(|job| finals.get(job.key))
         .filter_map(|f| f.metrics.iter().find(|(n, _)| n == name).map(|(_, v)| *v))
         .collect();
     (values.len() == group.jobs.len() && !values.is_empty()).then(|| mean_ci(&values, 0))
@@ -53,7 +53,7 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
             let wall: Vec<f64> = group
                 .jobs
                 .keys()
-                .filter_map(|key| finals.get(*key).map(|f| f.wall_seconds))
+                .filter_map(|job| finals.get(job.key).map(|f| f.wall_seconds))
                 .collect();
             rows.push(Row {
                 env: env.to_string(),

@@ -1,6 +1,7 @@
 //! The verdict rule of `docs/results/index.md`, applied to four kinds of comparison, per env:
 //! each SAVO group against each other method's group in the same setting
-//! (`curves::counterpart`; with one group per method, Fig. 2's comparison); each method's
+//! (`curves::counterpart`, and at one value of every key both read; with one group per
+//! method, Fig. 2's comparison); each method's
 //! groups that differ in one key, against each other (a remedy against the default, an end
 //! epsilon against another); each list against its own actor 0 alone (`return_actor0`, Fig.
 //! 4b), all three on final returns; and SAVO's Q improvement against each other method's
@@ -8,7 +9,9 @@
 //! interval, the permutation test's p beside it and the verdict they give together
 //! (`stats::Verdict`). `verdicts.md` and `verdicts.csv`.
 
-use super::curves::{Group, by_env, counterpart, groups_of, method_rank, setting, varying_keys};
+use super::curves::{
+    Group, by_env, counterpart, groups_of, method_rank, read_alike, setting, varying_keys,
+};
 use super::stats::{
     ALPHA, Estimate, PERMUTATION_DRAWS, Permutation, Verdict, difference_ci, mean, permutation_test,
 };
@@ -186,7 +189,8 @@ pub fn comparisons(points: &[CurvePoint], diagnostics: &Diagnostics) -> Vec<Comp
 }
 
 /// Each SAVO group with each other method's group in the same setting, the others in the
-/// order of their looks.
+/// order of their looks. A pair that differs in a key both methods read is left out: SAVO
+/// with LayerNorm against TD3 without it would credit the method with the setting.
 fn rivals<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<(&'g Group<'a>, &'g Group<'a>)> {
     let mut others: Vec<&str> = groups
         .iter()
@@ -199,7 +203,7 @@ fn rivals<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<(&'g Group<'a>, &'g Group<'a>)
     for savo in groups.iter().filter(|g| g.method == CLAIMANT) {
         for method in &others {
             let theirs: Vec<&Group> = groups.iter().filter(|g| g.method == *method).collect();
-            if let Some(other) = counterpart(savo, &theirs) {
+            if let Some(other) = counterpart(savo, &theirs).filter(|o| read_alike(savo, o)) {
                 pairs.push((savo, other));
             }
         }
@@ -330,7 +334,7 @@ pub fn render(
         (
             Kind::Method,
             "SAVO against each method (each SAVO group against the other method's group in the \
-             same setting)",
+             same setting; none where they differ in a key both read)",
             ["SAVO", "method", "SAVO - method"],
         ),
         (
@@ -493,6 +497,57 @@ mod tests {
             !md.contains("### Settings"),
             "no method ran in two settings: {md}"
         );
+    }
+
+    /// SAVO is compared with another method only in the setting of every key both read: with
+    /// SAVO run with and without LayerNorm and savo-no-link only with it, the one comparison
+    /// is of the two LayerNorm groups, and SAVO's default group has no rival.
+    #[test]
+    fn rivals_agree_on_every_key_both_read() {
+        let norm = json!({"list_len": 3, "actor_final_norm": true});
+        let mut points = jobs_in("savo", "a", norm.clone(), [11.0, 12.0, 13.0, 14.0, 15.0]);
+        points.extend(jobs_in(
+            "savo",
+            "a",
+            json!({"list_len": 3}),
+            [31.0, 32.0, 33.0, 34.0, 35.0],
+        ));
+        points.extend(jobs_in(
+            "savo-no-link",
+            "a",
+            norm,
+            [1.0, 2.0, 3.0, 4.0, 5.0],
+        ));
+        let rows = comparisons(&points, &Diagnostics::default());
+        let methods: Vec<&Comparison> = rows.iter().filter(|r| r.kind == Kind::Method).collect();
+        assert_eq!(methods.len(), 1, "{rows:?}");
+        assert!(
+            methods[0].left.contains("actor_final_norm=true"),
+            "{rows:?}"
+        );
+        assert_eq!(methods[0].difference.mean, 10.0);
+    }
+
+    /// A comparison is a function of the seeds' values, not of the job keys: keys change with
+    /// the key scheme (store::rekey), so the same runs under other keys give the same rows.
+    #[test]
+    fn comparisons_do_not_depend_on_job_keys() {
+        let mut points = jobs("savo", "a", [11.0, 2.0, 13.0, 4.0, 15.0]);
+        points.extend(jobs("td3", "a", [1.0, 12.0, 3.0, 14.0, 5.0]));
+        let rekeyed: Vec<CurvePoint> = points
+            .iter()
+            .map(|p| CurvePoint {
+                // Reverses the keys' order within each group.
+                job_key: format!("{}-{}", 9 - p.seed, p.method),
+                ..p.clone()
+            })
+            .collect();
+        let (before, after) = (
+            comparisons(&points, &Diagnostics::default()),
+            comparisons(&rekeyed, &Diagnostics::default()),
+        );
+        assert_eq!(before.len(), 1);
+        assert_eq!(before, after);
     }
 
     /// A method in two settings that differ in one key is compared changed against default,
