@@ -247,44 +247,7 @@ where
     let mut store = Store::open(&options.db)?;
     store.register(sweep, jobs)?;
     let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
-    let statuses = store.statuses(&keys)?;
-    let checkpoints = checkpoint::dir_of(&options.db);
-    let mut todo: Vec<(&JobSpec, &String)> = jobs
-        .iter()
-        .zip(&keys)
-        .filter(|(_, k)| statuses.get(*k) != Some(&Status::Done))
-        .collect();
-    // Jobs with checkpoints first, the furthest along first: a run cut short (a session's end,
-    // a wall-clock limit) finishes what it started before it starts anything new.
-    let steps: Vec<Option<u64>> = todo
-        .iter()
-        .map(|(_, key)| {
-            let path = checkpoint::path_of(&checkpoints, key);
-            Checkpoint::step_of(&path, key).ok().flatten()
-        })
-        .collect();
-    todo = resume_first(&steps).into_iter().map(|i| todo[i]).collect();
-    // Failed jobs run again; each run gives them one attempt.
-    let failed: Vec<String> = todo
-        .iter()
-        .filter(|(_, k)| statuses.get(*k) == Some(&Status::Failed))
-        .map(|(_, k)| k.to_string())
-        .collect();
-    store.retry_failed(&failed)?;
-    let reclaimed = claim_from_gone_holders(&store, &todo)?;
-    // Those a gone run held were just reported (and freed); the rest are another run's.
-    let running = todo
-        .iter()
-        .filter(|(_, k)| statuses.get(*k) == Some(&Status::Running))
-        .count()
-        .saturating_sub(reclaimed);
-    if running > 0 {
-        tracing::info!(
-            "{running} other job(s) are marked running by another run: those whose heartbeat \
-             is older than the {}s lease are run again, the others are left to their run",
-            options.lease_seconds
-        );
-    }
+    let todo = to_run(&mut store, jobs, &keys, options)?;
     let mut report = RunReport {
         total: jobs.len(),
         skipped: jobs.len() - todo.len(),
@@ -301,47 +264,37 @@ where
         options.jobs,
         options.device
     );
-
     let claim = Claim {
         worker: holder::this_run(),
         device: options.device.numeric_path(),
         git_commit: git_commit(),
     };
-    let claims = Mutex::new(Store::open(&options.db)?);
     let (tx, rx) = channel::<Msg>();
-    let (worker, beat) = (
-        claim.worker.clone(),
-        Duration::from_secs_f64(options.lease_seconds / 4.0),
-    );
-    let keep = options.checkpoints.keep;
-    let dir = checkpoints.clone();
-    let live = LiveSteps::default();
-    let writer_failed = Arc::new(AtomicBool::new(false));
+    let run = JobRun {
+        options,
+        claim: &claim,
+        checkpoints: checkpoint::dir_of(&options.db),
+        claims: Mutex::new(Store::open(&options.db)?),
+        tx,
+        live: LiveSteps::default(),
+        writer_failed: Arc::default(),
+        bars: Bars::new(options.progress, todo.len()),
+        execute: &execute,
+    };
     let writer = {
-        let (live, failed) = (live.clone(), writer_failed.clone());
+        let (live, failed) = (run.live.clone(), run.writer_failed.clone());
+        let (worker, dir, keep) = (
+            claim.worker.clone(),
+            run.checkpoints.clone(),
+            options.checkpoints.keep,
+        );
+        let beat = Duration::from_secs_f64(options.lease_seconds / 4.0);
         std::thread::spawn(move || {
             let written = write_all(store, rx, &worker, beat, &dir, keep, &live);
             failed.store(written.is_err(), Ordering::Relaxed);
             written
         })
     };
-    // A sweep total, and under it one bar per running job.
-    let bars = MultiProgress::with_draw_target(if options.progress {
-        ProgressDrawTarget::stderr()
-    } else {
-        ProgressDrawTarget::hidden()
-    });
-    let progress = bars.add(ProgressBar::new(todo.len() as u64));
-    progress.set_style(
-        ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} jobs  {elapsed_precise} (eta {eta})  {msg}",
-        )
-        .expect("valid template"),
-    );
-    let job_style = ProgressStyle::with_template(
-        "  {prefix:40} {bar:20} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}",
-    )
-    .expect("valid template");
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(options.jobs.max(1))
         .thread_name(|i| format!("savo-job-{i}"))
@@ -353,103 +306,15 @@ where
             .iter()
             .enumerate()
             .par_bridge()
-            .map(|(i, (job, key))| -> Result<(usize, (String, Ended))> {
-                if options.stop.load(Ordering::Relaxed) || writer_failed.load(Ordering::Relaxed) {
-                    return Ok((i, (key.to_string(), Ended::NotStarted)));
-                }
-                let path = checkpoint::path_of(&checkpoints, key);
-                let stored = Checkpoint::step_of(&path, key);
-                let resume_from = stored.as_ref().ok().copied().flatten();
-                let mut claims = claims
-                    .lock()
-                    .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?;
-                let attempt = claims.claim(key, &claim, options.lease_seconds, resume_from)?;
-                if attempt.is_none() {
-                    progress.inc(1);
-                    return Ok((i, (key.to_string(), Ended::Elsewhere)));
-                }
-                // Ours now: the temporary files a dead holder left half-written go, and so does
-                // a checkpoint that cannot be read.
-                checkpoint::remove_temporaries(&checkpoints, key);
-                if let Err(why) = &stored {
-                    tracing::warn!("job {key}: ignoring its checkpoint ({why}); starting over");
-                    let _ = std::fs::remove_file(&path);
-                }
-                let resume = match resume_from.map(|step| (step, Checkpoint::read(&path))) {
-                    Some((step, Ok(Some(c)))) if c.step == step && c.key == **key => Some(c),
-                    Some((_, read)) => {
-                        let why = read.err().map_or("it changed".into(), |e| e.to_string());
-                        tracing::warn!(
-                            "job {key}: its checkpoint is unusable ({why}); starting over"
-                        );
-                        let _ = std::fs::remove_file(&path);
-                        claims.start_over(key, attempt.expect("claimed"))?;
-                        None
-                    }
-                    None => None,
-                };
-                drop(claims);
-                let live_step = Arc::new(AtomicU64::new(resume.as_ref().map_or(0, |c| c.step)));
-                lock(&live).push((key.to_string(), live_step.clone()));
-                let tx = tx.clone();
-                let label = format!("{} {} seed {}", job.method, job.env, job.seed);
-                let bar = bars.add(ProgressBar::new(job.config.total_steps));
-                bar.set_style(job_style.clone());
-                bar.set_prefix(label.clone());
-                let resumed = resume.is_some();
-                if let Some(c) = &resume {
-                    bar.set_position(c.step);
-                    bars.println(format!(
-                        "job {key} ({label}) resumes from its checkpoint of step {}",
-                        c.step
-                    ))?;
-                }
-                let job_memory = JobMemory::start();
-                let mut recorder = ChannelRecorder {
-                    key,
-                    tx: &tx,
-                    live: live_step,
-                    writer_failed: &writer_failed,
-                    bar: &bar,
-                    stop: &options.stop,
-                    policy: &options.checkpoints,
-                    last: (resume.as_ref().map_or(0, |c| c.step), Instant::now()),
-                    path,
-                    resume,
-                };
-                let outcome = run_one(job, &mut recorder, &execute);
-                lock(&live).retain(|(k, _)| k != *key);
-                bar.finish_and_clear();
-                bars.remove(&bar);
-                let _ = tx.send(Msg::Finish {
-                    key: key.to_string(),
-                    outcome: outcome.clone(),
-                    memory: PeakMemory {
-                        process_mb: peak_rss_mb(),
-                        job_mb: job_memory.peak_mb(),
-                    },
-                });
-                match &outcome {
-                    Outcome::Done(s) => {
-                        progress.set_message(format!("{label}: {:.1}", s.final_return))
-                    }
-                    Outcome::Failed(e) => {
-                        bars.println(format!("job {key} ({label}) failed: {e}"))?
-                    }
-                    Outcome::Interrupted => {
-                        bars.println(format!("job {key} ({label}) interrupted"))?
-                    }
-                }
-                progress.inc(1);
-                Ok((i, (key.to_string(), Ended::Ran(outcome, resumed))))
-            })
+            .map(|(i, (job, key))| Ok((i, (key.to_string(), run.one(job, key)?))))
             .collect();
         let mut ended = ended?;
         ended.sort_by_key(|(i, _)| *i);
         Ok(ended.into_iter().map(|(_, outcome)| outcome).collect())
     });
-    drop(tx);
-    progress.finish_and_clear();
+    run.bars.total.finish_and_clear();
+    // The writer ends when the last sender is gone.
+    drop(run);
     let written = writer
         .join()
         .map_err(|_| anyhow::anyhow!("the database writer panicked"))?;
@@ -464,35 +329,271 @@ where
     // A claim that could not be written (the writer itself may have had nothing to write).
     let outcomes =
         outcomes.map_err(|e| give_back(&options.db, &claim.worker, e, options.lease_seconds))?;
+    report.elsewhere_lease_left = lease_left(options, &outcomes)?;
+    report.count(outcomes);
+    Ok(report)
+}
+
+/// The jobs of `jobs` (with their `keys`) that are not done, in the order to run them; failed
+/// ones are reset for another attempt and those a gone run of this host held are freed.
+fn to_run<'j>(
+    store: &mut Store,
+    jobs: &'j [JobSpec],
+    keys: &'j [String],
+    options: &RunOptions,
+) -> Result<Vec<(&'j JobSpec, &'j String)>> {
+    let statuses = store.statuses(keys)?;
+    let checkpoints = checkpoint::dir_of(&options.db);
+    let todo: Vec<(&JobSpec, &String)> = jobs
+        .iter()
+        .zip(keys)
+        .filter(|(_, k)| statuses.get(*k) != Some(&Status::Done))
+        .collect();
+    // Jobs with checkpoints first, the furthest along first: a run cut short (a session's end,
+    // a wall-clock limit) finishes what it started before it starts anything new.
+    let steps: Vec<Option<u64>> = todo
+        .iter()
+        .map(|(_, key)| {
+            let path = checkpoint::path_of(&checkpoints, key);
+            Checkpoint::step_of(&path, key).ok().flatten()
+        })
+        .collect();
+    let todo: Vec<(&JobSpec, &String)> =
+        resume_first(&steps).into_iter().map(|i| todo[i]).collect();
+    // Failed jobs run again; each run gives them one attempt.
+    let failed: Vec<String> = todo
+        .iter()
+        .filter(|(_, k)| statuses.get(*k) == Some(&Status::Failed))
+        .map(|(_, k)| k.to_string())
+        .collect();
+    store.retry_failed(&failed)?;
+    let reclaimed = claim_from_gone_holders(store, &todo)?;
+    // Those a gone run held were just reported (and freed); the rest are another run's.
+    let running = todo
+        .iter()
+        .filter(|(_, k)| statuses.get(*k) == Some(&Status::Running))
+        .count()
+        .saturating_sub(reclaimed);
+    if running > 0 {
+        tracing::info!(
+            "{running} other job(s) are marked running by another run: those whose heartbeat \
+             is older than the {}s lease are run again, the others are left to their run",
+            options.lease_seconds
+        );
+    }
+    Ok(todo)
+}
+
+/// A sweep total, and under it one bar per running job.
+struct Bars {
+    multi: MultiProgress,
+    total: ProgressBar,
+    job_style: ProgressStyle,
+}
+
+impl Bars {
+    fn new(show: bool, jobs: usize) -> Self {
+        let multi = MultiProgress::with_draw_target(if show {
+            ProgressDrawTarget::stderr()
+        } else {
+            ProgressDrawTarget::hidden()
+        });
+        let total = multi.add(ProgressBar::new(jobs as u64));
+        total.set_style(
+            ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} jobs  {elapsed_precise} (eta {eta})  {msg}",
+            )
+            .expect("valid template"),
+        );
+        let job_style = ProgressStyle::with_template(
+            "  {prefix:40} {bar:20} {pos}/{len} steps  {per_sec}  eta {eta}  {msg}",
+        )
+        .expect("valid template");
+        Self {
+            multi,
+            total,
+            job_style,
+        }
+    }
+
+    /// A bar of `steps` env steps named `label`.
+    fn job(&self, label: &str, steps: u64) -> ProgressBar {
+        let bar = self.multi.add(ProgressBar::new(steps));
+        bar.set_style(self.job_style.clone());
+        bar.set_prefix(label.to_string());
+        bar
+    }
+}
+
+/// How a claim attempt left a job.
+enum Claimed {
+    /// Another live run holds it.
+    Elsewhere,
+    /// Ours, from the start or from its checkpoint.
+    Ours(Option<Checkpoint>),
+}
+
+/// What every job of one run shares: its claims' connection, the writer's channel, the steps
+/// the heartbeats report, the bars and the work itself.
+struct JobRun<'a, F> {
+    options: &'a RunOptions,
+    claim: &'a Claim,
+    checkpoints: PathBuf,
+    claims: Mutex<Store>,
+    tx: Sender<Msg>,
+    live: LiveSteps,
+    writer_failed: Arc<AtomicBool>,
+    bars: Bars,
+    execute: &'a F,
+}
+
+impl<F> JobRun<'_, F>
+where
+    F: Fn(&JobSpec, &mut dyn Recorder) -> Result<Trained> + Sync,
+{
+    /// Claims `job` and runs it to its end, unless a stop came first or another run holds it.
+    fn one(&self, job: &JobSpec, key: &str) -> Result<Ended> {
+        let options = self.options;
+        if options.stop.load(Ordering::Relaxed) || self.writer_failed.load(Ordering::Relaxed) {
+            return Ok(Ended::NotStarted);
+        }
+        let resume = match self.claim_job(key)? {
+            Claimed::Elsewhere => {
+                self.bars.total.inc(1);
+                return Ok(Ended::Elsewhere);
+            }
+            Claimed::Ours(resume) => resume,
+        };
+        let live_step = Arc::new(AtomicU64::new(resume.as_ref().map_or(0, |c| c.step)));
+        lock(&self.live).push((key.to_string(), live_step.clone()));
+        let label = format!("{} {} seed {}", job.method, job.env, job.seed);
+        let bar = self.bars.job(&label, job.config.total_steps);
+        let resumed = resume.is_some();
+        if let Some(c) = &resume {
+            bar.set_position(c.step);
+            self.bars.multi.println(format!(
+                "job {key} ({label}) resumes from its checkpoint of step {}",
+                c.step
+            ))?;
+        }
+        let job_memory = JobMemory::start();
+        let tx = self.tx.clone();
+        let mut recorder = ChannelRecorder {
+            key,
+            tx: &tx,
+            live: live_step,
+            writer_failed: &self.writer_failed,
+            bar: &bar,
+            stop: &options.stop,
+            policy: &options.checkpoints,
+            last: (resume.as_ref().map_or(0, |c| c.step), Instant::now()),
+            path: checkpoint::path_of(&self.checkpoints, key),
+            resume,
+        };
+        let outcome = run_one(job, &mut recorder, self.execute);
+        lock(&self.live).retain(|(k, _)| k != key);
+        bar.finish_and_clear();
+        self.bars.multi.remove(&bar);
+        let _ = tx.send(Msg::Finish {
+            key: key.to_string(),
+            outcome: outcome.clone(),
+            memory: PeakMemory {
+                process_mb: peak_rss_mb(),
+                job_mb: job_memory.peak_mb(),
+            },
+        });
+        match &outcome {
+            Outcome::Done(s) => self
+                .bars
+                .total
+                .set_message(format!("{label}: {:.1}", s.final_return)),
+            Outcome::Failed(e) => self
+                .bars
+                .multi
+                .println(format!("job {key} ({label}) failed: {e}"))?,
+            Outcome::Interrupted => self
+                .bars
+                .multi
+                .println(format!("job {key} ({label}) interrupted"))?,
+        }
+        self.bars.total.inc(1);
+        Ok(Ended::Ran(outcome, resumed))
+    }
+
+    /// Claims `key` in the database and, once it is ours, the checkpoint to resume from: the
+    /// temporary files a dead holder left half-written go, and so does a checkpoint that
+    /// cannot be read (the job then starts over).
+    fn claim_job(&self, key: &str) -> Result<Claimed> {
+        let path = checkpoint::path_of(&self.checkpoints, key);
+        let stored = Checkpoint::step_of(&path, key);
+        let resume_from = stored.as_ref().ok().copied().flatten();
+        let mut claims = self
+            .claims
+            .lock()
+            .map_err(|_| anyhow::anyhow!("a job panicked while claiming"))?;
+        let Some(attempt) =
+            claims.claim(key, self.claim, self.options.lease_seconds, resume_from)?
+        else {
+            return Ok(Claimed::Elsewhere);
+        };
+        checkpoint::remove_temporaries(&self.checkpoints, key);
+        if let Err(why) = &stored {
+            tracing::warn!("job {key}: ignoring its checkpoint ({why}); starting over");
+            let _ = std::fs::remove_file(&path);
+        }
+        let resume = match resume_from.map(|step| (step, Checkpoint::read(&path))) {
+            Some((step, Ok(Some(c)))) if c.step == step && c.key == key => Some(c),
+            Some((_, read)) => {
+                let why = read.err().map_or("it changed".into(), |e| e.to_string());
+                tracing::warn!("job {key}: its checkpoint is unusable ({why}); starting over");
+                let _ = std::fs::remove_file(&path);
+                claims.start_over(key, attempt)?;
+                None
+            }
+            None => None,
+        };
+        Ok(Claimed::Ours(resume))
+    }
+}
+
+/// The most seconds left of the leases of the jobs another run held, were that run to have
+/// died.
+fn lease_left(options: &RunOptions, outcomes: &[(String, Ended)]) -> Result<Option<f64>> {
     let elsewhere: Vec<&String> = outcomes
         .iter()
         .filter(|(_, e)| matches!(e, Ended::Elsewhere))
         .map(|(k, _)| k)
         .collect();
-    if !elsewhere.is_empty() {
-        report.elsewhere_lease_left = Store::open(&options.db)?
-            .running(None)?
-            .iter()
-            .filter(|r| elsewhere.contains(&&r.job_key))
-            .filter_map(|r| r.heartbeat_age_seconds)
-            .map(|age| (options.lease_seconds - age).max(0.0))
-            .reduce(f64::max);
+    if elsewhere.is_empty() {
+        return Ok(None);
     }
-    for (key, ended) in outcomes {
-        match ended {
-            Ended::Elsewhere => report.elsewhere += 1,
-            Ended::NotStarted => report.not_started += 1,
-            Ended::Ran(outcome, resumed) => {
-                report.resumed += usize::from(resumed);
-                match outcome {
-                    Outcome::Done(_) => report.done += 1,
-                    Outcome::Failed(e) => report.failed.push((key, e)),
-                    Outcome::Interrupted => report.interrupted += 1,
+    Ok(Store::open(&options.db)?
+        .running(None)?
+        .iter()
+        .filter(|r| elsewhere.contains(&&r.job_key))
+        .filter_map(|r| r.heartbeat_age_seconds)
+        .map(|age| (options.lease_seconds - age).max(0.0))
+        .reduce(f64::max))
+}
+
+impl RunReport {
+    /// Counts each job's end.
+    fn count(&mut self, outcomes: Vec<(String, Ended)>) {
+        for (key, ended) in outcomes {
+            match ended {
+                Ended::Elsewhere => self.elsewhere += 1,
+                Ended::NotStarted => self.not_started += 1,
+                Ended::Ran(outcome, resumed) => {
+                    self.resumed += usize::from(resumed);
+                    match outcome {
+                        Outcome::Done(_) => self.done += 1,
+                        Outcome::Failed(e) => self.failed.push((key, e)),
+                        Outcome::Interrupted => self.interrupted += 1,
+                    }
                 }
             }
         }
     }
-    Ok(report)
 }
 
 fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
