@@ -25,7 +25,7 @@
 use crate::agent;
 use crate::config::same_value;
 use crate::env;
-use crate::train::JobSpec;
+use crate::train::{JobSpec, ResolveError};
 use serde::Deserialize;
 use serde_json::{Map, Value};
 use std::collections::{BTreeMap, HashSet};
@@ -107,8 +107,14 @@ struct Axis {
 
 type Axes = BTreeMap<String, Axis>;
 
-/// Jobs to expand: (method, env, seeds, axes, span of what asked for them).
-type Block = (String, String, Vec<u64>, Axes, Range<usize>);
+/// Jobs to expand: a method on an env, its seeds and axes, and where the file asked for them.
+struct Block {
+    method: String,
+    env: String,
+    seeds: Vec<u64>,
+    axes: Axes,
+    span: Range<usize>,
+}
 
 const JOB_FIELDS: [&str; 3] = ["method", "env", "seed"];
 
@@ -415,167 +421,207 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
     if name.is_empty() {
         return Err(p.error(Some(header.name.span()), "[sweep] name is empty"));
     }
-    let methods = p.names(&header.methods, "methods", &agent::names())?;
-    let envs = p.names(&header.envs, "envs", &env::names())?;
-    let seeds = p.seeds(&header.seeds, "seeds")?;
-
-    let defaults = p.axes(&raw.defaults, "defaults", false)?;
-    // [method.X] and [env.X] tables apply wherever X runs: the grid's lists and the includes.
-    let mut method_names: Vec<String> = methods.iter().map(|m| m.get_ref().clone()).collect();
-    let mut env_names: Vec<String> = envs.iter().map(|e| e.get_ref().clone()).collect();
-    for entry in &raw.include {
-        for (key, value) in entry {
-            match key.get_ref().as_str() {
-                "method" => method_names.extend(p.strings(value, "method", &agent::names())?),
-                "env" => env_names.extend(p.strings(value, "env", &env::names())?),
-                _ => {}
-            }
-        }
-    }
-    let method_axes = overrides(&p, &raw.method, "method", &method_names)?;
-    let env_axes = overrides(&p, &raw.env, "env", &env_names)?;
-
-    let mut blocks: Vec<Block> = Vec::new();
-    for m in &methods {
-        for e in &envs {
-            let mut axes = defaults.clone();
-            axes.extend(env_axes.get(e.get_ref()).cloned().unwrap_or_default());
-            axes.extend(method_axes.get(m.get_ref()).cloned().unwrap_or_default());
-            blocks.push((
-                m.get_ref().clone(),
-                e.get_ref().clone(),
-                seeds.clone(),
-                axes,
-                m.span(),
-            ));
-        }
-    }
-    for entry in &raw.include {
-        let field = |k: &str| {
-            entry
-                .iter()
-                .find(|(key, _)| key.get_ref() == k)
-                .map(|(_, v)| v)
-        };
-        let entry_span = entry.values().next().map(|v| v.span());
-        let (Some(m), Some(e)) = (field("method"), field("env")) else {
-            return Err(p.error(entry_span, "[[include]] needs both `method` and `env`"));
-        };
-        let include_axes = p.axes(entry, "include", true)?;
-        let inc_seeds = match field("seed") {
-            Some(s) => p.seeds(s, "seed")?,
-            None => seeds.clone(),
-        };
-        for m in p.strings(m, "method", &agent::names())? {
-            for e in p.strings(e, "env", &env::names())? {
-                let mut axes = defaults.clone();
-                axes.extend(env_axes.get(&e).cloned().unwrap_or_default());
-                axes.extend(method_axes.get(&m).cloned().unwrap_or_default());
-                axes.extend(include_axes.clone());
-                blocks.push((
-                    m.clone(),
-                    e,
-                    inc_seeds.clone(),
-                    axes,
-                    entry_span.clone().unwrap_or(0..0),
-                ));
-            }
-        }
-    }
-
+    let blocks = p.blocks(&raw)?;
     let rules = raw
         .exclude
         .iter()
         .map(|entry| exclude_rule(&p, entry))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut rule_hits = vec![0usize; rules.len()];
-
-    let mut jobs = Vec::new();
-    let mut keys = HashSet::new();
-    // Methods whose list length (K, or the candidate count) the file leaves at its default 1.
-    let mut list_len_unset: Vec<String> = Vec::new();
-    for (method, env_name, block_seeds, axes, span) in blocks {
-        for combo in cartesian(&axes) {
-            for &seed in &block_seeds {
-                let dropped: Vec<usize> = (0..rules.len())
-                    .filter(|i| rules[*i].drops_unresolved(&method, &env_name, seed))
-                    .collect();
-                if !dropped.is_empty() {
-                    for i in dropped {
-                        rule_hits[i] += 1;
-                    }
-                    continue;
-                }
-                let overrides: Map<String, Value> =
-                    combo.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-                let job =
-                    JobSpec::resolve(&method, &env_name, seed, &overrides).map_err(|err| {
-                        let text = err.to_string();
-                        // The line of the key at fault, where the error names one.
-                        let key = err.key();
-                        let at = axes
-                            .iter()
-                            .find(|(k, _)| Some(k.as_str()) == key)
-                            .map(|(_, a)| a.span.clone())
-                            .unwrap_or(span.clone());
-                        let setting: Vec<String> =
-                            combo.iter().map(|(k, v)| format!("{k}={v}")).collect();
-                        p.error(
-                            Some(at),
-                            format!(
-                                "{text} (job: method={method} env={env_name} seed={seed} {})",
-                                setting.join(" ")
-                            ),
-                        )
-                    })?;
-                let matched: Vec<usize> = (0..rules.len())
-                    .filter(|i| rules[*i].matches(&job))
-                    .collect();
-                for i in &matched {
-                    rule_hits[*i] += 1;
-                }
-                if matched.is_empty() && keys.insert(job.key()) {
-                    let unset = job.config.list_len == 1
-                        && !overrides.contains_key("list_len")
-                        && agent::reads_key(&job.method, &job.env, "list_len");
-                    if unset && !list_len_unset.contains(&job.method) {
-                        list_len_unset.push(job.method.clone());
-                    }
-                    jobs.push(job);
-                }
-            }
-        }
-    }
-    if jobs.is_empty() {
+    let expanded = p.expand(blocks, &rules)?;
+    if expanded.jobs.is_empty() {
         return Err(p.error(None, "the grid is empty: every job is excluded"));
     }
-    let mut warnings: Vec<String> = rule_hits
-        .iter()
-        .enumerate()
-        .filter(|(_, hits)| **hits == 0)
-        .map(|(i, _)| {
-            let (line, col) = line_col(text, rules[i].span.start);
-            format!(
-                "{}:{line}:{col}: this [[exclude]] rule matches no job",
-                file.display()
-            )
-        })
-        .collect();
-    for method in list_len_unset {
-        warnings.push(format!(
-            "{}: {method} runs with list_len = 1, the default, which for it is a list of one \
-             (TD3's action alone): set list_len in [defaults] or [method.{method}]",
-            file.display()
-        ));
-    }
+    let warnings = p.warnings(&rules, &expanded);
     Ok(Sweep {
         name,
         description: header.description.clone(),
         file: file.to_path_buf(),
         text: text.to_string(),
-        jobs,
+        jobs: expanded.jobs,
         warnings,
     })
+}
+
+/// The jobs of a file's grid and includes, and what its exclude rules did to them.
+struct Expanded {
+    jobs: Vec<JobSpec>,
+    /// How many jobs each exclude rule dropped.
+    rule_hits: Vec<usize>,
+    /// Methods whose list length (K, or the candidate count) the file leaves at its default 1.
+    list_len_unset: Vec<String>,
+}
+
+impl Parser<'_> {
+    /// The grid's blocks (every method with every env) and then the includes', each with its
+    /// axes: `[defaults]`, then `[env.X]`, then `[method.X]`, then the include's own keys.
+    fn blocks(&self, raw: &RawFile) -> Result<Vec<Block>, SpecError> {
+        let header = &raw.sweep;
+        let methods = self.names(&header.methods, "methods", &agent::names())?;
+        let envs = self.names(&header.envs, "envs", &env::names())?;
+        let seeds = self.seeds(&header.seeds, "seeds")?;
+        let defaults = self.axes(&raw.defaults, "defaults", false)?;
+        // [method.X] and [env.X] tables apply wherever X runs: the grid's lists and the includes.
+        let mut method_names: Vec<String> = methods.iter().map(|m| m.get_ref().clone()).collect();
+        let mut env_names: Vec<String> = envs.iter().map(|e| e.get_ref().clone()).collect();
+        for entry in &raw.include {
+            for (key, value) in entry {
+                match key.get_ref().as_str() {
+                    "method" => {
+                        method_names.extend(self.strings(value, "method", &agent::names())?)
+                    }
+                    "env" => env_names.extend(self.strings(value, "env", &env::names())?),
+                    _ => {}
+                }
+            }
+        }
+        let method_axes = overrides(self, &raw.method, "method", &method_names)?;
+        let env_axes = overrides(self, &raw.env, "env", &env_names)?;
+        let axes_of = |method: &str, env: &str| {
+            let mut axes = defaults.clone();
+            axes.extend(env_axes.get(env).cloned().unwrap_or_default());
+            axes.extend(method_axes.get(method).cloned().unwrap_or_default());
+            axes
+        };
+
+        let mut blocks = Vec::new();
+        for m in &methods {
+            for e in &envs {
+                blocks.push(Block {
+                    method: m.get_ref().clone(),
+                    env: e.get_ref().clone(),
+                    seeds: seeds.clone(),
+                    axes: axes_of(m.get_ref(), e.get_ref()),
+                    span: m.span(),
+                });
+            }
+        }
+        for entry in &raw.include {
+            let field = |k: &str| {
+                entry
+                    .iter()
+                    .find(|(key, _)| key.get_ref() == k)
+                    .map(|(_, v)| v)
+            };
+            let entry_span = entry.values().next().map(|v| v.span());
+            let (Some(m), Some(e)) = (field("method"), field("env")) else {
+                return Err(self.error(entry_span, "[[include]] needs both `method` and `env`"));
+            };
+            let include_axes = self.axes(entry, "include", true)?;
+            let include_seeds = match field("seed") {
+                Some(s) => self.seeds(s, "seed")?,
+                None => seeds.clone(),
+            };
+            for method in self.strings(m, "method", &agent::names())? {
+                for env in self.strings(e, "env", &env::names())? {
+                    let mut axes = axes_of(&method, &env);
+                    axes.extend(include_axes.clone());
+                    blocks.push(Block {
+                        method: method.clone(),
+                        env,
+                        seeds: include_seeds.clone(),
+                        axes,
+                        span: entry_span.clone().unwrap_or(0..0),
+                    });
+                }
+            }
+        }
+        Ok(blocks)
+    }
+
+    /// Every block's jobs, one per combination of its axes and seed, that no rule drops; a
+    /// job that two blocks both ask for runs once.
+    fn expand(&self, blocks: Vec<Block>, rules: &[ExcludeRule]) -> Result<Expanded, SpecError> {
+        let mut out = Expanded {
+            jobs: Vec::new(),
+            rule_hits: vec![0; rules.len()],
+            list_len_unset: Vec::new(),
+        };
+        let mut keys = HashSet::new();
+        for block in blocks {
+            for combo in cartesian(&block.axes) {
+                for &seed in &block.seeds {
+                    let dropped: Vec<usize> = (0..rules.len())
+                        .filter(|i| rules[*i].drops_unresolved(&block.method, &block.env, seed))
+                        .collect();
+                    if !dropped.is_empty() {
+                        for i in dropped {
+                            out.rule_hits[i] += 1;
+                        }
+                        continue;
+                    }
+                    let overrides: Map<String, Value> =
+                        combo.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+                    let job = JobSpec::resolve(&block.method, &block.env, seed, &overrides)
+                        .map_err(|err| self.job_error(&err, &block, &combo, seed))?;
+                    let matched: Vec<usize> = (0..rules.len())
+                        .filter(|i| rules[*i].matches(&job))
+                        .collect();
+                    for i in &matched {
+                        out.rule_hits[*i] += 1;
+                    }
+                    if matched.is_empty() && keys.insert(job.key()) {
+                        let unset = job.config.list_len == 1
+                            && !overrides.contains_key("list_len")
+                            && agent::reads_key(&job.method, &job.env, "list_len");
+                        if unset && !out.list_len_unset.contains(&job.method) {
+                            out.list_len_unset.push(job.method.clone());
+                        }
+                        out.jobs.push(job);
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// A job that does not resolve, at the line of the key at fault where the error names one
+    /// (else at what asked for the block), with the job's setting.
+    fn job_error(
+        &self,
+        err: &ResolveError,
+        block: &Block,
+        combo: &[(String, Value)],
+        seed: u64,
+    ) -> SpecError {
+        let key = err.key();
+        let at = block
+            .axes
+            .iter()
+            .find(|(k, _)| Some(k.as_str()) == key)
+            .map_or(block.span.clone(), |(_, a)| a.span.clone());
+        let setting: Vec<String> = combo.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        self.error(
+            Some(at),
+            format!(
+                "{err} (job: method={} env={} seed={seed} {})",
+                block.method,
+                block.env,
+                setting.join(" ")
+            ),
+        )
+    }
+
+    /// What is allowed but probably unintended: a rule that drops nothing, a list method left
+    /// at a list of one.
+    fn warnings(&self, rules: &[ExcludeRule], expanded: &Expanded) -> Vec<String> {
+        let file = self.file.display();
+        let mut warnings: Vec<String> = rules
+            .iter()
+            .zip(&expanded.rule_hits)
+            .filter(|(_, hits)| **hits == 0)
+            .map(|(rule, _)| {
+                let (line, col) = line_col(self.text, rule.span.start);
+                format!("{file}:{line}:{col}: this [[exclude]] rule matches no job")
+            })
+            .collect();
+        for method in &expanded.list_len_unset {
+            warnings.push(format!(
+                "{file}: {method} runs with list_len = 1, the default, which for it is a list of \
+                 one (TD3's action alone): set list_len in [defaults] or [method.{method}]"
+            ));
+        }
+        warnings
+    }
 }
 
 /// `[method.X]` or `[env.X]` tables, each X checked against the sweep's own list.
