@@ -2,12 +2,14 @@
 //! program that adds its own methods or tasks (`agent::register`, `env::register`) calls it
 //! after them to get the whole command line with them in it (CONTRIBUTING.md).
 
+mod catalog;
 mod list;
 mod report;
 mod run;
 mod slurm;
 mod status;
 
+pub use catalog::{BookRegion, book_regions, reference_pages};
 pub use run::LEFT_TO_OTHERS;
 
 use crate::bench::{self, BenchOptions};
@@ -17,7 +19,7 @@ use crate::report::formats::{Copies, Format};
 use crate::report::{Band, ReportOptions};
 use crate::store::DEFAULT_DB;
 use crate::sweep::{self, Shard};
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Parser, Subcommand};
 use serde_json::Map;
 use std::path::{Path, PathBuf};
@@ -309,106 +311,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Status(args) => status::status_command(args, db),
         Command::Show(args) => status::show_command(args, db),
         Command::Compare(args) => status::compare_command(args, db),
-        Command::Methods => {
-            for m in crate::agent::entries() {
-                let tasks = if m.discrete {
-                    "all tasks"
-                } else {
-                    "continuous tasks"
-                };
-                println!("{:<14} {} ({tasks})", m.name, m.summary);
-                if !m.key_names().is_empty() {
-                    println!("{:<14}   keys: {}", "", m.key_names().join(", "));
-                }
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Envs => {
-            for e in crate::env::registry() {
-                let kind = if e.discrete { "discrete" } else { "continuous" };
-                println!("{:<28} {kind:<10} {}", e.name, e.summary);
-                if !e.key_names().is_empty() {
-                    println!("{:<28}   keys: {}", "", e.key_names().join(", "));
-                }
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Metrics { markdown } => {
-            let metrics = crate::catalog::metrics();
-            if markdown {
-                print!("{}", crate::metrics::markdown(&metrics));
-                return Ok(ExitCode::SUCCESS);
-            }
-            for (m, writers) in &metrics {
-                println!(
-                    "{:<26} {:<16} written by: {}",
-                    m.display_name(),
-                    m.unit,
-                    writers
-                );
-                println!("{:<26} {}", "", m.meaning);
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Docs { out, root } => {
-            std::fs::create_dir_all(&out)
-                .with_context(|| format!("cannot create {}", out.display()))?;
-            for (name, page) in reference_pages() {
-                let path = out.join(name);
-                std::fs::write(&path, page)
-                    .with_context(|| format!("cannot write {}", path.display()))?;
-                println!("wrote {}", path.display());
-            }
-            for region in book_regions() {
-                let path = root.join(region.file);
-                let Ok(page) = std::fs::read_to_string(&path) else {
-                    continue; // not a checkout of the book
-                };
-                let page = region.write_into(&page).with_context(|| {
-                    format!(
-                        "{} has no generated region `{}`",
-                        path.display(),
-                        region.name
-                    )
-                })?;
-                std::fs::write(&path, page)
-                    .with_context(|| format!("cannot write {}", path.display()))?;
-                println!("wrote {}'s region `{}`", path.display(), region.name);
-            }
-            Ok(ExitCode::SUCCESS)
-        }
-        Command::Params { markdown } => {
-            if markdown {
-                print!("{}", params_markdown());
-                return Ok(ExitCode::SUCCESS);
-            }
-            let schema = crate::catalog::schema();
-            for (key, default) in schema.default_map() {
-                let owners: Vec<&str> = crate::agent::entries()
-                    .into_iter()
-                    .filter(|m| m.key_names().contains(&key.as_str()))
-                    .map(|m| m.name)
-                    .chain(
-                        crate::env::registry()
-                            .filter(|e| e.key_names().contains(&key.as_str()))
-                            .map(|e| e.name),
-                    )
-                    .collect();
-                let read_by = if owners.is_empty() {
-                    "every job".to_string()
-                } else {
-                    owners.join(", ")
-                };
-                let declared = schema.key(&key).expect("a key of the schema");
-                println!(
-                    "{key:<26} {:<8} {:<22} read by: {read_by}",
-                    declared.kind(),
-                    default.to_string()
-                );
-                println!("{:<26} {}", "", declared.meaning);
-            }
-            Ok(ExitCode::SUCCESS)
-        }
+        Command::Methods => catalog::methods_command(),
+        Command::Envs => catalog::envs_command(),
+        Command::Metrics { markdown } => catalog::metrics_command(markdown),
+        Command::Docs { out, root } => catalog::docs_command(&out, &root),
+        Command::Params { markdown } => catalog::params_command(markdown),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(
@@ -440,262 +347,4 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
-}
-
-/// The book's generated reference pages: file name and text. A test fails when the committed
-/// pages under `docs/reference/` differ (run `savo-sweep docs` to regenerate them).
-pub fn reference_pages() -> Vec<(&'static str, String)> {
-    let page = |title: &str, intro: &str, table: String| {
-        format!(
-            "# {title}\n\n<!-- Generated by `savo-sweep docs`: edit the declarations, not this page. -->\n\n{intro}\n\n{table}"
-        )
-    };
-    vec![
-        (
-            "hyperparameters.md",
-            page(
-                "Hyperparameters",
-                "Every key a sweep file, `--set` or the database's `config` column speaks, with its \
-                 default (and the tasks whose own defaults differ) and its meaning. Run keys, the \
-                 TD3 base and the keys several methods share are declared in `src/config.rs`; a \
-                 method's or a task's own keys in its file.",
-                params_markdown(),
-            ),
-        ),
-        (
-            "cli.md",
-            page(
-                "The command line",
-                "`savo-sweep --help` and each subcommand's `--help`, as the program prints them. \
-                 [The command-line guide](../guide/commands.md) says what they do together.",
-                cli_markdown(),
-            ),
-        ),
-        (
-            "metrics.md",
-            page(
-                "Metrics",
-                "Every name a job stores in `eval_metrics`, declared once in `src/metrics.rs`; \
-                 who writes each comes from the methods' and tasks' registry entries. Task \
-                 metrics are per-step averages over an evaluation episode (`success`: per \
-                 episode), then averaged over the evaluation's episodes.",
-                crate::metrics::markdown(&crate::catalog::metrics()),
-            ),
-        ),
-        (
-            "registry.md",
-            page(
-                "Methods and tasks",
-                "Every method and task of the registries, from its entry: what it is, the keys it \
-                 declares (and, for a method, the shared keys it reads beyond the TD3 base), the \
-                 metrics it writes beyond the trainer's own, and its page in this book.",
-                registry_markdown(),
-            ),
-        ),
-    ]
-}
-
-/// A region of a hand-written page that `savo-sweep docs` writes from the registry, between
-/// `<!-- generated by savo-sweep docs: NAME -->` and `<!-- end of generated NAME -->`, so that
-/// a method added to the registry needs no edit there.
-pub struct BookRegion {
-    /// The page, from the root of a checkout.
-    pub file: &'static str,
-    pub name: &'static str,
-    pub text: String,
-}
-
-impl BookRegion {
-    /// `page` with this region's text between its markers; `None` where they are missing.
-    pub fn write_into(&self, page: &str) -> Option<String> {
-        let start = format!("<!-- generated by savo-sweep docs: {} -->\n", self.name);
-        let end = format!("<!-- end of generated {} -->", self.name);
-        let from = page.find(&start)? + start.len();
-        let end_at = from + page[from..].find(&end)?;
-        // From the end marker's line, so that its indentation stays.
-        let to = page[..end_at].rfind('\n').map_or(from, |i| i + 1).max(from);
-        Some(format!("{}{}{}", &page[..from], self.text, &page[to..]))
-    }
-}
-
-/// The generated regions of the README and the book: the two method tables and the methods'
-/// pages in the book's contents, each from `agent::REGISTRY` (the built-in methods) in its
-/// order.
-pub fn book_regions() -> Vec<BookRegion> {
-    let methods = crate::agent::REGISTRY;
-    let tasks = |discrete: bool| {
-        if discrete {
-            "continuous, discrete"
-        } else {
-            "continuous only"
-        }
-    };
-    let mut readme = String::from("| method | what it does | tasks | page |\n|---|---|---|---|\n");
-    let mut index = readme.clone();
-    let mut contents = String::new();
-    for m in methods {
-        let page = m.docs.strip_prefix("methods/").unwrap_or(m.docs);
-        let link = |path: &str| match m.docs {
-            "" => String::new(),
-            _ => format!("[{}]({path})", m.name),
-        };
-        let (summary, tasks) = (m.summary, tasks(m.discrete));
-        let (name, docs) = (m.name, m.docs);
-        readme.push_str(&format!(
-            "| `{name}` | {summary} | {tasks} | {} |\n",
-            link(&format!("docs/{docs}"))
-        ));
-        index.push_str(&format!(
-            "| `{name}` | {summary} | {tasks} | {} |\n",
-            link(page)
-        ));
-        if !docs.is_empty() {
-            contents.push_str(&format!("  - [{name}]({docs})\n"));
-        }
-    }
-    vec![
-        BookRegion {
-            file: "README.md",
-            name: "methods",
-            text: readme,
-        },
-        BookRegion {
-            file: "docs/methods/index.md",
-            name: "methods",
-            text: index,
-        },
-        BookRegion {
-            file: "docs/SUMMARY.md",
-            name: "method pages",
-            text: contents,
-        },
-    ]
-}
-
-/// The registry page: every method and every task, from its entry (what it is, its own keys,
-/// the metrics it writes, its page).
-fn registry_markdown() -> String {
-    let names = |names: Vec<String>| {
-        let mut unique: Vec<String> = Vec::new();
-        for name in names {
-            if !unique.contains(&name) {
-                unique.push(name);
-            }
-        }
-        unique
-            .iter()
-            .map(|n| format!("`{n}`"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    let page = |docs: &str| match docs {
-        "" => String::new(),
-        docs => format!("[{docs}](../{docs})"),
-    };
-    let tasks = |discrete: bool| if discrete { "discrete" } else { "continuous" };
-    let mut out = String::from(
-        "## Methods\n\n| method | what it does | tasks | keys | metrics | page |\n\
-         |---|---|---|---|---|---|\n",
-    );
-    for m in crate::agent::entries() {
-        let metrics = m.metrics.iter().flat_map(|group| group.iter());
-        out.push_str(&format!(
-            "| `{}` | {} | {} | {} | {} | {} |\n",
-            m.name,
-            m.summary,
-            if m.discrete {
-                "continuous, discrete"
-            } else {
-                "continuous"
-            },
-            names(m.key_names().into_iter().map(String::from).collect()),
-            names(metrics.map(|w| w.metric.display_name()).collect()),
-            page(m.docs),
-        ));
-    }
-    out.push_str(
-        "\n## Tasks\n\n| task | what it is | actions | keys | metrics | page |\n\
-         |---|---|---|---|---|---|\n",
-    );
-    for e in crate::env::registry() {
-        out.push_str(&format!(
-            "| `{}` | {} | {} | {} | {} | {} |\n",
-            e.name,
-            e.summary,
-            tasks(e.discrete),
-            names(e.key_names().into_iter().map(String::from).collect()),
-            names(e.metrics.iter().map(|w| w.metric.display_name()).collect()),
-            page(e.docs),
-        ));
-    }
-    out
-}
-
-/// Every subcommand's `--help`, each under its own heading.
-fn cli_markdown() -> String {
-    use clap::CommandFactory;
-    let mut top = Cli::command().term_width(100);
-    // Built, the subcommands carry the binary's name in their usage lines.
-    top.build();
-    let mut out = format!("```text\n{}```\n", top.render_long_help());
-    for sub in top.get_subcommands_mut() {
-        let name = sub.get_name().to_string();
-        if name == "help" {
-            continue;
-        }
-        let help = sub.clone().term_width(100).render_long_help().to_string();
-        out.push_str(&format!("\n## `savo-sweep {name}`\n\n```text\n{help}```\n"));
-    }
-    out
-}
-
-fn params_markdown() -> String {
-    let defaults = crate::catalog::schema().default_map();
-    let show = |v: &serde_json::Value| match v {
-        serde_json::Value::String(s) => format!("`\"{s}\"`"),
-        serde_json::Value::Array(items) => format!(
-            "[{}]",
-            items
-                .iter()
-                .map(|i| i.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-        other => other.to_string(),
-    };
-    // A key's default, and the tasks whose own defaults differ, grouped by value.
-    let default_of = |key: &str| {
-        let default = &defaults[key];
-        let mut own: Vec<(String, Vec<&str>)> = Vec::new();
-        for env in crate::env::registry() {
-            let own_default = (env.defaults)().into_iter().find(|(k, _)| *k == key);
-            if let Some((_, v)) = own_default.filter(|(_, v)| v != default) {
-                let v = show(&v);
-                match own.iter_mut().find(|(value, _)| *value == v) {
-                    Some((_, envs)) => envs.push(env.name),
-                    None => own.push((v, vec![env.name])),
-                }
-            }
-        }
-        let own: Vec<String> = own
-            .into_iter()
-            .map(|(v, envs)| format!("{} {v}", envs.join(", ")))
-            .collect();
-        if own.is_empty() {
-            show(default)
-        } else {
-            format!("{} ({})", show(default), own.join("; "))
-        }
-    };
-    let mut out = String::from("| key | type | default | meaning |\n|---|---|---|---|\n");
-    for key in crate::catalog::schema().keys().iter().copied() {
-        out.push_str(&format!(
-            "| `{}` | {} | {} | {} |\n",
-            key.name,
-            key.kind(),
-            default_of(key.name),
-            key.meaning
-        ));
-    }
-    out
 }
