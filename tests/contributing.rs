@@ -43,7 +43,7 @@ impl Agent for Centre {
         let (offset, width) = (self.params.centre_offset, self.params.centre_noise);
         (0..rows * self.act_dim)
             .map(|_| {
-                if !acting.exploring() || width == 0.0 {
+                if !acting.exploring() {
                     return offset as f32;
                 }
                 let noise = self.rng.random_range(-width..=width);
@@ -264,12 +264,23 @@ line_shift = [0.0, 0.5]
             "centre_offset {offset}, line_shift {shift}: {measured} against {expected}"
         );
     }
-    // Its metric is stored: |U(-0.2, 0.2)| averages 0.1 (std about 0.004 over 300 actions).
-    let spread: f64 = query(
-        &db,
-        "SELECT AVG(value) FROM eval_metrics WHERE name = 'centre_spread' AND step > 0",
+    // Its metric is stored: |U(-0.2, 0.2)| averages 0.1 (std about 0.004 over 300 actions),
+    // and no noise spreads nothing.
+    let spread = |noise: &str| -> f64 {
+        query(
+            &db,
+            &format!(
+                "SELECT AVG(value) FROM eval_metrics JOIN jobs USING (job_key) WHERE name = \
+                 'centre_spread' AND step > 0 AND json_extract(config, '$.centre_noise') = {noise}"
+            ),
+        )
+    };
+    assert!(
+        (spread("0.2") - 0.1).abs() < 0.02,
+        "centre_spread {}",
+        spread("0.2")
     );
-    assert!((spread - 0.1).abs() < 0.02, "centre_spread {spread}");
+    assert_eq!(spread("0.0"), 0.0, "centre_spread without noise");
     // Its keys and its metric are listed with the built-in ones, its metric as its own.
     let keys = savo::catalog::schema();
     assert!(keys.key("centre_noise").is_some() && keys.key("line_shift").is_some());
