@@ -47,13 +47,15 @@ use super::{
     Acting, Agent, AgentContext, AgentEntry, Exploration, QProbe, Stream, grid_around, stream,
 };
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
+use crate::config::Checked;
 use crate::metrics;
 use crate::nn::{
-    Actor, SuccessiveActor, SuccessiveCritic, TwinCritic, matrix, soft_update, values,
+    Actor, Conditioning, SuccessiveActor, SuccessiveCritic, Summary, TwinCritic, matrix,
+    soft_update, values,
 };
 use crate::replay::Batch;
 use burn::module::Module;
-use burn::tensor::Tensor;
+use burn::tensor::{Device, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -189,106 +191,170 @@ pub struct Savo {
     warmup: ChaCha8Rng,
 }
 
-impl Savo {
-    pub fn new(context: AgentContext, variant: Variant) -> Self {
+/// Where a fresh agent's weights come from. They are drawn in one fixed order, which a stored
+/// curve depends on: actor 0, the twin critic, the successive actors, the successive critics,
+/// the perturbations of `init_add`, the actors' shared summary, the critics', the discrete
+/// surrogate Q_0. Each network is redrawn by the authors' initialization when it is on.
+struct Draws<'a> {
+    config: &'a Checked,
+    dims: (usize, usize),
+    device: &'a Device,
+    init: ChaCha8Rng,
+    orthogonal: Option<ChaCha8Rng>,
+    /// `init_add_scope = "all"`: actor 0 and Q_0 draw from a stream of their own, so that
+    /// the successive modules keep the draws of the default scope.
+    add_first: Option<ChaCha8Rng>,
+    seed: u64,
+}
+
+impl<'a> Draws<'a> {
+    fn new(context: &'a AgentContext) -> Self {
         let (config, seed) = (context.config, context.seed);
-        let (obs_dim, act_dim) = (context.obs_dim, context.act_dim);
-        let (compute, action_set) = (&context.compute, context.action_set.clone());
-        let k = config.list_len;
-        let mut init = stream(seed, Stream::Init);
-        let dev = &compute.train;
-        let mut orthogonal = orthogonal_init(config, seed);
-        let o = &mut orthogonal;
-        let actor0 = Actor::new(obs_dim, act_dim, &config.actor_hidden, &mut init, dev);
-        let actor0 = final_norm(reinit(actor0, o), config, dev);
-        let critic = TwinCritic::new(obs_dim, act_dim, &config.critic_hidden, &mut init, dev);
-        let critic = reinit(critic, o);
-        let conditioning = conditioning_of(config, variant.links_proposals());
-        let successive_critics = if variant.ascends_successive_critics() {
-            k - 1
-        } else {
-            0
-        };
-        let actors: Vec<SuccessiveActor> = (1..k)
+        let init_add = InitAddParams::of(config);
+        let add_all = init_add.init_add && init_add.init_add_scope == AddScope::All;
+        Self {
+            config,
+            dims: (context.obs_dim, context.act_dim),
+            device: &context.compute.train,
+            init: stream(seed, Stream::Init),
+            orthogonal: orthogonal_init(config, seed),
+            add_first: add_all.then(|| stream(seed, Stream::InitAddFirst)),
+            seed,
+        }
+    }
+
+    /// Actor 0 (with its LayerNorm when `actor_final_norm`) and the twin critic.
+    fn first_modules(&mut self) -> (Actor, TwinCritic) {
+        let (config, (obs, act), dev) = (self.config, self.dims, self.device);
+        let actor0 = Actor::new(obs, act, &config.actor_hidden, &mut self.init, dev);
+        let actor0 = final_norm(reinit(actor0, &mut self.orthogonal), config, dev);
+        let critic = TwinCritic::new(obs, act, &config.critic_hidden, &mut self.init, dev);
+        (actor0, reinit(critic, &mut self.orthogonal))
+    }
+
+    /// Actors 1..K-1.
+    fn successive_actors(&mut self, conditioning: Conditioning) -> Vec<SuccessiveActor> {
+        let (config, (obs, act), dev) = (self.config, self.dims, self.device);
+        (1..config.list_len)
             .map(|_| {
                 let hidden = &config.actor_hidden;
-                let a =
-                    SuccessiveActor::new(obs_dim, act_dim, hidden, conditioning, &mut init, dev);
-                let a = reinit(a, o);
+                let a = SuccessiveActor::new(obs, act, hidden, conditioning, &mut self.init, dev);
+                let a = reinit(a, &mut self.orthogonal);
                 if config.actor_final_norm {
                     a.with_final_norm(dev)
                 } else {
                     a
                 }
             })
-            .collect();
-        let critics: Vec<SuccessiveCritic> = (0..successive_critics)
+            .collect()
+    }
+
+    /// `count` successive critics Q_1..
+    fn successive_critics(
+        &mut self,
+        conditioning: Conditioning,
+        count: usize,
+    ) -> Vec<SuccessiveCritic> {
+        let (config, (obs, act), dev) = (self.config, self.dims, self.device);
+        (0..count)
             .map(|_| {
                 let hidden = &config.critic_hidden;
-                let c =
-                    SuccessiveCritic::new(obs_dim, act_dim, hidden, conditioning, &mut init, dev);
-                reinit(c, o)
+                let c = SuccessiveCritic::new(obs, act, hidden, conditioning, &mut self.init, dev);
+                reinit(c, &mut self.orthogonal)
             })
-            .collect();
-        let init_add = InitAddParams::of(config);
-        let add = init_add.init_add;
-        let add_all = add && init_add.init_add_scope == AddScope::All;
-        // `init_add_scope = "all"`: actor 0 and Q_0 draw from a stream of their own, so that
-        // the successive modules keep the draws of the default scope.
-        let mut add_first = add_all.then(|| stream(seed, Stream::InitAddFirst));
-        let actor0 = match &mut add_first {
+            .collect()
+    }
+
+    /// `init_add`: the successive modules' weights perturbed (from a stream of their own),
+    /// and actor 0's too under `init_add_scope = "all"`.
+    fn perturbed(
+        &mut self,
+        actor0: Actor,
+        actors: Vec<SuccessiveActor>,
+        critics: Vec<SuccessiveCritic>,
+    ) -> (Actor, Vec<SuccessiveActor>, Vec<SuccessiveCritic>) {
+        let actor0 = match &mut self.add_first {
             Some(noise) => actor0.perturb_weights(0.5, noise),
             None => actor0,
         };
-        let (actors, critics) = if add {
-            let mut noise = stream(seed, Stream::InitAdd);
-            let actors = actors
-                .into_iter()
-                .map(|a| a.perturb_weights(0.5, &mut noise))
-                .collect();
-            let critics = critics
-                .into_iter()
-                .map(|c| c.perturb_weights(0.5, &mut noise))
-                .collect();
-            (actors, critics)
+        if !InitAddParams::of(self.config).init_add {
+            return (actor0, actors, critics);
+        }
+        let mut noise = stream(self.seed, Stream::InitAdd);
+        let actors = actors
+            .into_iter()
+            .map(|a| a.perturb_weights(0.5, &mut noise))
+            .collect();
+        let critics = critics
+            .into_iter()
+            .map(|c| c.perturb_weights(0.5, &mut noise))
+            .collect();
+        (actor0, actors, critics)
+    }
+
+    /// A summarizer that the successive modules of one side share (drawn last, so that
+    /// per-module runs keep the draws they had before sharing existed).
+    fn shared_summary(&mut self, conditioning: Conditioning) -> Option<Summary> {
+        let (obs, act) = self.dims;
+        (conditioning.shared && self.config.list_len > 1)
+            .then(|| conditioning.summarizer(obs, act, &mut self.init, self.device))
+            .flatten()
+    }
+
+    /// The discrete tasks' surrogate Q_0, which reads no earlier proposals.
+    fn surrogate(&mut self) -> SuccessiveCritic {
+        let (config, (obs, act), dev) = (self.config, self.dims, self.device);
+        let unlinked = conditioning_of(config, false);
+        let hidden = &config.critic_hidden;
+        let surrogate = SuccessiveCritic::new(obs, act, hidden, unlinked, &mut self.init, dev);
+        let surrogate = reinit(surrogate, &mut self.orthogonal);
+        match &mut self.add_first {
+            Some(noise) => surrogate.perturb_weights(0.5, noise),
+            None => surrogate,
+        }
+    }
+}
+
+impl Savo {
+    pub fn new(context: AgentContext, variant: Variant) -> Self {
+        let config = context.config;
+        let k = config.list_len;
+        let conditioning = conditioning_of(config, variant.links_proposals());
+        let successive_critics = if variant.ascends_successive_critics() {
+            k - 1
         } else {
-            (actors, critics)
+            0
         };
-        // Drawn last, so that per-module runs keep the draws they had before sharing existed.
-        let shared = conditioning.shared && k > 1;
-        let mut shared_summary = || {
-            shared
-                .then(|| conditioning.summarizer(obs_dim, act_dim, &mut init, dev))
-                .flatten()
-        };
+        // The draws' order is what a stored curve depends on: see `Draws`.
+        let mut draws = Draws::new(&context);
+        let (actor0, critic) = draws.first_modules();
+        let successive = draws.successive_actors(conditioning);
+        let critics = draws.successive_critics(conditioning, successive_critics);
+        let (actor0, successive, critics) = draws.perturbed(actor0, successive, critics);
         let actors = Actors {
             first: actor0,
-            successive: actors,
-            summary: shared_summary(),
+            successive,
+            summary: draws.shared_summary(conditioning),
         };
         let critics = Critics {
             successive: critics,
-            summary: if successive_critics > 0 {
-                shared_summary()
-            } else {
-                None
-            },
+            summary: (successive_critics > 0)
+                .then(|| draws.shared_summary(conditioning))
+                .flatten(),
         };
-        let discrete = action_set.map(|set| {
-            let unlinked = conditioning_of(config, false);
-            let hidden = &config.critic_hidden;
-            let surrogate =
-                SuccessiveCritic::new(obs_dim, act_dim, hidden, unlinked, &mut init, dev);
-            let surrogate = reinit(surrogate, &mut orthogonal);
-            let surrogate = match &mut add_first {
-                Some(noise) => surrogate.perturb_weights(0.5, noise),
-                None => surrogate,
-            };
-            Discrete::new(set, surrogate, config)
-        });
+        let discrete = context
+            .action_set
+            .clone()
+            .map(|set| Discrete::new(set, draws.surrogate(), config));
         // The surrogate Q_0 (discrete) and Q_1.. are what the stored proposals feed.
         let fits_proposals = successive_critics > 0 || discrete.is_some();
-        let stored = StoredLayout::of(config, (k, act_dim), discrete.is_some(), fits_proposals);
+        let stored = StoredLayout::of(
+            config,
+            (k, context.act_dim),
+            discrete.is_some(),
+            fits_proposals,
+        );
+        let seed = context.seed;
         Self {
             variant,
             noise_placement: ChainParams::of(config).noise_placement,
@@ -313,7 +379,9 @@ impl Savo {
             acting: ActingCache::new(),
             actors,
             critics,
-            exploration: (0..k).map(|_| Exploration::new(config, act_dim)).collect(),
+            exploration: (0..k)
+                .map(|_| Exploration::new(config, context.act_dim))
+                .collect(),
             last_actor_loss: None,
             last_successive_loss: None,
             selection: Selection::new(
