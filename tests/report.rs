@@ -161,7 +161,7 @@ fn every_figure_and_table_from_a_small_database() {
     one_look_per_method(&out, &names);
     // The verdict rule applied, with the permutation test beside each interval.
     assert!(
-        index.contains("Verdicts: SAVO against each method"),
+        index.contains("Verdicts: the claimant (SAVO by default) against each method"),
         "no verdicts in index.html"
     );
     let verdicts = read("verdicts.md");
@@ -212,6 +212,7 @@ fn every_figure_and_table_from_a_small_database() {
         band: Band::Std,
         rliable_exact: true,
         copies: Copies::of(&[FigureFormat::Png, FigureFormat::Pdf]),
+        ..ReportOptions::default()
     };
     let drawn = render(&db, Some("paper-tiny"), &exact_out, &options).unwrap();
     let exact = std::fs::read_to_string(exact_out.join("aggregates.md")).unwrap();
@@ -237,6 +238,7 @@ fn every_figure_and_table_from_a_small_database() {
         &store,
         Some("paper-tiny"),
         Table::Evals,
+        "savo",
         Format::Csv,
         &mut csv,
     )
@@ -269,6 +271,7 @@ fn every_figure_and_table_from_a_small_database() {
         &store,
         Some("paper-tiny"),
         Table::Final,
+        "savo",
         Format::Json,
         &mut json,
     )
@@ -289,7 +292,15 @@ fn every_figure_and_table_from_a_small_database() {
             .all(|r| r["peak_job_mb"].as_f64().unwrap() > 0.0)
     );
     let mut metrics = Vec::new();
-    export(&store, None, Table::Metrics, Format::Csv, &mut metrics).unwrap();
+    export(
+        &store,
+        None,
+        Table::Metrics,
+        "savo",
+        Format::Csv,
+        &mut metrics,
+    )
+    .unwrap();
     assert!(
         String::from_utf8(metrics)
             .unwrap()
@@ -300,6 +311,7 @@ fn every_figure_and_table_from_a_small_database() {
         &store,
         None,
         Table::Aggregates,
+        "savo",
         Format::Csv,
         &mut aggregates,
     )

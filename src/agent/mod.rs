@@ -286,6 +286,12 @@ pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
 }
 
 /// Methods that a program built on the crate added (`register`), after the built-in ones.
+/// The paper's method, whose lead over the others a report tests by default (`report
+/// --claimant`).
+pub const PAPER_CLAIMANT: &str = savo::ENTRY.name;
+/// The baseline a report sets every group against by default (`report --reference`).
+pub const PAPER_REFERENCE: &str = td3::ENTRY.name;
+
 static ADDED: RwLock<Vec<&'static AgentEntry>> = RwLock::new(Vec::new());
 
 /// Every method: the built-in ones of `REGISTRY`, then those added by `register`.

@@ -12,11 +12,12 @@ mod status;
 pub use catalog::{BookRegion, book_regions, reference_pages};
 pub use run::LEFT_TO_OTHERS;
 
+use crate::agent::{PAPER_CLAIMANT, PAPER_REFERENCE};
 use crate::bench::{self, BenchOptions};
 use crate::config::parse_cli_value;
 use crate::nn::DeviceKind;
 use crate::report::formats::{Copies, Format};
-use crate::report::{Band, ReportOptions};
+use crate::report::{Band, ReportOptions, Roles};
 use crate::store::DEFAULT_DB;
 use crate::sweep::{self, Shard};
 use anyhow::{Result, bail};
@@ -144,6 +145,13 @@ struct Look {
     /// PNG (at twice the size) and PDF (vector, fonts embedded) are copies of it.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "svg")]
     format: Vec<Format>,
+    /// The method whose lead over each other method the verdicts and the probabilities of
+    /// improvement test.
+    #[arg(long, value_name = "METHOD", default_value = PAPER_CLAIMANT, value_parser = method_name)]
+    claimant: String,
+    /// The baseline of the final-returns table's `vs` column.
+    #[arg(long, value_name = "METHOD", default_value = PAPER_REFERENCE, value_parser = method_name)]
+    reference: String,
 }
 
 impl Look {
@@ -152,8 +160,19 @@ impl Look {
             band: self.band,
             rliable_exact: self.rliable_exact,
             copies: Copies::of(&self.format),
+            roles: Roles {
+                claimant: self.claimant.clone(),
+                reference: self.reference.clone(),
+            },
         }
     }
+}
+
+/// A method of the registry, or an error that lists them.
+fn method_name(name: &str) -> Result<String, String> {
+    crate::agent::lookup(name)
+        .map(|entry| entry.name.to_string())
+        .map_err(|e| e.to_string())
 }
 
 #[derive(Subcommand)]

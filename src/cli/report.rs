@@ -1,6 +1,7 @@
 //! `report` and `export`: figures, tables and tidy rows from the database.
 
 use super::{Db, Look};
+use crate::agent::PAPER_CLAIMANT;
 use crate::report::export;
 use crate::store::Store;
 use anyhow::{Result, bail};
@@ -37,6 +38,10 @@ pub(super) struct ExportArgs {
     /// Write here instead of standard output.
     #[arg(long)]
     pub(super) out: Option<PathBuf>,
+    /// `--table aggregates`: the method whose probabilities of improvement over each other
+    /// method are written.
+    #[arg(long, value_name = "METHOD", default_value = PAPER_CLAIMANT, value_parser = super::method_name)]
+    pub(super) claimant: String,
 }
 
 pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
@@ -45,6 +50,7 @@ pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
         table,
         format,
         out,
+        claimant,
     } = args;
     if !db.db.exists() {
         bail!("no database at {}", db.db.display());
@@ -53,12 +59,26 @@ pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
     match out {
         Some(path) => {
             let mut file = std::io::BufWriter::new(std::fs::File::create(&path)?);
-            export::export(&store, sweep.as_deref(), table, format, &mut file)?;
+            export::export(
+                &store,
+                sweep.as_deref(),
+                table,
+                &claimant,
+                format,
+                &mut file,
+            )?;
             file.flush()?;
         }
         None => {
             let mut stdout = std::io::stdout().lock();
-            export::export(&store, sweep.as_deref(), table, format, &mut stdout)?;
+            export::export(
+                &store,
+                sweep.as_deref(),
+                table,
+                &claimant,
+                format,
+                &mut stdout,
+            )?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -96,5 +116,19 @@ mod tests {
             );
         }
         assert!(!db.exists(), "nothing created");
+    }
+
+    #[test]
+    fn a_claimant_or_reference_must_be_a_method() {
+        for flag in ["--claimant", "--reference"] {
+            let parsed = Cli::try_parse_from(["savo-sweep", "report", flag, "savoo"]);
+            let err = parsed.err().expect("refused").to_string();
+            assert!(
+                err.contains("unknown method `savoo`") && err.contains("did you mean `savo`"),
+                "{flag}: {err}"
+            );
+        }
+        let parsed = Cli::try_parse_from(["savo-sweep", "export", "--claimant", "td3"]);
+        assert!(parsed.is_ok());
     }
 }

@@ -39,16 +39,18 @@ struct Rows {
 
 const JOB_COLUMNS: [&str; 5] = ["job_key", "sweep", "method", "env", "seed"];
 
-/// Writes `table` of `sweep` (or every job) from `store` to `out`.
+/// Writes `table` of `sweep` (or every job) from `store` to `out`; the aggregates'
+/// probabilities of improvement are `claimant`'s over each other method.
 pub fn export(
     store: &Store,
     sweep: Option<&str>,
     table: Table,
+    claimant: &str,
     format: Format,
     out: &mut dyn Write,
 ) -> Result<()> {
     let rows = match table {
-        Table::Aggregates => aggregates(store, sweep)?,
+        Table::Aggregates => aggregates(store, sweep, claimant)?,
         _ => job_rows(store, sweep, table)?,
     };
     match format {
@@ -121,8 +123,8 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
     Ok(Rows { columns, rows })
 }
 
-fn aggregates(store: &Store, sweep: Option<&str>) -> Result<Rows> {
-    let sets = task_sets(&store.curves(sweep)?, false);
+fn aggregates(store: &Store, sweep: Option<&str>, claimant: &str) -> Result<Rows> {
+    let sets = task_sets(&store.curves(sweep)?, false, claimant);
     let columns = [
         "tasks",
         "method",
@@ -153,7 +155,7 @@ fn aggregates(store: &Store, sweep: Option<&str>) -> Result<Rows> {
                 tasks.clone(),
                 Value::from(other.as_str()),
                 Value::Null,
-                Value::from("P(savo > method)"),
+                Value::from(format!("P({claimant} > method)")),
                 Value::from(v.point),
                 Value::from(v.low),
                 Value::from(v.high),

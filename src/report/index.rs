@@ -90,7 +90,7 @@ pub fn write(out: &Path, figures: &Figures, origin: &Origin) -> Result<PathBuf> 
         ("aggregates.md", "Aggregate statistics (rliable)"),
         (
             "verdicts.md",
-            "Verdicts: SAVO against each method, settings against each other, each list against its actor 0",
+            "Verdicts: the claimant (SAVO by default) against each method, settings against each other, each list against its actor 0",
         ),
     ] {
         let path = out.join(name);

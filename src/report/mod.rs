@@ -28,7 +28,7 @@ use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 
 /// How `report` draws and computes.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct ReportOptions {
     /// The band around mean curves.
     pub band: Band,
@@ -37,6 +37,26 @@ pub struct ReportOptions {
     pub rliable_exact: bool,
     /// PNG and PDF copies of the SVG figures.
     pub copies: formats::Copies,
+    pub roles: Roles,
+}
+
+/// The methods a report measures the others by, named as the database stores them.
+#[derive(Debug, Clone)]
+pub struct Roles {
+    /// Whose lead over each other method is tested: `verdicts.md`'s method and Q-improvement
+    /// comparisons, and `aggregates.md`'s P(claimant > method). SAVO in the paper.
+    pub claimant: String,
+    /// The baseline of `final_returns.md`'s `vs` column. TD3 in the paper.
+    pub reference: String,
+}
+
+impl Default for Roles {
+    fn default() -> Self {
+        Self {
+            claimant: crate::agent::PAPER_CLAIMANT.to_string(),
+            reference: crate::agent::PAPER_REFERENCE.to_string(),
+        }
+    }
 }
 
 /// What a report wrote and what it skipped (with why).
@@ -136,11 +156,23 @@ pub fn render(
     )?;
     landscape::render(&store.probes(sweep)?, out, &mut figures)?;
     compute::render(&points, &finals, out, &mut figures)?;
-    rliable::render(&points, options.rliable_exact, out, &mut figures)?;
+    let roles = &options.roles;
+    rliable::render(
+        &points,
+        options.rliable_exact,
+        &roles.claimant,
+        out,
+        &mut figures,
+    )?;
     formats::write_copies(&mut figures, options.copies)?;
-    for path in table::render(&points, &finals, out)?
+    for path in table::render(&points, &finals, &roles.reference, out)?
         .into_iter()
-        .chain(verdicts::render(&points, &diagnostics, out)?)
+        .chain(verdicts::render(
+            &points,
+            &diagnostics,
+            &roles.claimant,
+            out,
+        )?)
     {
         figures.written(path);
     }

@@ -368,7 +368,7 @@ pub struct TaskSet {
     pub tasks: Vec<String>,
     /// (method, runs, aggregates with intervals).
     pub methods: Vec<(String, usize, Vec<Interval>)>,
-    /// (other method, P(savo > other)).
+    /// (other method, P(claimant > other)), the claimant SAVO in the paper.
     pub improvement: Vec<(String, Interval)>,
     /// (method, profile at each tau).
     pub profiles: Vec<(String, Vec<Interval>)>,
@@ -381,8 +381,9 @@ pub struct TaskSet {
 const ACTION_SET_SIZES_ONLY: [&str; 2] = ["recsim-100k", "recsim-500k"];
 
 /// The statistics over every task (Fig. 7's larger RecSims aside, where other tasks exist),
-/// and over the tasks every method ran where that is fewer.
-pub fn task_sets(points: &[CurvePoint], exact: bool) -> Vec<TaskSet> {
+/// and over the tasks every method ran where that is fewer; the probabilities of improvement
+/// are `claimant`'s over each other method.
+pub fn task_sets(points: &[CurvePoint], exact: bool, claimant: &str) -> Vec<TaskSet> {
     let (mut scores, taken) = normalized(points);
     let fig2 = |t: &String| !ACTION_SET_SIZES_ONLY.contains(&t.as_str());
     if scores.values().any(|m| m.keys().any(fig2)) {
@@ -442,10 +443,10 @@ pub fn task_sets(points: &[CurvePoint], exact: bool) -> Vec<TaskSet> {
                 })
                 .collect();
             let mut indices = Indices::new(exact, SEED);
-            let improvement = match matrices.iter().find(|(m, _)| m == "savo") {
+            let improvement = match matrices.iter().find(|(m, _)| m == claimant) {
                 Some((_, savo)) => matrices
                     .iter()
-                    .filter(|(m, _)| m != "savo")
+                    .filter(|(m, _)| m != claimant)
                     .map(|(m, x)| {
                         (
                             m.clone(),
@@ -472,8 +473,14 @@ pub fn task_sets(points: &[CurvePoint], exact: bool) -> Vec<TaskSet> {
 }
 
 /// Writes `aggregates.md`, `aggregates.csv` and `fig4c_performance_profiles.svg`.
-pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figures) -> Result<()> {
-    let sets = task_sets(points, exact);
+pub fn render(
+    points: &[CurvePoint],
+    exact: bool,
+    claimant: &str,
+    out: &Path,
+    figures: &mut Figures,
+) -> Result<()> {
+    let sets = task_sets(points, exact, claimant);
     if sets.iter().all(|s| s.methods.is_empty()) {
         figures.skipped(
             "aggregates.md, fig4c_performance_profiles.svg",
@@ -517,12 +524,15 @@ pub fn render(points: &[CurvePoint], exact: bool, out: &Path, figures: &mut Figu
             }
         }
         if !set.improvement.is_empty() {
-            writeln!(md, "\n| P(savo > method) | point [95% CI] |\n|---|---|")?;
+            writeln!(
+                md,
+                "\n| P({claimant} > method) | point [95% CI] |\n|---|---|"
+            )?;
             for (other, v) in &set.improvement {
                 writeln!(md, "| {other} | {} |", cell(v))?;
                 writeln!(
                     csv,
-                    "{tasks},{other},P(savo > method),{},{},{}",
+                    "{tasks},{other},P({claimant} > method),{},{},{}",
                     v.point, v.low, v.high
                 )?;
             }

@@ -22,7 +22,7 @@ pub struct Row {
     pub final_return: Estimate,
     /// mean(this) - mean(td3) in the same env, against the `td3` group with the same values of
     /// the keys the `td3` groups differ in (when there is exactly one).
-    pub vs_td3: Option<Estimate>,
+    pub vs_reference: Option<Estimate>,
     /// Actor 0 alone (`return_actor0`), for methods that record it.
     pub actor0: Option<Estimate>,
     pub q_improvement: Option<Estimate>,
@@ -41,14 +41,18 @@ fn metric(group: &Group, finals: &HashMap<String, JobFinal>, name: &str) -> Opti
 }
 
 /// The table's rows, env by env.
-pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Row> {
+pub fn rows(
+    points: &[CurvePoint],
+    finals: &HashMap<String, JobFinal>,
+    reference: &str,
+) -> Vec<Row> {
     let mut rows = Vec::new();
     for (env, points) in by_env(points) {
         let groups = groups_of(&points);
-        let td3: Vec<&Group> = groups.iter().filter(|g| g.method == "td3").collect();
+        let theirs: Vec<&Group> = groups.iter().filter(|g| g.method == reference).collect();
         for group in &groups {
-            // The TD3 group that shares the settings TD3 is swept over.
-            let baseline = counterpart(group, &td3).map(|g| g.finals());
+            // The reference's group that shares the settings the reference is swept over.
+            let baseline = counterpart(group, &theirs).map(|g| g.finals());
             let values = group.finals();
             let wall: Vec<f64> = group
                 .jobs
@@ -66,9 +70,9 @@ pub fn rows(points: &[CurvePoint], finals: &HashMap<String, JobFinal>) -> Vec<Ro
                     .max()
                     .unwrap_or(0),
                 final_return: mean_ci(&values, 0),
-                vs_td3: baseline
+                vs_reference: baseline
                     .as_ref()
-                    .filter(|_| group.method != "td3")
+                    .filter(|_| group.method != reference)
                     .map(|b| difference_ci(&values, b, 0)),
                 actor0: metric(group, finals, &metrics::RETURN_VARIANT.named("actor0")),
                 q_improvement: metric(group, finals, metrics::Q_IMPROVEMENT.name),
@@ -91,18 +95,20 @@ fn optional(e: &Option<Estimate>) -> String {
 pub fn render(
     points: &[CurvePoint],
     finals: &HashMap<String, JobFinal>,
+    reference: &str,
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let rows = rows(points, finals);
-    let mut md = String::from(
+    let rows = rows(points, finals, reference);
+    let mut md = format!(
         "Final evaluation return: mean over seeds [95% percentile-bootstrap CI, 10K resamples]; \
-         `vs td3` is the difference of means with its interval (seeds resampled per method).\n\n\
-         | env | method | seeds | step | final return | vs td3 | actor 0 alone | Q improvement | wall s/job |\n\
+         `vs {reference}` is the difference of means with its interval (seeds resampled per \
+         method).\n\n\
+         | env | method | seeds | step | final return | vs {reference} | actor 0 alone | Q improvement | wall s/job |\n\
          |---|---|---|---|---|---|---|---|---|\n",
     );
-    let mut csv = String::from(
-        "env,method,seeds,step,return_mean,return_low,return_high,vs_td3_mean,vs_td3_low,vs_td3_high,\
-         actor0_mean,q_improvement_mean,wall_seconds\n",
+    let mut csv = format!(
+        "env,method,seeds,step,return_mean,return_low,return_high,vs_{reference}_mean,\
+         vs_{reference}_low,vs_{reference}_high,actor0_mean,q_improvement_mean,wall_seconds\n",
     );
     let parts = |e: &Option<Estimate>| {
         e.map_or_else(
@@ -120,7 +126,7 @@ pub fn render(
             r.seeds,
             r.step,
             interval(&r.final_return),
-            optional(&r.vs_td3),
+            optional(&r.vs_reference),
             optional(&r.actor0),
             optional(&r.q_improvement),
             r.wall_seconds
@@ -133,7 +139,7 @@ pub fn render(
             r.seeds,
             r.step,
             parts(&Some(r.final_return)),
-            parts(&r.vs_td3),
+            parts(&r.vs_reference),
             mean(&r.actor0),
             mean(&r.q_improvement),
             r.wall_seconds
@@ -184,20 +190,20 @@ mod tests {
                 [(format!("t{i}"), td3), (format!("s{i}"), savo)]
             })
             .collect();
-        let rows = rows(&points, &finals);
+        let rows = rows(&points, &finals, "td3");
         assert_eq!(rows.len(), 2);
         let (savo, td3) = (&rows[0], &rows[1]);
         assert_eq!((savo.label.as_str(), td3.label.as_str()), ("savo", "td3"));
         assert_eq!((td3.seeds, td3.step, td3.final_return.mean), (3, 10, 2.0));
-        assert!(td3.vs_td3.is_none() && td3.actor0.is_none());
-        let diff = savo.vs_td3.unwrap();
+        assert!(td3.vs_reference.is_none() && td3.actor0.is_none());
+        let diff = savo.vs_reference.unwrap();
         assert_eq!(diff.mean, 10.0);
         assert!(diff.above_zero());
         assert_eq!(savo.actor0.unwrap().mean, 5.0);
         assert_eq!(savo.q_improvement.unwrap().mean, 0.5);
         assert_eq!((savo.wall_seconds, td3.wall_seconds), (6.0, 2.0));
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &finals, dir.path()).unwrap();
+        let written = render(&points, &finals, "td3", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(
             md.contains("| landscape | savo | 3 | 10 | 12.000 ["),

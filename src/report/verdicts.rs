@@ -24,9 +24,6 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// The method whose ordering over the others the paper claims.
-const CLAIMANT: &str = "savo";
-
 /// What a comparison sets against what.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
@@ -142,9 +139,14 @@ impl Comparison {
     }
 }
 
-/// Every env's comparisons: SAVO against the other methods in the order of their looks, then
-/// the settings of each method, then each list against its actor 0, then Fig. 4a.
-pub fn comparisons(points: &[CurvePoint], diagnostics: &Diagnostics) -> Vec<Comparison> {
+/// Every env's comparisons: the `claimant` (SAVO in the paper) against the other methods in
+/// the order of their looks, then the settings of each method, then each list against its
+/// actor 0, then Fig. 4a.
+pub fn comparisons(
+    points: &[CurvePoint],
+    diagnostics: &Diagnostics,
+    claimant: &str,
+) -> Vec<Comparison> {
     let alone = by_env(&diagnostics.actor0);
     let (improvement, scale) = (
         by_env(&diagnostics.q_improvement),
@@ -153,7 +155,7 @@ pub fn comparisons(points: &[CurvePoint], diagnostics: &Diagnostics) -> Vec<Comp
     let mut out = Vec::new();
     for (env, points) in by_env(points) {
         let groups = groups_of(&points);
-        for (savo, other) in rivals(&groups) {
+        for (savo, other) in rivals(&groups, claimant) {
             out.push(Comparison::of(
                 env,
                 (Kind::Method, Measure::FinalReturn),
@@ -183,24 +185,25 @@ pub fn comparisons(points: &[CurvePoint], diagnostics: &Diagnostics) -> Vec<Comp
             env,
             &groups_in(&improvement, env),
             &groups_in(&scale, env),
+            claimant,
         ));
     }
     out
 }
 
-/// Each SAVO group with each other method's group in the same setting, the others in the
-/// order of their looks. A pair that differs in a key both methods read is left out: SAVO
-/// with LayerNorm against TD3 without it would credit the method with the setting.
-fn rivals<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<(&'g Group<'a>, &'g Group<'a>)> {
+/// Each of the claimant's groups with each other method's group in the same setting, the
+/// others in the order of their looks. A pair that differs in a key both methods read is left
+/// out: SAVO with LayerNorm against TD3 without it would credit the method with the setting.
+fn rivals<'g, 'a>(groups: &'g [Group<'a>], claimant: &str) -> Vec<(&'g Group<'a>, &'g Group<'a>)> {
     let mut others: Vec<&str> = groups
         .iter()
         .map(|g| g.method.as_str())
-        .filter(|m| *m != CLAIMANT)
+        .filter(|m| *m != claimant)
         .collect();
     others.sort_by_key(|m| method_rank(m));
     others.dedup();
     let mut pairs = Vec::new();
-    for savo in groups.iter().filter(|g| g.method == CLAIMANT) {
+    for savo in groups.iter().filter(|g| g.method == claimant) {
         for method in &others {
             let theirs: Vec<&Group> = groups.iter().filter(|g| g.method == *method).collect();
             if let Some(other) = counterpart(savo, &theirs).filter(|o| read_alike(savo, o)) {
@@ -211,9 +214,15 @@ fn rivals<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<(&'g Group<'a>, &'g Group<'a>)
     pairs
 }
 
-/// Fig. 4a: SAVO's `q_improvement` against each other method's, over the last window, over
-/// the whole run, and over the run relative to |`q_a0`| where both sides stored it (`scale`).
-fn q_improvement(env: &str, improvement: &[Group], scale: &[Group]) -> Vec<Comparison> {
+/// Fig. 4a: the claimant's `q_improvement` against each other method's, over the last window,
+/// over the whole run, and over the run relative to |`q_a0`| where both sides stored it
+/// (`scale`).
+fn q_improvement(
+    env: &str,
+    improvement: &[Group],
+    scale: &[Group],
+    claimant: &str,
+) -> Vec<Comparison> {
     let relative = |group: &Group| -> Vec<f64> {
         let Some(scale) = scale
             .iter()
@@ -235,7 +244,7 @@ fn q_improvement(env: &str, improvement: &[Group], scale: &[Group]) -> Vec<Compa
             .collect()
     };
     let mut out = Vec::new();
-    for (savo, other) in rivals(improvement) {
+    for (savo, other) in rivals(improvement, claimant) {
         let mut push = |measure, ours: Vec<f64>, theirs: Vec<f64>| {
             if !ours.is_empty() && !theirs.is_empty() {
                 out.push(Comparison::of(
@@ -316,9 +325,10 @@ fn settings(env: &str, groups: &[Group]) -> Vec<Comparison> {
 pub fn render(
     points: &[CurvePoint],
     diagnostics: &Diagnostics,
+    claimant: &str,
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let rows = comparisons(points, diagnostics);
+    let rows = comparisons(points, diagnostics, claimant);
     if rows.is_empty() {
         return Ok(Vec::new());
     }
@@ -330,31 +340,38 @@ pub fn render(
          **reproduced** (or **higher**) above zero, **not reproduced** (or **lower**) below, \
          anything else **inconclusive**.\n"
     );
+    let versus = format!("{claimant} - method");
     let sections = [
         (
             Kind::Method,
-            "SAVO against each method (each SAVO group against the other method's group in the \
-             same setting; none where they differ in a key both read)",
-            ["SAVO", "method", "SAVO - method"],
+            format!(
+                "{claimant} against each method (each {claimant} group against the other \
+                 method's group in the same setting; none where they differ in a key both read)"
+            ),
+            [claimant, "method", &versus],
         ),
         (
             Kind::Setting,
             "Settings: each method's groups that differ in one key (the changed value against \
-             the default, or the higher value against the lower)",
+             the default, or the higher value against the lower)"
+                .to_string(),
             ["changed", "against", "changed - against"],
         ),
         (
             Kind::Actor0,
             "The list against its own actor 0 alone (Fig. 4b; `return_actor0` at the same \
-             evaluation of the same jobs, those that stored it, tested as two samples)",
+             evaluation of the same jobs, those that stored it, tested as two samples)"
+                .to_string(),
             ["list", "actor 0", "list - actor 0"],
         ),
         (
             Kind::QImprovement,
-            "Fig. 4a: SAVO's Q improvement against each method's (Q1(s, executed) - Q1(s, a_0) \
-             over training rows, each method in its own critic; the relative measure divides by \
-             the run's mean absolute Q1(s, a_0))",
-            ["SAVO", "method", "SAVO - method"],
+            format!(
+                "Fig. 4a: {claimant}'s Q improvement against each method's (Q1(s, executed) - \
+                 Q1(s, a_0) over training rows, each method in its own critic; the relative \
+                 measure divides by the run's mean absolute Q1(s, a_0))"
+            ),
+            [claimant, "method", &versus],
         ),
     ];
     for (kind, title, [left, right, difference]) in sections {
@@ -478,7 +495,7 @@ mod tests {
         points.extend(jobs("td3", "b", [2.0, 7.0, 4.0, 6.0, 5.5]));
         points.extend(jobs("savo", "c", [1.0, 2.0, 3.0, 4.0, 5.0]));
         points.extend(jobs("ensemble", "c", [11.0, 12.0, 13.0, 14.0, 15.0]));
-        let rows = comparisons(&points, &Diagnostics::default());
+        let rows = comparisons(&points, &Diagnostics::default(), "savo");
         let of = |env: &str| rows.iter().find(|r| r.env == env).unwrap();
         assert_eq!(rows.len(), 3);
         assert!(rows.iter().all(|r| r.kind == Kind::Method));
@@ -489,9 +506,17 @@ mod tests {
         assert_eq!(of("c").verdict, Verdict::NotReproduced);
         assert_eq!(of("c").right, "ensemble");
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &Diagnostics::default(), dir.path()).unwrap();
+        let written = render(&points, &Diagnostics::default(), "savo", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(md.contains("| a | savo | td3 | 5 v 5 | +10.000 ["), "{md}");
+        assert!(md.contains("### savo against each method"), "{md}");
+        // Another claimant turns the comparisons round, and has none where it did not run.
+        let theirs = comparisons(&points, &Diagnostics::default(), "td3");
+        assert_eq!(theirs.len(), 2);
+        let a = theirs.iter().find(|r| r.env == "a").unwrap();
+        assert_eq!((a.left.as_str(), a.right.as_str()), ("td3", "savo"));
+        assert_eq!(a.difference.mean, -10.0);
+        assert_eq!(a.verdict, Verdict::NotReproduced);
         assert!(md.contains("0.0079 (exact) | reproduced |"), "{md}");
         assert!(
             !md.contains("### Settings"),
@@ -518,7 +543,7 @@ mod tests {
             norm,
             [1.0, 2.0, 3.0, 4.0, 5.0],
         ));
-        let rows = comparisons(&points, &Diagnostics::default());
+        let rows = comparisons(&points, &Diagnostics::default(), "savo");
         let methods: Vec<&Comparison> = rows.iter().filter(|r| r.kind == Kind::Method).collect();
         assert_eq!(methods.len(), 1, "{rows:?}");
         assert!(
@@ -543,8 +568,8 @@ mod tests {
             })
             .collect();
         let (before, after) = (
-            comparisons(&points, &Diagnostics::default()),
-            comparisons(&rekeyed, &Diagnostics::default()),
+            comparisons(&points, &Diagnostics::default(), "savo"),
+            comparisons(&rekeyed, &Diagnostics::default(), "savo"),
         );
         assert_eq!(before.len(), 1);
         assert_eq!(before, after);
@@ -570,7 +595,7 @@ mod tests {
             actor0: jobs_in("savo", "a", q1, [21.0, 22.0, 23.0, 24.0, 25.0]),
             ..Diagnostics::default()
         };
-        let rows = comparisons(&points, &diagnostics);
+        let rows = comparisons(&points, &diagnostics, "savo");
         let settings: Vec<&Comparison> = rows.iter().filter(|r| r.kind == Kind::Setting).collect();
         assert_eq!(settings.len(), 1, "{rows:?}");
         assert!(
@@ -591,7 +616,7 @@ mod tests {
         assert_eq!(alone[0].verdict, Verdict::NotReproduced);
         assert!(alone[0].right.ends_with("actor 0 alone"), "{:?}", alone[0]);
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &diagnostics, dir.path()).unwrap();
+        let written = render(&points, &diagnostics, "savo", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(
             md.contains("### Settings") && md.contains("| higher |"),
@@ -623,7 +648,7 @@ mod tests {
             q_a0,
             ..Diagnostics::default()
         };
-        let rows: Vec<Comparison> = comparisons(&points, &diagnostics)
+        let rows: Vec<Comparison> = comparisons(&points, &diagnostics, "savo")
             .into_iter()
             .filter(|r| r.kind == Kind::QImprovement)
             .collect();
@@ -651,7 +676,7 @@ mod tests {
             "td3-sampling stored no q_a0: {rows:?}"
         );
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &diagnostics, dir.path()).unwrap();
+        let written = render(&points, &diagnostics, "savo", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(md.contains("### Fig. 4a"), "{md}");
         assert!(
