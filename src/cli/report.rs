@@ -56,30 +56,15 @@ pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
         bail!("no database at {}", db.db.display());
     }
     let store = Store::open(&db.db)?;
+    let write =
+        |to: &mut dyn Write| export::export(&store, sweep.as_deref(), table, &claimant, format, to);
     match out {
         Some(path) => {
             let mut file = std::io::BufWriter::new(std::fs::File::create(&path)?);
-            export::export(
-                &store,
-                sweep.as_deref(),
-                table,
-                &claimant,
-                format,
-                &mut file,
-            )?;
+            write(&mut file)?;
             file.flush()?;
         }
-        None => {
-            let mut stdout = std::io::stdout().lock();
-            export::export(
-                &store,
-                sweep.as_deref(),
-                table,
-                &claimant,
-                format,
-                &mut stdout,
-            )?;
-        }
+        None => write(&mut std::io::stdout().lock())?,
     }
     Ok(ExitCode::SUCCESS)
 }
