@@ -4,7 +4,7 @@
 //! key is declared once, with its type, default, check and meaning: `TrainConfig`'s fields
 //! (the run keys, the TD3 base and the keys several methods share) in `fields!` here, and each
 //! method's and task's own in its file, as a typed struct made by [`params!`]. A [`Schema`]
-//! lists them all; the top of the crate builds it from the registries (`catalog::schema`), so
+//! lists them all; the top of the crate builds it from the catalog's entries (`Catalog::schema`), so
 //! this module, at the bottom, knows none. A `TrainConfig` is unchecked; [`Schema::resolve`]
 //! and [`TrainConfig::check`] turn one into a [`Checked`], the only kind the trainer, the
 //! agents and the tasks take.
@@ -348,9 +348,9 @@ pub fn check_declared(config: &TrainConfig, keys: &[Key]) -> Result<(), ConfigEr
     Ok(())
 }
 
-/// Every hyperparameter a job can set: `TrainConfig`'s fields and the keys the registered
+/// Every hyperparameter a job can set: `TrainConfig`'s fields and the keys the catalog's
 /// methods and tasks declare. The top of the crate composes it from the registries
-/// (`catalog::schema`) and hands it down, so that this module knows no registry.
+/// (`Catalog::schema`) and hands it down, so that this module knows no registry.
 #[derive(Debug, Clone)]
 pub struct Schema {
     /// The fields, then the declared keys, each name once.
@@ -436,14 +436,6 @@ impl Schema {
         config.check()
     }
 
-    /// The first of `keys` whose name is known here already, or that `keys` repeats.
-    pub fn taken(&self, keys: &[Key]) -> Option<&'static str> {
-        keys.iter().enumerate().find_map(|(i, key)| {
-            let repeated = keys[..i].iter().any(|k| k.name == key.name);
-            (repeated || self.key(key.name).is_some()).then_some(key.name)
-        })
-    }
-
     fn unknown(&self, key: &str) -> ConfigError {
         if let Some((_, now)) = RENAMED.iter().find(|(old, _)| *old == key) {
             return ConfigError::BadValue {
@@ -505,7 +497,7 @@ impl Default for Checked {
 /// so the only fields that some jobs do not read: every other field is read by every job. A
 /// job key hashes the keys its job reads, so changing this list changes keys (a new
 /// `train::KEY_SCHEME`); each is claimed by a built-in method (`agent` tests), so that a
-/// method registered later changes no other method's keys.
+/// method added later changes no other method's keys.
 pub const CLAIMABLE: &[&str] = &[
     "list_len",
     "selection_epsilon",
@@ -839,12 +831,9 @@ mod tests {
     }
 
     #[test]
-    fn a_key_declared_twice_counts_once_and_registration_sees_it_taken() {
+    fn a_key_declared_twice_counts_once() {
         let twice = Schema::new(Probe::KEYS.iter().chain(Probe::KEYS).copied());
         assert_eq!(twice.keys().len(), FIELDS.len() + 2);
-        assert_eq!(twice.taken(Probe::KEYS), Some("probe_width"));
-        assert_eq!(Schema::new([]).taken(Probe::KEYS), None);
-        assert_eq!(Schema::new([]).taken(&[FIELDS[0]]), Some("total_steps"));
     }
 
     #[test]

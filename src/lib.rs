@@ -16,6 +16,7 @@ pub mod list_eval;
 pub mod memory;
 pub mod metrics;
 pub mod nn;
+pub mod registry;
 pub mod replay;
 pub mod report;
 pub mod store;

@@ -222,7 +222,9 @@ mod tests {
             q2: vec![vec![1.5, 5.0], vec![0.5, 3.5]],
             chosen: vec![1, 0],
         };
-        let env = crate::env::make("landscape", &crate::config::Checked::default(), 2).unwrap();
+        let env = crate::catalog::Catalog::builtin()
+            .env("landscape", &crate::config::Checked::default(), 2)
+            .unwrap();
         // Row 0: min 1.0 against 0.5, so a_0; row 1: 5.0 against 3.0, a_0 again.
         assert_eq!(
             Reselect::MinTwin.actions(&trace, env.as_ref()),

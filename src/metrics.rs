@@ -312,7 +312,7 @@ pub const REGISTRY: &[Metric] = &[
     SUMMARY_GRAD_NORM_CRITICS,
 ];
 
-/// The reference page's table of `metrics`, each with who writes it (`catalog::metrics`).
+/// The reference page's table of `metrics`, each with who writes it (`Catalog::metrics`).
 pub fn markdown(metrics: &[(Metric, String)]) -> String {
     let mut out = String::from("| metric | unit | meaning | written by |\n|---|---|---|---|\n");
     for (m, writers) in metrics {

@@ -4,6 +4,7 @@
 //! share one code path.
 
 use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, ListTrace, QProbe};
+use crate::catalog::Catalog;
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::{CANONICAL_ORDER, Checked};
 use crate::env::{self, ActionSet, VecEnv};
@@ -39,18 +40,40 @@ fn key_of(canonical: &str) -> String {
     blake3::hash(canonical.as_bytes()).to_hex()[..16].to_string()
 }
 
-/// A fully resolved job: what runs and what its key is hashed from.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// A fully resolved job: what runs and what its key is hashed from. It carries the catalog it
+/// was resolved against, which builds its agent and task and says which keys it reads.
+#[derive(Clone, Serialize)]
 pub struct JobSpec {
     pub method: String,
     pub env: String,
     pub seed: u64,
     pub config: Checked,
+    #[serde(skip)]
+    pub catalog: Arc<Catalog>,
+}
+
+/// Jobs are alike when they run the same thing: the catalogs they carry are not compared.
+impl PartialEq for JobSpec {
+    fn eq(&self, other: &Self) -> bool {
+        (&self.method, &self.env, self.seed, &self.config)
+            == (&other.method, &other.env, other.seed, &other.config)
+    }
+}
+
+impl std::fmt::Debug for JobSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("JobSpec")
+            .field("method", &self.method)
+            .field("env", &self.env)
+            .field("seed", &self.seed)
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
 }
 
 impl JobSpec {
     /// Canonical JSON of the job: method, env, seed and the hyperparameters the job reads
-    /// ([`agent::reads_key`]: the run keys, the TD3 base, and its method's and its task's own)
+    /// ([`Catalog::reads_key`]: the run keys, the TD3 base, and its method's and its task's own)
     /// that differ from the crate's defaults, in a fixed order, with the defaults' version.
     ///
     /// Leaving defaults out keeps every stored key valid when a new hyperparameter arrives (its
@@ -65,13 +88,14 @@ impl JobSpec {
 
     /// The canonical JSON under key scheme `scheme` (1 or 2, see [`KEY_SCHEME`]).
     fn canonical_json_under(&self, scheme: u32) -> String {
-        let defaults = crate::catalog::schema().default_map();
+        let defaults = self.catalog.schema().default_map();
+        let reads = |key: &str| self.catalog.reads_key(&self.method, &self.env, key);
         let mut changed: Vec<(String, Value)> = self
             .config
             .to_map()
             .into_iter()
             .filter(|(key, value)| defaults.get(key) != Some(value))
-            .filter(|(key, _)| scheme < 2 || agent::reads_key(&self.method, &self.env, key))
+            .filter(|(key, _)| scheme < 2 || reads(key))
             .collect();
         let rank = |key: &str| CANONICAL_ORDER.iter().position(|k| *k == key);
         // Stable: keys declared after the table keep their declaration order.
@@ -100,13 +124,14 @@ impl JobSpec {
     /// The job a database stored: its method, task, seed and resolved config (every key set),
     /// checked as a job resolved now is.
     pub fn stored(
+        catalog: &Arc<Catalog>,
         method: &str,
         env: &str,
         seed: u64,
         config: &Value,
     ) -> Result<Self, ResolveError> {
-        let entry = agent::lookup(method)?;
-        let env_entry = env::lookup(env)?;
+        let entry = catalog.method(method)?;
+        let env_entry = catalog.task(env)?;
         let config: crate::config::TrainConfig =
             serde_json::from_value(config.clone()).map_err(|e| {
                 crate::config::ConfigError::BadValue {
@@ -114,38 +139,41 @@ impl JobSpec {
                     message: e.to_string(),
                 }
             })?;
-        let config = crate::catalog::schema().check(config)?;
-        agent::validate(entry, &config, env_entry.discrete)?;
+        let config = catalog.schema().check(config)?;
+        catalog.validate(entry, &config, env_entry.discrete)?;
         Ok(Self {
             method: method.to_string(),
             env: env.to_string(),
             seed,
             config,
+            catalog: catalog.clone(),
         })
     }
 
     /// Builds a job from a method, env, seed and overrides over the env's and SPEC's defaults,
     /// validating the result for the method.
     pub fn resolve(
+        catalog: &Arc<Catalog>,
         method: &str,
         env_name: &str,
         seed: u64,
         overrides: &Map<String, Value>,
     ) -> Result<Self, ResolveError> {
-        let entry = agent::lookup(method)?;
-        let env_entry = env::lookup(env_name)?;
+        let entry = catalog.method(method)?;
+        let env_entry = catalog.task(env_name)?;
         let mut all: Map<String, Value> = (env_entry.defaults)()
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect();
         all.extend(overrides.clone());
-        let config = crate::catalog::schema().resolve(&all)?;
-        agent::validate(entry, &config, env_entry.discrete)?;
+        let config = catalog.schema().resolve(&all)?;
+        catalog.validate(entry, &config, env_entry.discrete)?;
         Ok(Self {
             method: method.to_string(),
             env: env_name.to_string(),
             seed,
             config,
+            catalog: catalog.clone(),
         })
     }
 }
@@ -374,15 +402,16 @@ impl<'j> Run<'j> {
         let config = &job.config;
         let started = Instant::now();
         let compute = Compute::new(device)?;
-        let mut env = env::make(&job.env, config, config.num_envs)?;
+        let catalog = &job.catalog;
+        let mut env = catalog.env(&job.env, config, config.num_envs)?;
         let evaluator = Evaluator::new(
-            env::make(&job.env, config, config.eval_episodes)?,
+            catalog.env(&job.env, config, config.eval_episodes)?,
             streams::evaluation_env_seed(job.seed),
         );
         let obs_dim = env.observation_space().dim();
         let act_dim = env.action_space().dim();
         let action_set = env.action_set();
-        let agent = agent::make(
+        let agent = catalog.agent(
             &job.method,
             AgentContext {
                 config,
@@ -812,7 +841,14 @@ mod tests {
         let err = check_finite(&record(f64::INFINITY, f64::NAN)).unwrap_err();
         assert_eq!(err.to_string(), "diverged at step 7: eval return is inf");
 
-        let job = JobSpec::resolve("td3", "landscape", 0, &Map::new()).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "td3",
+            "landscape",
+            0,
+            &Map::new(),
+        )
+        .unwrap();
         let mut run = Run::new(&job, DeviceKind::Flex).unwrap();
         let foreign = Checkpoint {
             key: "0000000000000000".into(),
@@ -826,7 +862,14 @@ mod tests {
 
     #[test]
     fn job_key_depends_on_every_field() {
-        let job = JobSpec::resolve("td3", "pendulum", 0, &Map::new()).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "td3",
+            "pendulum",
+            0,
+            &Map::new(),
+        )
+        .unwrap();
         let mut other = job.clone();
         other.seed = 1;
         assert_ne!(job.key(), other.key());
@@ -880,7 +923,16 @@ mod tests {
                 .chain(own)
                 .map(|(k, v)| (k.to_string(), v.clone()))
                 .collect();
-            release_2_key(&JobSpec::resolve(method, env, 0, &overrides).unwrap())
+            release_2_key(
+                &JobSpec::resolve(
+                    &crate::catalog::Catalog::builtin(),
+                    method,
+                    env,
+                    0,
+                    &overrides,
+                )
+                .unwrap(),
+            )
         };
         assert_eq!(key("savo", "hopper-hard", &[]), "b66e3f947eb75952");
         let cem = [
@@ -911,9 +963,23 @@ mod tests {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
-        let job = JobSpec::resolve("wolpertinger", "recsim", 0, &moved).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "wolpertinger",
+            "recsim",
+            0,
+            &moved,
+        )
+        .unwrap();
         assert_eq!(release_2_key(&job), "ac836b314d74bba2");
-        let job = JobSpec::resolve("cem", "recsim", 0, &moved).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "cem",
+            "recsim",
+            0,
+            &moved,
+        )
+        .unwrap();
         assert_eq!(release_2_key(&job), "e18b43b451d7ce0e");
         // A declared float key given as an integer is the float: the default's job, and the
         // same key as the float spelled out.
@@ -922,9 +988,15 @@ mod tests {
                 .iter()
                 .map(|(k, v)| (k.to_string(), v.clone()))
                 .collect();
-            JobSpec::resolve("wolpertinger", "recsim", 0, &map)
-                .unwrap()
-                .key()
+            JobSpec::resolve(
+                &crate::catalog::Catalog::builtin(),
+                "wolpertinger",
+                "recsim",
+                0,
+                &map,
+            )
+            .unwrap()
+            .key()
         };
         let default = given(&[]);
         assert_eq!(given(&[("k_frac", serde_json::json!(0))]), default);
@@ -945,7 +1017,14 @@ mod tests {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
-        let job = JobSpec::resolve("savo", "landscape", 0, &landscape).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "savo",
+            "landscape",
+            0,
+            &landscape,
+        )
+        .unwrap();
         assert_eq!(release_2_key(&job), "033291a6054ce467");
         let hard: Map<String, Value> = [
             ("probe_grid", serde_json::json!(11)),
@@ -955,7 +1034,14 @@ mod tests {
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
-        let job = JobSpec::resolve("td3", "hopper-hard", 0, &hard).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "td3",
+            "hopper-hard",
+            0,
+            &hard,
+        )
+        .unwrap();
         assert_eq!(release_2_key(&job), "034066383ad39216");
     }
 
@@ -966,7 +1052,14 @@ mod tests {
                 .iter()
                 .map(|(k, v)| (k.to_string(), v.clone()))
                 .collect();
-            JobSpec::resolve(method, "hopper-hard", 0, &map).unwrap()
+            JobSpec::resolve(
+                &crate::catalog::Catalog::builtin(),
+                method,
+                "hopper-hard",
+                0,
+                &map,
+            )
+            .unwrap()
         };
         // SAVO's summary_lr, a RecSim key and a Mine World one: td3 on a Hard task reads none.
         let unread = [

@@ -4,6 +4,7 @@
 mod common;
 
 use common::{curve, points};
+use savo::catalog::Catalog;
 use savo::train::JobSpec;
 use serde_json::{Map, json};
 
@@ -29,7 +30,7 @@ fn job(method: &str, env: &str, steps: u64, seed: u64) -> JobSpec {
         ("items", json!(500)),
         ("eval_episodes", json!(100)),
     ]);
-    JobSpec::resolve(method, env, seed, &overrides).unwrap()
+    JobSpec::resolve(&Catalog::builtin(), method, env, seed, &overrides).unwrap()
 }
 
 /// Runs `f` for every method, all at once (each job on its own thread).
@@ -83,7 +84,7 @@ fn every_baseline_is_deterministic_on_continuous_and_discrete_tasks() {
         }
     });
     // Greedy-AC's likelihood update has no meaning over an item set: refused up front.
-    let err = JobSpec::resolve("greedy-ac", "mine", 0, &Map::new())
+    let err = JobSpec::resolve(&Catalog::builtin(), "greedy-ac", "mine", 0, &Map::new())
         .err()
         .unwrap()
         .to_string();
@@ -94,13 +95,19 @@ fn every_baseline_is_deterministic_on_continuous_and_discrete_tasks() {
 fn wolpertinger_candidates_grow_with_k_frac_on_discrete_tasks_only() {
     let mut overrides = job("wolpertinger", "recsim", 600, 0).config.to_map();
     overrides.insert("k_frac".into(), json!(0.02));
-    let j = JobSpec::resolve("wolpertinger", "recsim", 0, &overrides).unwrap();
+    let j = JobSpec::resolve(&Catalog::builtin(), "wolpertinger", "recsim", 0, &overrides).unwrap();
     let last = curve(&j).pop().unwrap();
     // 2% of 500 items.
     assert_eq!(last.metric("q_evaluations"), Some(10.0));
-    let err = JobSpec::resolve("wolpertinger", "landscape", 0, &overrides)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = JobSpec::resolve(
+        &Catalog::builtin(),
+        "wolpertinger",
+        "landscape",
+        0,
+        &overrides,
+    )
+    .err()
+    .unwrap()
+    .to_string();
     assert!(err.contains("k_frac"), "{err}");
 }

@@ -6,7 +6,8 @@ mod common;
 use common::{Stopping, finish, points, query, results, small_overrides, spawn};
 use rand::{Rng, SeedableRng};
 use rusqlite::{Connection, OpenFlags};
-use savo::agent::names;
+use savo::catalog::Catalog;
+
 use savo::checkpoint::{self, Checkpoint};
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, Trained, train};
@@ -55,13 +56,20 @@ fn job(method: &str, env: &str, extra: &[(&str, serde_json::Value)]) -> JobSpec 
         ("probe_steps", json!([300, 600])),
     ];
     pairs.extend_from_slice(extra);
-    JobSpec::resolve(method, env, 3, &small_overrides(&pairs)).unwrap()
+    JobSpec::resolve(
+        &Catalog::builtin(),
+        method,
+        env,
+        3,
+        &small_overrides(&pairs),
+    )
+    .unwrap()
 }
 
 #[test]
 fn every_method_resumes_bit_for_bit_mid_training() {
     // Stopped after the warm-up, between evaluations, with updates done and episodes open.
-    for method in names() {
+    for method in Catalog::builtin().methods().names() {
         resumes_exactly(&job(method, "pendulum", &[]), 437);
     }
 }

@@ -9,6 +9,7 @@ use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use savo::agent::{Acting, Agent, AgentEntry};
+use savo::catalog::Catalog;
 use savo::checkpoint::{CheckpointError, Persist, Snapshot};
 use savo::config::{Key, check, params};
 use savo::env::{BoxSpace, EnvCopy, EnvEntry, Outcome, Vectorized};
@@ -179,10 +180,18 @@ const LINE: EnvEntry = EnvEntry {
 #[test]
 fn a_method_and_a_task_added_outside_the_crate_run_through_the_command_line() {
     // [contributing:register]
-    savo::agent::register(CENTRE).unwrap();
-    savo::env::register(LINE).unwrap();
+    let catalog = Catalog::builder()
+        .method(CENTRE)
+        .task(LINE)
+        .build()
+        .unwrap();
     // [/contributing:register]
-    let taken = savo::agent::register(CENTRE).unwrap_err().to_string();
+    let taken = Catalog::builder()
+        .method(CENTRE)
+        .method(CENTRE)
+        .build()
+        .unwrap_err()
+        .to_string();
     assert!(taken.contains("exists already"), "{taken}");
     const GAMMA: &[Key] = &[Key {
         name: "gamma",
@@ -193,11 +202,17 @@ fn a_method_and_a_task_added_outside_the_crate_run_through_the_command_line() {
         keys: &[GAMMA],
         ..CENTRE
     };
-    let taken = savo::agent::register(clash).unwrap_err().to_string();
+    let taken = Catalog::builder()
+        .method(clash)
+        .build()
+        .unwrap_err()
+        .to_string();
     assert!(
         taken.contains("`gamma`, which is a hyperparameter already"),
         "{taken}"
     );
+    // The built-in catalog knows neither.
+    assert!(Catalog::builtin().method("centre").is_err());
 
     let dir = tempfile::tempdir().unwrap();
     let (sweep, db) = (dir.path().join("line.toml"), dir.path().join("r.sqlite"));
@@ -231,7 +246,7 @@ line_shift = [0.0, 0.5]
     let run = |args: &[&Path]| {
         let mut all = vec![Path::new("savo-sweep"), Path::new("--db"), &db];
         all.extend_from_slice(args);
-        let code = savo::cli::run_args(all);
+        let code = savo::cli::run_args(&catalog, all);
         format!("{code:?}")
     };
     let success = format!("{:?}", std::process::ExitCode::SUCCESS);
@@ -282,20 +297,20 @@ line_shift = [0.0, 0.5]
     );
     assert_eq!(spread("0.0"), 0.0, "centre_spread without noise");
     // Its keys and its metric are listed with the built-in ones, its metric as its own.
-    let keys = savo::catalog::schema();
+    let keys = catalog.schema();
     assert!(keys.key("centre_noise").is_some() && keys.key("line_shift").is_some());
-    let listed = savo::catalog::metrics();
+    let listed = catalog.metrics();
     let (_, writers) = listed
         .iter()
         .find(|(m, _)| m.name == "centre_spread")
         .unwrap();
     assert_eq!(writers, "`centre`");
-    assert_eq!(savo::catalog::metric("centre_spread"), Some(SPREAD));
+    assert_eq!(catalog.metric("centre_spread"), Some(SPREAD));
     // A value out of its declared range is refused, naming the key.
     let overrides = [("centre_offset".to_string(), json!(2.0))]
         .into_iter()
         .collect();
-    let bad = savo::train::JobSpec::resolve("centre", "line", 0, &overrides)
+    let bad = savo::train::JobSpec::resolve(&catalog, "centre", "line", 0, &overrides)
         .err()
         .unwrap()
         .to_string();

@@ -5,11 +5,12 @@ mod common;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use savo::catalog::Catalog;
 use savo::config::{Checked, TaskVariant};
-use savo::env::Catalog;
 
 use savo::env::{
-    self, ClickModel, DiscreteTask, Layout, MineWorld, MovieLens, RecSim, Rewards, Rules, UserModel,
+    ClickModel, DiscreteTask, ItemCatalog, Layout, MineWorld, MovieLens, RecSim, Rewards, Rules,
+    UserModel,
 };
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
@@ -154,7 +155,7 @@ fn mine_goal_pays_by_time_and_episodes_end_at_the_limit() {
 #[test]
 fn mine_layouts_are_redrawn_unless_fixed() {
     let config = Checked::default();
-    let mut env = env::make("mine", &config, 2).unwrap();
+    let mut env = Catalog::builtin().env("mine", &config, 2).unwrap();
     let first = env.reset(1);
     let again = env.reset(1);
     assert_eq!(first, again, "same seed, same layouts");
@@ -164,8 +165,8 @@ fn mine_layouts_are_redrawn_unless_fixed() {
         "other seeds, other layouts"
     );
     let fixed = with(&[("fixed_layout", json!(true))]);
-    let mut a = env::make("mine", &fixed, 1).unwrap();
-    let mut b = env::make("mine", &fixed, 1).unwrap();
+    let mut a = Catalog::builtin().env("mine", &fixed, 1).unwrap();
+    let mut b = Catalog::builtin().env("mine", &fixed, 1).unwrap();
     let set = a.action_set().unwrap();
     assert_eq!(set.len(), 54);
     // Same layout whatever the seed: the same first observations after the same actions.
@@ -173,8 +174,8 @@ fn mine_layouts_are_redrawn_unless_fixed() {
     assert_eq!(oa, ob);
 }
 
-fn catalog() -> Arc<Catalog> {
-    Arc::new(Catalog::synthetic(2000, 1.0, 15, 0))
+fn catalog() -> Arc<ItemCatalog> {
+    Arc::new(ItemCatalog::synthetic(2000, 1.0, 15, 0))
 }
 
 #[test]
@@ -338,7 +339,7 @@ fn recsim_data_loads_both_movielens_layouts() {
             ("data_dir", json!(dir.path().display().to_string())),
             ("factor_rank", json!(4)),
         ]);
-        let mut env = env::make("recsim-data", &config, 3).unwrap();
+        let mut env = Catalog::builtin().env("recsim-data", &config, 3).unwrap();
         let obs = env.reset(0);
         assert_eq!(obs.len(), 12);
         assert!(obs.iter().all(|v| v.abs() <= 1.0));
@@ -352,14 +353,16 @@ fn recsim_data_loads_both_movielens_layouts() {
 fn recsim_data_errors_name_the_expected_files() {
     let empty = tempfile::tempdir().unwrap();
     let config = with(&[("data_dir", json!(empty.path().display().to_string()))]);
-    let err = env::make("recsim-data", &config, 1)
+    let err = Catalog::builtin()
+        .env("recsim-data", &config, 1)
         .err()
         .unwrap()
         .to_string();
     for name in ["u.item", "u.data", "movies.csv", "ratings.csv", "ml-100k"] {
         assert!(err.contains(name), "{err}");
     }
-    let err = env::make("recsim-data", &Checked::default(), 1)
+    let err = Catalog::builtin()
+        .env("recsim-data", &Checked::default(), 1)
         .err()
         .unwrap()
         .to_string();
@@ -389,7 +392,7 @@ fn short(method: &str, env: &str, k: usize) -> JobSpec {
         ("items", json!(500)),
         ("list_len", json!(k)),
     ]);
-    JobSpec::resolve(method, env, 4, &overrides).unwrap()
+    JobSpec::resolve(&Catalog::builtin(), method, env, 4, &overrides).unwrap()
 }
 
 #[test]
@@ -419,7 +422,7 @@ fn td3_and_savo_run_deterministically_on_discrete_tasks() {
         }
     }
     // Refused when the job is resolved, before anything runs.
-    let err = JobSpec::resolve("savo-joint", "mine", 0, &Map::new())
+    let err = JobSpec::resolve(&Catalog::builtin(), "savo-joint", "mine", 0, &Map::new())
         .err()
         .unwrap()
         .to_string();
@@ -432,7 +435,7 @@ fn td3_and_savo_run_deterministically_on_discrete_tasks() {
 #[test]
 fn discrete_envs_take_item_representations_bit_for_bit() {
     let config = with(&[("items", json!(500))]);
-    let env = env::make("recsim", &config, 1).unwrap();
+    let env = Catalog::builtin().env("recsim", &config, 1).unwrap();
     let set = env.action_set().unwrap();
     for item in 0..set.len() {
         let rep = set.rep(item);
@@ -521,7 +524,7 @@ fn authors_mine_tools_pay_a_twentieth() {
 
 #[test]
 fn authors_recsim_users_spend_a_time_budget() {
-    let catalog = Arc::new(Catalog::synthetic_authors(300, 1.0, 5, 0));
+    let catalog = Arc::new(ItemCatalog::synthetic_authors(300, 1.0, 5, 0));
     assert_eq!(catalog.set.dim(), 35);
     // The true embeddings are min-max scaled per column.
     for axis in 0..30 {
@@ -596,7 +599,8 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
         );
     }
     let config = with(&[("task_variant", json!("authors"))]);
-    let err = env::make("recsim-data", &config, 1)
+    let err = Catalog::builtin()
+        .env("recsim-data", &config, 1)
         .err()
         .unwrap()
         .to_string();
@@ -605,7 +609,8 @@ fn the_authors_variant_runs_end_to_end_and_is_refused_on_movielens() {
 
 /// The defaults with `pairs` over them, checked as a sweep file's are.
 fn with(pairs: &[(&str, Value)]) -> Checked {
-    savo::catalog::schema()
+    savo::catalog::Catalog::builtin()
+        .schema()
         .resolve(&common::overrides(pairs))
         .unwrap()
 }
@@ -619,7 +624,7 @@ fn the_authors_mine_copies_share_one_map_with_shared_map() {
             ("task_variant", json!("authors")),
             ("shared_map", json!(shared)),
         ]);
-        let mut env = env::make("mine", &config, 20).unwrap();
+        let mut env = Catalog::builtin().env("mine", &config, 20).unwrap();
         let obs = env.reset(3);
         let d = obs.len() / 20;
         (0..20)
@@ -630,7 +635,8 @@ fn the_authors_mine_copies_share_one_map_with_shared_map() {
     assert!(shared.iter().all(|s| *s == shared[0]), "{shared:?}");
     let own = starts(false);
     assert!(own.iter().any(|s| *s != own[0]), "{own:?}");
-    let err = env::make("mine", &with(&[("shared_map", json!(true))]), 1)
+    let err = Catalog::builtin()
+        .env("mine", &with(&[("shared_map", json!(true))]), 1)
         .err()
         .unwrap()
         .to_string();

@@ -6,6 +6,7 @@ mod common;
 
 use common::{agent_on, curve, items, points, small_overrides};
 use savo::agent::{Acting, Agent};
+use savo::catalog::Catalog;
 use savo::config::Checked;
 use savo::env::ActionSet;
 use savo::nn::DeviceKind;
@@ -17,7 +18,8 @@ const OBS: usize = 4;
 const ACT: usize = 2;
 
 fn config(pairs: &[(&str, Value)]) -> Checked {
-    savo::catalog::schema()
+    savo::catalog::Catalog::builtin()
+        .schema()
         .resolve(&small_overrides(pairs))
         .unwrap()
 }
@@ -40,7 +42,7 @@ fn proposal(extras: &[f32], width: usize, r: usize, i: usize) -> &[f32] {
 }
 
 fn run(method: &str, env: &str, pairs: &[(&str, Value)]) -> Vec<EvalRecord> {
-    curve(&JobSpec::resolve(method, env, 3, &small_overrides(pairs)).unwrap())
+    curve(&JobSpec::resolve(&Catalog::builtin(), method, env, 3, &small_overrides(pairs)).unwrap())
 }
 
 #[test]
@@ -237,7 +239,14 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
     let params = |method: &str, pairs: &[(&str, Value)]| {
         let mut pairs = pairs.to_vec();
         pairs.push(("total_steps", json!(1)));
-        let job = JobSpec::resolve(method, "landscape", 0, &small_overrides(&pairs)).unwrap();
+        let job = JobSpec::resolve(
+            &Catalog::builtin(),
+            method,
+            "landscape",
+            0,
+            &small_overrides(&pairs),
+        )
+        .unwrap();
         train(&job, DeviceKind::Flex, &mut Vec::new())
             .and_then(savo::train::Trained::finished)
             .unwrap()
@@ -256,6 +265,7 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
         "same networks, other weights"
     );
     let err = JobSpec::resolve(
+        &Catalog::builtin(),
         "wolpertinger",
         "landscape",
         0,
@@ -272,7 +282,8 @@ fn the_authors_initialization_is_an_option_of_the_savo_family() {
 
 #[test]
 fn the_epsilon_critic_follows_its_schedule() {
-    let err = savo::catalog::schema()
+    let err = savo::catalog::Catalog::builtin()
+        .schema()
         .resolve(&small_overrides(&[
             ("selection_epsilon", json!(0.5)),
             ("selection_eps_end", json!(0.1)),

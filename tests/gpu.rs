@@ -11,6 +11,7 @@ mod common;
 use common::{Stopping, agent_on, curve_on, items, small_overrides};
 use rand::{Rng, SeedableRng};
 use savo::agent::{Acting, Agent, names};
+use savo::catalog::Catalog;
 use savo::checkpoint::Checkpoint;
 use savo::config::Checked;
 use savo::env::ActionSet;
@@ -65,7 +66,8 @@ type Outcome = (Vec<f32>, Vec<(String, f64)>);
 /// Three updates on one batch on each backend (flex's outcome first), or none where the method
 /// does not run on this kind of action.
 fn after_updates(method: &str, set: Option<Arc<ActionSet>>) -> Option<[Outcome; 2]> {
-    let config = savo::catalog::schema()
+    let config = savo::catalog::Catalog::builtin()
+        .schema()
         .resolve(&small_overrides(&[(
             "list_len",
             json!(if method == "td3" { 1 } else { 3 }),
@@ -142,7 +144,14 @@ fn job(method: &str, env: &str) -> JobSpec {
         ("eval_episodes", json!(1)),
         ("items", json!(200)),
     ];
-    JobSpec::resolve(method, env, 3, &small_overrides(&pairs)).unwrap()
+    JobSpec::resolve(
+        &Catalog::builtin(),
+        method,
+        env,
+        3,
+        &small_overrides(&pairs),
+    )
+    .unwrap()
 }
 
 /// Evaluations at the same steps, each finite.

@@ -2,8 +2,9 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use savo::catalog::Catalog;
 use savo::config::Checked;
-use savo::env::{self, Mujoco, Regions, Task, VecEnv, volume_multiplier};
+use savo::env::{Mujoco, Regions, Task, VecEnv, volume_multiplier};
 use serde_json::{Value, json};
 
 #[test]
@@ -75,14 +76,15 @@ fn regions_match_numpy_and_valid_fraction_matches_monte_carlo() {
 
 #[test]
 fn an_invalid_action_steps_zero_control_and_pays_invalid_reward() {
-    let config = savo::catalog::schema()
+    let config = savo::catalog::Catalog::builtin()
+        .schema()
         .resolve(
             &[("invalid_reward".into(), json!(-7.5))]
                 .into_iter()
                 .collect(),
         )
         .unwrap();
-    let mut hard = env::make("hopper-hard", &config, 1).unwrap();
+    let mut hard = Catalog::builtin().env("hopper-hard", &config, 1).unwrap();
     let mut plain = Mujoco::vectorized(Task::Hopper, 1).unwrap();
     let regions = Regions::new(3, volume_multiplier(Task::Hopper));
     // Scan actions for one inside and one outside every ball ([-1, 1] maps to [0, 1]).
@@ -125,7 +127,9 @@ fn pendulums_first_step_is_always_valid() {
         .map(|i| -3.0 + i as f32 * 0.01)
         .find(|a| !regions.contains(&[(f64::from(*a) + 3.0) / 6.0]))
         .unwrap();
-    let mut env = env::make("invertedpendulum-hard", &config, 1).unwrap();
+    let mut env = Catalog::builtin()
+        .env("invertedpendulum-hard", &config, 1)
+        .unwrap();
     env.reset(0);
     assert_eq!(
         env.step(&[invalid]).metrics,

@@ -1,5 +1,5 @@
 //! A job's key hashes only the hyperparameters its method and its task read
-//! (`agent::reads_key`: the run keys, the TD3 base, and their own), so that jobs that compute
+//! (`Catalog::reads_key`: the run keys, the TD3 base, and their own), so that jobs that compute
 //! the same thing share one key. That is safe only if the keys left out really change
 //! nothing, which is tested here: every method on a continuous and a discrete task, and td3 on
 //! the first task of every family (and RecSim, a Hard task, and SAVO's authors' settings),
@@ -9,7 +9,8 @@
 mod common;
 
 use common::{curve, points, small_overrides};
-use savo::agent::{AgentError, reads_key};
+use savo::agent::AgentError;
+use savo::catalog::Catalog;
 use savo::config::Key;
 use savo::train::{JobSpec, ResolveError};
 use serde_json::{Map, Value, json};
@@ -62,17 +63,18 @@ fn with_unread_keys_changed(
     env: &str,
     base: &Map<String, Value>,
 ) -> (JobSpec, Vec<String>) {
-    let schema = savo::catalog::schema();
+    let catalog = Catalog::builtin();
+    let schema = catalog.schema();
     let mut changed: Map<String, Value> = schema
         .keys()
         .iter()
-        .filter(|k| !reads_key(method, env, k.name) && !base.contains_key(k.name))
+        .filter(|k| !catalog.reads_key(method, env, k.name) && !base.contains_key(k.name))
         .map(|k| (k.name.to_string(), other_value(k)))
         .collect();
     loop {
         let mut overrides = base.clone();
         overrides.extend(changed.clone());
-        match JobSpec::resolve(method, env, 0, &overrides) {
+        match JobSpec::resolve(&Catalog::builtin(), method, env, 0, &overrides) {
             Ok(job) => return (job, changed.keys().cloned().collect()),
             Err(e) => {
                 let key = refused_key(&e)
@@ -105,7 +107,7 @@ fn authors(base: &Map<String, Value>) -> Map<String, Value> {
 fn keys_a_job_does_not_read_change_neither_its_key_nor_its_numbers() {
     let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
     let mut jobs = Vec::new();
-    for method in savo::agent::names() {
+    for method in Catalog::builtin().methods().names() {
         let k = if method == "td3" { 1 } else { 3 };
         let base = small_overrides(&[
             ("list_len", json!(k)),
@@ -128,7 +130,7 @@ fn keys_a_job_does_not_read_change_neither_its_key_nor_its_numbers() {
     }
     let mut ran = 0;
     for (method, env, base) in jobs {
-        let Ok(job) = JobSpec::resolve(method, env, 0, &base) else {
+        let Ok(job) = JobSpec::resolve(&Catalog::builtin(), method, env, 0, &base) else {
             continue; // a method that does not run on this kind of task, or in these settings
         };
         let (changed, keys) = with_unread_keys_changed(method, env, &base);

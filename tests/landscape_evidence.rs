@@ -10,6 +10,7 @@
 mod common;
 
 use savo::agent::QProbe;
+use savo::catalog::Catalog;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, Recorder, train};
 use serde_json::json;
@@ -32,7 +33,7 @@ fn job(method: &str, seed: u64) -> JobSpec {
         overrides.insert("successive_data".into(), json!("current"));
         overrides.insert("probe_steps".into(), json!([STEPS]));
     }
-    JobSpec::resolve(method, "landscape", seed, &overrides).unwrap()
+    JobSpec::resolve(&Catalog::builtin(), method, "landscape", seed, &overrides).unwrap()
 }
 
 #[derive(Default)]

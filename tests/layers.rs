@@ -17,6 +17,7 @@ const LAYERS: &[&[&str]] = &[
         "checkpoint",
         "memory",
         "suggest",
+        "registry",
     ],
     &["env", "nn"],
     &["replay"],
@@ -100,6 +101,60 @@ fn the_modules_imports_form_no_loop_but_the_known_debt() {
     if let Some(cycle) = find_loop(&edges) {
         panic!("a loop of imports: {}", cycle.join(" -> "));
     }
+}
+
+/// The modules each module names, from the scan ([`imports`]).
+fn graph() -> BTreeMap<String, BTreeSet<String>> {
+    let mut edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (_, module, named) in imports() {
+        edges.entry(module).or_default().extend(named);
+    }
+    edges
+}
+
+/// The scan as `docs/architecture.md` shows it: the layers bottom up, each module with the
+/// modules it names.
+fn graph_table() -> String {
+    let edges = graph();
+    let mut table = String::from("| layer | module | names (`crate::`) |\n|---|---|---|\n");
+    for (i, layer) in LAYERS.iter().enumerate() {
+        for module in *layer {
+            let names: Vec<String> = edges
+                .get(*module)
+                .into_iter()
+                .flatten()
+                .map(|n| format!("`{n}`"))
+                .collect();
+            let names = if names.is_empty() {
+                "(none)".to_string()
+            } else {
+                names.join(", ")
+            };
+            table.push_str(&format!("| {i} | `{module}` | {names} |\n"));
+        }
+    }
+    table
+}
+
+#[test]
+fn architecture_md_shows_the_module_graph_this_scan_finds() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let page = std::fs::read_to_string(root.join("docs/architecture.md")).unwrap();
+    let (open, close) = (
+        "<!-- module graph: tests/layers.rs -->\n",
+        "<!-- /module graph -->",
+    );
+    let region = page
+        .split_once(open)
+        .and_then(|(_, rest)| rest.split_once(close))
+        .map(|(region, _)| region)
+        .expect("docs/architecture.md has the module graph's region");
+    let table = graph_table();
+    assert_eq!(
+        region.trim(),
+        table.trim(),
+        "docs/architecture.md's module graph differs from the scan; paste this between its markers:\n{table}"
+    );
 }
 
 /// A loop in `edges`, by depth-first search for a back edge.

@@ -5,6 +5,7 @@
 mod common;
 
 use common::{curve, finish, small_overrides, spawn};
+use savo::catalog::Catalog;
 use savo::metrics::Writers;
 use savo::train::JobSpec;
 use serde_json::json;
@@ -18,7 +19,7 @@ use std::path::Path;
 fn jobs() -> Vec<JobSpec> {
     let families: Vec<&str> = savo::env::families().map(|f| f[0].name).collect();
     let mut jobs = Vec::new();
-    for method in savo::agent::names() {
+    for method in Catalog::builtin().methods().names() {
         let k = if method == "td3" { 1 } else { 3 };
         let mut overrides = small_overrides(&[("list_len", json!(k)), ("items", json!(300))]);
         if method == "savo" {
@@ -31,7 +32,7 @@ fn jobs() -> Vec<JobSpec> {
             _ => vec!["landscape", "mine"],
         };
         for env in envs {
-            if let Ok(job) = JobSpec::resolve(method, env, 0, &overrides) {
+            if let Ok(job) = JobSpec::resolve(&Catalog::builtin(), method, env, 0, &overrides) {
                 jobs.push(job);
             }
         }
@@ -69,15 +70,16 @@ fn every_stored_metric_is_declared_and_every_declaration_is_stored() {
     for (method, env, names) in &stored {
         let job = format!("{method} on {env}");
         // What the job's method and task say they write, beside the trainer's own.
-        let method_writes = savo::agent::lookup(method).unwrap().metrics.iter();
-        let env_writes = savo::env::lookup(env).unwrap().metrics.iter();
+        let method_writes = Catalog::builtin().method(method).unwrap().metrics.iter();
+        let env_writes = Catalog::builtin().task(env).unwrap().metrics.iter();
         let declared: Vec<&str> = method_writes
             .flat_map(|group| group.iter())
             .chain(env_writes)
             .map(|w| w.metric.name)
             .collect();
         for name in names {
-            let metric = savo::catalog::metric(name)
+            let metric = Catalog::builtin()
+                .metric(name)
                 .unwrap_or_else(|| panic!("{job} stores `{name}`, which no declaration names"));
             assert!(
                 metric.writers == Writers::EveryJob || declared.contains(&metric.name),
@@ -86,7 +88,7 @@ fn every_stored_metric_is_declared_and_every_declaration_is_stored() {
             written.insert(metric.name);
         }
     }
-    for (metric, writers) in savo::catalog::metrics() {
+    for (metric, writers) in Catalog::builtin().metrics() {
         assert!(!writers.is_empty(), "nobody writes `{}`", metric.name);
         assert!(
             written.contains(metric.name),

@@ -6,6 +6,7 @@
 //! 9.6. This runs its first two seeds, cut at 50K steps (evaluation draws nothing from training,
 //! so the runs are the sweep's up to that step).
 
+use savo::catalog::Catalog;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
 use std::path::Path;
@@ -15,6 +16,7 @@ const STEPS: u64 = 50_000;
 #[test]
 fn savo_is_ahead_of_td3_on_recsim_with_the_papers_settings() {
     let sweep = savo::sweep::load(
+        &Catalog::builtin(),
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/fidelity-release2.toml"),
     )
     .unwrap();

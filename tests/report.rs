@@ -8,6 +8,7 @@ static ALLOCATOR: savo::memory::CountingAllocator = savo::memory::CountingAlloca
 
 use plotters::style::RGBColor;
 use resvg::usvg;
+use savo::catalog::Catalog;
 use savo::report::export::{Format, Table, export};
 use savo::report::formats::{Copies, Format as FigureFormat};
 use savo::report::style::is_shade_of;
@@ -92,7 +93,12 @@ probe_steps = []
 fn every_figure_and_table_from_a_small_database() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(PAPER_TINY, Path::new("paper-tiny.toml")).unwrap();
+    let sweep = sweep::parse(
+        &Catalog::builtin(),
+        PAPER_TINY,
+        Path::new("paper-tiny.toml"),
+    )
+    .unwrap();
     let report = run_sweep(
         &sweep,
         &RunOptions {
@@ -103,7 +109,14 @@ fn every_figure_and_table_from_a_small_database() {
     .unwrap();
     assert!(report.failed.is_empty(), "{report:?}");
     let out = dir.path().join("figs");
-    let figures = render(&db, Some("paper-tiny"), &out, &ReportOptions::default()).unwrap();
+    let figures = render(
+        &Catalog::builtin(),
+        &db,
+        Some("paper-tiny"),
+        &out,
+        &ReportOptions::default(),
+    )
+    .unwrap();
     assert!(figures.skipped.is_empty(), "{:?}", figures.skipped);
     let names = figures.names();
     for expected in [
@@ -214,7 +227,14 @@ fn every_figure_and_table_from_a_small_database() {
         copies: Copies::of(&[FigureFormat::Png, FigureFormat::Pdf]),
         ..ReportOptions::default()
     };
-    let drawn = render(&db, Some("paper-tiny"), &exact_out, &options).unwrap();
+    let drawn = render(
+        &Catalog::builtin(),
+        &db,
+        Some("paper-tiny"),
+        &exact_out,
+        &options,
+    )
+    .unwrap();
     let exact = std::fs::read_to_string(exact_out.join("aggregates.md")).unwrap();
     assert!(exact.contains("NumPy MT19937"));
     let names = drawn.names();
@@ -232,7 +252,7 @@ fn every_figure_and_table_from_a_small_database() {
     }
 
     // Export: tidy rows with the varying keys as columns.
-    let store = Store::open(&db).unwrap();
+    let store = Store::open(&db, &Catalog::builtin()).unwrap();
     let mut csv = Vec::new();
     export(
         &store,
@@ -369,7 +389,7 @@ fn one_look_per_method(out: &Path, names: &[String]) {
         for (label, color) in legend(&svg) {
             let method = label.split(' ').next().unwrap();
             assert!(
-                is_shade_of(color, method),
+                is_shade_of(&Catalog::builtin(), color, method),
                 "{name}: {label:?} is drawn in {color:?}, not in {method}'s colour"
             );
             let setting = label

@@ -4,13 +4,14 @@ mod common;
 
 use common::{curve, small_overrides};
 use savo::agent::QProbe;
+use savo::catalog::Catalog;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, Recorder, train};
 use serde_json::json;
 
 fn job(method: &str, env: &str, k: usize, seed: u64) -> JobSpec {
     let overrides = small_overrides(&[("list_len", json!(k))]);
-    JobSpec::resolve(method, env, seed, &overrides).unwrap()
+    JobSpec::resolve(&Catalog::builtin(), method, env, seed, &overrides).unwrap()
 }
 
 /// `td3` is its own agent (`agent/td3.rs`); SAVO with K = 1 must still be it draw for draw:
@@ -31,7 +32,8 @@ fn savo_with_k_1_gives_the_same_numbers_as_td3() {
         for pairs in settings {
             let mut overrides = small_overrides(pairs);
             overrides.insert("list_len".into(), json!(1));
-            let resolve = |method| JobSpec::resolve(method, env, 3, &overrides).unwrap();
+            let resolve =
+                |method| JobSpec::resolve(&Catalog::builtin(), method, env, 3, &overrides).unwrap();
             let run = |method| {
                 let mut records = Everything::default();
                 let result = train(&resolve(method), DeviceKind::Flex, &mut records);
@@ -182,7 +184,7 @@ fn every_summarizer_and_conditioning_trains_deterministically() {
             overrides.insert(key.to_string(), value.clone());
         }
         overrides.insert("total_steps".into(), json!(400));
-        let j = JobSpec::resolve("savo", "pendulum", 2, &overrides).unwrap();
+        let j = JobSpec::resolve(&Catalog::builtin(), "savo", "pendulum", 2, &overrides).unwrap();
         let (a, b) = (curve(&j), curve(&j));
         assert_eq!(returns(&a), returns(&b), "{pairs:?}");
         assert!(a.iter().all(|r| r.return_mean.is_finite()), "{pairs:?}");
@@ -203,7 +205,7 @@ fn init_add_scope_all_perturbs_actor_0_and_successive_leaves_it() {
         for (key, value) in pairs {
             overrides.insert(key.to_string(), value.clone());
         }
-        let j = JobSpec::resolve("savo", "landscape", 4, &overrides).unwrap();
+        let j = JobSpec::resolve(&Catalog::builtin(), "savo", "landscape", 4, &overrides).unwrap();
         let first = curve(&j).remove(0);
         assert_eq!(first.step, 0);
         first
@@ -226,7 +228,7 @@ fn a_shared_summarizer_is_one_per_kind_of_module() {
         let mut overrides = job("savo", "landscape", k, 0).config.to_map();
         overrides.insert("shared_summarizer".into(), json!(shared));
         overrides.insert("total_steps".into(), json!(1));
-        let j = JobSpec::resolve("savo", "landscape", 0, &overrides).unwrap();
+        let j = JobSpec::resolve(&Catalog::builtin(), "savo", "landscape", 0, &overrides).unwrap();
         train(&j, DeviceKind::Flex, &mut Vec::new())
             .and_then(savo::train::Trained::finished)
             .unwrap()
@@ -247,7 +249,7 @@ fn a_shared_summarizer_is_one_per_kind_of_module() {
 fn selection_epsilon_executes_random_proposals_while_exploring() {
     let mut overrides = job("savo", "landscape", 3, 5).config.to_map();
     overrides.insert("selection_epsilon".into(), json!(1.0));
-    let j = JobSpec::resolve("savo", "landscape", 5, &overrides).unwrap();
+    let j = JobSpec::resolve(&Catalog::builtin(), "savo", "landscape", 5, &overrides).unwrap();
     let last = curve(&j).pop().unwrap();
     // 400 acting steps after warm-up, each proposal executed with probability 1/3.
     for i in 0..3 {
@@ -266,6 +268,7 @@ fn selection_epsilon_executes_random_proposals_while_exploring() {
         "deterministic"
     );
     let err = JobSpec::resolve(
+        &Catalog::builtin(),
         "savo",
         "landscape",
         0,
@@ -297,7 +300,7 @@ fn the_exploration_noise_metric_follows_the_schedule() {
             ("eps_end", json!(0.01)),
             ("eps_decay_steps", json!(800)),
         ]);
-        let j = JobSpec::resolve("savo", "pendulum", 1, &overrides).unwrap();
+        let j = JobSpec::resolve(&Catalog::builtin(), "savo", "pendulum", 1, &overrides).unwrap();
         curve(&j)
             .iter()
             .filter_map(|r| r.metric("exploration_noise"))
@@ -365,7 +368,8 @@ fn the_list_diagnostics_and_link_ablations_are_recorded() {
 #[test]
 fn a_list_evaluated_over_one_episode_runs_its_link_ablations() {
     let overrides = small_overrides(&[("list_len", json!(3)), ("eval_episodes", json!(1))]);
-    let records = curve(&JobSpec::resolve("savo", "pendulum", 0, &overrides).unwrap());
+    let records =
+        curve(&JobSpec::resolve(&Catalog::builtin(), "savo", "pendulum", 0, &overrides).unwrap());
     assert_eq!(records.len(), 3);
     for r in &records {
         for variant in ["return_zeroed_link", "return_shuffled_link"] {

@@ -5,6 +5,7 @@
 mod common;
 
 use common::{curves, finish, query, spawn, wait};
+use savo::catalog::Catalog;
 use savo::sweep;
 use std::path::Path;
 
@@ -31,7 +32,7 @@ fn shard_dbs(cwd: &Path) -> [String; 2] {
 
 #[test]
 fn shards_split_the_jobs_into_disjoint_parts_that_cover_them() {
-    let sweep = sweep::parse(&six_jobs(), Path::new("s.toml")).unwrap();
+    let sweep = sweep::parse(&Catalog::builtin(), &six_jobs(), Path::new("s.toml")).unwrap();
     let keys = |s: &sweep::Sweep| -> Vec<String> { s.jobs.iter().map(|j| j.key()).collect() };
     let all = keys(&sweep);
     let parts: Vec<Vec<String>> = (0..4)

@@ -4,6 +4,7 @@ mod common;
 
 use anyhow::bail;
 use rusqlite::Connection;
+use savo::catalog::Catalog;
 use savo::nn::DeviceKind;
 use savo::store::{Status, Store};
 use savo::sweep::{self, RunOptions, run_jobs, run_sweep};
@@ -34,7 +35,7 @@ fn count(db: &Path, table: &str) -> i64 {
 fn second_run_does_no_work_and_adds_no_rows() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&Catalog::builtin(), &tiny(), Path::new("tiny.toml")).unwrap();
     let first = run_sweep(&sweep, &options(&db, 2)).unwrap();
     assert_eq!(
         (first.total, first.skipped, first.done),
@@ -70,6 +71,7 @@ fn second_run_does_no_work_and_adds_no_rows() {
 
     // A grown grid runs only the new jobs.
     let grown = sweep::parse(
+        &Catalog::builtin(),
         &tiny().replace("seeds = 2", "seeds = 3"),
         Path::new("tiny.toml"),
     )
@@ -82,29 +84,35 @@ fn second_run_does_no_work_and_adds_no_rows() {
 fn failing_jobs_are_recorded_and_the_sweep_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&Catalog::builtin(), &tiny(), Path::new("tiny.toml")).unwrap();
     let jobs = sweep.jobs.clone();
     let (panics, errs) = (jobs[0].key(), jobs[1].key());
-    let report = run_jobs(&sweep.name, &jobs, &options(&db, 2), |job, rec| {
-        if job.key() == panics {
-            rec.eval(EvalRecord {
-                step: 0,
-                return_mean: 1.0,
-                return_std: 0.0,
-                wall_seconds: 0.0,
-                metrics: vec![],
-            });
-            panic!("index out of bounds in a test job");
-        }
-        if job.key() == errs {
-            bail!("diverged at step 7: critic_loss is NaN");
-        }
-        Ok(train(job, DeviceKind::Flex, rec)?)
-    })
+    let report = run_jobs(
+        &sweep.catalog,
+        &sweep.name,
+        &jobs,
+        &options(&db, 2),
+        |job, rec| {
+            if job.key() == panics {
+                rec.eval(EvalRecord {
+                    step: 0,
+                    return_mean: 1.0,
+                    return_std: 0.0,
+                    wall_seconds: 0.0,
+                    metrics: vec![],
+                });
+                panic!("index out of bounds in a test job");
+            }
+            if job.key() == errs {
+                bail!("diverged at step 7: critic_loss is NaN");
+            }
+            Ok(train(job, DeviceKind::Flex, rec)?)
+        },
+    )
     .unwrap();
     assert_eq!(report.done, 2);
     assert_eq!(report.failed.len(), 2);
-    let store = Store::open(&db).unwrap();
+    let store = Store::open(&db, &Catalog::builtin()).unwrap();
     let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
     let statuses = store.statuses(&keys).unwrap();
     assert_eq!(statuses[&panics], Status::Failed);
@@ -142,7 +150,7 @@ fn a_diverging_learning_rate_is_caught_as_failed() {
         "critic_hidden = [16]",
         "critic_hidden = [16]\ncritic_lr = 1e30\nactor_lr = 1e30\ngrad_clip = 0.0",
     );
-    let sweep = sweep::parse(&text, Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&Catalog::builtin(), &text, Path::new("tiny.toml")).unwrap();
     let report = run_sweep(&sweep, &options(&db, 2)).unwrap();
     assert_eq!(report.failed.len(), 4, "{report:?}");
     assert!(
@@ -156,7 +164,7 @@ fn a_diverging_learning_rate_is_caught_as_failed() {
 
 #[test]
 fn same_config_and_seed_give_the_same_curve_alone_or_in_parallel() {
-    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&Catalog::builtin(), &tiny(), Path::new("tiny.toml")).unwrap();
     let job = &sweep.jobs[0];
     let run = || {
         let mut curve: Vec<EvalRecord> = Vec::new();
@@ -199,7 +207,7 @@ fn same_config_and_seed_give_the_same_curve_alone_or_in_parallel() {
 fn the_readme_query_answers_mean_final_return_per_method_and_env() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
+    let sweep = sweep::parse(&Catalog::builtin(), &tiny(), Path::new("tiny.toml")).unwrap();
     run_sweep(&sweep, &options(&db, 2)).unwrap();
     let readme =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
@@ -515,10 +523,14 @@ fn cli_selects_overrides_lists_and_explains() {
 fn status_exits_non_zero_when_jobs_failed() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("r.sqlite");
-    let sweep = sweep::parse(&tiny(), Path::new("tiny.toml")).unwrap();
-    run_jobs(&sweep.name, &sweep.jobs[..1], &options(&db, 1), |_, _| {
-        bail!("boom")
-    })
+    let sweep = sweep::parse(&Catalog::builtin(), &tiny(), Path::new("tiny.toml")).unwrap();
+    run_jobs(
+        &sweep.catalog,
+        &sweep.name,
+        &sweep.jobs[..1],
+        &options(&db, 1),
+        |_, _| bail!("boom"),
+    )
     .unwrap();
     let (ok, out) = savo(&["status", "--db", db.to_str().unwrap()], dir.path());
     assert!(
@@ -534,7 +546,7 @@ fn the_committed_reference_pages_are_generated() {
     let (ok, text) = savo(&["docs", "--out", "pages"], dir.path());
     assert!(ok, "{text}");
     let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/reference");
-    let names = savo::cli::reference_pages()
+    let names = savo::cli::reference_pages(&Catalog::builtin())
         .into_iter()
         .map(|(name, _)| name);
     for name in names {

@@ -1,14 +1,15 @@
 //! Sweep files: expansion and every error case, each naming file, line and key.
 
+use savo::catalog::Catalog;
 use savo::sweep::{SpecError, Sweep, parse};
 use std::path::Path;
 
 fn ok(text: &str) -> Sweep {
-    parse(text, Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"))
+    parse(&Catalog::builtin(), text, Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn err(text: &str) -> SpecError {
-    parse(text, Path::new("t.toml")).expect_err("should not parse")
+    parse(&Catalog::builtin(), text, Path::new("t.toml")).expect_err("should not parse")
 }
 
 /// Asserts that the error is located at `line` and its message contains every fragment.
@@ -217,12 +218,20 @@ fn typos_get_a_did_you_mean() {
     let e =
         err("[sweep]\nname = \"t\"\nmethods = [\"qqqqqq\"]\nenvs = [\"pendulum\"]\nseeds = 1\n");
     assert!(!e.to_string().contains("did you mean"), "{e}");
-    let e = savo::env::lookup("recsim-50k").err().unwrap().to_string();
+    let e = Catalog::builtin()
+        .task("recsim-50k")
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         e.contains("did you mean `recsim-500k`?") || e.contains("did you mean `recsim-100k`?"),
         "{e}"
     );
-    let e = savo::agent::lookup("ensembel").err().unwrap().to_string();
+    let e = Catalog::builtin()
+        .method("ensembel")
+        .err()
+        .unwrap()
+        .to_string();
     assert!(
         e.starts_with("unknown method `ensembel`; did you mean `ensemble`?; known methods:"),
         "{e}"
@@ -373,14 +382,14 @@ fn missing_header_fields_are_errors() {
 fn shipped_sweep_files_parse() {
     for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/sweeps")).unwrap() {
         let path = entry.unwrap().path();
-        let sweep = savo::sweep::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let sweep = savo::sweep::load(&Catalog::builtin(), &path).unwrap_or_else(|e| panic!("{e}"));
         assert!(!sweep.jobs.is_empty(), "{}", path.display());
     }
 }
 
 #[test]
 fn unreadable_file_is_an_error_naming_it() {
-    let e = savo::sweep::load(Path::new("no/such.toml")).unwrap_err();
+    let e = savo::sweep::load(&Catalog::builtin(), Path::new("no/such.toml")).unwrap_err();
     assert!(
         e.to_string().starts_with("no/such.toml: cannot read"),
         "{e}"

@@ -2,6 +2,7 @@
 
 mod common;
 
+use savo::catalog::Catalog;
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, train};
 use serde_json::json;
@@ -16,7 +17,7 @@ fn pendulum_job(seed: u64) -> JobSpec {
         ("actor_lr", json!(1e-3)),
         ("critic_lr", json!(1e-3)),
     ]);
-    JobSpec::resolve("td3", "pendulum", seed, &overrides).unwrap()
+    JobSpec::resolve(&Catalog::builtin(), "td3", "pendulum", seed, &overrides).unwrap()
 }
 
 #[test]

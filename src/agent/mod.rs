@@ -1,4 +1,4 @@
-//! Agents: the act / observe / update / diagnostics interface and the registry of methods.
+//! Agents: the act / observe / update / diagnostics interface and the crate's methods.
 //!
 //! Agents act in [-1, 1]^act_dim; the trainer maps actions onto the env's own bounds.
 
@@ -42,12 +42,13 @@ pub use noise::{EpsilonSchedule, Exploration};
 pub use selection::ListTrace;
 
 use crate::checkpoint::Persist;
-use crate::config::{self, Checked, InitScheme, Key, Schema, TrainConfig};
-use crate::env::{ActionSet, EnvEntry};
+use crate::config::{self, Checked, InitScheme, Key, TrainConfig};
+use crate::env::ActionSet;
 use crate::metrics::Writes;
 use crate::nn::Compute;
+use crate::registry::{Entry, Registry};
 use crate::replay::Batch;
-use std::sync::{Arc, PoisonError, RwLock};
+use std::sync::Arc;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -61,15 +62,6 @@ pub enum AgentError {
     },
     #[error("method `{method}`: {}", refusal.message)]
     Invalid { method: String, refusal: Refusal },
-    #[error("a method named `{name}` exists already")]
-    Taken { name: String },
-    #[error("method `{method}` declares `{key}`, which is a hyperparameter already")]
-    KeyTaken { method: String, key: &'static str },
-    #[error(
-        "method `{method}` lists `{key}` in its shared_keys, which may name only {}: every other field is read by every job",
-        config::CLAIMABLE.join(", ")
-    )]
-    NotClaimable { method: String, key: &'static str },
 }
 
 impl AgentError {
@@ -77,8 +69,7 @@ impl AgentError {
     pub fn key(&self) -> Option<&'static str> {
         match self {
             Self::Invalid { refusal, .. } => refusal.key,
-            Self::KeyTaken { key, .. } | Self::NotClaimable { key, .. } => Some(key),
-            Self::Unknown { .. } | Self::Taken { .. } => None,
+            Self::Unknown { .. } => None,
         }
     }
 }
@@ -224,6 +215,7 @@ pub(crate) fn grid_around(a0: &[f32], grid: usize) -> (usize, Vec<f32>) {
     (dims, sweep)
 }
 
+#[derive(Clone, Copy)]
 pub struct AgentEntry {
     pub name: &'static str,
     pub summary: &'static str,
@@ -264,103 +256,32 @@ impl AgentEntry {
     }
 }
 
-/// Whether a job of `method` on `env` reads `key`: the TD3 base and run keys are read by
-/// every job, a method's or a task's own keys only by it, and the fields of
-/// [`config::CLAIMABLE`] only by the methods that list them in `shared_keys`. Job keys hash
-/// what this says a job reads (`train::JobSpec::canonical_json`).
-pub fn reads_key(method: &str, env: &str, key: &str) -> bool {
-    if config::FIELDS.iter().any(|f| f.name == key) && !config::CLAIMABLE.contains(&key) {
-        return true;
-    }
-    let methods = || {
-        entries()
-            .into_iter()
-            .map(|m| (m.name, m.key_names().contains(&key)))
-    };
-    let envs = || crate::env::registry().map(|e| (e.name, e.key_names().contains(&key)));
-    let owners: Vec<(&str, bool)> = methods().chain(envs()).filter(|(_, owns)| *owns).collect();
-    owners.is_empty()
-        || owners
-            .iter()
-            .any(|(name, _)| *name == method || *name == env)
-}
-
-/// Methods that a program built on the crate added (`register`), after the built-in ones.
 /// The paper's method, whose lead over the others a report tests by default (`report
 /// --claimant`).
 pub const PAPER_CLAIMANT: &str = savo::ENTRY.name;
 /// The baseline a report sets every group against by default (`report --reference`).
 pub const PAPER_REFERENCE: &str = td3::ENTRY.name;
 
-static ADDED: RwLock<Vec<&'static AgentEntry>> = RwLock::new(Vec::new());
+impl Entry for AgentEntry {
+    const KIND: &'static str = "method";
 
-/// Every method: the built-in ones of `REGISTRY`, then those added by `register`.
-pub fn entries() -> Vec<&'static AgentEntry> {
-    let added = ADDED.read().unwrap_or_else(PoisonError::into_inner);
-    REGISTRY.iter().chain(added.iter().copied()).collect()
-}
-
-/// Adds a method beside the built-in ones, for a program built on the crate
-/// (CONTRIBUTING.md); a name already taken is refused.
-pub fn register(entry: AgentEntry) -> Result<(), AgentError> {
-    // Before the lock: the known keys are read through the registries.
-    let methods = entries().into_iter().flat_map(AgentEntry::declared);
-    let known = Schema::new(methods.chain(crate::env::registry().flat_map(EnvEntry::declared)));
-    let key_taken = known.taken(&entry.declared().collect::<Vec<_>>());
-    let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
-    if REGISTRY
-        .iter()
-        .chain(added.iter().copied())
-        .any(|e| e.name == entry.name)
-    {
-        return Err(AgentError::Taken {
-            name: entry.name.to_string(),
-        });
+    fn name(&self) -> &'static str {
+        self.name
     }
-    if let Some(key) = key_taken {
-        return Err(AgentError::KeyTaken {
-            method: entry.name.to_string(),
-            key,
-        });
+
+    fn declared(&self) -> impl Iterator<Item = Key> + '_ {
+        AgentEntry::declared(self)
     }
-    if let Some(key) = unclaimable(&entry) {
-        return Err(AgentError::NotClaimable {
-            method: entry.name.to_string(),
-            key,
-        });
-    }
-    added.push(Box::leak(Box::new(entry)));
-    Ok(())
 }
 
-/// The first of `entry`'s `shared_keys` that is not a field a method may claim.
-fn unclaimable(entry: &AgentEntry) -> Option<&'static str> {
-    entry
-        .shared_keys
-        .iter()
-        .copied()
-        .find(|key| !config::CLAIMABLE.contains(key))
-}
-
-pub fn lookup(name: &str) -> Result<&'static AgentEntry, AgentError> {
-    entries()
-        .into_iter()
-        .find(|e| e.name == name)
-        .ok_or_else(|| AgentError::Unknown {
-            name: name.to_string(),
-            hint: crate::suggest::hint(name, names()),
-            known: names().join(", "),
-        })
-}
-
-pub fn names() -> Vec<&'static str> {
-    entries().into_iter().map(|e| e.name).collect()
-}
-
-/// Validates `config` for `method` and builds the agent.
-pub fn make(method: &str, context: AgentContext) -> Result<Box<dyn Agent>, AgentError> {
-    let entry = lookup(method)?;
-    validate(entry, context.config, context.action_set.is_some())?;
+/// Validates `config` for `entry` and builds the agent (`methods`: the catalog's, which the
+/// refusal of the authors' options names).
+pub fn make(
+    entry: &AgentEntry,
+    context: AgentContext,
+    methods: &Registry<AgentEntry>,
+) -> Result<Box<dyn Agent>, AgentError> {
+    validate(entry, context.config, context.action_set.is_some(), methods)?;
     Ok((entry.make)(context))
 }
 
@@ -369,6 +290,7 @@ pub fn validate(
     entry: &AgentEntry,
     config: &TrainConfig,
     discrete: bool,
+    methods: &Registry<AgentEntry>,
 ) -> Result<(), AgentError> {
     let authors = config.init != InitScheme::Pytorch || config.actor_final_norm;
     let supported = if discrete && !entry.discrete {
@@ -387,8 +309,8 @@ pub fn validate(
             key,
             format!(
                 "`init = \"orthogonal\"` and `actor_final_norm` are implemented for {} only",
-                entries()
-                    .into_iter()
+                methods
+                    .iter()
                     .filter(|e| e.authors_init)
                     .map(|e| e.name)
                     .collect::<Vec<_>>()

@@ -291,6 +291,8 @@ mod tests {
         }
         .check()
         .unwrap();
+        let methods =
+            crate::registry::Registry::new(crate::agent::REGISTRY.iter().copied()).unwrap();
         for method in ["td3", "savo"] {
             let context = AgentContext {
                 config: &config,
@@ -300,7 +302,8 @@ mod tests {
                 seed: 0,
                 action_set: None,
             };
-            let mut agent = crate::agent::make(method, context).unwrap();
+            let entry = methods.get(method).unwrap();
+            let mut agent = crate::agent::make(entry, context, &methods).unwrap();
             let mut rng = ChaCha8Rng::seed_from_u64(0);
             let mut replay = crate::replay::ReplayBuffer::new(16, 2, 1, 0);
             for _ in 0..16 {

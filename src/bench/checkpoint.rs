@@ -62,7 +62,7 @@ pub(super) fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    let job = JobSpec::resolve("td3", "humanoid", 0, &overrides)?;
+    let job = JobSpec::resolve(&options.catalog, "td3", "humanoid", 0, &overrides)?;
     let dir = std::env::temp_dir().join(format!("savo-bench-{}", std::process::id()));
     let mut recorder = Checkpointing {
         key: job.key(),

@@ -2,11 +2,13 @@
 
 use super::timing::{median, timed_runs};
 use super::{BenchOptions, BenchRow};
+use crate::catalog::Catalog;
 use crate::nn::flops;
 use crate::train::JobSpec;
 use anyhow::{Context, Result, bail};
 use serde_json::{Map, json};
 use std::path::Path;
+use std::sync::Arc;
 
 /// CleanRL's `learning_starts`: uniform random actions, no update, for this many steps.
 pub(super) const WARMUP: u64 = 1_000;
@@ -57,7 +59,7 @@ pub(super) fn side_by_side(options: &BenchOptions, peak: f64) -> Result<Vec<Benc
         }
     };
     let rate = |flush: bool| -> Result<(f64, f64)> {
-        let job = cleanrl_shaped(WARMUP + LEARNING, WARMUP, flush)?;
+        let job = cleanrl_shaped(&options.catalog, WARMUP + LEARNING, WARMUP, flush)?;
         let before = flops::counted();
         let seconds = timed_runs(&job, options, WARMUP, WARMUP + LEARNING)?;
         let flop = (flops::counted() - before) as f64 / (seconds.len() as u64 * LEARNING) as f64;
@@ -117,7 +119,12 @@ pub(super) fn side_by_side(options: &BenchOptions, peak: f64) -> Result<Vec<Benc
 
 /// TD3 on Hopper at CleanRL's shape and settings, `total_steps` long, evaluated (one episode)
 /// every `eval_every` steps.
-pub(super) fn cleanrl_shaped(total_steps: u64, eval_every: u64, flush: bool) -> Result<JobSpec> {
+pub(super) fn cleanrl_shaped(
+    catalog: &Arc<Catalog>,
+    total_steps: u64,
+    eval_every: u64,
+    flush: bool,
+) -> Result<JobSpec> {
     let overrides: Map<String, serde_json::Value> = [
         ("total_steps", json!(total_steps)),
         ("warmup_steps", json!(WARMUP)),
@@ -133,7 +140,7 @@ pub(super) fn cleanrl_shaped(total_steps: u64, eval_every: u64, flush: bool) -> 
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    Ok(JobSpec::resolve("td3", "hopper", 0, &overrides)?)
+    Ok(JobSpec::resolve(catalog, "td3", "hopper", 0, &overrides)?)
 }
 
 /// The learning-phase rate of CleanRL's TD3 `script` (under `scripts/`) on Hopper-v5, one

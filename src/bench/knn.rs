@@ -52,13 +52,14 @@ pub(super) fn knn_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
 /// of [`PROBE_LADDER`] that reach recall 0.99 (the target). That operating point is
 /// chosen on those queries, so its recall is measured again on 4096 fresh ones.
 pub(super) fn ivf_rows(env_name: &str, options: &BenchOptions) -> Result<Vec<BenchRow>> {
-    let config = crate::catalog::schema().resolve(
-        &(env::lookup(env_name)?.defaults)()
+    let catalog = &options.catalog;
+    let config = catalog.schema().resolve(
+        &(catalog.task(env_name)?.defaults)()
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect(),
     )?;
-    let env = env::make(env_name, &config, 1)?;
+    let env = catalog.env(env_name, &config, 1)?;
     let exact = env.action_set().expect("a discrete task").exact();
     let (n, d, batch) = (exact.len(), exact.dim(), 256);
     let started = Instant::now();

@@ -14,11 +14,12 @@ mod timing;
 mod training;
 mod updates;
 
-use crate::agent;
+use crate::catalog::Catalog;
 use crate::env::Task;
 use crate::nn::DeviceKind;
 use anyhow::Result;
 use std::cell::OnceCell;
+use std::sync::Arc;
 
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
@@ -28,6 +29,8 @@ pub struct BenchOptions {
     pub device: DeviceKind,
     /// Run only the groups whose name contains one of these (all when empty).
     pub only: Vec<String>,
+    /// The methods and tasks the rows run.
+    pub catalog: Arc<Catalog>,
 }
 
 /// The groups of rows, by name, for `--only`.
@@ -184,7 +187,7 @@ pub fn run(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             }
         }
         if wanted("methods") {
-            for method in agent::names() {
+            for method in options.catalog.methods().names() {
                 let k = if method == "td3" { 1 } else { 3 };
                 emit(vec![
                     updates::method_row(method, k, options, peak())?,

@@ -18,10 +18,10 @@ use std::path::Path;
 /// about 830 steps after its gradient turned exactly zero (`0.9^k` from 1), a second one after
 /// about 87K (`0.999^k`).
 pub(super) fn rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
-    let hopper = cleanrl_shaped(30_000, 5_000, false)?;
+    let hopper = cleanrl_shaped(&options.catalog, 30_000, 5_000, false)?;
     let mut rows = windows("hopper td3", &hopper, WARMUP, options)?;
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/evidence-mine.toml");
-    let mine = spec::load(&file)?
+    let mine = spec::load(&options.catalog, &file)?
         .jobs
         .into_iter()
         .find(|job| job.method == "savo" && job.seed == 9)

@@ -4,7 +4,6 @@
 use super::timing::{median, timed_runs};
 use super::{BenchOptions, BenchRow};
 use crate::config::Checked;
-use crate::env;
 use crate::train::{EvalRecord, JobSpec, train};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
@@ -24,7 +23,9 @@ pub(super) fn pendulum_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
 
 /// Raw Pendulum-v1 steps per second (one copy, random actions).
 fn env_steps(options: &BenchOptions) -> BenchRow {
-    let mut env = env::make("pendulum", &Checked::default(), 1).expect("pendulum builds");
+    let mut env = (options.catalog)
+        .env("pendulum", &Checked::default(), 1)
+        .expect("pendulum builds");
     env.reset(0);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let actions: Vec<f32> = (0..1024).map(|_| rng.random_range(-2.0..2.0)).collect();
@@ -60,7 +61,7 @@ pub(super) fn end_to_end(
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    let job = JobSpec::resolve(method, "pendulum", 0, &overrides)?;
+    let job = JobSpec::resolve(&options.catalog, method, "pendulum", 0, &overrides)?;
     let rates = (0..options.repeats)
         .map(|_| {
             let mut curve: Vec<EvalRecord> = Vec::new();
@@ -101,7 +102,7 @@ pub(super) fn discrete_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect();
-            let job = JobSpec::resolve(method, env, 0, &overrides)?;
+            let job = JobSpec::resolve(&options.catalog, method, env, 0, &overrides)?;
             // From the end of warm-up (after the env and its items are built) to the end.
             let seconds = timed_runs(&job, options, warmup, warmup + steps)?
                 .into_iter()

@@ -4,7 +4,7 @@
 
 use super::timing::median;
 use super::{BenchOptions, BenchRow};
-use crate::agent::{self, AgentContext};
+use crate::agent::AgentContext;
 use crate::config::TrainConfig;
 use crate::nn::{Compute, flops};
 use crate::replay::ReplayBuffer;
@@ -109,7 +109,7 @@ fn updates(
         ..TrainConfig::default()
     }
     .check()?;
-    let mut agent = agent::make(
+    let mut agent = options.catalog.agent(
         method,
         AgentContext {
             config: &config,

@@ -31,7 +31,7 @@ pub(super) fn list_command(args: ListArgs, db: Db) -> Result<ExitCode> {
         json,
         cost,
     } = args;
-    let sweep = select.load(&spec)?;
+    let sweep = select.load(&db.catalog, &spec)?;
     list(&sweep, &db.db, json)?;
     if !json {
         print_cost(&sweep, &db.db, cost)?;
@@ -52,11 +52,11 @@ pub(super) fn print_cost(
     let (rates, timed) = match seconds {
         Some(seconds) => {
             let rates = cost::measure_all(&sweep.jobs, seconds, cores)?;
-            Store::open(db)?.save_cost_rates(&host, &rates)?;
+            Store::open(db, &sweep.catalog)?.save_cost_rates(&host, &rates)?;
             (rates, format!("timed now for {seconds} s each"))
         }
         None if db.exists() => {
-            let (rates, oldest) = Store::open(db)?.cost_rates(&host)?;
+            let (rates, oldest) = Store::open(db, &sweep.catalog)?.cost_rates(&host)?;
             let when = oldest.map_or(String::new(), |t| {
                 format!(" since {}", t.get(..10).unwrap_or(&t))
             });
@@ -116,7 +116,7 @@ pub(super) fn statuses(
 ) -> Result<std::collections::HashMap<String, Status>> {
     let keys: Vec<String> = sweep.jobs.iter().map(JobSpec::key).collect();
     Ok(if db.exists() {
-        Store::open(db)?.statuses(&keys)?
+        Store::open(db, &sweep.catalog)?.statuses(&keys)?
     } else {
         Default::default()
     })
@@ -159,7 +159,7 @@ pub(super) fn list(sweep: &crate::sweep::Sweep, db: &Path, json: bool) -> Result
         // Only what the job reads: a key it does not read is not part of it (nor of its key).
         let settings: Vec<String> = varying
             .iter()
-            .filter(|k| crate::agent::reads_key(&job.method, &job.env, k))
+            .filter(|k| sweep.catalog.reads_key(&job.method, &job.env, k))
             .map(|k| format!("{k}={}", config[k.as_str()]))
             .collect();
         writeln!(

@@ -22,7 +22,7 @@ pub(super) struct ReportArgs {
 
 pub(super) fn report_command(args: ReportArgs, db: Db) -> Result<ExitCode> {
     let ReportArgs { out, sweep, look } = args;
-    render(&db.db, sweep.as_deref(), &out, look)?;
+    render(&db, sweep.as_deref(), &out, look)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -40,7 +40,7 @@ pub(super) struct ExportArgs {
     pub(super) out: Option<PathBuf>,
     /// `--table aggregates`: the method whose probabilities of improvement over each other
     /// method are written.
-    #[arg(long, value_name = "METHOD", default_value = PAPER_CLAIMANT, value_parser = super::method_name)]
+    #[arg(long, value_name = "METHOD", default_value = PAPER_CLAIMANT)]
     pub(super) claimant: String,
 }
 
@@ -52,10 +52,11 @@ pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
         out,
         claimant,
     } = args;
+    let claimant = super::method_name(&db.catalog, "--claimant", &claimant)?;
     if !db.db.exists() {
         bail!("no database at {}", db.db.display());
     }
-    let store = Store::open(&db.db)?;
+    let store = Store::open(&db.db, &db.catalog)?;
     let write =
         |to: &mut dyn Write| export::export(&store, sweep.as_deref(), table, &claimant, format, to);
     match out {
@@ -69,8 +70,9 @@ pub(super) fn export_command(args: ExportArgs, db: Db) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-pub(super) fn render(db: &Path, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> {
-    let figures = crate::report::render(db, sweep, out, &look.options())?;
+pub(super) fn render(db: &Db, sweep: Option<&str>, out: &Path, look: Look) -> Result<()> {
+    let options = look.options(&db.catalog)?;
+    let figures = crate::report::render(&db.catalog, &db.db, sweep, out, &options)?;
     for path in &figures.written {
         println!("wrote {}", path.display());
     }
@@ -94,7 +96,9 @@ mod tests {
                 [&["savo-sweep", "--db", db.to_str().unwrap()][..], args].concat(),
             )
             .unwrap();
-            let err = super::super::run(cli).unwrap_err().to_string();
+            let err = super::super::dispatch(cli, crate::catalog::Catalog::builtin())
+                .unwrap_err()
+                .to_string();
             assert!(
                 err.contains("no database") && err.contains("none.sqlite"),
                 "{args:?}: {err}"
@@ -104,16 +108,31 @@ mod tests {
     }
 
     #[test]
-    fn a_claimant_or_reference_must_be_a_method() {
-        for flag in ["--claimant", "--reference"] {
-            let parsed = Cli::try_parse_from(["savo-sweep", "report", flag, "savoo"]);
-            let err = parsed.err().expect("refused").to_string();
+    fn a_claimant_or_reference_must_be_a_method_of_the_catalog() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("none.sqlite");
+        let run = |args: &[&str]| {
+            let all = [&["savo-sweep", "--db", db.to_str().unwrap()][..], args].concat();
+            let cli = Cli::try_parse_from(all).unwrap();
+            super::super::dispatch(cli, crate::catalog::Catalog::builtin())
+        };
+        for args in [
+            &["report", "--claimant", "savoo"][..],
+            &["report", "--reference", "savoo"],
+            &["export", "--claimant", "savoo"],
+        ] {
+            let err = run(args).unwrap_err().to_string();
             assert!(
-                err.contains("unknown method `savoo`") && err.contains("did you mean `savo`"),
-                "{flag}: {err}"
+                err.contains(&format!("{}: unknown method `savoo`", args[1]))
+                    && err.contains("did you mean `savo`"),
+                "{args:?}: {err}"
             );
         }
-        let parsed = Cli::try_parse_from(["savo-sweep", "export", "--claimant", "td3"]);
-        assert!(parsed.is_ok());
+        // A method of the catalog passes, and the missing database is named next.
+        let err = run(&["export", "--claimant", "td3"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("no database"), "{err}");
+        assert!(!db.exists(), "nothing created");
     }
 }

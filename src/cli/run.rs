@@ -39,7 +39,7 @@ pub(super) fn run_command(args: RunArgs, db: Db) -> Result<ExitCode> {
         report,
         look,
     } = args;
-    let sweep = select.load(&spec)?;
+    let sweep = select.load(&db.catalog, &spec)?;
     if dry_run {
         let statuses = statuses(&sweep, &db.db)?;
         let todo: Vec<&JobSpec> = sweep
@@ -67,7 +67,7 @@ pub(super) fn run_command(args: RunArgs, db: Db) -> Result<ExitCode> {
     let outcome = sweep::run_sweep(&sweep, &run_options(&db, &exec)?)?;
     print_report(&sweep.name, &outcome);
     if let Some(out) = report {
-        render(&db.db, Some(&sweep.name), &out, look)?;
+        render(&db, Some(&sweep.name), &out, look)?;
     }
     Ok(exit_code(&outcome))
 }
@@ -103,8 +103,9 @@ pub(super) fn train_command(args: TrainArgs, db: Db) -> Result<ExitCode> {
     if let Some(steps) = steps {
         overrides.insert("total_steps".into(), steps.into());
     }
-    let job = JobSpec::resolve(&method, &env, seed, &overrides)?;
+    let job = JobSpec::resolve(&db.catalog, &method, &env, seed, &overrides)?;
     let outcome = sweep::run_jobs(
+        &db.catalog,
         "train",
         std::slice::from_ref(&job),
         &run_options(&db, &exec)?,
@@ -118,7 +119,7 @@ pub(super) fn train_command(args: TrainArgs, db: Db) -> Result<ExitCode> {
             db.db.display()
         );
     }
-    let curve = crate::store::Store::open(&db.db)?.evals(&job.key())?;
+    let curve = crate::store::Store::open(&db.db, &db.catalog)?.evals(&job.key())?;
     print!("{}", crate::sweep::status::Curve(&curve));
     Ok(exit_code(&outcome))
 }
@@ -257,7 +258,9 @@ mod tests {
             "pendulum",
         ])
         .unwrap();
-        let err = super::super::run(cli).unwrap_err().to_string();
+        let err = super::super::dispatch(cli, crate::catalog::Catalog::builtin())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("sav0") && err.contains("savo"), "{err}");
         assert!(!db.exists());
     }

@@ -59,7 +59,7 @@ pub(super) fn slurm_command(args: SlurmArgs, db: Db) -> Result<ExitCode> {
         submit,
         wait,
     } = args;
-    let sweep = select.load(&spec)?;
+    let sweep = select.load(&db.catalog, &spec)?;
     if select.shard.is_some() {
         bail!("--shard is for `run`: each array task gets its own");
     }
@@ -123,7 +123,7 @@ pub(super) struct MergeArgs {
 pub(super) fn merge_command(args: MergeArgs, db: Db) -> Result<ExitCode> {
     let MergeArgs { shards, into } = args;
     let into = into.unwrap_or(db.db);
-    let mut store = Store::open(&into)?;
+    let mut store = Store::open(&into, &db.catalog)?;
     // A shard whose task never started is named at the end; the others still merge.
     let (present, missing): (Vec<&PathBuf>, Vec<&PathBuf>) =
         shards.iter().partition(|s| s.exists());
@@ -171,7 +171,9 @@ mod tests {
         )
         .unwrap();
         let cli = parse(&[spec.to_str().unwrap(), "--array", "0"]).unwrap();
-        let err = super::super::run(cli).unwrap_err().to_string();
+        let err = super::super::dispatch(cli, crate::catalog::Catalog::builtin())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("--array"), "{err}");
     }
 }

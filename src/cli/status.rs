@@ -21,7 +21,7 @@ pub(super) struct StatusArgs {
 }
 
 pub(super) fn status_command(args: StatusArgs, db: Db) -> Result<ExitCode> {
-    let report = StatusReport::of(&db.db, args.sweep.as_deref())?;
+    let report = StatusReport::of(&db.catalog, &db.db, args.sweep.as_deref())?;
     render(&report, args.json)?;
     Ok(if report.failed.is_empty() {
         ExitCode::SUCCESS
@@ -39,7 +39,7 @@ pub(super) struct ShowArgs {
 }
 
 pub(super) fn show_command(args: ShowArgs, db: Db) -> Result<ExitCode> {
-    render(&JobReport::of(&db.db, &args.key)?, args.json)?;
+    render(&JobReport::of(&db.catalog, &db.db, &args.key)?, args.json)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -53,7 +53,7 @@ pub(super) struct CompareArgs {
 }
 
 pub(super) fn compare_command(args: CompareArgs, db: Db) -> Result<ExitCode> {
-    let report = CompareReport::of(&db.db, &args.other)?;
+    let report = CompareReport::of(&db.catalog, &db.db, &args.other)?;
     render(&report, args.json)?;
     Ok(if report.agrees() {
         ExitCode::SUCCESS

@@ -1,4 +1,4 @@
-//! Environments: a vectorized, seeded interface and the registry of task families.
+//! Environments: a vectorized, seeded interface and the crate's task families.
 //!
 //! Every task is stepped as `num_envs` copies at once (the paper's parallel processes). Copies
 //! reset themselves when an episode ends; the observation that ended the episode is handed back
@@ -38,17 +38,18 @@ pub use mine::{Layout, MineParams, MineWorld, Rewards, Rules, Tool};
 pub use mujoco::{Mujoco, Task, assets_dir};
 pub use pendulum::Pendulum;
 pub use recsim::{
-    Catalog, ClickModel, KnnIndex, KnnParams, MovieLens, MovieLensParams, RecSim, SyntheticParams,
-    UserModel, UserParams,
+    ClickModel, ItemCatalog, KnnIndex, KnnParams, MovieLens, MovieLensParams, RecSim,
+    SyntheticParams, UserModel, UserParams,
 };
 pub use vectorized::{EnvCopy, Outcome, Vectorized};
 
 use crate::checkpoint::Persist;
-use crate::config::{self, Checked, Key, Schema, TrainConfig};
+use crate::config::{self, Checked, Key, TrainConfig};
 use crate::metrics::Writes;
+use crate::registry::Entry;
 use crate::streams::EnvStream;
 use serde_json::Value;
-use std::sync::{Arc, PoisonError, RwLock};
+use std::sync::Arc;
 use thiserror::Error;
 
 /// Errors from building an environment.
@@ -63,10 +64,6 @@ pub enum EnvError {
     },
     #[error("env `{env}`: {message}")]
     Invalid { env: String, message: String },
-    #[error("an env named `{name}` exists already")]
-    Taken { name: String },
-    #[error("env `{env}` declares `{key}`, which is a hyperparameter already")]
-    KeyTaken { env: String, key: &'static str },
 }
 
 /// An axis-aligned box of `f32` values, the observation and action spaces of continuous tasks.
@@ -170,6 +167,7 @@ pub trait VecEnv: Send + Persist {
 }
 
 /// How a task family is named, built and tuned by default.
+#[derive(Clone, Copy)]
 pub struct EnvEntry {
     pub name: &'static str,
     /// Whether the task has a discrete action set (`VecEnv::action_set`).
@@ -207,10 +205,8 @@ impl EnvEntry {
 /// Builds `n` copies of a task from a resolved config.
 pub type MakeEnv = fn(&TrainConfig, usize) -> Result<Box<dyn VecEnv>, EnvError>;
 
-/// Tasks that a program built on the crate added (`register`), after the built-in ones.
-static ADDED: RwLock<Vec<&'static EnvEntry>> = RwLock::new(Vec::new());
-
-fn built_in() -> impl Iterator<Item = &'static EnvEntry> {
+/// The built-in tasks, family by family.
+pub fn built_in() -> impl Iterator<Item = &'static EnvEntry> {
     FAMILIES.iter().flat_map(|family| family.iter())
 }
 
@@ -219,65 +215,29 @@ pub fn families() -> impl Iterator<Item = &'static [EnvEntry]> {
     FAMILIES.iter().copied()
 }
 
-/// Every task: the built-in families, then those added by `register`.
-pub fn registry() -> impl Iterator<Item = &'static EnvEntry> {
-    let added = ADDED.read().unwrap_or_else(PoisonError::into_inner);
-    built_in()
-        .chain(added.iter().copied())
-        .collect::<Vec<_>>()
-        .into_iter()
-}
+impl Entry for EnvEntry {
+    const KIND: &'static str = "env";
 
-/// Adds a task beside the built-in ones, for a program built on the crate
-/// (CONTRIBUTING.md); a name already taken is refused.
-pub fn register(entry: EnvEntry) -> Result<(), EnvError> {
-    // Before the lock: the known keys are read through the registry. (A method's keys are the
-    // method registry's to check, above this one: `agent::register`.)
-    let known = Schema::new(registry().flat_map(EnvEntry::declared));
-    let key_taken = known.taken(&entry.declared().collect::<Vec<_>>());
-    let mut added = ADDED.write().unwrap_or_else(PoisonError::into_inner);
-    if built_in()
-        .chain(added.iter().copied())
-        .any(|e| e.name == entry.name)
-    {
-        return Err(EnvError::Taken {
-            name: entry.name.to_string(),
-        });
+    fn name(&self) -> &'static str {
+        self.name
     }
-    if let Some(key) = key_taken {
-        return Err(EnvError::KeyTaken {
-            env: entry.name.to_string(),
-            key,
-        });
+
+    fn declared(&self) -> impl Iterator<Item = Key> + '_ {
+        EnvEntry::declared(self)
     }
-    added.push(Box::leak(Box::new(entry)));
-    Ok(())
 }
 
-pub fn lookup(name: &str) -> Result<&'static EnvEntry, EnvError> {
-    registry()
-        .find(|e| e.name == name)
-        .ok_or_else(|| EnvError::Unknown {
-            name: name.to_string(),
-            hint: crate::suggest::hint(name, names()),
-            known: names().join(", "),
-        })
-}
-
-pub fn names() -> Vec<&'static str> {
-    registry().map(|e| e.name).collect()
-}
-
-/// Builds `num_envs` copies of the task `name` configured by `config`.
-pub fn make(name: &str, config: &Checked, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
-    let entry = lookup(name)?;
-    config::check_declared(config, &entry.declared().collect::<Vec<_>>()).map_err(|e| {
-        EnvError::Invalid {
-            env: name.to_string(),
-            message: e.to_string(),
-        }
-    })?;
-    (entry.make)(config, num_envs)
+impl EnvEntry {
+    /// Builds `num_envs` copies of the task configured by `config`, after its own keys' checks.
+    pub fn build(&self, config: &Checked, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
+        config::check_declared(config, &self.declared().collect::<Vec<_>>()).map_err(|e| {
+            EnvError::Invalid {
+                env: self.name.to_string(),
+                message: e.to_string(),
+            }
+        })?;
+        (self.make)(config, num_envs)
+    }
 }
 
 // The copies' seeds are one of the crate's random streams.
@@ -293,14 +253,5 @@ mod tests {
         let mut out = [0.0; 4];
         space.from_unit(&[-1.0, 1.0, 0.0, 3.0], &mut out);
         assert_eq!(out, [-2.0, 10.0, 0.0, 10.0]);
-    }
-
-    #[test]
-    fn unknown_env_lists_known_ones() {
-        let err = lookup("cartpole").err().unwrap().to_string();
-        assert!(
-            err.contains("pendulum") && err.contains("landscape"),
-            "{err}"
-        );
     }
 }

@@ -7,6 +7,7 @@ use super::curves::{Group, by_env, groups_of, variants};
 use super::stats::mean_ci;
 use super::style::LineStyle;
 use super::title::Title;
+use crate::catalog::Catalog;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::Result;
 use plotters::prelude::*;
@@ -73,6 +74,7 @@ pub fn at_k(set: &[&Group], finals: &HashMap<String, JobFinal>) -> Vec<AtK> {
 
 /// Writes `fig4d_compute_vs_k_{env}.svg` where some method was run at several K.
 pub fn render(
+    catalog: &Catalog,
     points: &[CurvePoint],
     finals: &HashMap<String, JobFinal>,
     out: &Path,
@@ -80,7 +82,7 @@ pub fn render(
 ) -> Result<()> {
     let mut any = false;
     for (env, points) in by_env(points) {
-        let groups = groups_of(&points);
+        let groups = groups_of(catalog, &points);
         let sets = variants(&groups, "list_len");
         if sets.is_empty() {
             continue;
@@ -93,7 +95,7 @@ pub fn render(
                 values.sort_by_key(|v| v.k);
                 (
                     set[0].method.clone(),
-                    LineStyle::of_method(&set[0].method),
+                    LineStyle::of_method(catalog, &set[0].method),
                     values,
                 )
             })
@@ -223,7 +225,8 @@ mod tests {
             );
         }
         let refs: Vec<&CurvePoint> = points.iter().collect();
-        let groups = groups_of(&refs);
+        let catalog = Catalog::builtin();
+        let groups = groups_of(&catalog, &refs);
         let sets = variants(&groups, "list_len");
         let values = at_k(&sets[0], &finals);
         let k3 = values.iter().find(|v| v.k == 3).unwrap();
@@ -233,7 +236,7 @@ mod tests {
         assert_eq!(k3.values[3].0, 3.0);
         let dir = tempfile::tempdir().unwrap();
         let mut figures = Figures::default();
-        render(&points, &finals, dir.path(), &mut figures).unwrap();
+        render(&catalog, &points, &finals, dir.path(), &mut figures).unwrap();
         assert_eq!(figures.names(), ["fig4d_compute_vs_k_landscape.svg"]);
     }
 }

@@ -7,7 +7,7 @@ use super::stats::mean_ci;
 use super::style::LineStyle;
 use super::title::Title;
 use super::{Figures, band_label};
-use crate::agent::reads_key;
+use crate::catalog::Catalog;
 use crate::config::same_value;
 use crate::store::CurvePoint;
 use anyhow::Result;
@@ -64,7 +64,7 @@ impl<'a> JobId<'a> {
 }
 
 /// One method with one setting in one env: its jobs' curves (job -> step -> value).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Group<'a> {
     pub label: String,
     pub method: String,
@@ -74,12 +74,36 @@ pub struct Group<'a> {
     /// How this group is drawn in every figure: its method's look for the method's main
     /// setting in the task, a shade of it for each other setting.
     pub look: LineStyle,
+    /// The catalog its jobs are read against: the keys its method and task read, their
+    /// defaults.
+    pub catalog: &'a Catalog,
+}
+
+/// Groups are alike when they hold the same jobs in the same look.
+impl PartialEq for Group<'_> {
+    fn eq(&self, other: &Self) -> bool {
+        (
+            &self.label,
+            &self.method,
+            &self.env,
+            &self.config,
+            &self.jobs,
+            self.look,
+        ) == (
+            &other.label,
+            &other.method,
+            &other.env,
+            &other.config,
+            &other.jobs,
+            other.look,
+        )
+    }
 }
 
 impl Group<'_> {
     /// The value of `key` this group ran with.
     pub fn setting(&self, key: &str) -> Value {
-        setting(&self.config, key, &crate::catalog::schema().default_map())
+        setting(&self.config, key, self.catalog.defaults())
     }
 
     /// The last value of each job.
@@ -159,14 +183,14 @@ fn band_point(step: u64, values: &[f64], band: Band) -> BandPoint {
 /// do not read in one group, as they share a job key). A label names the method and the keys that differ
 /// between that method's groups, among those the method and task read. Each method's
 /// [`primary`] group gets the method's look, its other groups shades of it in order.
-pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
+pub fn groups_of<'a>(catalog: &'a Catalog, points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
     type Jobs<'a> = BTreeMap<JobId<'a>, BTreeMap<u64, f64>>;
-    let defaults = crate::catalog::schema().default_map();
+    let defaults = catalog.defaults();
     let mut groups: BTreeMap<(String, String, String), Jobs> = BTreeMap::new();
     for p in points {
-        let reads = |key: &str| reads_key(&p.method, &p.env, key);
+        let reads = |key: &str| catalog.reads_key(&p.method, &p.env, key);
         let config =
-            serde_json::to_string(&departures(&p.config, &defaults, reads)).unwrap_or_default();
+            serde_json::to_string(&departures(&p.config, defaults, reads)).unwrap_or_default();
         groups
             .entry((p.env.clone(), p.method.clone(), config))
             .or_default()
@@ -178,11 +202,12 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
         .into_iter()
         .map(|((env, method, config), jobs)| Group {
             label: String::new(),
-            look: LineStyle::of_method(&method),
+            look: LineStyle::of_method(catalog, &method),
             method,
             env,
             config: serde_json::from_str(&config).unwrap_or(Value::Null),
             jobs,
+            catalog,
         })
         .collect();
     let labels: Vec<String> = groups
@@ -193,10 +218,10 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
                 .filter(|s| s.method == g.method && s.env == g.env)
                 .map(|s| &s.config)
                 .collect();
-            let setting: Vec<String> = varying_keys(&siblings)
+            let setting: Vec<String> = varying_keys(defaults, &siblings)
                 .into_iter()
-                .filter(|k| reads_key(&g.method, &g.env, k))
-                .map(|k| format!("{k}={}", shown(&setting(&g.config, &k, &defaults))))
+                .filter(|k| catalog.reads_key(&g.method, &g.env, k))
+                .map(|k| format!("{k}={}", shown(&setting(&g.config, &k, defaults))))
                 .collect();
             if setting.is_empty() {
                 g.method.clone()
@@ -217,7 +242,7 @@ pub fn groups_of<'a>(points: &[&'a CurvePoint]) -> Vec<Group<'a>> {
         if !main.iter().any(|(m, c)| *m == g.method && *c == g.config) {
             let n = others.entry(g.method.clone()).or_default();
             *n += 1;
-            g.look = LineStyle::of_variant(&g.method, *n);
+            g.look = LineStyle::of_variant(catalog, &g.method, *n);
         }
     }
     groups
@@ -244,12 +269,19 @@ fn looks_from<'a>(mut groups: Vec<Group<'a>>, all: &[Group]) -> Vec<Group<'a>> {
 /// nearest the defaults (of two settings run alike, the default's), so that the choice never
 /// rests on the order groups are stored in. Methods in registry order.
 pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
-    let defaults = crate::catalog::schema().default_map();
-    let keys = varying_keys(&groups.iter().map(|g| &g.config).collect::<Vec<_>>());
+    let Some(catalog) = groups.first().map(|g| g.catalog) else {
+        return Vec::new();
+    };
+    let defaults = catalog.defaults();
+    let reads_key = |method: &str, env: &str, key: &str| catalog.reads_key(method, env, key);
+    let keys = varying_keys(
+        defaults,
+        &groups.iter().map(|g| &g.config).collect::<Vec<_>>(),
+    );
     let mode = |key: &str| {
         let mut counts: Vec<(Value, usize)> = Vec::new();
         for g in groups {
-            let v = setting(&g.config, key, &defaults);
+            let v = setting(&g.config, key, defaults);
             match counts.iter_mut().find(|(c, _)| *c == v) {
                 Some((_, n)) => *n += 1,
                 None => counts.push((v, 1)),
@@ -263,7 +295,7 @@ pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
             .iter()
             .filter(|(k, m)| {
                 reads_key(&g.method, &g.env, k)
-                    && m.as_ref() != Some(&setting(&g.config, k, &defaults))
+                    && m.as_ref() != Some(&setting(&g.config, k, defaults))
             })
             .count()
     };
@@ -273,7 +305,7 @@ pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
             .filter(|k| {
                 !defaults
                     .get(*k)
-                    .is_some_and(|d| same_value(d, &setting(&g.config, k, &defaults)))
+                    .is_some_and(|d| same_value(d, &setting(&g.config, k, defaults)))
             })
             .count()
     };
@@ -295,36 +327,28 @@ pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
             None => chosen.push(g),
         }
     }
-    chosen.sort_by_key(|g| method_rank(&g.method));
+    chosen.sort_by_key(|g| catalog.method_rank(&g.method));
     chosen
-}
-
-/// Position of `method` in the registry (unknown names last).
-pub fn method_rank(method: &str) -> usize {
-    crate::agent::entries()
-        .iter()
-        .position(|m| m.name == method)
-        .unwrap_or(usize::MAX)
 }
 
 /// For each method's primary group, the groups of the same method that differ from it in
 /// `key` alone, the primary included, ordered by the key's value. Only where there are two
 /// or more.
 pub fn variants<'g, 'a>(groups: &'g [Group<'a>], key: &str) -> Vec<Vec<&'g Group<'a>>> {
-    let defaults = crate::catalog::schema().default_map();
     let mut out = Vec::new();
     for base in primary(groups) {
+        let defaults = base.catalog.defaults();
         let mut same: Vec<&Group> = groups
             .iter()
             .filter(|g| g.method == base.method)
             .filter(|g| {
                 let mut configs = [&base.config, &g.config];
                 configs.sort_by_key(|c| c.to_string());
-                varying_keys(&configs).iter().all(|k| k == key)
+                varying_keys(defaults, &configs).iter().all(|k| k == key)
             })
             .collect();
         if same.len() > 1 {
-            same.sort_by_key(|g| setting(&g.config, key, &defaults).to_string());
+            same.sort_by_key(|g| setting(&g.config, key, defaults).to_string());
             out.push(same);
         }
     }
@@ -376,10 +400,9 @@ fn departures(
 }
 
 /// Hyperparameters whose value differs between the given configs (a missing key counting as
-/// its default), in the order of the defaults.
-pub fn varying_keys(configs: &[&Value]) -> Vec<String> {
-    let defaults = crate::catalog::schema().default_map();
-    let value = |c: &Value, k: &str| setting(c, k, &defaults);
+/// its default), in the order of `defaults` (every key's, `Catalog::defaults`).
+pub fn varying_keys(defaults: &Map<String, Value>, configs: &[&Value]) -> Vec<String> {
+    let value = |c: &Value, k: &str| setting(c, k, defaults);
     let Some(first) = configs.first() else {
         return Vec::new();
     };
@@ -400,9 +423,12 @@ pub fn varying_keys(configs: &[&Value]) -> Vec<String> {
 /// groups differ in, where exactly one does: what `group` is compared with (a sweep that ran
 /// both methods at two end epsilons compares each with the other at the same epsilon).
 pub fn counterpart<'g, 'a>(group: &Group, among: &[&'g Group<'a>]) -> Option<&'g Group<'a>> {
-    let axes = varying_keys(&among.iter().map(|g| &g.config).collect::<Vec<_>>());
-    let defaults = crate::catalog::schema().default_map();
-    let value = |g: &Group, k: &str| setting(&g.config, k, &defaults);
+    let defaults = group.catalog.defaults();
+    let axes = varying_keys(
+        defaults,
+        &among.iter().map(|g| &g.config).collect::<Vec<_>>(),
+    );
+    let value = |g: &Group, k: &str| setting(&g.config, k, defaults);
     let mut matching = among
         .iter()
         .filter(|t| axes.iter().all(|k| value(t, k) == value(group, k)));
@@ -415,9 +441,10 @@ pub fn counterpart<'g, 'a>(group: &Group, among: &[&'g Group<'a>]) -> Option<&'g
 /// Whether `a` and `b` ran at one value of every key both of their methods read on their
 /// task: what makes a comparison of two methods a comparison of methods alone.
 pub fn read_alike(a: &Group, b: &Group) -> bool {
-    !varying_keys(&[&a.config, &b.config])
+    let reads = |g: &Group, k: &str| g.catalog.reads_key(&g.method, &g.env, k);
+    !varying_keys(a.catalog.defaults(), &[&a.config, &b.config])
         .iter()
-        .any(|k| reads_key(&a.method, &a.env, k) && reads_key(&b.method, &b.env, k))
+        .any(|k| reads(a, k) && reads(b, k))
 }
 
 /// `points` by env.
@@ -451,11 +478,17 @@ fn curves_of(groups: &[&Group], band: Band) -> Vec<Curve> {
 
 /// Writes the learning-curve figures: `fig2_learning_curves.svg`, `fig7_action_set_size.svg`,
 /// `fig8_summarizers.svg`, `fig9_conditioning.svg` and `learning_curves_{env}.svg`.
-pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figures) -> Result<()> {
+pub fn render(
+    catalog: &Catalog,
+    points: &[CurvePoint],
+    band: Band,
+    out: &Path,
+    figures: &mut Figures,
+) -> Result<()> {
     let envs = by_env(points);
     let groups: BTreeMap<&str, Vec<Group>> = envs
         .iter()
-        .map(|(env, points)| (*env, groups_of(points)))
+        .map(|(env, points)| (*env, groups_of(catalog, points)))
         .collect();
     let panels: Vec<Panel> = groups
         .iter()
@@ -534,6 +567,7 @@ pub fn render(points: &[CurvePoint], band: Band, out: &Path, figures: &mut Figur
 /// mean Q1 gain of the executed action over a_0) and `actor0_{env}.svg` (each group's return
 /// beside that of its actor 0 alone).
 pub fn render_diagnostics(
+    catalog: &Catalog,
     returns: &[CurvePoint],
     improvement: &[CurvePoint],
     actor0: &[CurvePoint],
@@ -544,14 +578,14 @@ pub fn render_diagnostics(
     let returns = by_env(returns);
     let all: BTreeMap<&str, Vec<Group>> = returns
         .iter()
-        .map(|(env, points)| (*env, groups_of(points)))
+        .map(|(env, points)| (*env, groups_of(catalog, points)))
         .collect();
     let all_of = |env: &str| all.get(env).map_or(&[][..], Vec::as_slice);
     if improvement.is_empty() {
         figures.skipped("q_improvement_{env}.svg", "no job recorded `q_improvement`");
     }
     for (env, points) in by_env(improvement) {
-        let groups = looks_from(groups_of(&points), all_of(env));
+        let groups = looks_from(groups_of(catalog, &points), all_of(env));
         let curves = curves_of(&groups.iter().collect::<Vec<_>>(), band);
         one_panel(
             out,
@@ -576,8 +610,8 @@ pub fn render_diagnostics(
             .copied()
             .filter(|p| keys.contains(p.job_key.as_str()))
             .collect();
-        let full = looks_from(groups_of(&full), all_of(env));
-        let alone = looks_from(groups_of(&alone), all_of(env));
+        let full = looks_from(groups_of(catalog, &full), all_of(env));
+        let alone = looks_from(groups_of(catalog, &alone), all_of(env));
         // The group's colour; solid for the whole list, dashed for actor 0 alone.
         let mut curves = Vec::new();
         for (list, one) in full.iter().zip(&alone) {
@@ -864,7 +898,8 @@ mod tests {
 
     #[test]
     fn legends_fit_their_labels_in_the_strip() {
-        let style = LineStyle::of_method("td3");
+        let catalog = crate::catalog::Catalog::builtin();
+        let style = LineStyle::of_method(&catalog, "td3");
         let short: Vec<(String, LineStyle)> = ["td3", "savo", "cem", "ensemble"]
             .map(|m| (m.to_string(), style))
             .into();
@@ -896,6 +931,7 @@ mod tests {
 
     #[test]
     fn groups_seeds_and_labels_only_what_a_method_reads() {
+        let catalog = crate::catalog::Catalog::builtin();
         let k = |k: u64| json!({"list_len": k, "gamma": 0.99});
         let points = [
             point("a", "savo", k(3), 0, 1.0),
@@ -906,7 +942,7 @@ mod tests {
             point("e", "td3", k(1), 0, 0.0),
         ];
         let refs: Vec<&CurvePoint> = points.iter().collect();
-        let groups = groups_of(&refs);
+        let groups = groups_of(&catalog, &refs);
         let labels: Vec<&str> = groups.iter().map(|g| g.label.as_str()).collect();
         assert_eq!(labels, ["cem", "savo list_len=3", "savo list_len=5", "td3"]);
         let curve = groups[1].curve(Band::Std);
@@ -931,6 +967,7 @@ mod tests {
     /// key at its default, are one group; a value away from the default is another.
     #[test]
     fn a_key_added_at_its_default_does_not_split_a_group() {
+        let catalog = crate::catalog::Catalog::builtin();
         let before = json!({"list_len": 3});
         let after = json!({"list_len": 3, "selection_critic": "q1"});
         let changed = json!({"list_len": 3, "selection_critic": "min_twin"});
@@ -940,7 +977,7 @@ mod tests {
             point("c", "savo", changed, 0, 5.0),
         ];
         let refs: Vec<&CurvePoint> = points.iter().collect();
-        let groups = groups_of(&refs);
+        let groups = groups_of(&catalog, &refs);
         let seeds: Vec<(&str, usize)> = groups
             .iter()
             .map(|g| (g.label.as_str(), g.jobs.len()))
@@ -958,7 +995,9 @@ mod tests {
     /// the default's, whichever is stored first.
     #[test]
     fn of_two_settings_run_alike_the_main_one_is_the_defaults() {
-        let default = crate::catalog::schema().default_map()["selection_critic"].clone();
+        let catalog = crate::catalog::Catalog::builtin();
+        let default =
+            crate::catalog::Catalog::builtin().schema().default_map()["selection_critic"].clone();
         assert_eq!(default, json!("q1"));
         for order in [["q1", "min_twin"], ["min_twin", "q1"]] {
             let points: Vec<CurvePoint> = order
@@ -966,17 +1005,18 @@ mod tests {
                 .map(|c| point(c, "savo", json!({ "selection_critic": c }), 0, 1.0))
                 .collect();
             let refs: Vec<&CurvePoint> = points.iter().collect();
-            let groups = groups_of(&refs);
+            let groups = groups_of(&catalog, &refs);
             let main = primary(&groups);
             assert_eq!(main.len(), 1);
             assert_eq!(main[0].setting("selection_critic"), default, "{order:?}");
-            assert_eq!(main[0].look, LineStyle::of_method("savo"));
+            assert_eq!(main[0].look, LineStyle::of_method(&catalog, "savo"));
         }
     }
 
     /// A build that stored the same keys in another order puts its jobs in the same group.
     #[test]
     fn keys_stored_in_another_order_do_not_split_a_group() {
+        let catalog = crate::catalog::Catalog::builtin();
         let one: Value = serde_json::from_str(r#"{"tau": 0.5, "gamma": 0.5}"#).unwrap();
         let other: Value = serde_json::from_str(r#"{"gamma": 0.5, "tau": 0.5}"#).unwrap();
         let points = [
@@ -984,20 +1024,21 @@ mod tests {
             point("b", "savo", other, 0, 3.0),
         ];
         let refs: Vec<&CurvePoint> = points.iter().collect();
-        let groups = groups_of(&refs);
+        let groups = groups_of(&catalog, &refs);
         assert_eq!(groups.len(), 1, "{groups:?}");
         assert_eq!(groups[0].jobs.len(), 2);
     }
 
     #[test]
     fn renders_the_figures_and_names_what_it_skips() {
+        let catalog = crate::catalog::Catalog::builtin();
         let dir = tempfile::tempdir().unwrap();
         let points = [
             point("a", "td3", json!({}), 0, 1.0),
             point("a", "td3", json!({}), 10, 2.0),
         ];
         let mut figures = Figures::default();
-        render(&points, Band::Ci, dir.path(), &mut figures).unwrap();
+        render(&catalog, &points, Band::Ci, dir.path(), &mut figures).unwrap();
         let names = figures.names();
         assert_eq!(
             names,
@@ -1010,6 +1051,7 @@ mod tests {
 
     #[test]
     fn diagnostics_are_drawn_only_where_recorded() {
+        let catalog = crate::catalog::Catalog::builtin();
         let dir = tempfile::tempdir().unwrap();
         let k = |k: u64| json!({ "list_len": k });
         let returns = [
@@ -1023,6 +1065,7 @@ mod tests {
         let alone = [point("a", "savo", k(3), 0, 0.5)];
         let mut figures = Figures::default();
         render_diagnostics(
+            &catalog,
             &returns,
             &improvement,
             &alone,
@@ -1042,7 +1085,16 @@ mod tests {
         );
         assert!(!svg.contains("td3"), "td3 records no actor 0 alone");
         let mut none = Figures::default();
-        render_diagnostics(&returns, &[], &[], Band::Ci, dir.path(), &mut none).unwrap();
+        render_diagnostics(
+            &catalog,
+            &returns,
+            &[],
+            &[],
+            Band::Ci,
+            dir.path(),
+            &mut none,
+        )
+        .unwrap();
         assert!(none.written.is_empty() && none.skipped.len() == 2);
     }
 }

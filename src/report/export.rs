@@ -5,7 +5,6 @@
 
 use super::curves::{setting, varying_keys};
 use super::rliable::{AGGREGATES, task_sets};
-use crate::agent;
 use crate::store::{JobValues, Store};
 use anyhow::{Result, bail};
 use serde_json::{Map, Value};
@@ -92,8 +91,9 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
         );
     }
     let configs: Vec<&Value> = jobs.iter().map(|j| &j.config).collect();
-    let varying = varying_keys(&configs);
-    let defaults = crate::catalog::schema().default_map();
+    let catalog = store.catalog();
+    let defaults = catalog.defaults();
+    let varying = varying_keys(defaults, &configs);
     let mut columns: Vec<String> = JOB_COLUMNS.iter().map(|c| c.to_string()).collect();
     columns.extend(varying.iter().cloned());
     columns.extend(values.columns().iter().map(|c| c.to_string()));
@@ -108,8 +108,8 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
         ];
         // A key the job's method and task do not read is empty (null), not its unused value.
         prefix.extend(varying.iter().map(|k| {
-            if agent::reads_key(&job.method, &job.env, k) {
-                setting(&job.config, k, &defaults)
+            if catalog.reads_key(&job.method, &job.env, k) {
+                setting(&job.config, k, defaults)
             } else {
                 Value::Null
             }
@@ -124,7 +124,7 @@ fn job_rows(store: &Store, sweep: Option<&str>, table: Table) -> Result<Rows> {
 }
 
 fn aggregates(store: &Store, sweep: Option<&str>, claimant: &str) -> Result<Rows> {
-    let sets = task_sets(&store.curves(sweep)?, false, claimant);
+    let sets = task_sets(store.catalog(), &store.curves(sweep)?, false, claimant);
     let columns = [
         "tasks",
         "method",

@@ -6,6 +6,7 @@
 use super::Figures;
 use super::curves::{Group, JobId, groups_of, layout, primary};
 use super::title::Title;
+use crate::catalog::Catalog;
 use crate::store::{CurvePoint, ProbeRow};
 use anyhow::Result;
 use plotters::coord::Shift;
@@ -15,7 +16,12 @@ use std::path::Path;
 
 /// Writes `q_landscape_{env}_{method}.svg` for each env's Fig. 2 group of every method whose
 /// jobs recorded probes: its lowest seed at its last probe step.
-pub fn render(probes: &[ProbeRow], out: &Path, figures: &mut Figures) -> Result<()> {
+pub fn render(
+    catalog: &Catalog,
+    probes: &[ProbeRow],
+    out: &Path,
+    figures: &mut Figures,
+) -> Result<()> {
     if probes.is_empty() {
         figures.skipped(
             "q_landscape_{env}_{method}.svg",
@@ -42,7 +48,7 @@ pub fn render(probes: &[ProbeRow], out: &Path, figures: &mut Figures) -> Result<
         by_env.entry(p.env.as_str()).or_default().push(p);
     }
     for (env, points) in by_env {
-        let groups = groups_of(&points);
+        let groups = groups_of(catalog, &points);
         for group in primary(&groups) {
             let job = lowest_seed(group, probes);
             let last = probes
@@ -292,9 +298,11 @@ mod tests {
 
     #[test]
     fn draws_every_critic_and_the_primary_with_every_proposal() {
+        let catalog = crate::catalog::Catalog::builtin();
         let dir = tempfile::tempdir().unwrap();
         let mut figures = Figures::default();
         render(
+            &catalog,
             &[probe("q0", 2, None), probe("q1", 2, Some(12.0))],
             dir.path(),
             &mut figures,
@@ -313,10 +321,10 @@ mod tests {
         }
         // A 1-D action task draws lines instead of heatmaps.
         let mut figures = Figures::default();
-        render(&[probe("q0", 1, None)], dir.path(), &mut figures).unwrap();
+        render(&catalog, &[probe("q0", 1, None)], dir.path(), &mut figures).unwrap();
         assert_eq!(figures.written.len(), 1);
         let mut none = Figures::default();
-        render(&[], dir.path(), &mut none).unwrap();
+        render(&catalog, &[], dir.path(), &mut none).unwrap();
         assert!(none.written.is_empty() && none.skipped.len() == 1);
     }
 }

@@ -10,10 +10,11 @@
 //! how rliable draws them.
 
 use super::Figures;
-use super::curves::{by_env, groups_of, method_rank, primary};
+use super::curves::{by_env, groups_of, primary};
 use super::stats::percentile;
 use super::style::LineStyle;
 use super::title::Title;
+use crate::catalog::Catalog;
 use crate::store::CurvePoint;
 use anyhow::{Context, Result};
 use plotters::prelude::*;
@@ -296,11 +297,14 @@ type MethodTaskSeedScores = BTreeMap<String, BTreeMap<String, BTreeMap<u64, f64>
 /// Methods (in registry order) -> task -> seed -> score, over each env's Fig. 2 groups; and,
 /// per task where some method ran in several settings, the labels of the groups taken, so
 /// that a table can say which setting it holds.
-pub fn normalized(points: &[CurvePoint]) -> (MethodTaskSeedScores, BTreeMap<String, Vec<String>>) {
+pub fn normalized(
+    catalog: &Catalog,
+    points: &[CurvePoint],
+) -> (MethodTaskSeedScores, BTreeMap<String, Vec<String>>) {
     let mut out = MethodTaskSeedScores::new();
     let mut taken = BTreeMap::new();
     for (env, points) in by_env(points) {
-        let groups = groups_of(&points);
+        let groups = groups_of(catalog, &points);
         let main = primary(&groups);
         if main.len() < groups.len() {
             taken.insert(
@@ -383,8 +387,13 @@ const ACTION_SET_SIZES_ONLY: [&str; 2] = ["recsim-100k", "recsim-500k"];
 /// The statistics over every task (Fig. 7's larger RecSims aside, where other tasks exist),
 /// and over the tasks every method ran where that is fewer; the probabilities of improvement
 /// are `claimant`'s over each other method.
-pub fn task_sets(points: &[CurvePoint], exact: bool, claimant: &str) -> Vec<TaskSet> {
-    let (mut scores, taken) = normalized(points);
+pub fn task_sets(
+    catalog: &Catalog,
+    points: &[CurvePoint],
+    exact: bool,
+    claimant: &str,
+) -> Vec<TaskSet> {
+    let (mut scores, taken) = normalized(catalog, points);
     let fig2 = |t: &String| !ACTION_SET_SIZES_ONLY.contains(&t.as_str());
     if scores.values().any(|m| m.keys().any(fig2)) {
         for by_task in scores.values_mut() {
@@ -393,7 +402,7 @@ pub fn task_sets(points: &[CurvePoint], exact: bool, claimant: &str) -> Vec<Task
         scores.retain(|_, by_task| !by_task.is_empty());
     }
     let mut methods: Vec<&String> = scores.keys().collect();
-    methods.sort_by_key(|m| method_rank(m));
+    methods.sort_by_key(|m| catalog.method_rank(m));
     let all: Vec<String> = {
         let mut t: Vec<String> = scores.values().flat_map(|m| m.keys().cloned()).collect();
         t.sort();
@@ -474,13 +483,14 @@ pub fn task_sets(points: &[CurvePoint], exact: bool, claimant: &str) -> Vec<Task
 
 /// Writes `aggregates.md`, `aggregates.csv` and `fig4c_performance_profiles.svg`.
 pub fn render(
+    catalog: &Catalog,
     points: &[CurvePoint],
     exact: bool,
     claimant: &str,
     out: &Path,
     figures: &mut Figures,
 ) -> Result<()> {
-    let sets = task_sets(points, exact, claimant);
+    let sets = task_sets(catalog, points, exact, claimant);
     if sets.iter().all(|s| s.methods.is_empty()) {
         figures.skipped(
             "aggregates.md, fig4c_performance_profiles.svg",
@@ -544,7 +554,7 @@ pub fn render(
     figures.written(md_path);
     figures.written(csv_path);
     let path = out.join("fig4c_performance_profiles.svg");
-    draw_profiles(&path, &sets)?;
+    draw_profiles(catalog, &path, &sets)?;
     let panels: Vec<String> = sets
         .iter()
         .map(|set| {
@@ -567,7 +577,7 @@ fn cell(v: &Interval) -> String {
     format!("{:.3} [{:.3}, {:.3}]", v.point, v.low, v.high)
 }
 
-fn draw_profiles(path: &Path, sets: &[TaskSet]) -> Result<()> {
+fn draw_profiles(catalog: &Catalog, path: &Path, sets: &[TaskSet]) -> Result<()> {
     let width = 560 * sets.len() as u32;
     let heading = Title::fit(
         "Fig. 4c: performance profiles (fraction of runs above tau, 95% CI)",
@@ -599,7 +609,7 @@ fn draw_profiles(path: &Path, sets: &[TaskSet]) -> Result<()> {
             .draw()?;
         let mut legend = Vec::new();
         for (method, values) in &set.profiles {
-            let style = LineStyle::of_method(method);
+            let style = LineStyle::of_method(catalog, method);
             let upper = set.taus.iter().zip(values).map(|(t, v)| (*t, v.high));
             let lower = set.taus.iter().zip(values).rev().map(|(t, v)| (*t, v.low));
             chart.draw_series(std::iter::once(Polygon::new(

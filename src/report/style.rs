@@ -4,7 +4,7 @@
 //! settings in one task (other K, another summarizer) keep its colour, darker or lighter, with
 //! a dash pattern of their own.
 
-use crate::agent::entries;
+use crate::catalog::Catalog;
 use plotters::prelude::*;
 
 /// Tableau 10: distinguishable, and the matplotlib default the paper's figures use.
@@ -35,8 +35,8 @@ pub struct LineStyle {
 
 impl LineStyle {
     /// The style of `method` in every figure; unknown names get a grey dotted line.
-    pub fn of_method(method: &str) -> Self {
-        match entries().iter().position(|m| m.name == method) {
+    pub fn of_method(catalog: &Catalog, method: &str) -> Self {
+        match catalog.methods().iter().position(|m| m.name == method) {
             Some(i) => Self::of_registered(i),
             None => Self {
                 color: RGBColor(90, 90, 90),
@@ -49,10 +49,10 @@ impl LineStyle {
     /// setting, [`Self::of_method`]): the method's colour shaded toward black or white and a
     /// dash pattern, so that twelve settings of one method all differ, and none takes the
     /// look of another method.
-    pub fn of_variant(method: &str, n: usize) -> Self {
-        match entries().iter().position(|m| m.name == method) {
+    pub fn of_variant(catalog: &Catalog, method: &str, n: usize) -> Self {
+        match catalog.methods().iter().position(|m| m.name == method) {
             Some(i) => Self::variant_of_registered(i, n),
-            None => Self::of_method(method).variant(&SHADES[0], n),
+            None => Self::of_method(catalog, method).variant(&SHADES[0], n),
         }
     }
 
@@ -118,8 +118,8 @@ fn shaded(color: RGBColor, by: f64) -> RGBColor {
 }
 
 /// Whether `color` is `method`'s colour or one of its shades ([`LineStyle::of_variant`]).
-pub fn is_shade_of(color: RGBColor, method: &str) -> bool {
-    (0..=12).any(|n| LineStyle::of_variant(method, n).color == color)
+pub fn is_shade_of(catalog: &Catalog, color: RGBColor, method: &str) -> bool {
+    (0..=12).any(|n| LineStyle::of_variant(catalog, method, n).color == color)
 }
 
 #[cfg(test)]
@@ -128,9 +128,10 @@ mod tests {
 
     #[test]
     fn every_method_has_its_own_look() {
-        // The registered methods and those a program adds (`agent::register`), up to twenty.
+        // The built-in methods and those a program adds (`Catalog::builder`), up to twenty.
+        let catalog = Catalog::builtin();
         assert!(
-            entries().len() <= 20,
+            catalog.methods().iter().len() <= 20,
             "more methods than looks: add dash patterns"
         );
         let looks: Vec<LineStyle> = (0..20).map(LineStyle::of_registered).collect();
@@ -143,13 +144,16 @@ mod tests {
         for (i, a) in looks[..10].iter().enumerate() {
             assert!(looks[i + 1..10].iter().all(|b| a.color != b.color));
         }
-        let savo = entries().iter().position(|m| m.name == "savo").unwrap();
-        assert_eq!(LineStyle::of_method("savo"), LineStyle::of_registered(savo));
+        let savo = catalog.method_rank("savo");
+        assert_eq!(
+            LineStyle::of_method(&catalog, "savo"),
+            LineStyle::of_registered(savo)
+        );
     }
 
     #[test]
     fn a_methods_settings_keep_its_colour_family_and_differ_from_every_other_look() {
-        // Twenty methods, as many as have looks: the registered ones and those a program adds.
+        // Twenty methods, as many as have looks: the built-in ones and those a program adds.
         let mut looks: Vec<(String, LineStyle)> = Vec::new();
         for i in 0..20 {
             for n in 0..=12 {
@@ -160,13 +164,20 @@ mod tests {
                 looks.push((format!("method {i} setting {n}"), look));
             }
         }
-        for method in entries().iter().map(|m| m.name) {
-            assert!((0..=12).all(|n| is_shade_of(LineStyle::of_variant(method, n).color, method)));
+        let catalog = Catalog::builtin();
+        let c = &catalog;
+        for method in catalog.methods().names() {
+            let look = |n| LineStyle::of_variant(c, method, n);
+            assert!((0..=12).all(|n| is_shade_of(c, look(n).color, method)));
         }
         assert_eq!(
-            LineStyle::of_variant("savo", 0),
-            LineStyle::of_method("savo")
+            LineStyle::of_variant(c, "savo", 0),
+            LineStyle::of_method(c, "savo")
         );
-        assert!(!is_shade_of(LineStyle::of_method("td3").color, "savo"));
+        assert!(!is_shade_of(
+            c,
+            LineStyle::of_method(c, "td3").color,
+            "savo"
+        ));
     }
 }

@@ -4,6 +4,7 @@
 
 use super::curves::{Group, by_env, counterpart, groups_of};
 use super::stats::{Estimate, difference_ci, mean_ci};
+use crate::catalog::Catalog;
 use crate::metrics;
 use crate::store::{CurvePoint, JobFinal};
 use anyhow::{Context, Result};
@@ -42,13 +43,14 @@ fn metric(group: &Group, finals: &HashMap<String, JobFinal>, name: &str) -> Opti
 
 /// The table's rows, env by env.
 pub fn rows(
+    catalog: &Catalog,
     points: &[CurvePoint],
     finals: &HashMap<String, JobFinal>,
     reference: &str,
 ) -> Vec<Row> {
     let mut rows = Vec::new();
     for (env, points) in by_env(points) {
-        let groups = groups_of(&points);
+        let groups = groups_of(catalog, &points);
         let theirs: Vec<&Group> = groups.iter().filter(|g| g.method == reference).collect();
         for group in &groups {
             // The reference's group that shares the settings the reference is swept over.
@@ -93,12 +95,13 @@ fn optional(e: &Option<Estimate>) -> String {
 
 /// `final_returns.md` and `final_returns.csv` in `out`.
 pub fn render(
+    catalog: &Catalog,
     points: &[CurvePoint],
     finals: &HashMap<String, JobFinal>,
     reference: &str,
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let rows = rows(points, finals, reference);
+    let rows = rows(catalog, points, finals, reference);
     let mut md = format!(
         "Final evaluation return: mean over seeds [95% percentile-bootstrap CI, 10K resamples]; \
          `vs {reference}` is the difference of means with its interval (seeds resampled per \
@@ -170,6 +173,7 @@ mod tests {
 
     #[test]
     fn rows_hold_final_returns_differences_to_td3_and_diagnostics() {
+        let catalog = crate::catalog::Catalog::builtin();
         let mut points = Vec::new();
         for (i, r) in [1.0, 2.0, 3.0].into_iter().enumerate() {
             points.push(point(&format!("t{i}"), "td3", 0, 0.0));
@@ -190,7 +194,7 @@ mod tests {
                 [(format!("t{i}"), td3), (format!("s{i}"), savo)]
             })
             .collect();
-        let rows = rows(&points, &finals, "td3");
+        let rows = rows(&catalog, &points, &finals, "td3");
         assert_eq!(rows.len(), 2);
         let (savo, td3) = (&rows[0], &rows[1]);
         assert_eq!((savo.label.as_str(), td3.label.as_str()), ("savo", "td3"));
@@ -203,7 +207,7 @@ mod tests {
         assert_eq!(savo.q_improvement.unwrap().mean, 0.5);
         assert_eq!((savo.wall_seconds, td3.wall_seconds), (6.0, 2.0));
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &finals, "td3", dir.path()).unwrap();
+        let written = render(&catalog, &points, &finals, "td3", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(
             md.contains("| landscape | savo | 3 | 10 | 12.000 ["),

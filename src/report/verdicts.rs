@@ -9,13 +9,11 @@
 //! interval, the permutation test's p beside it and the verdict they give together
 //! (`stats::Verdict`). `verdicts.md` and `verdicts.csv`.
 
-use super::curves::{
-    Group, by_env, counterpart, groups_of, method_rank, read_alike, setting, varying_keys,
-};
+use super::curves::{Group, by_env, counterpart, groups_of, read_alike, setting, varying_keys};
 use super::stats::{
     ALPHA, Estimate, PERMUTATION_DRAWS, Permutation, Verdict, difference_ci, mean, permutation_test,
 };
-use crate::agent::reads_key;
+use crate::catalog::Catalog;
 use crate::config::same_value;
 use crate::store::CurvePoint;
 use anyhow::{Context, Result};
@@ -143,6 +141,7 @@ impl Comparison {
 /// the order of their looks, then the settings of each method, then each list against its
 /// actor 0, then Fig. 4a.
 pub fn comparisons(
+    catalog: &Catalog,
     points: &[CurvePoint],
     diagnostics: &Diagnostics,
     claimant: &str,
@@ -154,7 +153,7 @@ pub fn comparisons(
     );
     let mut out = Vec::new();
     for (env, points) in by_env(points) {
-        let groups = groups_of(&points);
+        let groups = groups_of(catalog, &points);
         for (savo, other) in rivals(&groups, claimant) {
             out.push(Comparison::of(
                 env,
@@ -164,7 +163,7 @@ pub fn comparisons(
             ));
         }
         out.extend(settings(env, &groups));
-        let alone = groups_in(&alone, env);
+        let alone = groups_in(catalog, &alone, env);
         for list in &groups {
             let first = alone
                 .iter()
@@ -183,8 +182,8 @@ pub fn comparisons(
         }
         out.extend(q_improvement(
             env,
-            &groups_in(&improvement, env),
-            &groups_in(&scale, env),
+            &groups_in(catalog, &improvement, env),
+            &groups_in(catalog, &scale, env),
             claimant,
         ));
     }
@@ -200,7 +199,9 @@ fn rivals<'g, 'a>(groups: &'g [Group<'a>], claimant: &str) -> Vec<(&'g Group<'a>
         .map(|g| g.method.as_str())
         .filter(|m| *m != claimant)
         .collect();
-    others.sort_by_key(|m| method_rank(m));
+    if let Some(catalog) = groups.first().map(|g| g.catalog) {
+        others.sort_by_key(|m| catalog.method_rank(m));
+    }
     others.dedup();
     let mut pairs = Vec::new();
     for savo in groups.iter().filter(|g| g.method == claimant) {
@@ -271,8 +272,14 @@ fn q_improvement(
 }
 
 /// The groups of `env`'s points in `map` (none where it has none).
-fn groups_in<'a>(map: &BTreeMap<&str, Vec<&'a CurvePoint>>, env: &str) -> Vec<Group<'a>> {
-    map.get(env).map(|p| groups_of(p)).unwrap_or_default()
+fn groups_in<'a>(
+    catalog: &'a Catalog,
+    map: &BTreeMap<&str, Vec<&'a CurvePoint>>,
+    env: &str,
+) -> Vec<Group<'a>> {
+    map.get(env)
+        .map(|p| groups_of(catalog, p))
+        .unwrap_or_default()
 }
 
 /// A group's label and final returns.
@@ -284,21 +291,21 @@ fn sided(group: &Group) -> (String, Vec<f64>) {
 /// reads: the group away from the key's default against the other, or else the higher value
 /// against the lower.
 fn settings(env: &str, groups: &[Group]) -> Vec<Comparison> {
-    let defaults = crate::catalog::schema().default_map();
     let mut out = Vec::new();
     for (i, a) in groups.iter().enumerate() {
         for b in &groups[i + 1..] {
             if a.method != b.method {
                 continue;
             }
-            let keys: Vec<String> = varying_keys(&[&a.config, &b.config])
+            let defaults = a.catalog.defaults();
+            let keys: Vec<String> = varying_keys(defaults, &[&a.config, &b.config])
                 .into_iter()
-                .filter(|k| reads_key(&a.method, env, k))
+                .filter(|k| a.catalog.reads_key(&a.method, env, k))
                 .collect();
             let [key] = keys.as_slice() else { continue };
             let (va, vb) = (
-                setting(&a.config, key, &defaults),
-                setting(&b.config, key, &defaults),
+                setting(&a.config, key, defaults),
+                setting(&b.config, key, defaults),
             );
             let at_default = |v: &Value| defaults.get(key).is_some_and(|d| same_value(d, v));
             let a_first = match (at_default(&va), at_default(&vb)) {
@@ -323,12 +330,13 @@ fn settings(env: &str, groups: &[Group]) -> Vec<Comparison> {
 
 /// `verdicts.md` and `verdicts.csv` in `out`, where some env has a comparison.
 pub fn render(
+    catalog: &Catalog,
     points: &[CurvePoint],
     diagnostics: &Diagnostics,
     claimant: &str,
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let rows = comparisons(points, diagnostics, claimant);
+    let rows = comparisons(catalog, points, diagnostics, claimant);
     if rows.is_empty() {
         return Ok(Vec::new());
     }
@@ -489,13 +497,14 @@ mod tests {
 
     #[test]
     fn separated_seeds_reproduce_and_overlapping_ones_are_inconclusive() {
+        let catalog = crate::catalog::Catalog::builtin();
         let mut points = jobs("savo", "a", [11.0, 12.0, 13.0, 14.0, 15.0]);
         points.extend(jobs("td3", "a", [1.0, 2.0, 3.0, 4.0, 5.0]));
         points.extend(jobs("savo", "b", [1.0, 9.0, 3.0, 8.0, 5.0]));
         points.extend(jobs("td3", "b", [2.0, 7.0, 4.0, 6.0, 5.5]));
         points.extend(jobs("savo", "c", [1.0, 2.0, 3.0, 4.0, 5.0]));
         points.extend(jobs("ensemble", "c", [11.0, 12.0, 13.0, 14.0, 15.0]));
-        let rows = comparisons(&points, &Diagnostics::default(), "savo");
+        let rows = comparisons(&catalog, &points, &Diagnostics::default(), "savo");
         let of = |env: &str| rows.iter().find(|r| r.env == env).unwrap();
         assert_eq!(rows.len(), 3);
         assert!(rows.iter().all(|r| r.kind == Kind::Method));
@@ -506,12 +515,19 @@ mod tests {
         assert_eq!(of("c").verdict, Verdict::NotReproduced);
         assert_eq!(of("c").right, "ensemble");
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &Diagnostics::default(), "savo", dir.path()).unwrap();
+        let written = render(
+            &catalog,
+            &points,
+            &Diagnostics::default(),
+            "savo",
+            dir.path(),
+        )
+        .unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(md.contains("| a | savo | td3 | 5 v 5 | +10.000 ["), "{md}");
         assert!(md.contains("### savo against each method"), "{md}");
         // Another claimant turns the comparisons round, and has none where it did not run.
-        let theirs = comparisons(&points, &Diagnostics::default(), "td3");
+        let theirs = comparisons(&catalog, &points, &Diagnostics::default(), "td3");
         assert_eq!(theirs.len(), 2);
         let a = theirs.iter().find(|r| r.env == "a").unwrap();
         assert_eq!((a.left.as_str(), a.right.as_str()), ("td3", "savo"));
@@ -529,6 +545,7 @@ mod tests {
     /// is of the two LayerNorm groups, and SAVO's default group has no rival.
     #[test]
     fn rivals_agree_on_every_key_both_read() {
+        let catalog = crate::catalog::Catalog::builtin();
         let norm = json!({"list_len": 3, "actor_final_norm": true});
         let mut points = jobs_in("savo", "a", norm.clone(), [11.0, 12.0, 13.0, 14.0, 15.0]);
         points.extend(jobs_in(
@@ -543,7 +560,7 @@ mod tests {
             norm,
             [1.0, 2.0, 3.0, 4.0, 5.0],
         ));
-        let rows = comparisons(&points, &Diagnostics::default(), "savo");
+        let rows = comparisons(&catalog, &points, &Diagnostics::default(), "savo");
         let methods: Vec<&Comparison> = rows.iter().filter(|r| r.kind == Kind::Method).collect();
         assert_eq!(methods.len(), 1, "{rows:?}");
         assert!(
@@ -557,6 +574,7 @@ mod tests {
     /// the key scheme (store::rekey), so the same runs under other keys give the same rows.
     #[test]
     fn comparisons_do_not_depend_on_job_keys() {
+        let catalog = crate::catalog::Catalog::builtin();
         let mut points = jobs("savo", "a", [11.0, 2.0, 13.0, 4.0, 15.0]);
         points.extend(jobs("td3", "a", [1.0, 12.0, 3.0, 14.0, 5.0]));
         let rekeyed: Vec<CurvePoint> = points
@@ -568,8 +586,8 @@ mod tests {
             })
             .collect();
         let (before, after) = (
-            comparisons(&points, &Diagnostics::default(), "savo"),
-            comparisons(&rekeyed, &Diagnostics::default(), "savo"),
+            comparisons(&catalog, &points, &Diagnostics::default(), "savo"),
+            comparisons(&catalog, &rekeyed, &Diagnostics::default(), "savo"),
         );
         assert_eq!(before.len(), 1);
         assert_eq!(before, after);
@@ -580,6 +598,7 @@ mod tests {
     /// two keys is compared with neither.
     #[test]
     fn settings_and_actor_0_are_compared_under_the_same_rule() {
+        let catalog = crate::catalog::Catalog::builtin();
         let q1 = json!({"list_len": 3});
         let min_twin = json!({"list_len": 3, "selection_critic": "min_twin"});
         let both = json!({"list_len": 4, "selection_critic": "min_twin", "gamma": 0.5});
@@ -595,7 +614,7 @@ mod tests {
             actor0: jobs_in("savo", "a", q1, [21.0, 22.0, 23.0, 24.0, 25.0]),
             ..Diagnostics::default()
         };
-        let rows = comparisons(&points, &diagnostics, "savo");
+        let rows = comparisons(&catalog, &points, &diagnostics, "savo");
         let settings: Vec<&Comparison> = rows.iter().filter(|r| r.kind == Kind::Setting).collect();
         assert_eq!(settings.len(), 1, "{rows:?}");
         assert!(
@@ -616,7 +635,7 @@ mod tests {
         assert_eq!(alone[0].verdict, Verdict::NotReproduced);
         assert!(alone[0].right.ends_with("actor 0 alone"), "{:?}", alone[0]);
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &diagnostics, "savo", dir.path()).unwrap();
+        let written = render(&catalog, &points, &diagnostics, "savo", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(
             md.contains("### Settings") && md.contains("| higher |"),
@@ -632,6 +651,7 @@ mod tests {
     /// raw improvement in a critic of larger values can be the smaller one relative to it.
     #[test]
     fn q_improvement_is_compared_raw_and_relative_to_q1_at_a0() {
+        let catalog = crate::catalog::Catalog::builtin();
         let config = json!({"list_len": 3});
         let run = |method: &str, finals| jobs_in(method, "a", config.clone(), finals);
         let mut points = run("savo", [1.0; 5]);
@@ -648,7 +668,7 @@ mod tests {
             q_a0,
             ..Diagnostics::default()
         };
-        let rows: Vec<Comparison> = comparisons(&points, &diagnostics, "savo")
+        let rows: Vec<Comparison> = comparisons(&catalog, &points, &diagnostics, "savo")
             .into_iter()
             .filter(|r| r.kind == Kind::QImprovement)
             .collect();
@@ -676,7 +696,7 @@ mod tests {
             "td3-sampling stored no q_a0: {rows:?}"
         );
         let dir = tempfile::tempdir().unwrap();
-        let written = render(&points, &diagnostics, "savo", dir.path()).unwrap();
+        let written = render(&catalog, &points, &diagnostics, "savo", dir.path()).unwrap();
         let md = std::fs::read_to_string(&written[0]).unwrap();
         assert!(md.contains("### Fig. 4a"), "{md}");
         assert!(

@@ -2,7 +2,6 @@
 //! before anything is written when a job key's configuration differs between the two.
 
 use super::{RESULT_TABLES, Store, StoreError, parse_json};
-use crate::agent::reads_key;
 use crate::config::same_value;
 use rusqlite::params;
 use serde_json::Value;
@@ -46,7 +45,7 @@ impl Store {
             });
         }
         // Brings an older shard to this schema (a newer one is refused).
-        drop(Store::open(shard)?);
+        drop(Store::open(shard, &self.catalog)?);
         let e = |source| StoreError::Sqlite {
             path: shard.to_path_buf(),
             source,
@@ -177,7 +176,8 @@ impl Store {
             let ours: Value = parse_json(&self.path, &key, "config", &ours)?;
             let agree = match (theirs.as_object(), ours.as_object()) {
                 (Some(a), Some(b)) => a.iter().all(|(k, v)| {
-                    !reads_key(&method, &env, k) || b.get(k).is_none_or(|w| same_value(v, w))
+                    !self.catalog.reads_key(&method, &env, k)
+                        || b.get(k).is_none_or(|w| same_value(v, w))
                 }),
                 _ => theirs == ours,
             };

@@ -3,10 +3,12 @@
 //! Opening never drops or rewrites stored rows; the schema is created if missing and its
 //! version checked. Timestamps are UTC ISO-8601 text written by SQLite itself.
 
+use crate::catalog::Catalog;
 use crate::train::TrainSummary;
 use rusqlite::{Connection, TransactionBehavior, params};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -228,6 +230,8 @@ pub struct ProbeRow {
 pub struct Store {
     conn: Connection,
     path: PathBuf,
+    /// The catalog its jobs are read against: rekeying them, comparing shards' configs.
+    catalog: Arc<Catalog>,
 }
 
 /// How long a statement waits for another connection's lock: SQLite's busy handler, and the
@@ -274,8 +278,9 @@ fn is_busy(error: &rusqlite::Error) -> bool {
 }
 
 impl Store {
-    /// Opens (creating if needed) the database at `path`, in WAL mode.
-    pub fn open(path: &Path) -> Result<Self, StoreError> {
+    /// Opens (creating if needed) the database at `path`, in WAL mode, its jobs read against
+    /// `catalog` (a database stored under an older key scheme is rekeyed by it).
+    pub fn open(path: &Path, catalog: &Arc<Catalog>) -> Result<Self, StoreError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| StoreError::Folder {
                 path: path.to_path_buf(),
@@ -335,7 +340,7 @@ impl Store {
             tx.pragma_update(None, "user_version", SCHEMA_VERSION)
                 .map_err(sql)?;
         }
-        let rekeyed = rekey::to_current_scheme(&tx, path)?;
+        let rekeyed = rekey::to_current_scheme(&tx, path, catalog)?;
         // Committed by hand, so that a busy COMMIT can be retried; dropping `tx` afterwards
         // finds no transaction open and rolls nothing back.
         retry_busy(path, "COMMIT", || tx.execute_batch("COMMIT")).map_err(sql)?;
@@ -344,7 +349,13 @@ impl Store {
         Ok(Self {
             conn,
             path: path.to_path_buf(),
+            catalog: catalog.clone(),
         })
+    }
+
+    /// The catalog this database's jobs are read against.
+    pub fn catalog(&self) -> &Arc<Catalog> {
+        &self.catalog
     }
 
     /// Records a sweep file as run: its name, description, path and text (the latest run's).

@@ -5,7 +5,7 @@
 //!
 //! - A job keeps its key where this savo cannot tell what it computed: its stored key is not
 //!   the one its config gives under the old scheme (a key of an earlier `DEFAULTS_VERSION`),
-//!   or its method or task is not registered here, or its config no longer reads as one. In
+//!   or its method or task is not in this program's catalog, or its config no longer reads as one. In
 //!   the last two cases the database stays at the old scheme, so that a savo that knows them
 //!   (a program that registers its own methods) rekeys them when it opens it.
 //! - Jobs that the new scheme finds the same (stored twice, under keys that differed only in
@@ -22,11 +22,13 @@
 //! after it.
 
 use super::StoreError;
+use crate::catalog::Catalog;
 use crate::checkpoint;
 use crate::train::{JobSpec, KEY_SCHEME};
 use rusqlite::{OptionalExtension, Transaction, params};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// The tables that name a job by its key, `jobs` first.
 const KEYED_TABLES: [&str; 7] = [
@@ -108,6 +110,7 @@ impl Rekeyed {
 pub(super) fn to_current_scheme(
     tx: &Transaction,
     path: &Path,
+    catalog: &Arc<Catalog>,
 ) -> Result<Option<Rekeyed>, StoreError> {
     let sql = |source| StoreError::Sqlite {
         path: path.to_path_buf(),
@@ -148,7 +151,7 @@ pub(super) fn to_current_scheme(
             ..Rekeyed::default()
         }));
     }
-    let mut plan = plan(tx, from_scheme).map_err(sql)?;
+    let mut plan = plan(tx, from_scheme, catalog).map_err(sql)?;
     apply(tx, &plan).map_err(sql)?;
     plan.moved_checkpoints = copy_checkpoints(path, &plan.renamed);
     if plan.waiting.is_none() {
@@ -183,7 +186,7 @@ enum Unread {
 
 /// The new key of every stored job whose key the current scheme changes, the twins among them,
 /// and why the others keep theirs.
-fn plan(tx: &Transaction, from_scheme: u32) -> rusqlite::Result<Rekeyed> {
+fn plan(tx: &Transaction, from_scheme: u32, catalog: &Arc<Catalog>) -> rusqlite::Result<Rekeyed> {
     let mut statement = tx.prepare(
         "SELECT job_key, method, env, seed, config FROM jobs ORDER BY status != 'done', rowid",
     )?;
@@ -193,7 +196,7 @@ fn plan(tx: &Transaction, from_scheme: u32) -> rusqlite::Result<Rekeyed> {
         let now = serde_json::from_str(&config)
             .map_err(|e| Unread::Unknown(format!("its stored config is not JSON ({e})")))
             .and_then(|config| {
-                JobSpec::stored(&method, &env, seed as u64, &config).map_err(|e| {
+                JobSpec::stored(catalog, &method, &env, seed as u64, &config).map_err(|e| {
                     Unread::Unknown(format!("it cannot be read as a job of this savo ({e})"))
                 })
             })

@@ -11,14 +11,21 @@ fn claim(worker: &str) -> Claim {
 }
 
 fn job(seed: u64) -> JobSpec {
-    JobSpec::resolve("td3", "pendulum", seed, &Map::new()).unwrap()
+    JobSpec::resolve(
+        &crate::catalog::Catalog::builtin(),
+        "td3",
+        "pendulum",
+        seed,
+        &Map::new(),
+    )
+    .unwrap()
 }
 
 #[test]
 fn round_trips_jobs_evals_and_outcomes() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("sub/results.sqlite");
-    let mut store = Store::open(&path).unwrap();
+    let mut store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let jobs = [job(0), job(1)];
     store.register("s", &jobs).unwrap();
     store.register("s", &jobs).unwrap();
@@ -75,7 +82,7 @@ fn round_trips_jobs_evals_and_outcomes() {
         .unwrap();
     drop(store);
 
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let statuses = store.statuses(&keys).unwrap();
     assert_eq!(statuses[&keys[0]], Status::Done);
     assert_eq!(statuses[&keys[1]], Status::Failed);
@@ -129,7 +136,11 @@ fn round_trips_jobs_evals_and_outcomes() {
 #[test]
 fn a_claim_resuming_from_a_checkpoint_keeps_the_rows_up_to_its_step() {
     let dir = tempfile::tempdir().unwrap();
-    let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+    let mut store = Store::open(
+        &dir.path().join("r.sqlite"),
+        &crate::catalog::Catalog::builtin(),
+    )
+    .unwrap();
     let j = job(0);
     store.register("s", std::slice::from_ref(&j)).unwrap();
     store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
@@ -175,7 +186,7 @@ fn a_claim_resuming_from_a_checkpoint_keeps_the_rows_up_to_its_step() {
 fn a_version_5_database_gets_the_resumed_from_column() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("r.sqlite");
-    let mut store = Store::open(&path).unwrap();
+    let mut store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let j = job(0);
     store.register("s", std::slice::from_ref(&j)).unwrap();
     store.claim(&j.key(), &claim("a"), 60.0, None).unwrap();
@@ -189,7 +200,7 @@ fn a_version_5_database_gets_the_resumed_from_column() {
         )
         .unwrap();
     drop(store);
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let (attempts, resumed): (i64, Option<i64>) = store
         .conn
         .query_row(
@@ -204,7 +215,11 @@ fn a_version_5_database_gets_the_resumed_from_column() {
 #[test]
 fn claims_are_exclusive_until_the_lease_runs_out() {
     let dir = tempfile::tempdir().unwrap();
-    let mut store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+    let mut store = Store::open(
+        &dir.path().join("r.sqlite"),
+        &crate::catalog::Catalog::builtin(),
+    )
+    .unwrap();
     let j = job(0);
     store.register("s", std::slice::from_ref(&j)).unwrap();
     assert_eq!(
@@ -327,7 +342,7 @@ fn upgrades_a_version_1_database_in_place() {
         )
         .unwrap();
     }
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let version: String = store
         .conn
         .query_row(
@@ -365,7 +380,8 @@ fn upgrades_a_version_1_database_in_place() {
         "the view is back (the job is pending)"
     );
     drop(store);
-    let store = Store::open(&path).expect("an upgraded database opens again");
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin())
+        .expect("an upgraded database opens again");
     store
         .conn
         .execute_batch(
@@ -387,7 +403,7 @@ fn upgrades_a_version_1_database_in_place() {
 fn refuses_a_newer_schema_without_touching_it() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("r.sqlite");
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     store
         .conn
         .execute(
@@ -396,7 +412,9 @@ fn refuses_a_newer_schema_without_touching_it() {
         )
         .unwrap();
     drop(store);
-    let err = Store::open(&path).err().unwrap();
+    let err = Store::open(&path, &crate::catalog::Catalog::builtin())
+        .err()
+        .unwrap();
     assert!(err.to_string().contains("schema version 99"), "{err}");
 }
 
@@ -423,7 +441,7 @@ fn eight_processes_opening_a_new_database_at_once_never_find_it_locked() {
         while now_micros() < at {
             std::hint::spin_loop();
         }
-        if let Err(e) = Store::open(Path::new(&path)) {
+        if let Err(e) = Store::open(Path::new(&path), &crate::catalog::Catalog::builtin()) {
             let code = match &e {
                 StoreError::Sqlite { source, .. } => source.sqlite_error().map(|c| c.extended_code),
                 _ => None,
@@ -495,20 +513,20 @@ fn a_stored_config_that_is_not_json_is_an_error_naming_the_job() {
     let j = job(0);
     let key = j.key();
     for path in [&main, &shard] {
-        let mut store = Store::open(path).unwrap();
+        let mut store = Store::open(path, &crate::catalog::Catalog::builtin()).unwrap();
         store.register("s", std::slice::from_ref(&j)).unwrap();
         store
             .conn
             .execute("UPDATE jobs SET status = 'done'", [])
             .unwrap();
     }
-    Store::open(&shard)
+    Store::open(&shard, &crate::catalog::Catalog::builtin())
         .unwrap()
         .conn
         .execute("UPDATE jobs SET config = '{\"gamma\": 0.9' ", [])
         .unwrap();
     // Merging the shard in names the shard's job and keeps the main database as it was.
-    let mut store = Store::open(&main).unwrap();
+    let mut store = Store::open(&main, &crate::catalog::Catalog::builtin()).unwrap();
     let before = store.done_jobs(None).unwrap();
     let err = store.merge(&shard).unwrap_err();
     assert!(
@@ -564,6 +582,7 @@ fn overrides(pairs: &[(&str, serde_json::Value)]) -> Map<String, serde_json::Val
 /// A td3 job with SAVO's `summary_lr` set: a key it does not read, in its scheme-1 key only.
 fn td3_with_summary_lr(summary_lr: f64) -> JobSpec {
     JobSpec::resolve(
+        &crate::catalog::Catalog::builtin(),
         "td3",
         "pendulum",
         0,
@@ -590,6 +609,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
     // summary_lr is SAVO's, not td3's: it was in td3's scheme-1 key, not in its scheme-2 one.
     let td3 = td3_with_summary_lr(1e-3);
     let savo = JobSpec::resolve(
+        &crate::catalog::Catalog::builtin(),
         "savo",
         "pendulum",
         0,
@@ -603,7 +623,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
         "savo reads every key it sets"
     );
     {
-        let mut store = Store::open(&path).unwrap();
+        let mut store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
         store.register("s", &[td3.clone(), savo.clone()]).unwrap();
         store.claim(&td3.key(), &claim("w"), 60.0, None).unwrap();
         let record = EvalRecord {
@@ -628,7 +648,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
     })
     .unwrap();
     std::fs::write(&old_checkpoint, bytes).unwrap();
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let moved =
         crate::checkpoint::Checkpoint::read(&crate::checkpoint::path_of(&checkpoints, &td3.key()))
             .unwrap()
@@ -671,7 +691,7 @@ fn a_scheme_1_database_is_rekeyed_in_place_once_its_old_keys_kept() {
     }
     drop(store);
     // Once: a database under the current scheme is left as it is.
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let renames: i64 = store
         .conn
         .query_row("SELECT COUNT(*) FROM job_key_renames", [], |r| r.get(0))
@@ -686,7 +706,7 @@ fn of_two_stored_jobs_that_rekey_to_one_key_one_takes_it_and_the_other_its_sweep
     let (a, b) = (td3_with_summary_lr(1e-3), td3_with_summary_lr(2e-3));
     assert_eq!(a.key(), b.key(), "the same computation now");
     {
-        let mut store = Store::open(&path).unwrap();
+        let mut store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
         store.register("s", std::slice::from_ref(&a)).unwrap();
         as_scheme_1(&store, std::slice::from_ref(&a));
         // The second stored under its own scheme-1 key beside the first, in the same sweep.
@@ -702,7 +722,7 @@ fn of_two_stored_jobs_that_rekey_to_one_key_one_takes_it_and_the_other_its_sweep
             ))
             .unwrap();
     }
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     let rows = |sql: &str| -> Vec<String> {
         store
             .conn
@@ -742,7 +762,7 @@ fn a_database_with_a_job_running_is_rekeyed_once_it_stops() {
     let path = dir.path().join("running.sqlite");
     let td3 = td3_with_summary_lr(1e-3);
     {
-        let mut store = Store::open(&path).unwrap();
+        let mut store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
         store.register("s", std::slice::from_ref(&td3)).unwrap();
         store.claim(&td3.key(), &claim("w"), 60.0, None).unwrap();
         as_scheme_1(&store, std::slice::from_ref(&td3));
@@ -753,7 +773,7 @@ fn a_database_with_a_job_running_is_rekeyed_once_it_stops() {
             .query_row("SELECT job_key FROM jobs", [], |r| r.get(0))
             .unwrap()
     };
-    let store = Store::open(&path).unwrap();
+    let store = Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap();
     assert_eq!(
         key(&store),
         td3.key_under(1),
@@ -762,5 +782,8 @@ fn a_database_with_a_job_running_is_rekeyed_once_it_stops() {
     // Its run is gone: the heartbeat is older than the lease.
     runs_gone(&store);
     drop(store);
-    assert_eq!(key(&Store::open(&path).unwrap()), td3.key());
+    assert_eq!(
+        key(&Store::open(&path, &crate::catalog::Catalog::builtin()).unwrap()),
+        td3.key()
+    );
 }

@@ -3,8 +3,7 @@
 //! stepping, gradient updates, single-copy evaluation steps), and each job's budget is priced
 //! at those rates. Evaluation is priced at full-length episodes, an upper bound.
 
-use crate::agent::{self, Acting, AgentContext};
-use crate::env;
+use crate::agent::{Acting, AgentContext};
 use crate::list_eval::Reselect;
 use crate::nn::{Compute, DeviceKind};
 use crate::replay::ReplayBuffer;
@@ -32,7 +31,7 @@ impl Work {
         let c = &job.config;
         let learning = c.total_steps.saturating_sub(c.warmup_steps);
         let evaluations = c.total_steps / c.eval_every + 2;
-        let limit = (env::lookup(&job.env)?.episode_limit)(c) as u64;
+        let limit = (job.catalog.task(&job.env)?.episode_limit)(c) as u64;
         Ok(Self {
             transitions: c.total_steps,
             updates: learning / c.update_every * c.updates_per_phase as u64,
@@ -87,7 +86,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
         .clone()
         .with(|c| c.buffer_size = 4 * c.batch_size.max(1024))?;
     let compute = Compute::new(DeviceKind::Flex)?;
-    let mut env = env::make(&job.env, &config, config.num_envs)?;
+    let mut env = job.catalog.env(&job.env, &config, config.num_envs)?;
     let (obs_dim, act_dim) = (env.observation_space().dim(), env.action_space().dim());
     let context = |compute: Compute| AgentContext {
         config: &config,
@@ -97,7 +96,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
         seed: 0,
         action_set: env.action_set(),
     };
-    let mut agent = agent::make(&job.method, context(compute))?;
+    let mut agent = job.catalog.agent(&job.method, context(compute))?;
     let extras = agent.replay_extras();
     let mut replay = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, extras);
     let n = config.num_envs;
@@ -128,7 +127,7 @@ pub fn measure(job: &JobSpec, seconds: f64) -> Result<Rates> {
     }
     let update = started.elapsed().as_secs_f64() / updates as f64;
 
-    let mut single = env::make(&job.env, &config, 1)?;
+    let mut single = job.catalog.env(&job.env, &config, 1)?;
     let mut obs = single.reset(1);
     let mut one_action = vec![0.0f32; act_dim];
     let (started, mut steps) = (Instant::now(), 0usize);
@@ -236,7 +235,14 @@ mod tests {
         ] {
             overrides.insert(k.into(), v);
         }
-        let job = JobSpec::resolve("savo", "pendulum", 0, &overrides).unwrap();
+        let job = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "savo",
+            "pendulum",
+            0,
+            &overrides,
+        )
+        .unwrap();
         let work = Work::of(&job).unwrap();
         // 1000 learning transitions, a phase of 5 every 10; evaluations at 0, 1000, 2000 (+1
         // slack), 2 episodes of 200 steps, each of the list and of actor 0 alone.
@@ -246,7 +252,14 @@ mod tests {
         assert!(rates.transition > 0.0 && rates.update > rates.transition);
         // The list, min(Q1, Q2)'s pick from it, actor 0 alone and the two link ablations.
         assert_eq!(rates.eval_rules, 5);
-        let other_seed = JobSpec::resolve("savo", "pendulum", 7, &overrides).unwrap();
+        let other_seed = JobSpec::resolve(
+            &crate::catalog::Catalog::builtin(),
+            "savo",
+            "pendulum",
+            7,
+            &overrides,
+        )
+        .unwrap();
         let jobs = [job, other_seed];
         assert_eq!(
             estimate(&jobs, &BTreeMap::new()),

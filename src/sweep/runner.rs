@@ -17,6 +17,7 @@
 //! checkpoint and keeps the rows up to its step: the claim deletes only those after it.
 
 use crate::agent::QProbe;
+use crate::catalog::Catalog;
 use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::memory::JobMemory;
 use crate::nn::DeviceKind;
@@ -221,21 +222,26 @@ impl Recorder for ChannelRecorder<'_> {
 
 /// Runs every job of `sweep` not already done.
 pub fn run_sweep(sweep: &Sweep, options: &RunOptions) -> Result<RunReport> {
-    Store::open(&options.db)?.record_sweep(
+    Store::open(&options.db, &sweep.catalog)?.record_sweep(
         &sweep.name,
         sweep.description.as_deref(),
         &sweep.file,
         &sweep.text,
     )?;
     let device = options.device;
-    run_jobs(&sweep.name, &sweep.jobs, options, move |job, recorder| {
-        Ok(train(job, device, recorder)?)
-    })
+    run_jobs(
+        &sweep.catalog,
+        &sweep.name,
+        &sweep.jobs,
+        options,
+        move |job, recorder| Ok(train(job, device, recorder)?),
+    )
 }
 
 /// Runs every job of `jobs` not already done in the database, with `execute` doing the work
 /// (the trainer, or a stand-in in tests).
 pub fn run_jobs<F>(
+    catalog: &Arc<Catalog>,
     sweep: &str,
     jobs: &[JobSpec],
     options: &RunOptions,
@@ -244,7 +250,7 @@ pub fn run_jobs<F>(
 where
     F: Fn(&JobSpec, &mut dyn Recorder) -> Result<Trained> + Sync,
 {
-    let mut store = Store::open(&options.db)?;
+    let mut store = Store::open(&options.db, catalog)?;
     store.register(sweep, jobs)?;
     let keys: Vec<String> = jobs.iter().map(JobSpec::key).collect();
     let todo = to_run(&mut store, jobs, &keys, options)?;
@@ -274,7 +280,7 @@ where
         options,
         claim: &claim,
         checkpoints: checkpoint::dir_of(&options.db),
-        claims: Mutex::new(Store::open(&options.db)?),
+        claims: Mutex::new(Store::open(&options.db, catalog)?),
         tx,
         live: LiveSteps::default(),
         writer_failed: Arc::default(),
@@ -320,16 +326,22 @@ where
         .map_err(|_| anyhow::anyhow!("the database writer panicked"))?;
     if let Err(e) = written {
         return Err(give_back(
-            &options.db,
+            (&options.db, catalog),
             &claim.worker,
             e.into(),
             options.lease_seconds,
         ));
     }
     // A claim that could not be written (the writer itself may have had nothing to write).
-    let outcomes =
-        outcomes.map_err(|e| give_back(&options.db, &claim.worker, e, options.lease_seconds))?;
-    report.elsewhere_lease_left = lease_left(options, &outcomes)?;
+    let outcomes = outcomes.map_err(|e| {
+        give_back(
+            (&options.db, catalog),
+            &claim.worker,
+            e,
+            options.lease_seconds,
+        )
+    })?;
+    report.elsewhere_lease_left = lease_left(catalog, options, &outcomes)?;
     report.count(outcomes);
     Ok(report)
 }
@@ -558,7 +570,11 @@ where
 
 /// The most seconds left of the leases of the jobs another run held, were that run to have
 /// died.
-fn lease_left(options: &RunOptions, outcomes: &[(String, Ended)]) -> Result<Option<f64>> {
+fn lease_left(
+    catalog: &Arc<Catalog>,
+    options: &RunOptions,
+    outcomes: &[(String, Ended)],
+) -> Result<Option<f64>> {
     let elsewhere: Vec<&String> = outcomes
         .iter()
         .filter(|(_, e)| matches!(e, Ended::Elsewhere))
@@ -567,7 +583,7 @@ fn lease_left(options: &RunOptions, outcomes: &[(String, Ended)]) -> Result<Opti
     if elsewhere.is_empty() {
         return Ok(None);
     }
-    Ok(Store::open(&options.db)?
+    Ok(Store::open(&options.db, catalog)?
         .running(None)?
         .iter()
         .filter(|r| elsewhere.contains(&&r.job_key))
@@ -604,8 +620,13 @@ fn lock<T>(mutex: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 /// After the run failed with `error` (a write to a full disk, say; the jobs have stopped): gives
 /// the jobs it holds back where the database still takes it, and says what is left.
-fn give_back(db: &Path, worker: &str, error: anyhow::Error, lease: f64) -> anyhow::Error {
-    let released = Store::open(db).and_then(|mut store| store.release(worker));
+fn give_back(
+    (db, catalog): (&Path, &Arc<Catalog>),
+    worker: &str,
+    error: anyhow::Error,
+    lease: f64,
+) -> anyhow::Error {
+    let released = Store::open(db, catalog).and_then(|mut store| store.release(worker));
     match released {
         Ok(n) => anyhow::anyhow!(
             "the run could not go on: {error:#}. It stopped its jobs and gave {n} of them \

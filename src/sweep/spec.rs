@@ -22,9 +22,8 @@
 //! Keys whose value is itself a list (`actor_hidden = [64, 64]`) form an axis from a list of
 //! lists. Every error names the file, line, column and key.
 
-use crate::agent;
-use crate::config::same_value;
-use crate::env;
+use crate::catalog::Catalog;
+use crate::config::{Schema, same_value};
 use crate::train::{JobSpec, ResolveError};
 use serde::Deserialize;
 use serde_json::{Map, Value};
@@ -32,6 +31,7 @@ use std::collections::{BTreeMap, HashSet};
 use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use toml::Spanned;
 
 /// An error in a sweep file, located where it is known.
@@ -67,6 +67,8 @@ pub struct Sweep {
     pub jobs: Vec<JobSpec>,
     /// Things that are allowed but probably unintended (an exclude rule that matches nothing).
     pub warnings: Vec<String>,
+    /// The catalog the file was read against, which every job carries too.
+    pub catalog: Arc<Catalog>,
 }
 
 type Params = BTreeMap<Spanned<String>, Spanned<toml::Value>>;
@@ -119,6 +121,7 @@ struct Block {
 const JOB_FIELDS: [&str; 3] = ["method", "env", "seed"];
 
 struct Parser<'a> {
+    catalog: &'a Arc<Catalog>,
     file: &'a Path,
     text: &'a str,
 }
@@ -151,7 +154,9 @@ impl Parser<'_> {
                     format!("`{name}` cannot be set in [{table}]; use [sweep] or [[include]]"),
                 ));
             }
-            let list_valued = crate::catalog::schema()
+            let list_valued = self
+                .catalog
+                .schema()
                 .list_valued(name)
                 .map_err(|e| self.error(Some(key.span()), format!("in [{table}]: {e}")))?;
             axes.insert(
@@ -187,7 +192,8 @@ impl Parser<'_> {
             ));
         }
         for v in &values {
-            crate::catalog::schema()
+            self.catalog
+                .schema()
                 .check_value(key, v)
                 .map_err(|e| self.error(Some(value.span()), format!("in [{table}]: {e}")))?;
         }
@@ -321,7 +327,7 @@ impl Sweep {
         for job in &mut self.jobs {
             let mut overrides = job.config.to_map();
             overrides.extend(set.clone());
-            *job = JobSpec::resolve(&job.method, &job.env, job.seed, &overrides)
+            *job = JobSpec::resolve(&self.catalog, &job.method, &job.env, job.seed, &overrides)
                 .map_err(|e| anyhow::anyhow!("--set: {e}"))?;
         }
         Ok(self)
@@ -332,7 +338,8 @@ impl Sweep {
     pub fn filtered(mut self, filter: &[(String, Value)]) -> anyhow::Result<Self> {
         for (key, _) in filter {
             if !JOB_FIELDS.contains(&key.as_str()) {
-                crate::catalog::schema()
+                self.catalog
+                    .schema()
                     .list_valued(key)
                     .map_err(|e| anyhow::anyhow!("--filter: {e}"))?;
             }
@@ -386,16 +393,17 @@ impl Sweep {
     }
 }
 
-pub fn load(path: &Path) -> Result<Sweep, SpecError> {
+pub fn load(catalog: &Arc<Catalog>, path: &Path) -> Result<Sweep, SpecError> {
     let text = std::fs::read_to_string(path).map_err(|e| SpecError {
         file: path.to_path_buf(),
         location: None,
         message: format!("cannot read sweep file: {e}"),
     })?;
-    parse(&text, path)
+    parse(catalog, &text, path)
 }
 
-/// Parses and expands sweep `text`; `file` names it in errors.
+/// Parses and expands sweep `text` against `catalog`'s methods, tasks and keys; `file` names it
+/// in errors.
 ///
 /// ```
 /// let text = r#"
@@ -407,13 +415,19 @@ pub fn load(path: &Path) -> Result<Sweep, SpecError> {
 /// [defaults]
 /// gamma = [0.9, 0.99]
 /// "#;
-/// let sweep = savo::sweep::parse(text, std::path::Path::new("demo.toml")).unwrap();
+/// let catalog = savo::catalog::Catalog::builtin();
+/// let sweep = savo::sweep::parse(&catalog, text, "demo.toml".as_ref()).unwrap();
 /// assert_eq!(sweep.jobs.len(), 4);
-/// let err = savo::sweep::parse(&text.replace("gamma", "gama"), "demo.toml".as_ref()).unwrap_err();
+/// let typo = text.replace("gamma", "gama");
+/// let err = savo::sweep::parse(&catalog, &typo, "demo.toml".as_ref()).unwrap_err();
 /// assert!(err.to_string().starts_with("demo.toml:8:1: in [defaults]: unknown hyperparameter `gama`"));
 /// ```
-pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
-    let p = Parser { file, text };
+pub fn parse(catalog: &Arc<Catalog>, text: &str, file: &Path) -> Result<Sweep, SpecError> {
+    let p = Parser {
+        catalog,
+        file,
+        text,
+    };
     let raw: RawFile =
         toml::from_str(text).map_err(|e| p.error(e.span(), e.message().trim().to_string()))?;
     let header = &raw.sweep;
@@ -439,6 +453,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Sweep, SpecError> {
         text: text.to_string(),
         jobs: expanded.jobs,
         warnings,
+        catalog: catalog.clone(),
     })
 }
 
@@ -456,8 +471,8 @@ impl Parser<'_> {
     /// axes: `[defaults]`, then `[env.X]`, then `[method.X]`, then the include's own keys.
     fn blocks(&self, raw: &RawFile) -> Result<Vec<Block>, SpecError> {
         let header = &raw.sweep;
-        let methods = self.names(&header.methods, "methods", &agent::names())?;
-        let envs = self.names(&header.envs, "envs", &env::names())?;
+        let methods = self.names(&header.methods, "methods", &self.catalog.methods().names())?;
+        let envs = self.names(&header.envs, "envs", &self.catalog.tasks().names())?;
         let seeds = self.seeds(&header.seeds, "seeds")?;
         let defaults = self.axes(&raw.defaults, "defaults", false)?;
         // [method.X] and [env.X] tables apply wherever X runs: the grid's lists and the includes.
@@ -466,10 +481,16 @@ impl Parser<'_> {
         for entry in &raw.include {
             for (key, value) in entry {
                 match key.get_ref().as_str() {
-                    "method" => {
-                        method_names.extend(self.strings(value, "method", &agent::names())?)
-                    }
-                    "env" => env_names.extend(self.strings(value, "env", &env::names())?),
+                    "method" => method_names.extend(self.strings(
+                        value,
+                        "method",
+                        &self.catalog.methods().names(),
+                    )?),
+                    "env" => env_names.extend(self.strings(
+                        value,
+                        "env",
+                        &self.catalog.tasks().names(),
+                    )?),
                     _ => {}
                 }
             }
@@ -511,8 +532,8 @@ impl Parser<'_> {
                 Some(s) => self.seeds(s, "seed")?,
                 None => seeds.clone(),
             };
-            for method in self.strings(m, "method", &agent::names())? {
-                for env in self.strings(e, "env", &env::names())? {
+            for method in self.strings(m, "method", &self.catalog.methods().names())? {
+                for env in self.strings(e, "env", &self.catalog.tasks().names())? {
                     let mut axes = axes_of(&method, &env);
                     axes.extend(include_axes.clone());
                     blocks.push(Block {
@@ -551,8 +572,9 @@ impl Parser<'_> {
                     }
                     let overrides: Map<String, Value> =
                         combo.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-                    let job = JobSpec::resolve(&block.method, &block.env, seed, &overrides)
-                        .map_err(|err| self.job_error(&err, &block, &combo, seed))?;
+                    let job =
+                        JobSpec::resolve(self.catalog, &block.method, &block.env, seed, &overrides)
+                            .map_err(|err| self.job_error(&err, &block, &combo, seed))?;
                     let matched: Vec<usize> = (0..rules.len())
                         .filter(|i| rules[*i].matches(&job))
                         .collect();
@@ -562,7 +584,7 @@ impl Parser<'_> {
                     if matched.is_empty() && keys.insert(job.key()) {
                         let unset = job.config.list_len == 1
                             && !overrides.contains_key("list_len")
-                            && agent::reads_key(&job.method, &job.env, "list_len");
+                            && self.catalog.reads_key(&job.method, &job.env, "list_len");
                         if unset && !out.list_len_unset.contains(&job.method) {
                             out.list_len_unset.push(job.method.clone());
                         }
@@ -703,8 +725,10 @@ fn exclude_rule(p: &Parser, entry: &Params) -> Result<ExcludeRule, SpecError> {
     };
     for (key, value) in entry {
         match key.get_ref().as_str() {
-            "method" => rule.methods = Some(p.strings(value, "method", &agent::names())?),
-            "env" => rule.envs = Some(p.strings(value, "env", &env::names())?),
+            "method" => {
+                rule.methods = Some(p.strings(value, "method", &p.catalog.methods().names())?)
+            }
+            "env" => rule.envs = Some(p.strings(value, "env", &p.catalog.tasks().names())?),
             "seed" => {
                 rule.seeds = Some(match value.get_ref() {
                     toml::Value::Integer(i) if *i >= 0 => vec![*i as u64],
@@ -712,11 +736,16 @@ fn exclude_rule(p: &Parser, entry: &Params) -> Result<ExcludeRule, SpecError> {
                 })
             }
             name => {
-                let list_valued = crate::catalog::schema()
+                let schema = p.catalog.schema();
+                let list_valued = schema
                     .list_valued(name)
                     .map_err(|e| p.error(Some(key.span()), format!("in [[exclude]]: {e}")))?;
                 let axis = p.axis(name, value, list_valued, "exclude")?;
-                let canonical = axis.values.iter().map(|v| canonical(name, v)).collect();
+                let canonical = axis
+                    .values
+                    .iter()
+                    .map(|v| canonical(schema, name, v))
+                    .collect();
                 rule.params.push((name.to_string(), canonical));
             }
         }
@@ -725,10 +754,10 @@ fn exclude_rule(p: &Parser, entry: &Params) -> Result<ExcludeRule, SpecError> {
 }
 
 /// The value a resolved config stores for `key` = `value` (e.g. 3 becomes 3.0 for a float key).
-fn canonical(key: &str, value: &Value) -> Value {
+fn canonical(schema: &Schema, key: &str, value: &Value) -> Value {
     let mut map = Map::new();
     map.insert(key.to_string(), value.clone());
-    crate::catalog::schema()
+    schema
         .resolve(&map)
         .map(|c| c.to_map()[key].clone())
         .unwrap_or_else(|_| value.clone())

@@ -2,6 +2,7 @@
 //! `compare --json`) and print (`status`, `show`, `compare`): the command line only chooses
 //! between the two.
 
+use crate::catalog::Catalog;
 use crate::checkpoint::{self, Checkpoint};
 use crate::store::{FailedJob, JobRow, RunningJob, Status, Store, StoredEval, StoredNumbers};
 use crate::sweep::holder;
@@ -10,6 +11,7 @@ use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::Path;
+use std::sync::Arc;
 
 /// Jobs by status, the running ones with their progress, and the failures with their errors.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -40,8 +42,8 @@ pub struct RunningProgress {
 
 impl StatusReport {
     /// The report for the database at `db`, for one sweep's jobs or all.
-    pub fn of(db: &Path, sweep: Option<&str>) -> Result<Self> {
-        let store = open(db)?;
+    pub fn of(catalog: &Arc<Catalog>, db: &Path, sweep: Option<&str>) -> Result<Self> {
+        let store = open(catalog, db)?;
         let counts = store.summary(sweep)?;
         let checkpoints = checkpoint::dir_of(db);
         let pending_with_checkpoint = {
@@ -146,8 +148,8 @@ pub struct JobReport {
 
 impl JobReport {
     /// Job `key` of the database at `db`, or the job a rekeying gave the key `key` had.
-    pub fn of(db: &Path, key: &str) -> Result<Self> {
-        let store = open(db)?;
+    pub fn of(catalog: &Arc<Catalog>, db: &Path, key: &str) -> Result<Self> {
+        let store = open(catalog, db)?;
         let key = match store.job(key)? {
             Some(_) => key.to_string(),
             None => store.renamed(key)?.unwrap_or_else(|| key.to_string()),
@@ -231,8 +233,11 @@ pub struct CompareReport {
 }
 
 impl CompareReport {
-    pub fn of(db: &Path, other: &Path) -> Result<Self> {
-        let (a, b) = (open(db)?.done_numbers()?, open(other)?.done_numbers()?);
+    pub fn of(catalog: &Arc<Catalog>, db: &Path, other: &Path) -> Result<Self> {
+        let (a, b) = (
+            open(catalog, db)?.done_numbers()?,
+            open(catalog, other)?.done_numbers()?,
+        );
         let label = |key: &str, n: &StoredNumbers| format!("{key} ({} on {})", n.method, n.env);
         let only = |x: &BTreeMap<String, StoredNumbers>, y: &BTreeMap<String, StoredNumbers>| {
             x.iter()
@@ -326,11 +331,11 @@ impl fmt::Display for CompareReport {
 }
 
 /// The store at `db`, which must exist: a report never creates a database.
-fn open(db: &Path) -> Result<Store> {
+fn open(catalog: &Arc<Catalog>, db: &Path) -> Result<Store> {
     if !db.exists() {
         bail!("no database at {}", db.display());
     }
-    Ok(Store::open(db)?)
+    Ok(Store::open(db, catalog)?)
 }
 
 /// `seconds` as h:mm:ss.
@@ -347,16 +352,17 @@ mod tests {
     fn a_missing_database_or_job_is_named_and_an_empty_one_reports_nothing() {
         let dir = tempfile::tempdir().unwrap();
         let db = dir.path().join("r.sqlite");
-        let err = JobReport::of(&db, "abc").unwrap_err().to_string();
+        let catalog = Catalog::builtin();
+        let err = JobReport::of(&catalog, &db, "abc").unwrap_err().to_string();
         assert!(
             err.contains("no database") && err.contains("r.sqlite"),
             "{err}"
         );
         assert!(!db.exists(), "a report created the database");
-        Store::open(&db).unwrap();
-        let err = JobReport::of(&db, "abc").unwrap_err().to_string();
+        Store::open(&db, &catalog).unwrap();
+        let err = JobReport::of(&catalog, &db, "abc").unwrap_err().to_string();
         assert!(err.contains("`abc`"), "{err}");
-        let report = StatusReport::of(&db, None).unwrap();
+        let report = StatusReport::of(&catalog, &db, None).unwrap();
         assert_eq!((report.total, report.failed.len()), (0, 0));
         let json = serde_json::to_value(&report).unwrap();
         assert_eq!(json["total"], 0);

@@ -3,7 +3,8 @@
 #![allow(dead_code)] // each test binary uses its own share of them
 
 use rusqlite::Connection;
-use savo::agent::{self, Agent, AgentContext, AgentError, QProbe};
+use savo::agent::{Agent, AgentContext, AgentError, QProbe};
+use savo::catalog::Catalog;
 use savo::checkpoint::{Checkpoint, CheckpointError};
 use savo::config::Checked;
 use savo::env::ActionSet;
@@ -262,7 +263,7 @@ pub fn agent_on(
     set: Option<Arc<ActionSet>>,
     device: DeviceKind,
 ) -> Result<Box<dyn Agent>, AgentError> {
-    agent::make(
+    Catalog::builtin().agent(
         method,
         AgentContext {
             config,

@@ -204,6 +204,8 @@ struct Draws<'a> {
     /// `init_add_scope = "all"`: actor 0 and Q_0 draw from a stream of their own, so that
     /// the successive modules keep the draws of the default scope.
     add_first: Option<ChaCha8Rng>,
+    /// `init_add`: the successive modules are perturbed copies of the first ones.
+    init_add: bool,
     seed: u64,
 }
 
@@ -219,6 +221,7 @@ impl<'a> Draws<'a> {
             init: stream(seed, Stream::Init),
             orthogonal: orthogonal_init(config, seed),
             add_first: add_all.then(|| stream(seed, Stream::InitAddFirst)),
+            init_add: init_add.init_add,
             seed,
         }
     }
@@ -277,7 +280,7 @@ impl<'a> Draws<'a> {
             Some(noise) => actor0.perturb_weights(0.5, noise),
             None => actor0,
         };
-        if !InitAddParams::of(self.config).init_add {
+        if !self.init_add {
             return (actor0, actors, critics);
         }
         let mut noise = stream(self.seed, Stream::InitAdd);

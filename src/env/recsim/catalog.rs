@@ -42,7 +42,7 @@ params! {
 }
 
 /// The items of one simulator: what users respond to and what the agent sees.
-pub struct Catalog {
+pub struct ItemCatalog {
     /// N x dim: the true embeddings e_i.
     pub(super) embeddings: Vec<f32>,
     pub(super) dim: usize,
@@ -62,7 +62,7 @@ pub(super) fn centre(k: usize, axis: usize) -> f32 {
     }
 }
 
-impl Catalog {
+impl ItemCatalog {
     /// Synthetic items from `task_seed`.
     pub fn synthetic(items: usize, noise: f64, extra_dims: usize, task_seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(task_seed);
@@ -160,9 +160,9 @@ impl Catalog {
 /// Catalogs are large (500K items) and every job builds two envs: share them while alive.
 pub(super) fn cached(
     key: String,
-    build: impl FnOnce() -> Result<Catalog, EnvError>,
-) -> Result<Arc<Catalog>, EnvError> {
-    static CACHE: Mutex<Vec<(String, Weak<Catalog>)>> = Mutex::new(Vec::new());
+    build: impl FnOnce() -> Result<ItemCatalog, EnvError>,
+) -> Result<Arc<ItemCatalog>, EnvError> {
+    static CACHE: Mutex<Vec<(String, Weak<ItemCatalog>)>> = Mutex::new(Vec::new());
     let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
     cache.retain(|(_, c)| c.strong_count() > 0);
     if let Some(c) = cache
@@ -192,7 +192,7 @@ pub(super) fn keyed(catalog: String, config: &TrainConfig) -> String {
 }
 
 /// The catalog with its items indexed as `config` asks.
-pub(super) fn indexed(mut catalog: Catalog, config: &TrainConfig) -> Catalog {
+pub(super) fn indexed(mut catalog: ItemCatalog, config: &TrainConfig) -> ItemCatalog {
     if let Some((cells, probe)) = ivf_of(config) {
         let set = Arc::try_unwrap(catalog.set).unwrap_or_else(|shared| shared.exact());
         catalog.set = Arc::new(set.with_ivf(cells, probe));

@@ -28,7 +28,7 @@ mod catalog;
 mod movielens;
 mod simulator;
 
-pub use catalog::{Catalog, KnnParams, SyntheticParams};
+pub use catalog::{ItemCatalog, KnnParams, SyntheticParams};
 use catalog::{cached, indexed, keyed};
 use movielens::data_error;
 pub use movielens::{MovieLens, MovieLensParams};
@@ -138,7 +138,7 @@ pub(super) const ENTRIES: &[EnvEntry] = &[
     },
 ];
 
-fn env_of(catalog: Arc<Catalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
+fn env_of(catalog: Arc<ItemCatalog>, config: &TrainConfig, n: usize) -> Box<dyn super::VecEnv> {
     let model = UserModel::of(config);
     let authors = !catalog.quality.is_empty();
     let task_seed = TaskParams::of(config).task_seed;
@@ -168,8 +168,8 @@ fn make_synthetic(config: &TrainConfig, n: usize) -> Result<Box<dyn super::VecEn
     );
     let catalog = cached(keyed(key, config), || {
         let build = match task.task_variant {
-            TaskVariant::Paper => Catalog::synthetic,
-            TaskVariant::Authors => Catalog::synthetic_authors,
+            TaskVariant::Paper => ItemCatalog::synthetic,
+            TaskVariant::Authors => ItemCatalog::synthetic_authors,
         };
         let catalog = build(items, noise, extra_dims, task.task_seed);
         Ok(indexed(catalog, config))

@@ -1,6 +1,6 @@
 //! MovieLens ratings as a catalog: item embeddings and real users' starting interests.
 
-use super::Catalog;
+use super::ItemCatalog;
 use crate::config::{check, params};
 use crate::env::{ActionSet, EnvError};
 use nalgebra::{DMatrix, SymmetricEigen};
@@ -217,7 +217,7 @@ impl MovieLens {
     /// Items and users from a rank-`rank` factorization of the centred ratings (zero where
     /// unrated): R ~ P Q^T with P = U sqrt(S), Q = V sqrt(S), from the eigenvectors of R R^T;
     /// both scaled together into [-1, 1].
-    pub fn catalog(&self, rank: usize) -> Catalog {
+    pub fn catalog(&self, rank: usize) -> ItemCatalog {
         let (u, m) = (self.users, self.movies());
         let mean =
             self.ratings.iter().map(|r| f64::from(r.2)).sum::<f64>() / self.ratings.len() as f64;
@@ -255,7 +255,7 @@ impl MovieLens {
             features.extend_from_slice(flags);
             features.extend_from_slice(&embeddings[movie * rank..(movie + 1) * rank]);
         }
-        Catalog {
+        ItemCatalog {
             dim: rank,
             set: Arc::new(ActionSet::min_max_scaled(features, genre_dims + rank)),
             users: to_f32(&users),

@@ -1,7 +1,7 @@
 //! The simulated users: how they click, how their interests move, the authors' budget.
 
 use super::catalog::centre;
-use super::{Catalog, ClickModel, ITEM_SPREAD};
+use super::{ClickModel, ITEM_SPREAD, ItemCatalog};
 use crate::checkpoint::{CheckpointError, Persist, Snapshot};
 use crate::config::{TrainConfig, check, params};
 use crate::env::discrete::DiscreteTask;
@@ -64,7 +64,7 @@ impl UserModel {
 
 /// One user session.
 pub struct RecSim {
-    pub(super) catalog: Arc<Catalog>,
+    pub(super) catalog: Arc<ItemCatalog>,
     pub(super) model: UserModel,
     pub interest: Vec<f32>,
     pub(super) t: usize,
@@ -82,7 +82,7 @@ pub struct BudgetedUser {
 }
 
 impl RecSim {
-    pub fn new(catalog: Arc<Catalog>, model: UserModel) -> Self {
+    pub fn new(catalog: Arc<ItemCatalog>, model: UserModel) -> Self {
         Self {
             interest: vec![0.0; catalog.dim],
             catalog,
