@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Single-threaded `env.step` rate of a Gymnasium task, for `savo-sweep bench` to compare with.
+"""Single-threaded `env.step` rate of a Gymnasium task, for `savo-bench` to compare with.
 
 Reference check only. Needs `pip install "gymnasium[mujoco]==1.4.0"`. Prints one number:
 steps per second (median of `repeats` runs of `seconds` each, resets included).

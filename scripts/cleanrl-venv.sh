@@ -13,7 +13,7 @@
 #
 # (Both scripts also default their own one-thread variables: OMP/MKL/OpenBLAS for torch, and
 # JAX_PLATFORMS for JAX, set before the library is imported; pin each to one core with
-# taskset, as `savo-sweep bench` does.)
+# taskset, as `savo-bench` does.)
 #
 # Pins: torch 2.5.1 (works with NumPy 1.x and 2.x), gymnasium[mujoco] 1.4.0 with mujoco 3.17.0
 # (the MuJoCo build scripts/provision vendors for the Rust side), numpy 2.2.6 (satisfies

@@ -41,7 +41,7 @@ What was changed, and why (the same changes as in scripts/cleanrl_td3.py):
   `.item()` calls only fed tensorboard, is dropped.
 - CPU only (`JAX_PLATFORMS=cpu`, plus OMP/MKL/OpenBLAS at 1, defaulted before jax is
   imported; an already set value wins). One core is the caller's to give, by CPU affinity
-  (`taskset -c 1 ...`; `savo-sweep bench` runs it on the core it holds itself), and the
+  (`taskset -c 1 ...`; `savo-bench` runs it on the core it holds itself), and the
   script runs as CleanRL's does. XLA's `--xla_cpu_multi_thread_eigen=false
   intra_op_parallelism_threads=1` is not set: paired on this machine's two cores (2026-12-25)
   it gave 170.4 and 163.2 env steps/s against 188.3 and 158.9 without it, no clear difference.

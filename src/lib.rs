@@ -6,7 +6,6 @@
 //! rayon pool into the [`store`]; [`report`] turns the store into SVG figures.
 
 pub mod agent;
-pub mod bench;
 pub mod catalog;
 pub mod checkpoint;
 pub mod cli;

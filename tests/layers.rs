@@ -24,7 +24,7 @@ const LAYERS: &[&[&str]] = &[
     &["agent"],
     &["train", "catalog", "list_eval"],
     &["store"],
-    &["sweep", "report", "bench"],
+    &["sweep", "report"],
     &["cli"],
 ];
 
@@ -46,7 +46,8 @@ fn imports() -> Vec<(String, String, BTreeSet<String>)> {
             let under = path.strip_prefix(root.join("src")).unwrap();
             let first = under.components().next()?.as_os_str().to_string_lossy();
             let module = first.trim_end_matches(".rs").to_string();
-            if module == "lib" || module == "main" {
+            // The crate roots, and the programs of `src/bin/`, which use the library as `savo::`.
+            if module == "lib" || module == "main" || module == "bin" {
                 return None;
             }
             let text = std::fs::read_to_string(&path).unwrap();

@@ -2,8 +2,6 @@
 //! (the files beside this one own those).
 
 use super::{DbArg, list, report, run, slurm, status};
-use crate::bench;
-use crate::nn::DeviceKind;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -73,19 +71,4 @@ pub(super) enum Command {
     },
     /// Shell completions for bash, zsh, fish, elvish or powershell.
     Completions { shell: clap_complete::Shell },
-    /// Measure training throughput (single thread) against the targets.
-    Bench {
-        /// Seconds per measurement.
-        #[arg(long, default_value_t = 3.0)]
-        seconds: f64,
-        /// Repeats per measurement (the median is printed).
-        #[arg(long, default_value_t = 3)]
-        repeats: usize,
-        #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
-        device: DeviceKind,
-        /// Only these groups of rows (repeatable): roofline, updates, pendulum, mujoco, knn,
-        /// methods, discrete, checkpoint, e2e, subnormals.
-        #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(bench::GROUPS))]
-        only: Vec<String>,
-    },
 }

@@ -3,7 +3,6 @@
 
 use super::command::{Cli, Command};
 use super::{Db, catalog, list, report, run, slurm, status};
-use crate::bench::{self, BenchOptions};
 use crate::catalog::Catalog;
 use anyhow::Result;
 use clap::Parser;
@@ -122,23 +121,5 @@ pub(super) fn dispatch(cli: Cli, catalog: Arc<Catalog>) -> Result<ExitCode> {
         Command::Report(args) => report::report_command(args, db),
         Command::Export(args) => report::export_command(args, db),
         Command::Train(args) => run::train_command(args, db),
-        Command::Bench {
-            seconds,
-            repeats,
-            device,
-            only,
-        } => {
-            println!(
-                "savo bench: single thread, median of {repeats} x {seconds}s, device {device}"
-            );
-            bench::run(&BenchOptions {
-                seconds,
-                repeats,
-                device,
-                only,
-                catalog: db.catalog.clone(),
-            })?;
-            Ok(ExitCode::SUCCESS)
-        }
     }
 }

@@ -101,7 +101,7 @@ fn cpu_identity() -> Option<String> {
 /// and may fold float operations at compile time under it, so code can see two modes at once.
 /// What it can break here is the value of float arithmetic that meets subnormals, which is why
 /// the option is off by default, documented as changing curves, and off in every committed
-/// sweep; its gain is measured in `savo-sweep bench`.
+/// sweep; its gain is measured in `savo-bench`.
 pub struct FlushDenormals {
     #[cfg(target_arch = "x86_64")]
     previous: u32,

@@ -2,10 +2,10 @@
 
 use super::timing::{median, timed_runs};
 use super::{BenchOptions, BenchRow};
-use crate::catalog::Catalog;
-use crate::nn::flops;
-use crate::train::JobSpec;
 use anyhow::{Context, Result, bail};
+use savo::catalog::Catalog;
+use savo::nn::flops;
+use savo::train::JobSpec;
 use serde_json::{Map, json};
 use std::path::Path;
 use std::sync::Arc;
@@ -41,7 +41,7 @@ const REFERENCES: [Reference; 2] = [
 /// timed, beside CleanRL's own TD3 in PyTorch and in JAX on one thread (`scripts/`, run by
 /// `SAVO_CLEANRL_PYTHON` or the venv of `scripts/cleanrl-venv.sh`) in the same run and on the
 /// same core (the bench holds itself and the scripts to the first core it may use: `taskset
-/// -c 1 savo-sweep bench` runs every side on core 1, one after the other); a ratio is
+/// -c 1 savo-bench` runs every side on core 1, one after the other); a ratio is
 /// skipped, saying so, where its
 /// script cannot run. savo's rows carry the matrix-product FLOPs per learning step (counted
 /// over whole runs, so the evaluations' few forward passes ride along), against `peak`

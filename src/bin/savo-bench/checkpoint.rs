@@ -1,9 +1,9 @@
 //! Checkpoint size and write and resume throughput, through the trainer's own path.
 
 use super::{BenchOptions, BenchRow};
-use crate::checkpoint::{Checkpoint, CheckpointError};
-use crate::train::{EvalRecord, JobSpec, Recorder, WriteBody, train};
 use anyhow::Result;
+use savo::checkpoint::{Checkpoint, CheckpointError};
+use savo::train::{EvalRecord, JobSpec, Recorder, WriteBody, train};
 use serde_json::{Map, json};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -66,14 +66,14 @@ pub(super) fn checkpoint_rows(options: &BenchOptions) -> Result<Vec<BenchRow>> {
     let dir = std::env::temp_dir().join(format!("savo-bench-{}", std::process::id()));
     let mut recorder = Checkpointing {
         key: job.key(),
-        path: crate::checkpoint::path_of(&dir, &job.key()),
+        path: savo::checkpoint::path_of(&dir, &job.key()),
         at: vec![FIRST, SECOND],
         written: Vec::new(),
         resume: None,
     };
     let stopped = train(&job, options.device, &mut recorder)?;
     anyhow::ensure!(
-        matches!(stopped, crate::train::Trained::Stopped { .. }),
+        matches!(stopped, savo::train::Trained::Stopped { .. }),
         "the benchmark job was meant to stop at its checkpoint"
     );
     // Taken out, so that the resumed run is not asked to stop.

@@ -3,10 +3,10 @@
 
 use super::e2e::{WARMUP, cleanrl_shaped};
 use super::{BenchOptions, BenchRow};
-use crate::nn::{MomentCensus, count_moments, moment_census};
-use crate::sweep::spec;
-use crate::train::{EvalRecord, JobSpec, Recorder, train};
 use anyhow::{Context, Result};
+use savo::nn::{MomentCensus, count_moments, moment_census};
+use savo::sweep::spec;
+use savo::train::{EvalRecord, JobSpec, Recorder, train};
 use std::path::Path;
 
 /// Per evaluation window of two runs, the share of Adam's first moments held at zero where

@@ -4,9 +4,9 @@
 
 use super::timing::rate_of;
 use super::{BenchOptions, BenchRow};
-use crate::nn::Compute;
 use anyhow::Result;
 use burn::tensor::{Tensor, TensorData};
+use savo::nn::Compute;
 use std::hint::black_box;
 
 /// FMA steps per chain in one timed call: a few ms at 100 GFLOP/s.

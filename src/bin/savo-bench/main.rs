@@ -1,4 +1,5 @@
-//! `savo-sweep bench`: throughput of the hot paths, single-threaded, with the targets beside them.
+//! `savo-bench`: throughput of the hot paths, single-threaded, with the targets beside them. A
+//! program of its own over the library, so that the library holds no benchmark.
 //!
 //! Each measurement is repeated and the median printed (noise between runs here is ~15%).
 //! Arithmetic rows (updates, matrix products) are set against the core's own FMA peak,
@@ -14,12 +15,62 @@ mod timing;
 mod training;
 mod updates;
 
-use crate::catalog::Catalog;
-use crate::env::Task;
-use crate::nn::DeviceKind;
 use anyhow::Result;
+use clap::Parser;
+use savo::catalog::Catalog;
+use savo::env::Task;
+use savo::nn::DeviceKind;
 use std::cell::OnceCell;
+use std::process::ExitCode;
 use std::sync::Arc;
+
+// The allocator `savo-sweep` runs its jobs with, so that the rows time what a sweep runs.
+#[global_allocator]
+static ALLOCATOR: savo::memory::CountingAllocator = savo::memory::CountingAllocator;
+
+/// Measure training throughput (single thread) against the targets.
+#[derive(Parser)]
+#[command(name = "savo-bench", version)]
+struct Args {
+    /// Seconds per measurement.
+    #[arg(long, default_value_t = 3.0)]
+    seconds: f64,
+    /// Repeats per measurement (the median is printed).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Compute backend for the network rows.
+    #[arg(long, value_enum, default_value_t = DeviceKind::Flex)]
+    device: DeviceKind,
+    /// Only these groups of rows (repeatable): roofline, updates, pendulum, mujoco, knn,
+    /// methods, discrete, checkpoint, e2e, subnormals.
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(GROUPS))]
+    only: Vec<String>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let Args {
+        seconds,
+        repeats,
+        device,
+        ref only,
+    } = args;
+    println!("savo bench: single thread, median of {repeats} x {seconds}s, device {device}");
+    let options = BenchOptions {
+        seconds,
+        repeats,
+        device,
+        only: only.clone(),
+        catalog: Catalog::builtin(),
+    };
+    match run(&options) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
 
 #[derive(Debug, Clone)]
 pub struct BenchOptions {

@@ -2,11 +2,11 @@
 
 use super::timing::rate_of;
 use super::{BenchOptions, BenchRow};
-use crate::env::{Mujoco, Task, VecEnv};
-use crate::streams::{self, EnvStream};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use savo::env::{Mujoco, Task, VecEnv};
+use savo::streams::{self, EnvStream};
 use std::time::{Duration, Instant};
 
 /// A MuJoCo task's env steps per second next to the raw simulator (mj_step calls per second /

@@ -1,8 +1,8 @@
 //! How `bench` times: medians of repeated runs, paired runs for ratios, a job's own clock.
 
 use super::BenchOptions;
-use crate::train::{EvalRecord, JobSpec, train};
 use anyhow::Result;
+use savo::train::{EvalRecord, JobSpec, train};
 use std::time::{Duration, Instant};
 
 pub(super) fn median(mut v: Vec<f64>) -> f64 {

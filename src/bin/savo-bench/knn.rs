@@ -3,10 +3,10 @@
 
 use super::timing::{paired_rates, rate_of};
 use super::{BenchOptions, BenchRow};
-use crate::env::{self, ActionSet};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use savo::env::{self, ActionSet};
 use std::time::Instant;
 
 /// Exact 1-NN queries per second over 500K items x 45 dimensions (RecSim-500k's size), in

@@ -3,11 +3,11 @@
 
 use super::timing::{median, timed_runs};
 use super::{BenchOptions, BenchRow};
-use crate::config::Checked;
-use crate::train::{EvalRecord, JobSpec, train};
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use savo::config::Checked;
+use savo::train::{EvalRecord, JobSpec, train};
 use serde_json::{Map, json};
 use std::time::{Duration, Instant};
 

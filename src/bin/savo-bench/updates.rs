@@ -4,13 +4,13 @@
 
 use super::timing::median;
 use super::{BenchOptions, BenchRow};
-use crate::agent::AgentContext;
-use crate::config::TrainConfig;
-use crate::nn::{Compute, flops};
-use crate::replay::ReplayBuffer;
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use savo::agent::AgentContext;
+use savo::config::TrainConfig;
+use savo::nn::{Compute, flops};
+use savo::replay::ReplayBuffer;
 use std::time::{Duration, Instant};
 
 const WARMUP_UPDATES: usize = 10;
