@@ -20,7 +20,7 @@ const PAD_PX: u32 = 6;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Title {
     pub lines: Vec<String>,
-    /// plotters' font size (the SVG's `font-size` is this over [`SVG_FONT_SCALE`]).
+    /// plotters' font size (the SVG's `font-size` is this over `SVG_FONT_SCALE`).
     pub size: f64,
 }
 
