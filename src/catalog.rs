@@ -52,6 +52,17 @@ impl CatalogError {
 
 /// The methods and tasks of one program, with what they declare composed. Shared (`Arc`):
 /// every job resolved against it carries it (`train::JobSpec`).
+///
+/// ```
+/// use savo::catalog::Catalog;
+/// let catalog = Catalog::builtin();
+/// assert!(catalog.reads_key("savo", "mine", "summary_dim"));
+/// assert!(!catalog.reads_key("td3", "mine", "summary_dim"));
+/// // A program adds its own entries; one that takes a built-in name is refused.
+/// let td3 = *catalog.method("td3").unwrap();
+/// let twice = Catalog::builder().method(td3).build().unwrap_err();
+/// assert_eq!(twice.to_string(), "a method named `td3` exists already");
+/// ```
 pub struct Catalog {
     methods: Registry<AgentEntry>,
     tasks: Registry<EnvEntry>,
