@@ -61,7 +61,7 @@ impl CatalogError {
 /// // A program adds its own entries; one that takes a built-in name is refused.
 /// let td3 = *catalog.method("td3").unwrap();
 /// let twice = Catalog::builder().method(td3).build().unwrap_err();
-/// assert_eq!(twice.to_string(), "a method named `td3` exists already");
+/// assert_eq!(twice.to_string(), "method `td3` exists already");
 /// ```
 pub struct Catalog {
     methods: Registry<AgentEntry>,
@@ -144,7 +144,9 @@ impl CatalogBuilder {
 
 /// Every key declared once: none named as a field, and entries that declare one name declare
 /// it alike (type, default and meaning: methods may share a declaration, as SAVO's ablations
-/// share its summarizer's keys).
+/// share its summarizer's keys). Checks are functions, which cannot be compared: the schema
+/// checks a value by the key's first declaration, and a job's method and task check it again
+/// by their own before it runs (`JobSpec::resolve`).
 fn check_declarations(
     declarations: &[(&'static str, &'static str, Vec<Key>)],
 ) -> Result<(), CatalogError> {
@@ -472,7 +474,7 @@ mod tests {
         assert!(err.to_string().contains("a field of every job"), "{err}");
         // Names: twice in one kind, or once as a method and once as a task.
         let twice = Catalog::builder().method(td3).build().err().unwrap();
-        assert_eq!(twice.to_string(), "a method named `td3` exists already");
+        assert_eq!(twice.to_string(), "method `td3` exists already");
         let both = EnvEntry {
             name: "td3",
             ..pendulum

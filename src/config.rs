@@ -789,7 +789,7 @@ mod tests {
         unchecked.declared.insert("probe_width".into(), json!(0));
         let err = schema().check(unchecked.clone()).unwrap_err();
         assert_eq!(err.key(), "probe_width", "{err}");
-        // Its component refuses it too before it is built (`agent::validate`, `env::make`).
+        // Its component refuses it too before it is built (`Catalog::validate`, `EnvEntry::build`).
         let err = check_declared(&unchecked, Probe::KEYS).unwrap_err();
         assert_eq!(err.key(), "probe_width", "{err}");
         unchecked.declared.insert("probe_size".into(), json!(1));

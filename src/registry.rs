@@ -22,7 +22,7 @@ pub struct Registry<E> {
 
 /// Why entries make no registry: a name given twice.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("a {kind} named `{name}` exists already")]
+#[error("{kind} `{name}` exists already")]
 pub struct Taken {
     pub kind: &'static str,
     pub name: String,
@@ -100,6 +100,6 @@ mod tests {
         let err = Registry::new([Named("a"), Named("b"), Named("a")])
             .err()
             .unwrap();
-        assert_eq!(err.to_string(), "a thing named `a` exists already");
+        assert_eq!(err.to_string(), "thing `a` exists already");
     }
 }

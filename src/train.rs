@@ -88,7 +88,7 @@ impl JobSpec {
 
     /// The canonical JSON under key scheme `scheme` (1 or 2, see [`KEY_SCHEME`]).
     fn canonical_json_under(&self, scheme: u32) -> String {
-        let defaults = self.catalog.schema().default_map();
+        let defaults = self.catalog.defaults();
         let reads = |key: &str| self.catalog.reads_key(&self.method, &self.env, key);
         let mut changed: Vec<(String, Value)> = self
             .config
@@ -141,6 +141,8 @@ impl JobSpec {
             })?;
         let config = catalog.schema().check(config)?;
         catalog.validate(entry, &config, env_entry.discrete)?;
+        // The schema checked each key by its first declaration; the job's own task checks by its.
+        env_entry.check(&config)?;
         Ok(Self {
             method: method.to_string(),
             env: env.to_string(),
@@ -168,6 +170,8 @@ impl JobSpec {
         all.extend(overrides.clone());
         let config = catalog.schema().resolve(&all)?;
         catalog.validate(entry, &config, env_entry.discrete)?;
+        // The schema checked each key by its first declaration; the job's own task checks by its.
+        env_entry.check(&config)?;
         Ok(Self {
             method: method.to_string(),
             env: env_name.to_string(),

@@ -7,7 +7,6 @@ use common::{Stopping, finish, points, query, results, small_overrides, spawn};
 use rand::{Rng, SeedableRng};
 use rusqlite::{Connection, OpenFlags};
 use savo::catalog::Catalog;
-
 use savo::checkpoint::{self, Checkpoint};
 use savo::nn::DeviceKind;
 use savo::train::{EvalRecord, JobSpec, Trained, train};

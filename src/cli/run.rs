@@ -39,6 +39,8 @@ pub(super) fn run_command(args: RunArgs, db: Db) -> Result<ExitCode> {
         report,
         look,
     } = args;
+    // The report's methods are checked before any job runs, not after the sweep.
+    look.options(&db.catalog)?;
     let sweep = select.load(&db.catalog, &spec)?;
     if dry_run {
         let statuses = statuses(&sweep, &db.db)?;
@@ -263,5 +265,29 @@ mod tests {
             .to_string();
         assert!(err.contains("sav0") && err.contains("savo"), "{err}");
         assert!(!db.exists());
+    }
+
+    #[test]
+    fn run_refuses_an_unknown_report_method_before_any_job_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("r.sqlite");
+        let spec = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/smoke.toml");
+        let cli = Cli::try_parse_from([
+            "savo-sweep",
+            "--db",
+            db.to_str().unwrap(),
+            "run",
+            spec.to_str().unwrap(),
+            "--report",
+            dir.path().join("figures").to_str().unwrap(),
+            "--claimant",
+            "savoo",
+        ])
+        .unwrap();
+        let err = super::super::dispatch(cli, crate::catalog::Catalog::builtin())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("--claimant: unknown method `savoo`"), "{err}");
+        assert!(!db.exists(), "no job ran");
     }
 }

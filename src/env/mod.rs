@@ -228,14 +228,19 @@ impl Entry for EnvEntry {
 }
 
 impl EnvEntry {
-    /// Builds `num_envs` copies of the task configured by `config`, after its own keys' checks.
-    pub fn build(&self, config: &Checked, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
+    /// Checks the values `config` sets for the task's own keys, by the task's declarations.
+    pub fn check(&self, config: &TrainConfig) -> Result<(), EnvError> {
         config::check_declared(config, &self.declared().collect::<Vec<_>>()).map_err(|e| {
             EnvError::Invalid {
                 env: self.name.to_string(),
                 message: e.to_string(),
             }
-        })?;
+        })
+    }
+
+    /// Builds `num_envs` copies of the task configured by `config`, after its own keys' checks.
+    pub fn build(&self, config: &Checked, num_envs: usize) -> Result<Box<dyn VecEnv>, EnvError> {
+        self.check(config)?;
         (self.make)(config, num_envs)
     }
 }

@@ -267,7 +267,7 @@ fn looks_from<'a>(mut groups: Vec<Group<'a>>, all: &[Group]) -> Vec<Group<'a>> {
 /// most common values in the fewest keys the method reads (a sweep's [[include]] variants
 /// such as other K lose to the grid's own job), then the one with most seeds, then the one
 /// nearest the defaults (of two settings run alike, the default's), so that the choice never
-/// rests on the order groups are stored in. Methods in registry order.
+/// rests on the order groups are stored in. Methods in the catalog's order.
 pub fn primary<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
     let Some(catalog) = groups.first().map(|g| g.catalog) else {
         return Vec::new();
@@ -996,8 +996,7 @@ mod tests {
     #[test]
     fn of_two_settings_run_alike_the_main_one_is_the_defaults() {
         let catalog = crate::catalog::Catalog::builtin();
-        let default =
-            crate::catalog::Catalog::builtin().schema().default_map()["selection_critic"].clone();
+        let default = catalog.defaults()["selection_critic"].clone();
         assert_eq!(default, json!("q1"));
         for order in [["q1", "min_twin"], ["min_twin", "q1"]] {
             let points: Vec<CurvePoint> = order

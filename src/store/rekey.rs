@@ -7,7 +7,7 @@
 //!   the one its config gives under the old scheme (a key of an earlier `DEFAULTS_VERSION`),
 //!   or its method or task is not in this program's catalog, or its config no longer reads as one. In
 //!   the last two cases the database stays at the old scheme, so that a savo that knows them
-//!   (a program that registers its own methods) rekeys them when it opens it.
+//!   (a program whose catalog holds its own methods) rekeys them when it opens it.
 //! - Jobs that the new scheme finds the same (stored twice, under keys that differed only in
 //!   keys they do not read): one takes the new key (a done one first, then the first stored);
 //!   the others keep their rows under their old keys, recorded in `job_key_renames` as
