@@ -10,7 +10,7 @@ mod common;
 
 use common::{Stopping, agent_on, curve_on, items, small_overrides};
 use rand::{Rng, SeedableRng};
-use savo::agent::{Acting, Agent, names};
+use savo::agent::{Acting, Agent};
 use savo::catalog::Catalog;
 use savo::checkpoint::Checkpoint;
 use savo::config::Checked;
@@ -95,7 +95,7 @@ fn close(a: f64, b: f64) -> bool {
 
 #[test]
 fn every_method_updates_on_wgpu_as_on_flex() {
-    for method in names() {
+    for method in Catalog::builtin().methods().names() {
         let mut made = 0;
         for set in [None, Some(items())] {
             let discrete = set.is_some();
