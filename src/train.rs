@@ -3,11 +3,13 @@
 //! `savo-sweep train` and every sweep job run through `train`, so a single job and a grid
 //! share one code path.
 
-use crate::agent::{self, Acting, Agent, AgentContext, EpsilonSchedule, ListTrace, QProbe};
+use crate::agent::{
+    self, Acting, Agent, AgentContext, AgentEntry, EpsilonSchedule, ListTrace, QProbe,
+};
 use crate::catalog::Catalog;
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Snapshot};
 use crate::config::{CANONICAL_ORDER, Checked};
-use crate::env::{self, ActionSet, VecEnv};
+use crate::env::{self, ActionSet, EnvEntry, VecEnv};
 use crate::list_eval::{ListEval, Reselect};
 use crate::metrics;
 use crate::nn::{Compute, DeviceError, DeviceKind, FlushDenormals};
@@ -140,16 +142,7 @@ impl JobSpec {
                 }
             })?;
         let config = catalog.schema().check(config)?;
-        catalog.validate(entry, &config, env_entry.discrete)?;
-        // The schema checked each key by its first declaration; the job's own task checks by its.
-        env_entry.check(&config)?;
-        Ok(Self {
-            method: method.to_string(),
-            env: env.to_string(),
-            seed,
-            config,
-            catalog: catalog.clone(),
-        })
+        Self::accepted(catalog, (entry, env_entry), seed, config)
     }
 
     /// Builds a job from a method, env, seed and overrides over the env's and SPEC's defaults,
@@ -169,12 +162,22 @@ impl JobSpec {
             .collect();
         all.extend(overrides.clone());
         let config = catalog.schema().resolve(&all)?;
-        catalog.validate(entry, &config, env_entry.discrete)?;
+        Self::accepted(catalog, (entry, env_entry), seed, config)
+    }
+
+    /// The job of `config` (checked by the schema), once its method and its task accept it.
+    fn accepted(
+        catalog: &Arc<Catalog>,
+        (method, env): (&AgentEntry, &EnvEntry),
+        seed: u64,
+        config: Checked,
+    ) -> Result<Self, ResolveError> {
+        catalog.validate(method, &config, env.discrete)?;
         // The schema checked each key by its first declaration; the job's own task checks by its.
-        env_entry.check(&config)?;
+        env.check(&config)?;
         Ok(Self {
-            method: method.to_string(),
-            env: env_name.to_string(),
+            method: method.name.to_string(),
+            env: env.name.to_string(),
             seed,
             config,
             catalog: catalog.clone(),
